@@ -1,0 +1,121 @@
+#include "core/fs.h"
+
+#include <errno.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+nrf_status nrf_atomic_open(nrf_atomic_file *af, const char *path) {
+    memset(af, 0, sizeof *af);
+    if (strlen(path) >= sizeof af->path) return nrf_fail(NRF_ERR_ARG, "%s: path too long", path);
+    snprintf(af->path, sizeof af->path, "%s", path);
+    snprintf(af->tmp, sizeof af->tmp, "%s.tmp.%ld", path, (long)getpid());
+    af->f = fopen(af->tmp, "wb");
+    if (!af->f) return nrf_fail(NRF_ERR_IO, "%s: cannot create: %s", path, strerror(errno));
+    return NRF_OK;
+}
+
+nrf_status nrf_atomic_commit(nrf_atomic_file *af) {
+    if (!af->f) return nrf_fail(NRF_ERR_STATE, "%s: not open", af->path);
+    int bad = ferror(af->f);
+    if (fflush(af->f) != 0) bad = 1;
+    if (!bad && fsync(fileno(af->f)) != 0) bad = 1;
+    int err = errno;
+    if (fclose(af->f) != 0) bad = 1;
+    af->f = NULL;
+    if (bad) {
+        unlink(af->tmp);
+        return nrf_fail(NRF_ERR_IO, "%s: write failed: %s", af->path, strerror(err ? err : EIO));
+    }
+    if (rename(af->tmp, af->path) != 0) {
+        err = errno;
+        unlink(af->tmp);
+        return nrf_fail(NRF_ERR_IO, "%s: cannot rename into place: %s", af->path, strerror(err));
+    }
+    return NRF_OK;
+}
+
+void nrf_atomic_abort(nrf_atomic_file *af) {
+    if (af->f) {
+        fclose(af->f);
+        af->f = NULL;
+    }
+    if (af->tmp[0]) unlink(af->tmp);
+}
+
+nrf_status nrf_write_file_atomic(const char *path, const void *data, size_t n) {
+    nrf_atomic_file af;
+    NRF_TRY(nrf_atomic_open(&af, path));
+    if (n && fwrite(data, 1, n, af.f) != n) {
+        nrf_atomic_abort(&af);
+        return nrf_fail(NRF_ERR_IO, "%s: write failed: %s", path, strerror(errno));
+    }
+    return nrf_atomic_commit(&af);
+}
+
+nrf_status nrf_read_file(const char *path, size_t max_bytes, char **out, size_t *out_len) {
+    *out = NULL;
+    if (out_len) *out_len = 0;
+    FILE *f = fopen(path, "rb");
+    if (!f) return nrf_fail(NRF_ERR_IO, "%s: cannot open: %s", path, strerror(errno));
+    struct stat st;
+    if (fstat(fileno(f), &st) != 0 || !S_ISREG(st.st_mode)) {
+        fclose(f);
+        return nrf_fail(NRF_ERR_IO, "%s: not a regular file", path);
+    }
+    if ((unsigned long long)st.st_size > max_bytes) {
+        fclose(f);
+        return nrf_fail(NRF_ERR_LIMIT, "%s: file is %lld bytes, limit is %zu", path,
+                        (long long)st.st_size, max_bytes);
+    }
+    size_t n = (size_t)st.st_size;
+    char *buf = malloc(n + 1);
+    if (!buf) {
+        fclose(f);
+        return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory reading %zu bytes", path, n);
+    }
+    size_t got = fread(buf, 1, n, f);
+    fclose(f);
+    if (got != n) {
+        free(buf);
+        return nrf_fail(NRF_ERR_IO, "%s: short read (%zu of %zu bytes)", path, got, n);
+    }
+    buf[n] = 0;
+    *out = buf;
+    if (out_len) *out_len = n;
+    return NRF_OK;
+}
+
+nrf_status nrf_mkdirs(const char *path) {
+    char buf[4096];
+    if (strlen(path) >= sizeof buf) return nrf_fail(NRF_ERR_ARG, "%s: path too long", path);
+    snprintf(buf, sizeof buf, "%s", path);
+    for (char *p = buf + 1; *p; p++) {
+        if (*p == '/') {
+            *p = 0;
+            if (mkdir(buf, 0777) != 0 && errno != EEXIST)
+                return nrf_fail(NRF_ERR_IO, "%s: cannot create directory: %s", buf,
+                                strerror(errno));
+            *p = '/';
+        }
+    }
+    if (mkdir(buf, 0777) != 0 && errno != EEXIST)
+        return nrf_fail(NRF_ERR_IO, "%s: cannot create directory: %s", buf, strerror(errno));
+    struct stat st;
+    if (stat(buf, &st) != 0 || !S_ISDIR(st.st_mode))
+        return nrf_fail(NRF_ERR_IO, "%s: exists and is not a directory", buf);
+    return NRF_OK;
+}
+
+int nrf_file_exists(const char *path) {
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+nrf_status nrf_path_join(char *out, size_t cap, const char *dir, const char *name) {
+    int n;
+    if (name[0] == '/' || !dir || !dir[0]) n = snprintf(out, cap, "%s", name);
+    else n = snprintf(out, cap, "%s/%s", dir, name);
+    if (n < 0 || (size_t)n >= cap) return nrf_fail(NRF_ERR_ARG, "%s/%s: path too long", dir, name);
+    return NRF_OK;
+}

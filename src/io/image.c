@@ -1,0 +1,240 @@
+#include "io/image.h"
+
+#include "core/fs.h"
+#include "core/mem.h"
+
+#include <errno.h>
+#include <jpeglib.h>
+#include <png.h>
+#include <setjmp.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+nrf_status nrf_image_alloc(nrf_image *img, int w, int h, int c) {
+    memset(img, 0, sizeof *img);
+    if (w <= 0 || h <= 0 || w > NRF_IMAGE_MAX_SIDE || h > NRF_IMAGE_MAX_SIDE ||
+        (unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS || c < 1 || c > 4)
+        return nrf_fail(NRF_ERR_LIMIT, "image size %dx%dx%d outside the supported range", w, h, c);
+    img->data = malloc((size_t)w * h * c);
+    if (!img->data) return nrf_fail(NRF_ERR_NOMEM, "out of memory for a %dx%d image", w, h);
+    img->w = w;
+    img->h = h;
+    img->c = c;
+    return NRF_OK;
+}
+
+void nrf_image_free(nrf_image *img) {
+    free(img->data);
+    memset(img, 0, sizeof *img);
+}
+
+/* Converts interleaved 8-bit pixels between channel counts (1,2,3,4). */
+static void convert_channels(uint8_t *dst, int dc, const uint8_t *src, int sc, size_t n) {
+    for (size_t i = 0; i < n; i++) {
+        const uint8_t *s = src + i * sc;
+        uint8_t *d = dst + i * dc;
+        uint8_t r, g, b, a;
+        if (sc <= 2) r = g = b = s[0];
+        else r = s[0], g = s[1], b = s[2];
+        a = (sc == 2) ? s[1] : (sc == 4) ? s[3] : 255;
+        if (dc == 1) d[0] = (uint8_t)((r * 77 + g * 150 + b * 29 + 128) >> 8);
+        else if (dc == 2) d[0] = (uint8_t)((r * 77 + g * 150 + b * 29 + 128) >> 8), d[1] = a;
+        else {
+            d[0] = r, d[1] = g, d[2] = b;
+            if (dc == 4) d[3] = a;
+        }
+    }
+}
+
+struct png_err {
+    char msg[256];
+};
+
+static void png_error_fn(png_structp p, png_const_charp msg) {
+    struct png_err *e = png_get_error_ptr(p);
+    snprintf(e->msg, sizeof e->msg, "%s", msg);
+    png_longjmp(p, 1);
+}
+
+static void png_warn_fn(png_structp p, png_const_charp msg) {
+    (void)p;
+    (void)msg;
+}
+
+/* Low-level libpng: keeps the file's encoded values (no gamma conversion), scales 16-bit
+ * samples to 8 with rounding, expands palettes, low bit depths and tRNS. */
+static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c) {
+    struct png_err perr = {{0}};
+    png_structp p = png_create_read_struct(PNG_LIBPNG_VER_STRING, &perr, png_error_fn, png_warn_fn);
+    if (!p) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", path);
+    png_infop info = png_create_info_struct(p);
+    /* Everything that changes after setjmp lives in memory behind a pointer. */
+    struct {
+        nrf_image tmp;
+        png_bytep *rows;
+        nrf_status st;
+    } ctx_store = {{0}, NULL, NRF_OK}, *ctx = &ctx_store;
+    if (!info) {
+        png_destroy_read_struct(&p, NULL, NULL);
+        return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", path);
+    }
+    if (setjmp(png_jmpbuf(p))) {
+        free(ctx->rows);
+        nrf_image_free(&ctx->tmp);
+        png_destroy_read_struct(&p, &info, NULL);
+        if (ctx->st != NRF_OK) return ctx->st;
+        return nrf_fail(NRF_ERR_FORMAT, "%s: corrupt PNG: %s", path, perr.msg);
+    }
+    png_set_user_limits(p, NRF_IMAGE_MAX_SIDE, NRF_IMAGE_MAX_SIDE);
+    png_init_io(p, f);
+    png_read_info(p, info);
+    png_uint_32 w = png_get_image_width(p, info), h = png_get_image_height(p, info);
+    int ct = png_get_color_type(p, info), bd = png_get_bit_depth(p, info);
+    if ((unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS) {
+        png_destroy_read_struct(&p, &info, NULL);
+        return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u exceeds the limit", path, w, h);
+    }
+    if (ct == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(p);
+    if (ct == PNG_COLOR_TYPE_GRAY && bd < 8) png_set_expand_gray_1_2_4_to_8(p);
+    if (png_get_valid(p, info, PNG_INFO_tRNS)) png_set_tRNS_to_alpha(p);
+    if (bd == 16) png_set_scale_16(p);
+    png_set_interlace_handling(p);
+    png_read_update_info(p, info);
+    int file_c = png_get_channels(p, info);
+    if (file_c < 1 || file_c > 4 || png_get_bit_depth(p, info) != 8)
+        png_error(p, "unsupported pixel layout");
+    if (nrf_image_alloc(&ctx->tmp, (int)w, (int)h, file_c) != NRF_OK) {
+        ctx->st = nrf_fail_prefix(NRF_ERR_NOMEM, "%s", path);
+        png_error(p, "alloc");
+    }
+    ctx->rows = malloc(sizeof(png_bytep) * h);
+    if (!ctx->rows) {
+        ctx->st = nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", path);
+        png_error(p, "alloc");
+    }
+    for (png_uint_32 y = 0; y < h; y++) ctx->rows[y] = ctx->tmp.data + (size_t)y * w * file_c;
+    png_read_image(p, ctx->rows);
+    png_read_end(p, NULL);
+    free(ctx->rows);
+    png_destroy_read_struct(&p, &info, NULL);
+    nrf_image tmp = ctx->tmp;
+    int c = want_c ? want_c : file_c;
+    if (c == file_c) {
+        *out = tmp;
+        return NRF_OK;
+    }
+    nrf_status s = nrf_image_alloc(out, tmp.w, tmp.h, c);
+    if (s != NRF_OK) {
+        nrf_image_free(&tmp);
+        return nrf_fail_prefix(s, "%s", path);
+    }
+    convert_channels(out->data, c, tmp.data, file_c, (size_t)tmp.w * tmp.h);
+    nrf_image_free(&tmp);
+    return NRF_OK;
+}
+
+struct jpeg_err {
+    struct jpeg_error_mgr mgr;
+    jmp_buf jb;
+    char msg[JMSG_LENGTH_MAX];
+};
+
+static void jpeg_error_exit(j_common_ptr cinfo) {
+    struct jpeg_err *e = (struct jpeg_err *)cinfo->err;
+    (*cinfo->err->format_message)(cinfo, e->msg);
+    longjmp(e->jb, 1);
+}
+
+static void jpeg_silent(j_common_ptr cinfo, int level) {
+    (void)cinfo;
+    (void)level;
+}
+
+static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_c) {
+    struct jpeg_decompress_struct cinfo;
+    struct jpeg_err jerr;
+    nrf_image tmp = {0};
+    memset(out, 0, sizeof *out);
+    cinfo.err = jpeg_std_error(&jerr.mgr);
+    jerr.mgr.error_exit = jpeg_error_exit;
+    jerr.mgr.emit_message = jpeg_silent;
+    if (setjmp(jerr.jb)) {
+        jpeg_destroy_decompress(&cinfo);
+        nrf_image_free(&tmp);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: corrupt JPEG: %s", path, jerr.msg);
+    }
+    jpeg_create_decompress(&cinfo);
+    jpeg_stdio_src(&cinfo, f);
+    jpeg_read_header(&cinfo, TRUE);
+    int gray = cinfo.jpeg_color_space == JCS_GRAYSCALE;
+    cinfo.out_color_space = gray ? JCS_GRAYSCALE : JCS_RGB;
+    if (cinfo.image_width > NRF_IMAGE_MAX_SIDE || cinfo.image_height > NRF_IMAGE_MAX_SIDE ||
+        (unsigned long long)cinfo.image_width * cinfo.image_height > NRF_IMAGE_MAX_PIXELS) {
+        jpeg_destroy_decompress(&cinfo);
+        return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u exceeds the limit", path,
+                        cinfo.image_width, cinfo.image_height);
+    }
+    jpeg_start_decompress(&cinfo);
+    int fc = cinfo.output_components;
+    if (nrf_image_alloc(&tmp, (int)cinfo.output_width, (int)cinfo.output_height, fc) != NRF_OK) {
+        jpeg_destroy_decompress(&cinfo);
+        return nrf_fail_prefix(NRF_ERR_NOMEM, "%s", path);
+    }
+    while (cinfo.output_scanline < cinfo.output_height) {
+        JSAMPROW row = tmp.data + (size_t)cinfo.output_scanline * tmp.w * fc;
+        jpeg_read_scanlines(&cinfo, &row, 1);
+    }
+    jpeg_finish_decompress(&cinfo);
+    jpeg_destroy_decompress(&cinfo);
+    int c = want_c ? want_c : fc;
+    if (c == fc) {
+        *out = tmp;
+        return NRF_OK;
+    }
+    nrf_status s = nrf_image_alloc(out, tmp.w, tmp.h, c);
+    if (s != NRF_OK) {
+        nrf_image_free(&tmp);
+        return nrf_fail_prefix(s, "%s", path);
+    }
+    convert_channels(out->data, c, tmp.data, fc, (size_t)tmp.w * tmp.h);
+    nrf_image_free(&tmp);
+    return NRF_OK;
+}
+
+nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c) {
+    memset(out, 0, sizeof *out);
+    if (want_c < 0 || want_c > 4) return nrf_fail(NRF_ERR_ARG, "%s: bad channel count %d", path, want_c);
+    FILE *f = fopen(path, "rb");
+    if (!f) return nrf_fail(NRF_ERR_IO, "%s: cannot open: %s", path, strerror(errno));
+    unsigned char sig[8] = {0};
+    size_t n = fread(sig, 1, 8, f);
+    rewind(f);
+    nrf_status s;
+    if (n == 8 && !png_sig_cmp(sig, 0, 8)) s = read_png(out, path, f, want_c);
+    else if (n >= 3 && sig[0] == 0xFF && sig[1] == 0xD8 && sig[2] == 0xFF)
+        s = read_jpeg(out, path, f, want_c);
+    else s = nrf_fail(NRF_ERR_FORMAT, "%s: not a PNG or JPEG file", path);
+    fclose(f);
+    return s;
+}
+
+nrf_status nrf_image_write_png(const char *path, const nrf_image *img) {
+    if (!img->data || img->w <= 0 || img->h <= 0 || img->c < 1 || img->c > 4)
+        return nrf_fail(NRF_ERR_ARG, "%s: invalid image to write", path);
+    png_image im;
+    memset(&im, 0, sizeof im);
+    im.version = PNG_IMAGE_VERSION;
+    im.width = (png_uint_32)img->w;
+    im.height = (png_uint_32)img->h;
+    static const png_uint_32 fmts[5] = {0, PNG_FORMAT_GRAY, PNG_FORMAT_GA, PNG_FORMAT_RGB,
+                                        PNG_FORMAT_RGBA};
+    im.format = fmts[img->c];
+    nrf_atomic_file af;
+    NRF_TRY(nrf_atomic_open(&af, path));
+    if (!png_image_write_to_stdio(&im, af.f, 0, img->data, 0, NULL)) {
+        nrf_atomic_abort(&af);
+        return nrf_fail(NRF_ERR_IO, "%s: PNG write failed: %s", path, im.message);
+    }
+    return nrf_atomic_commit(&af);
+}

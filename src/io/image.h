@@ -1,0 +1,27 @@
+/* Image read/write. Images are kept as interleaved uint8 (row-major, top row first). */
+#ifndef NRF_IO_IMAGE_H
+#define NRF_IO_IMAGE_H
+
+#include "core/status.h"
+
+#include <stdint.h>
+
+/* Largest accepted side and pixel count: checked before any pixel memory is allocated. */
+#define NRF_IMAGE_MAX_SIDE 16384
+#define NRF_IMAGE_MAX_PIXELS (64ull * 1024 * 1024)
+
+typedef struct {
+    int w, h, c; /* c = channels: 1 grey, 2 grey+alpha, 3 RGB, 4 RGBA */
+    uint8_t *data;
+} nrf_image;
+
+/* Reads a PNG (8- or 16-bit; grey, grey+alpha, RGB, RGBA, palette) or JPEG, chosen by content.
+ * 16-bit samples are rounded to 8 bits. want_c = 0 keeps the file's channels (palette -> RGB(A));
+ * want_c = 3 or 4 converts (grey is replicated, missing alpha is 255). */
+nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c);
+/* Writes an 8-bit PNG with img->c channels, atomically. */
+nrf_status nrf_image_write_png(const char *path, const nrf_image *img);
+nrf_status nrf_image_alloc(nrf_image *img, int w, int h, int c);
+void nrf_image_free(nrf_image *img);
+
+#endif

@@ -1,0 +1,264 @@
+/* Blender / NeRF-synthetic loader: transforms_<split>.json with camera_angle_x and frames of
+ * {file_path, transform_matrix}. Images are composited later (premultiplied storage). */
+#include "scene/dataset.h"
+
+#include "core/fs.h"
+#include "io/image.h"
+
+#include <cjson/cJSON.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+void nrf_load_opts_default(nrf_load_opts *o) {
+    o->split = "train";
+    o->downscale = 1;
+    o->near = -1;
+    o->far = -1;
+    o->limit = 0;
+}
+
+void nrf_dataset_free(nrf_dataset *ds) {
+    free(ds->cams);
+    free(ds->pixels);
+    free(ds->offset);
+    memset(ds, 0, sizeof *ds);
+}
+
+nrf_status nrf_parse_background(const char *s, nrf_background *bg) {
+    if (!strcmp(s, "white")) *bg = NRF_BG_WHITE;
+    else if (!strcmp(s, "black")) *bg = NRF_BG_BLACK;
+    else if (!strcmp(s, "random")) *bg = NRF_BG_RANDOM;
+    else return nrf_fail(NRF_ERR_ARG, "--background: '%s' is not white, black or random", s);
+    return NRF_OK;
+}
+
+void nrf_background_rgb(nrf_background b, float rgb[3]) {
+    float v = b == NRF_BG_BLACK ? 0.0f : 1.0f;
+    rgb[0] = rgb[1] = rgb[2] = v;
+}
+
+/* Premultiplies straight RGBA in place and area-averages by an integer factor into dst. */
+static void premultiply_downscale(uint8_t *dst, const nrf_image *src, int f) {
+    int w = src->w / f, h = src->h / f;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            unsigned acc[4] = {0, 0, 0, 0};
+            for (int dy = 0; dy < f; dy++)
+                for (int dx = 0; dx < f; dx++) {
+                    const uint8_t *p = src->data + ((size_t)(y * f + dy) * src->w + x * f + dx) * 4;
+                    unsigned a = p[3];
+                    for (int c = 0; c < 3; c++) acc[c] += (p[c] * a * 2 + 255) / 510;
+                    acc[3] += a;
+                }
+            unsigned n = (unsigned)(f * f);
+            uint8_t *q = dst + ((size_t)y * w + x) * 4;
+            for (int c = 0; c < 4; c++) q[c] = (uint8_t)((acc[c] + n / 2) / n);
+        }
+}
+
+typedef struct {
+    char path[4096];
+    double m[16];
+} frame_info;
+
+static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **out, int *n_out,
+                               double *angle_x, int limit) {
+    cJSON *ang = cJSON_GetObjectItemCaseSensitive(root, "camera_angle_x");
+    if (!cJSON_IsNumber(ang) || !isfinite(ang->valuedouble) || ang->valuedouble <= 0 ||
+        ang->valuedouble >= M_PI)
+        return nrf_fail(NRF_ERR_FORMAT, "%s: missing or invalid \"camera_angle_x\"", json_path);
+    *angle_x = ang->valuedouble;
+    cJSON *frames = cJSON_GetObjectItemCaseSensitive(root, "frames");
+    if (!cJSON_IsArray(frames))
+        return nrf_fail(NRF_ERR_FORMAT, "%s: missing \"frames\" array", json_path);
+    int n = cJSON_GetArraySize(frames);
+    if (n <= 0) return nrf_fail(NRF_ERR_FORMAT, "%s: \"frames\" is empty", json_path);
+    if (n > NRF_DATASET_MAX_FRAMES)
+        return nrf_fail(NRF_ERR_LIMIT, "%s: %d frames, limit is %d", json_path, n,
+                        NRF_DATASET_MAX_FRAMES);
+    if (limit > 0 && n > limit) n = limit;
+    frame_info *fi = calloc((size_t)n, sizeof *fi);
+    if (!fi) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", json_path);
+    char dir[4096];
+    snprintf(dir, sizeof dir, "%s", json_path);
+    char *slash = strrchr(dir, '/');
+    if (slash) *slash = 0;
+    else snprintf(dir, sizeof dir, ".");
+    for (int i = 0; i < n; i++) {
+        cJSON *fr = cJSON_GetArrayItem(frames, i);
+        cJSON *fp = cJSON_GetObjectItemCaseSensitive(fr, "file_path");
+        cJSON *tm = cJSON_GetObjectItemCaseSensitive(fr, "transform_matrix");
+        if (!cJSON_IsString(fp) || !fp->valuestring[0]) {
+            free(fi);
+            return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d has no \"file_path\"", json_path, i);
+        }
+        if (!cJSON_IsArray(tm) || cJSON_GetArraySize(tm) != 4) {
+            free(fi);
+            return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d: \"transform_matrix\" is not 4x4",
+                            json_path, i);
+        }
+        for (int r = 0; r < 4; r++) {
+            cJSON *row = cJSON_GetArrayItem(tm, r);
+            if (!cJSON_IsArray(row) || cJSON_GetArraySize(row) != 4) {
+                free(fi);
+                return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d: \"transform_matrix\" is not 4x4",
+                                json_path, i);
+            }
+            for (int c = 0; c < 4; c++) {
+                cJSON *v = cJSON_GetArrayItem(row, c);
+                if (!cJSON_IsNumber(v)) {
+                    free(fi);
+                    return nrf_fail(NRF_ERR_FORMAT,
+                                    "%s: frame %d: \"transform_matrix\" has a non-number", json_path,
+                                    i);
+                }
+                fi[i].m[r * 4 + c] = v->valuedouble;
+            }
+        }
+        nrf_status s = nrf_check_rigid(fi[i].m, 1e-3);
+        if (s != NRF_OK) {
+            free(fi);
+            return nrf_fail_prefix(s, "%s: frame %d (%s)", json_path, i, fp->valuestring);
+        }
+        const char *rel = fp->valuestring;
+        if (rel[0] == '.' && rel[1] == '/') rel += 2;
+        char base[4200];
+        if (rel[0] == '/') snprintf(base, sizeof base, "%s", rel);
+        else snprintf(base, sizeof base, "%s/%s", dir, rel);
+        /* file_path with or without extension */
+        const char *ext = strrchr(base, '.');
+        const char *sl = strrchr(base, '/');
+        int has_ext = ext && (!sl || ext > sl) &&
+                      (!strcasecmp(ext, ".png") || !strcasecmp(ext, ".jpg") ||
+                       !strcasecmp(ext, ".jpeg"));
+        if (strlen(base) + 6 >= sizeof fi[i].path) {
+            free(fi);
+            return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d: path too long", json_path, i);
+        }
+        if (has_ext || nrf_file_exists(base)) {
+            snprintf(fi[i].path, sizeof fi[i].path, "%s", base);
+        } else {
+            static const char *exts[] = {".png", ".jpg", ".jpeg", ".PNG", ".JPG"};
+            int found = 0;
+            for (size_t e = 0; e < sizeof exts / sizeof *exts && !found; e++) {
+                snprintf(fi[i].path, sizeof fi[i].path, "%s%s", base, exts[e]);
+                found = nrf_file_exists(fi[i].path);
+            }
+            if (!found) snprintf(fi[i].path, sizeof fi[i].path, "%s.png", base);
+        }
+    }
+    *out = fi;
+    *n_out = n;
+    return NRF_OK;
+}
+
+nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_load_opts *o) {
+    memset(ds, 0, sizeof *ds);
+    if (o->downscale < 1 || o->downscale > 64)
+        return nrf_fail(NRF_ERR_ARG, "--downscale must be between 1 and 64 (got %d)", o->downscale);
+    char json_path[4096], name[128];
+    snprintf(name, sizeof name, "transforms_%s.json", o->split);
+    NRF_TRY(nrf_path_join(json_path, sizeof json_path, dir, name));
+    char *text = NULL;
+    size_t len = 0;
+    NRF_TRY(nrf_read_file(json_path, NRF_JSON_MAX_BYTES, &text, &len));
+    const char *err_at = NULL;
+    cJSON *root = cJSON_ParseWithOpts(text, &err_at, 0);
+    if (!root) {
+        long off = err_at ? (long)(err_at - text) : -1;
+        free(text);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: malformed JSON near byte %ld", json_path, off);
+    }
+    frame_info *fi = NULL;
+    int n = 0;
+    double angle_x = 0;
+    nrf_status s = parse_frames(json_path, root, &fi, &n, &angle_x, o->limit);
+    cJSON_Delete(root);
+    free(text);
+    if (s != NRF_OK) return s;
+
+    /* Read the first image to learn the size; every image must match it. */
+    nrf_image first;
+    s = nrf_image_read(&first, fi[0].path, 4);
+    if (s != NRF_OK) {
+        free(fi);
+        return s;
+    }
+    int W = first.w, H = first.h, f = o->downscale;
+    nrf_image_free(&first);
+    if (W % f || H % f) {
+        free(fi);
+        return nrf_fail(NRF_ERR_ARG, "%s: image size %dx%d is not divisible by --downscale %d",
+                        json_path, W, H, f);
+    }
+    int w = W / f, h = H / f;
+    size_t per = (size_t)w * h * 4;
+    ds->n = n;
+    ds->cams = calloc((size_t)n, sizeof *ds->cams);
+    ds->offset = calloc((size_t)n, sizeof *ds->offset);
+    ds->pixels = malloc(per * n);
+    if (!ds->cams || !ds->offset || !ds->pixels) {
+        free(fi);
+        nrf_dataset_free(ds);
+        return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory for %d images of %dx%d", json_path, n, w,
+                        h);
+    }
+    double focal = 0.5 * W / tan(0.5 * angle_x) / f;
+    int any_alpha = 0;
+    nrf_status first_err = NRF_OK;
+    char err_msg[1024] = {0};
+    int err_idx = n;
+#pragma omp parallel for schedule(dynamic) reduction(| : any_alpha)
+    for (int i = 0; i < n; i++) {
+        nrf_image img;
+        nrf_status si = nrf_image_read(&img, fi[i].path, 4);
+        if (si == NRF_OK && (img.w != W || img.h != H)) {
+            si = nrf_fail(NRF_ERR_FORMAT, "%s: image is %dx%d but the first image is %dx%d",
+                          fi[i].path, img.w, img.h, W, H);
+            nrf_image_free(&img);
+        }
+        if (si != NRF_OK) {
+#pragma omp critical(nrf_load_err)
+            if (i < err_idx) {
+                err_idx = i;
+                first_err = si;
+                snprintf(err_msg, sizeof err_msg, "%s", nrf_last_error());
+            }
+            continue;
+        }
+        for (size_t p = 0; p < (size_t)W * H; p++)
+            if (img.data[p * 4 + 3] != 255) {
+                any_alpha = 1;
+                break;
+            }
+        premultiply_downscale(ds->pixels + per * i, &img, f);
+        nrf_image_free(&img);
+        nrf_camera *c = &ds->cams[i];
+        for (int r = 0; r < 3; r++)
+            for (int k = 0; k < 4; k++) c->c2w[r * 4 + k] = (float)fi[i].m[r * 4 + k];
+        c->fx = c->fy = (float)focal;
+        c->cx = 0.5f * w;
+        c->cy = 0.5f * h;
+        c->w = w;
+        c->h = h;
+        ds->offset[i] = per * i;
+    }
+    free(fi);
+    if (first_err != NRF_OK) {
+        nrf_dataset_free(ds);
+        return nrf_fail(first_err, "%s", err_msg);
+    }
+    ds->n_pixels = (size_t)w * h * n;
+    ds->has_alpha = any_alpha;
+    ds->near = o->near > 0 ? o->near : 2.0f;
+    ds->far = o->far > 0 ? o->far : 6.0f;
+    if (ds->far <= ds->near) {
+        nrf_dataset_free(ds);
+        return nrf_fail(NRF_ERR_ARG, "--far (%g) must be greater than --near (%g)", o->far, o->near);
+    }
+    /* Blender synthetic scenes fit in [-1.5, 1.5]^3. */
+    for (int k = 0; k < 3; k++) ds->aabb[k] = -1.5f, ds->aabb[k + 3] = 1.5f;
+    snprintf(ds->name, sizeof ds->name, "%s", o->split);
+    return NRF_OK;
+}

@@ -1,0 +1,41 @@
+#include "scene/camera.h"
+
+#include <math.h>
+
+nrf_status nrf_check_rigid(const double m[16], double tol) {
+    for (int i = 0; i < 16; i++)
+        if (!isfinite(m[i])) return nrf_fail(NRF_ERR_FORMAT, "pose has a non-finite entry");
+    if (fabs(m[12]) > tol || fabs(m[13]) > tol || fabs(m[14]) > tol || fabs(m[15] - 1.0) > tol)
+        return nrf_fail(NRF_ERR_FORMAT, "pose's last row is not 0 0 0 1");
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < 3; b++) {
+            double dot = 0;
+            for (int r = 0; r < 3; r++) dot += m[r * 4 + a] * m[r * 4 + b];
+            if (fabs(dot - (a == b ? 1.0 : 0.0)) > tol)
+                return nrf_fail(NRF_ERR_FORMAT,
+                                "pose is not rigid (rotation columns %d,%d have dot %.4f)", a, b,
+                                dot);
+        }
+    double det = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
+                 m[2] * (m[4] * m[9] - m[5] * m[8]);
+    if (det < 0) return nrf_fail(NRF_ERR_FORMAT, "pose is a reflection (det %.4f)", det);
+    return NRF_OK;
+}
+
+void nrf_camera_look_at(nrf_camera *c, const float eye[3], const float target[3],
+                        const float up[3]) {
+    float z[3] = {eye[0] - target[0], eye[1] - target[1], eye[2] - target[2]}; /* back */
+    float n = sqrtf(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+    for (int i = 0; i < 3; i++) z[i] /= n;
+    float x[3] = {up[1] * z[2] - up[2] * z[1], up[2] * z[0] - up[0] * z[2],
+                  up[0] * z[1] - up[1] * z[0]};
+    n = sqrtf(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
+    for (int i = 0; i < 3; i++) x[i] /= n;
+    float y[3] = {z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]};
+    for (int r = 0; r < 3; r++) {
+        c->c2w[r * 4 + 0] = x[r];
+        c->c2w[r * 4 + 1] = y[r];
+        c->c2w[r * 4 + 2] = z[r];
+        c->c2w[r * 4 + 3] = eye[r];
+    }
+}

@@ -1,0 +1,37 @@
+/* Pinhole cameras and ray generation. Convention (docs/conventions.md): camera-to-world in the
+ * OpenGL/Blender frame, the camera looks down its local -z with +y up and +x right. The ray
+ * through pixel (i, j) passes through the pixel centre (i + 0.5, j + 0.5); its camera-space
+ * direction is ((i + 0.5 - cx) / fx, -(j + 0.5 - cy) / fy, -1). Ray directions are unit length
+ * and distances along rays (near, far, t, depth) are metric in world units. */
+#ifndef NRF_SCENE_CAMERA_H
+#define NRF_SCENE_CAMERA_H
+
+#include "core/status.h"
+
+typedef struct {
+    float c2w[12]; /* row-major 3x4: rotation columns are the camera x, y, z axes; last column the centre */
+    float fx, fy, cx, cy;
+    int w, h;
+} nrf_camera;
+
+/* Origin and unit direction of the ray through pixel (px, py) given in continuous pixel
+ * coordinates (the centre of pixel (i, j) is (i + 0.5, j + 0.5)). */
+static inline void nrf_camera_ray(const nrf_camera *c, float px, float py, float o[3], float d[3]) {
+    float x = (px - c->cx) / c->fx, y = -(py - c->cy) / c->fy, z = -1.0f;
+    const float *m = c->c2w;
+    float dx = m[0] * x + m[1] * y + m[2] * z;
+    float dy = m[4] * x + m[5] * y + m[6] * z;
+    float dz = m[8] * x + m[9] * y + m[10] * z;
+    float inv = 1.0f / __builtin_sqrtf(dx * dx + dy * dy + dz * dz);
+    d[0] = dx * inv, d[1] = dy * inv, d[2] = dz * inv;
+    o[0] = m[3], o[1] = m[7], o[2] = m[11];
+}
+
+/* Checks that a 4x4 (row-major) transform is finite, rigid (orthonormal rotation, det +1 within
+ * tol) with last row 0 0 0 1. Returns NRF_OK or NRF_ERR_FORMAT with a message (no file name). */
+nrf_status nrf_check_rigid(const double m[16], double tol);
+
+/* Camera looking from eye at target with world up (for orbits). */
+void nrf_camera_look_at(nrf_camera *c, const float eye[3], const float target[3], const float up[3]);
+
+#endif

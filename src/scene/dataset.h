@@ -1,0 +1,51 @@
+/* Posed images in memory: cameras plus premultiplied RGBA uint8 pixels. */
+#ifndef NRF_SCENE_DATASET_H
+#define NRF_SCENE_DATASET_H
+
+#include "scene/camera.h"
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define NRF_DATASET_MAX_FRAMES 100000
+#define NRF_JSON_MAX_BYTES (64u << 20)
+
+typedef enum { NRF_BG_WHITE = 0, NRF_BG_BLACK = 1, NRF_BG_RANDOM = 2 } nrf_background;
+
+typedef struct {
+    int n;               /* number of images */
+    nrf_camera *cams;    /* n cameras */
+    uint8_t *pixels;     /* all images, premultiplied RGBA, image k at offset[k] */
+    size_t *offset;      /* byte offset of image k in pixels */
+    size_t n_pixels;     /* total pixel count over all images */
+    float near, far;     /* ray range in world units */
+    float aabb[6];       /* scene bounds min xyz, max xyz */
+    int has_alpha;       /* any image carried alpha < 255 */
+    char name[64];       /* split name */
+} nrf_dataset;
+
+typedef struct {
+    const char *split; /* "train", "val", "test" */
+    int downscale;     /* >= 1, integer area averaging */
+    float near, far;   /* <= 0: from the data (Blender: 2 and 6) */
+    int limit;         /* > 0: first `limit` frames only */
+} nrf_load_opts;
+
+void nrf_load_opts_default(nrf_load_opts *o);
+
+/* Loads DIR/transforms_<split>.json (Blender/NeRF synthetic format). */
+nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_load_opts *o);
+void nrf_dataset_free(nrf_dataset *ds);
+
+/* Colour of pixel (x, y) of image k composited on bg (RGB in [0,1]). */
+static inline void nrf_dataset_pixel(const nrf_dataset *ds, int k, int x, int y, const float bg[3],
+                                     float out[3]) {
+    const uint8_t *p = ds->pixels + ds->offset[k] + ((size_t)y * ds->cams[k].w + x) * 4;
+    float a = p[3] * (1.0f / 255.0f);
+    for (int c = 0; c < 3; c++) out[c] = p[c] * (1.0f / 255.0f) + (1.0f - a) * bg[c];
+}
+
+nrf_status nrf_parse_background(const char *s, nrf_background *bg);
+void nrf_background_rgb(nrf_background b, float rgb[3]);
+
+#endif
