@@ -1,1 +1,90 @@
-int main(void) { return 0; }
+#include "cli/cli.h"
+
+#include "core/cpu.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static const char *usage =
+    "nerfc: neural radiance fields on the CPU\n"
+    "\n"
+    "usage: nerfc <command> [options]   (nerfc <command> --help for its options)\n"
+    "\n"
+    "commands:\n"
+    "  train   train a field on a dataset             nerfc train --data DIR --out RUN\n"
+    "  eval    PSNR/SSIM of a model on a split          nerfc eval --model RUN/model.nrf --data DIR\n"
+    "  render  render dataset views or an orbit        nerfc render --model FILE --orbit 60 --out DIR\n"
+    "  info    describe a model file                   nerfc info RUN/model.nrf\n"
+    "  demo    make a scene, train, evaluate, render   nerfc demo --out demo_out\n";
+
+int nrf_args_next(nrf_args *a, const char **opt) {
+    if (a->i >= a->argc) return 0;
+    *opt = a->argv[a->i++];
+    return 1;
+}
+
+nrf_status nrf_args_value(nrf_args *a, const char *opt, const char **val) {
+    if (a->i >= a->argc) return nrf_fail(NRF_ERR_ARG, "%s needs a value", opt);
+    *val = a->argv[a->i++];
+    return NRF_OK;
+}
+
+nrf_status nrf_args_int(nrf_args *a, const char *opt, long lo, long hi, long *v) {
+    const char *s = NULL;
+    NRF_TRY(nrf_args_value(a, opt, &s));
+    char *end;
+    errno = 0;
+    long x = strtol(s, &end, 10);
+    if (errno || end == s || *end || x < lo || x > hi)
+        return nrf_fail(NRF_ERR_ARG, "%s: '%s' is not an integer in [%ld, %ld]", opt, s, lo, hi);
+    *v = x;
+    return NRF_OK;
+}
+
+nrf_status nrf_args_double(nrf_args *a, const char *opt, double lo, double hi, double *v) {
+    const char *s = NULL;
+    NRF_TRY(nrf_args_value(a, opt, &s));
+    char *end;
+    errno = 0;
+    double x = strtod(s, &end);
+    if (errno || end == s || *end || !isfinite(x) || x < lo || x > hi)
+        return nrf_fail(NRF_ERR_ARG, "%s: '%s' is not a number in [%g, %g]", opt, s, lo, hi);
+    *v = x;
+    return NRF_OK;
+}
+
+int nrf_cli_error(const char *cmd) {
+    fprintf(stderr, "nerfc %s: %s\n", cmd, nrf_last_error());
+    return 1;
+}
+
+int nrf_cli_unknown(const char *cmd, const char *opt) {
+    fprintf(stderr, "nerfc %s: unknown option '%s' (see nerfc %s --help)\n", cmd, opt, cmd);
+    return 2;
+}
+
+int main(int argc, char **argv) {
+    if (argc < 2) {
+        fputs(usage, stderr);
+        return 2;
+    }
+    const char *cmd = argv[1];
+    if (!strcmp(cmd, "--help") || !strcmp(cmd, "-h") || !strcmp(cmd, "help")) {
+        fputs(usage, stdout);
+        return 0;
+    }
+    if (!strcmp(cmd, "--version")) {
+        printf("nerfc 0.1.0 (%s kernels)\n", nrf_simd_name(nrf_cpu_simd()));
+        return 0;
+    }
+    if (!strcmp(cmd, "train")) return nrf_cmd_train(argc - 2, argv + 2);
+    if (!strcmp(cmd, "eval")) return nrf_cmd_eval(argc - 2, argv + 2);
+    if (!strcmp(cmd, "render")) return nrf_cmd_render(argc - 2, argv + 2);
+    if (!strcmp(cmd, "info")) return nrf_cmd_info(argc - 2, argv + 2);
+    if (!strcmp(cmd, "demo")) return nrf_cmd_demo(argc - 2, argv + 2);
+    fprintf(stderr, "nerfc: unknown command '%s'\n\n%s", cmd, usage);
+    return 2;
+}

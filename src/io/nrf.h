@@ -29,13 +29,18 @@
 #define NRF_MF_MAX_FILE (4ull << 30) /* 4 GiB */
 #define NRF_MF_MAX_KEYS 100000
 #define NRF_MF_MAX_TENSORS 100000
-#define NRF_MF_MAX_NAME 255                  /* key / tensor name length in bytes */
-#define NRF_MF_MAX_STR (64u << 20)           /* string value length in bytes (64 MiB) */
-#define NRF_MF_MAX_F64S (1 << 24)            /* elements of an f64 array */
+#define NRF_MF_MAX_NAME 255        /* key / tensor name length in bytes */
+#define NRF_MF_MAX_STR (64u << 20) /* string value length in bytes (64 MiB) */
+#define NRF_MF_MAX_F64S (1 << 24)  /* elements of an f64 array */
 #define NRF_MF_MAX_NDIM 4
 #define NRF_MF_TENSOR_ALIGN 64 /* tensor data offsets in the file are multiples of this */
 
-typedef enum { NRF_DTYPE_F32 = 0, NRF_DTYPE_U8 = 1, NRF_DTYPE_U32 = 2, NRF_DTYPE_BF16 = 3 } nrf_dtype;
+typedef enum {
+    NRF_DTYPE_F32 = 0,
+    NRF_DTYPE_U8 = 1,
+    NRF_DTYPE_U32 = 2,
+    NRF_DTYPE_BF16 = 3
+} nrf_dtype;
 
 /* Metadata value type codes as stored in the file. */
 typedef enum {
@@ -110,7 +115,8 @@ int nrf_mf_has_tensor(const nrf_mf *r, const char *name);
 /* Format version found in the file, and the file's name as given to open. */
 void nrf_mf_version(const nrf_mf *r, int *major, int *minor);
 const char *nrf_mf_path(const nrf_mf *r);
-/* Number of tensors, and the i-th in file order (0 <= i < count); name/dt/ndim/shape may be NULL. */
+/* Number of tensors, and the i-th in file order (0 <= i < count); name/dt/ndim/shape may be NULL.
+ */
 int nrf_mf_tensor_count(const nrf_mf *r);
 void nrf_mf_tensor_at(const nrf_mf *r, int i, const char **name, nrf_dtype *dt, int *ndim,
                       int64_t shape[4]);

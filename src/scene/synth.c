@@ -37,7 +37,7 @@
 
 #define CONE_X (-0.55f)
 #define CONE_Y 0.45f
-#define CONE_R 0.3f     /* base radius */
+#define CONE_R 0.3f      /* base radius */
 #define CONE_Z0 GROUND_Z /* base */
 #define CONE_ZA 0.3f     /* apex */
 
@@ -230,7 +230,9 @@ static inline void rgb_set(float c[3], float r, float g, float b) {
     c[2] = b;
 }
 
-static inline int parity(float v) { return (int)floorf(v) & 1; }
+static inline int parity(float v) {
+    return (int)floorf(v) & 1;
+}
 
 static void albedo(int m, const float p[3], float c[3]) {
     switch (m) {
@@ -283,7 +285,8 @@ static void albedo(int m, const float p[3], float c[3]) {
             rgb_set(c, 0.02f, 0.60f, 0.70f); /* cyan */
         break;
     }
-    default: rgb_set(c, 0.0f, 0.0f, 0.0f);
+    default:
+        rgb_set(c, 0.0f, 0.0f, 0.0f);
     }
 }
 

@@ -28,7 +28,7 @@
 
 #define NRF_SYNTH_CAMERA_ANGLE_X 0.6911112070083618
 #define NRF_SYNTH_RADIUS 4.0
-#define NRF_SYNTH_MAX_SPP 16     /* samples_per_pixel limit (per axis) */
+#define NRF_SYNTH_MAX_SPP 16       /* samples_per_pixel limit (per axis) */
 #define NRF_SYNTH_MAX_VIEWS 100000 /* per split */
 
 typedef struct {

@@ -1,0 +1,47 @@
+/* nerfc subcommands. Each returns a process exit code; only this layer turns statuses into
+ * exit codes and prints "nerfc: <message>" for errors. */
+#ifndef NRF_CLI_CLI_H
+#define NRF_CLI_CLI_H
+
+#include "core/status.h"
+#include "model/model.h"
+
+/* Small option parser: --name VALUE or --flag. */
+typedef struct {
+    int argc;
+    char **argv;
+    int i;
+    const char *cmd;
+} nrf_args;
+
+int nrf_args_next(nrf_args *a, const char **opt);
+nrf_status nrf_args_value(nrf_args *a, const char *opt, const char **val);
+nrf_status nrf_args_int(nrf_args *a, const char *opt, long lo, long hi, long *v);
+nrf_status nrf_args_double(nrf_args *a, const char *opt, double lo, double hi, double *v);
+int nrf_cli_error(const char *cmd);
+int nrf_cli_unknown(const char *cmd, const char *opt);
+
+int nrf_cmd_train(int argc, char **argv);
+int nrf_cmd_eval(int argc, char **argv);
+int nrf_cmd_render(int argc, char **argv);
+int nrf_cmd_info(int argc, char **argv);
+int nrf_cmd_demo(int argc, char **argv);
+
+/* Shared by train and demo. */
+typedef struct {
+    const char *data, *out;
+    nrf_config cfg;
+    int quiet;
+    double t_start;
+} nrf_train_args;
+int nrf_run_train(nrf_train_args *ta);
+/* Shared by eval and demo: prints a report (or JSON) and returns the exit code. */
+typedef struct {
+    const char *model, *data, *split, *out;
+    int downscale, limit, json;
+    nrf_background bg;
+    double psnr, ssim; /* results */
+} nrf_eval_args;
+int nrf_run_eval(nrf_eval_args *ea);
+
+#endif

@@ -1,0 +1,172 @@
+#include "cli/cli.h"
+
+#include "core/fs.h"
+#include "core/log.h"
+#include "eval/metrics.h"
+#include "model/view.h"
+
+#include <cjson/cJSON.h>
+#include <omp.h>
+#include <stdlib.h>
+#include <string.h>
+
+static const char *eval_help =
+    "usage: nerfc eval --model FILE --data DIR [options]\n"
+    "\n"
+    "Renders every view of a split and reports PSNR and SSIM against the ground truth,\n"
+    "composited on the evaluation background (white by default, as the NeRF protocol).\n"
+    "\n"
+    "  --model FILE        model file (required)\n"
+    "  --data DIR          dataset folder (required)\n"
+    "  --split S           test|val|train (default test)\n"
+    "  --downscale N       evaluate at 1/N resolution (default 1)\n"
+    "  --limit N           first N views only\n"
+    "  --background B      white|black (default white)\n"
+    "  --threads N         OpenMP threads\n"
+    "  --json              print one JSON object on stdout and nothing else\n"
+    "  --out DIR           also write the rendered views as PNGs\n";
+
+int nrf_run_eval(nrf_eval_args *ea) {
+    const char *cmd = "eval";
+    if (ea->json) nrf_log_set_quiet(1);
+    nrf_model m;
+    if (nrf_model_load(&m, ea->model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
+    nrf_load_opts lo;
+    nrf_load_opts_default(&lo);
+    lo.split = ea->split;
+    lo.downscale = ea->downscale;
+    lo.limit = ea->limit;
+    lo.near = m.near;
+    lo.far = m.far;
+    nrf_dataset ds;
+    if (nrf_dataset_load_blender(&ds, ea->data, &lo) != NRF_OK) {
+        nrf_model_free(&m);
+        return nrf_cli_error(cmd);
+    }
+    if (ea->out && nrf_mkdirs(ea->out) != NRF_OK) {
+        nrf_model_free(&m);
+        nrf_dataset_free(&ds);
+        return nrf_cli_error(cmd);
+    }
+    float bg[3];
+    nrf_background_rgb(ea->bg, bg);
+    nrf_view_buffers vb = {0};
+    size_t maxpix = 0;
+    for (int k = 0; k < ds.n; k++)
+        if ((size_t)ds.cams[k].w * ds.cams[k].h > maxpix)
+            maxpix = (size_t)ds.cams[k].w * ds.cams[k].h;
+    float *gt = malloc(sizeof(float) * 3 * maxpix);
+    size_t nimg = ds.n > 0 ? (size_t)ds.n : 1;
+    double *psnr = calloc(nimg, sizeof(double)), *ssim = calloc(nimg, sizeof(double));
+    int rc = 0;
+    double seconds = 0, sum_p = 0, sum_s = 0;
+    if (!gt || !psnr || !ssim) {
+        nrf_fail(NRF_ERR_NOMEM, "out of memory");
+        rc = nrf_cli_error(cmd);
+    }
+    for (int k = 0; k < ds.n && rc == 0; k++) {
+        const nrf_camera *cam = &ds.cams[k];
+        double t0 = nrf_now();
+        if (nrf_render_view(&m, cam, bg, &vb) != NRF_OK) {
+            rc = nrf_cli_error(cmd);
+            break;
+        }
+        seconds += nrf_now() - t0;
+        for (int y = 0; y < cam->h; y++)
+            for (int x = 0; x < cam->w; x++)
+                nrf_dataset_pixel(&ds, k, x, y, bg, gt + 3 * ((size_t)y * cam->w + x));
+        psnr[k] = nrf_psnr(vb.rgb, gt, cam->w, cam->h);
+        ssim[k] = nrf_ssim(vb.rgb, gt, cam->w, cam->h);
+        sum_p += psnr[k];
+        sum_s += ssim[k];
+        if (ea->out) {
+            char name[64], path[4200];
+            snprintf(name, sizeof name, "%s_%03d.png", ea->split, k);
+            if (nrf_path_join(path, sizeof path, ea->out, name) != NRF_OK ||
+                nrf_write_rgb_png(path, vb.rgb, cam->w, cam->h) != NRF_OK) {
+                rc = nrf_cli_error(cmd);
+                break;
+            }
+        }
+        if (!ea->json)
+            nrf_progress(k + 1 == ds.n, "eval %d/%d  psnr %.2f  ssim %.4f  (mean %.2f dB)", k + 1,
+                         ds.n, psnr[k], ssim[k], sum_p / (k + 1));
+    }
+    nrf_progress_end();
+    if (rc == 0) {
+        ea->psnr = sum_p / ds.n;
+        ea->ssim = sum_s / ds.n;
+        if (ea->json) {
+            cJSON *o = cJSON_CreateObject();
+            cJSON_AddNumberToObject(o, "psnr", ea->psnr);
+            cJSON_AddNumberToObject(o, "ssim", ea->ssim);
+            cJSON_AddNumberToObject(o, "n_images", ds.n);
+            cJSON_AddNumberToObject(o, "seconds", seconds);
+            cJSON *arr = cJSON_AddArrayToObject(o, "per_image");
+            for (int k = 0; k < ds.n; k++) {
+                cJSON *e = cJSON_CreateObject();
+                cJSON_AddNumberToObject(e, "index", k);
+                cJSON_AddNumberToObject(e, "psnr", psnr[k]);
+                cJSON_AddNumberToObject(e, "ssim", ssim[k]);
+                cJSON_AddItemToArray(arr, e);
+            }
+            char *txt = cJSON_PrintUnformatted(o);
+            printf("%s\n", txt);
+            free(txt);
+            cJSON_Delete(o);
+        } else {
+            nrf_log("%s split: %d views of %dx%d  PSNR %.2f dB  SSIM %.4f  render %.2fs (%.3f s/view)",
+                    ea->split, ds.n, ds.cams[0].w, ds.cams[0].h, ea->psnr, ea->ssim, seconds,
+                    seconds / ds.n);
+        }
+    }
+    free(gt);
+    free(psnr);
+    free(ssim);
+    nrf_view_buffers_free(&vb);
+    nrf_dataset_free(&ds);
+    nrf_model_free(&m);
+    return rc;
+}
+
+int nrf_cmd_eval(int argc, char **argv) {
+    nrf_eval_args ea;
+    memset(&ea, 0, sizeof ea);
+    ea.split = "test";
+    ea.downscale = 1;
+    ea.bg = NRF_BG_WHITE;
+    nrf_args a = {argc, argv, 0, "eval"};
+    const char *opt, *str;
+    nrf_status s = NRF_OK;
+    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
+        long v;
+        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
+            fputs(eval_help, stdout);
+            return 0;
+        } else if (!strcmp(opt, "--model")) s = nrf_args_value(&a, opt, &ea.model);
+        else if (!strcmp(opt, "--data")) s = nrf_args_value(&a, opt, &ea.data);
+        else if (!strcmp(opt, "--out")) s = nrf_args_value(&a, opt, &ea.out);
+        else if (!strcmp(opt, "--split")) {
+            if ((s = nrf_args_value(&a, opt, &ea.split)) == NRF_OK && strcmp(ea.split, "test") &&
+                strcmp(ea.split, "val") && strcmp(ea.split, "train"))
+                s = nrf_fail(NRF_ERR_ARG, "--split: '%s' is not test, val or train", ea.split);
+        } else if (!strcmp(opt, "--downscale")) {
+            if ((s = nrf_args_int(&a, opt, 1, 64, &v)) == NRF_OK) ea.downscale = (int)v;
+        } else if (!strcmp(opt, "--limit")) {
+            if ((s = nrf_args_int(&a, opt, 1, 1000000, &v)) == NRF_OK) ea.limit = (int)v;
+        } else if (!strcmp(opt, "--threads")) {
+            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) omp_set_num_threads((int)v);
+        } else if (!strcmp(opt, "--background")) {
+            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK &&
+                (s = nrf_parse_background(str, &ea.bg)) == NRF_OK && ea.bg == NRF_BG_RANDOM)
+                s = nrf_fail(NRF_ERR_ARG, "--background: evaluation needs white or black");
+        } else if (!strcmp(opt, "--json")) ea.json = 1;
+        else return nrf_cli_unknown("eval", opt);
+    }
+    if (s != NRF_OK) return nrf_cli_error("eval") + 1;
+    if (!ea.model || !ea.data) {
+        fprintf(stderr, "nerfc eval: --model FILE and --data DIR are required\n");
+        return 2;
+    }
+    return nrf_run_eval(&ea);
+}

@@ -1,0 +1,184 @@
+#include "cli/cli.h"
+
+#include "core/cpu.h"
+#include "core/log.h"
+#include "train/train.h"
+
+#include <math.h>
+#include <omp.h>
+#include <signal.h>
+#include <string.h>
+
+static const char *train_help =
+    "usage: nerfc train --data DIR [options]\n"
+    "\n"
+    "Trains a radiance field on DIR (Blender/NeRF-synthetic format: transforms_train.json) and\n"
+    "writes OUT/model.nrf and OUT/metrics.jsonl.\n"
+    "\n"
+    "  --data DIR            dataset folder (required)\n"
+    "  --out DIR             run folder (default: runs/latest)\n"
+    "  --model vanilla       field architecture (default: vanilla)\n"
+    "  --steps N             optimisation steps (default 20000 unless --time is given)\n"
+    "  --time SEC            wall-clock budget for the whole command; stops in time to save\n"
+    "  --rays N              rays per batch (default 1024)\n"
+    "  --samples C,F         coarse and fine samples per ray (default 64,128)\n"
+    "  --lr X                initial learning rate (default 5e-4, decays 10x over the run)\n"
+    "  --threads N           OpenMP threads (default: all cores)\n"
+    "  --seed N              random seed (default 0)\n"
+    "  --downscale N         integer image downscale by area averaging (default 1)\n"
+    "  --background B        white|black|random compositing of RGBA images (default white)\n"
+    "  --near X --far X      ray range (default: from the data; Blender 2 and 6)\n"
+    "  --width N --depth N   MLP width and depth (default 256, 8)\n"
+    "  --chunk N             rays per forward/backward pass (default 256)\n"
+    "  --quiet               no progress output\n";
+
+static volatile sig_atomic_t g_stop_sig;
+static volatile int g_stop;
+
+static void on_sigint(int sig) {
+    (void)sig;
+    g_stop_sig = 1;
+    g_stop = 1;
+}
+
+int nrf_run_train(nrf_train_args *ta) {
+    nrf_config *cfg = &ta->cfg;
+    if (cfg->threads > 0) omp_set_num_threads(cfg->threads);
+    if (cfg->steps <= 0 && cfg->time_budget <= 0) cfg->steps = 20000;
+    nrf_log_set_quiet(ta->quiet);
+    nrf_load_opts lo;
+    nrf_load_opts_default(&lo);
+    lo.split = "train";
+    lo.downscale = cfg->downscale;
+    lo.near = cfg->near;
+    lo.far = cfg->far;
+    nrf_dataset ds;
+    double t0 = nrf_now();
+    if (nrf_dataset_load_blender(&ds, ta->data, &lo) != NRF_OK) return nrf_cli_error("train");
+    nrf_log("loaded %d training views of %dx%d from %s in %.1fs (%s kernels, %d threads)", ds.n,
+            ds.cams[0].w, ds.cams[0].h, ta->data, nrf_now() - t0, nrf_simd_name(nrf_cpu_simd()),
+            omp_get_max_threads());
+    nrf_model m;
+    int chunk = cfg->chunk < cfg->rays_per_batch ? cfg->chunk : cfg->rays_per_batch;
+    if (nrf_model_create(&m, cfg, ds.near, ds.far, chunk, 1) != NRF_OK) {
+        nrf_dataset_free(&ds);
+        return nrf_cli_error("train");
+    }
+    nrf_model_init_params(&m, cfg->seed);
+    memcpy(m.aabb, ds.aabb, sizeof m.aabb);
+    double rad = 0, elev = 0;
+    for (int k = 0; k < ds.n; k++) {
+        const float *c = ds.cams[k].c2w;
+        double r = sqrt((double)c[3] * c[3] + (double)c[7] * c[7] + (double)c[11] * c[11]);
+        rad += r;
+        elev += r > 0 ? asin(c[11] / r) : 0;
+    }
+    m.views.w = ds.cams[0].w;
+    m.views.h = ds.cams[0].h;
+    m.views.focal = ds.cams[0].fx;
+    m.views.radius = (float)(rad / ds.n);
+    m.views.elevation = (float)(elev / ds.n);
+    nrf_log("model %s: %zu parameters, %d rays/batch, %d+%d samples/ray, %s background", cfg->arch,
+            m.n_params, cfg->rays_per_batch, cfg->n_coarse, cfg->n_fine,
+            cfg->background == NRF_BG_WHITE ? "white"
+            : cfg->background == NRF_BG_BLACK ? "black"
+                                              : "random");
+    nrf_train_job job;
+    memset(&job, 0, sizeof job);
+    job.t_start = ta->t_start;
+    job.data_dir = ta->data;
+    job.out_dir = ta->out;
+    job.stop = &g_stop;
+    struct sigaction sa, old_int, old_term;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_sigint;
+    sigaction(SIGINT, &sa, &old_int);
+    sigaction(SIGTERM, &sa, &old_term);
+    nrf_status s = nrf_train_run(&m, &ds, &job);
+    sigaction(SIGINT, &old_int, NULL);
+    sigaction(SIGTERM, &old_term, NULL);
+    nrf_model_free(&m);
+    nrf_dataset_free(&ds);
+    if (s != NRF_OK) return nrf_cli_error("train");
+    nrf_log("trained %lld steps in %.1fs (%.0f rays/s); final train loss %.5f (%.2f dB); "
+            "model in %s/model.nrf",
+            (long long)job.steps_done, job.train_seconds, job.rays_per_sec, job.final_loss,
+            job.final_psnr, ta->out);
+    return g_stop_sig ? 130 : 0;
+}
+
+int nrf_cmd_train(int argc, char **argv) {
+    nrf_train_args ta;
+    memset(&ta, 0, sizeof ta);
+    ta.t_start = nrf_now();
+    ta.out = "runs/latest";
+    const char *arch = "vanilla";
+    for (int i = 0; i < argc; i++)
+        if (!strcmp(argv[i], "--model") && i + 1 < argc) arch = argv[i + 1];
+    if (strcmp(arch, "vanilla") != 0) {
+        fprintf(stderr, "nerfc train: --model: unknown architecture '%s' (known: vanilla)\n", arch);
+        return 2;
+    }
+    nrf_config_default(&ta.cfg, arch);
+    nrf_args a = {argc, argv, 0, "train"};
+    const char *opt;
+    nrf_status s = NRF_OK;
+    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
+        long v;
+        double x;
+        const char *str;
+        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
+            fputs(train_help, stdout);
+            return 0;
+        } else if (!strcmp(opt, "--data")) s = nrf_args_value(&a, opt, &ta.data);
+        else if (!strcmp(opt, "--out")) s = nrf_args_value(&a, opt, &ta.out);
+        else if (!strcmp(opt, "--model")) s = nrf_args_value(&a, opt, &str);
+        else if (!strcmp(opt, "--steps")) {
+            if ((s = nrf_args_int(&a, opt, 1, 100000000, &v)) == NRF_OK) ta.cfg.steps = v;
+        } else if (!strcmp(opt, "--time")) {
+            if ((s = nrf_args_double(&a, opt, 1, 1e7, &x)) == NRF_OK) ta.cfg.time_budget = x;
+        } else if (!strcmp(opt, "--rays")) {
+            if ((s = nrf_args_int(&a, opt, 1, 1 << 20, &v)) == NRF_OK) ta.cfg.rays_per_batch = (int)v;
+        } else if (!strcmp(opt, "--samples")) {
+            int c = 0, f = 0;
+            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK &&
+                (sscanf(str, "%d,%d", &c, &f) != 2 || c < 2 || c > 4096 || f < 0 || f > 4096))
+                s = nrf_fail(NRF_ERR_ARG, "--samples: '%s' is not COARSE,FINE (e.g. 64,128)", str);
+            ta.cfg.n_coarse = c, ta.cfg.n_fine = f;
+        } else if (!strcmp(opt, "--lr")) {
+            if ((s = nrf_args_double(&a, opt, 1e-8, 1, &x)) == NRF_OK) {
+                ta.cfg.lr_final = ta.cfg.lr_final / ta.cfg.lr * x;
+                ta.cfg.lr = x;
+            }
+        } else if (!strcmp(opt, "--threads")) {
+            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) ta.cfg.threads = (int)v;
+        } else if (!strcmp(opt, "--seed")) {
+            if ((s = nrf_args_int(&a, opt, 0, 2147483647L, &v)) == NRF_OK) ta.cfg.seed = (uint64_t)v;
+        } else if (!strcmp(opt, "--downscale")) {
+            if ((s = nrf_args_int(&a, opt, 1, 64, &v)) == NRF_OK) ta.cfg.downscale = (int)v;
+        } else if (!strcmp(opt, "--background")) {
+            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK)
+                s = nrf_parse_background(str, &ta.cfg.background);
+        } else if (!strcmp(opt, "--near")) {
+            if ((s = nrf_args_double(&a, opt, 1e-6, 1e6, &x)) == NRF_OK) ta.cfg.near = (float)x;
+        } else if (!strcmp(opt, "--far")) {
+            if ((s = nrf_args_double(&a, opt, 1e-6, 1e6, &x)) == NRF_OK) ta.cfg.far = (float)x;
+        } else if (!strcmp(opt, "--width")) {
+            if ((s = nrf_args_int(&a, opt, 2, 4096, &v)) == NRF_OK) {
+                if (v % 2) s = nrf_fail(NRF_ERR_ARG, "--width must be even");
+                ta.cfg.width = (int)v;
+            }
+        } else if (!strcmp(opt, "--depth")) {
+            if ((s = nrf_args_int(&a, opt, 1, 16, &v)) == NRF_OK) ta.cfg.depth = (int)v;
+        } else if (!strcmp(opt, "--chunk")) {
+            if ((s = nrf_args_int(&a, opt, 1, 65536, &v)) == NRF_OK) ta.cfg.chunk = (int)v;
+        } else if (!strcmp(opt, "--quiet")) ta.quiet = 1;
+        else return nrf_cli_unknown("train", opt);
+    }
+    if (s != NRF_OK) return nrf_cli_error("train") + 1;
+    if (!ta.data) {
+        fprintf(stderr, "nerfc train: --data DIR is required (see nerfc train --help)\n");
+        return 2;
+    }
+    return nrf_run_train(&ta);
+}

@@ -1,0 +1,48 @@
+/* The field interface: F(x, d) -> (sigma, rgb) for a batch of samples.
+ * A field owns its scratch (sized by reserve) and keeps what backward needs from the last
+ * forward. Parameters live outside, in the model's single allocation, so the optimiser is one
+ * loop and a second backend can implement the same table. */
+#ifndef NRF_FIELD_FIELD_H
+#define NRF_FIELD_FIELD_H
+
+#include "core/rng.h"
+#include "core/status.h"
+
+#include <stddef.h>
+
+typedef struct nrf_field nrf_field;
+
+typedef struct {
+    const char *name;
+    void (*destroy)(nrf_field *f);
+    /* Prepares scratch for batches of up to n samples (allocates once; no-op if large enough). */
+    nrf_status (*reserve)(nrf_field *f, int n);
+    void (*init_params)(nrf_field *f, float *params, nrf_rng *rng);
+    /* xyz [n][3], dir [n][3] (unit) -> sigma [n] (>= 0), rgb [n][3] in [0,1]. */
+    void (*forward)(nrf_field *f, const float *params, int n, const float *xyz, const float *dir,
+                    float *sigma, float *rgb);
+    /* Adds dL/dparams for the batch of the last forward, given dL/dsigma [n], dL/drgb [n][3]. */
+    void (*backward)(nrf_field *f, const float *params, float *d_params, int n,
+                     const float *d_sigma, const float *d_rgb);
+} nrf_field_ops;
+
+struct nrf_field {
+    const nrf_field_ops *ops;
+    size_t n_params;
+};
+
+static inline void nrf_field_destroy(nrf_field *f) {
+    if (f) f->ops->destroy(f);
+}
+
+/* Frequency (positional) encoding, as in the NeRF paper's code:
+ * out = [x, sin(2^0 x), cos(2^0 x), ..., sin(2^(L-1) x), cos(2^(L-1) x)], each block 3 wide.
+ * out has 3 + 6 L values per sample. */
+void nrf_freq_encode(float *restrict out, int ld_out, const float *restrict x, int n, int n_freq);
+static inline int nrf_freq_encode_dim(int n_freq) { return 3 + 6 * n_freq; }
+
+/* Vanilla NeRF field (Mildenhall et al. 2020): PE(L=10) position, PE(L=4) direction,
+ * 8 x 256 ReLU with a skip after the 4th, sigma head, 256 feature + direction -> 128 -> RGB. */
+nrf_field *nrf_vanilla_create(int width, int depth, int n_freq_xyz, int n_freq_dir);
+
+#endif

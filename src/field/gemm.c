@@ -1,0 +1,356 @@
+/* GEMM driver: blocking, packing, threading and run-time dispatch. The micro-kernels live in
+ * gemm_avx512.c and gemm_avx2.c (one register-blocked tile each, see gemm_kernels.h); the
+ * portable C kernel below is the fallback.
+ *
+ * Design (BLIS-like, shaped for the MLP: K and N of a few hundred, M = batch up to 64k):
+ *  - op(B) is packed into panels of kc x NR (NR = 64 floats for AVX-512), op(A) is read in place
+ *    by the kernel (broadcasts from its rows or, for A^T, from its contiguous k-rows), so the
+ *    big activation matrices are never copied.
+ *  - K is cut into blocks of at most kc_max, balanced, fixed by K alone: the summation order of
+ *    every C element (fma chain inside a block, blocks added into C in ascending order)
+ *    depends on the shape only, never on the thread count or on the tiling.
+ *  - Small B (forward and dX: K x N fits in L2): B is packed once per call, shared, and the
+ *    threads take blocks of mc rows of C (dynamic schedule), looping over all of K per block,
+ *    so each C block stays in L2 while the K blocks are added in.
+ *  - Large B (dW: the reduction runs over the batch): each thread owns a fixed slab of C
+ *    (columns, or rows if C is narrow) and runs the classic jc / pc / ic loops over it with
+ *    its own packed B panels; no barriers, no cross-thread reduction. */
+#include "field/gemm.h"
+
+#include "core/cpu.h"
+#include "core/mem.h"
+#include "field/gemm_kernels.h"
+
+#include <omp.h>
+#include <string.h>
+
+/* ---------------------------------------------------------------- reference ---------- */
+
+void nrf_sgemm_ref(int transA, int transB, int M, int N, int K, float alpha, const float *A,
+                   int lda, const float *B, int ldb, float beta, float *C, int ldc) {
+    for (int i = 0; i < M; i++)
+        for (int j = 0; j < N; j++) {
+            float s = 0.0f;
+            for (int k = 0; k < K; k++) {
+                float a = transA ? A[(size_t)k * lda + i] : A[(size_t)i * lda + k];
+                float b = transB ? B[(size_t)j * ldb + k] : B[(size_t)k * ldb + j];
+                s += a * b;
+            }
+            float *c = &C[(size_t)i * ldc + j];
+            *c = beta == 0.0f ? alpha * s : alpha * s + beta * *c;
+        }
+}
+
+/* ---------------------------------------------------------------- packing ------------ */
+
+void nrf_gemm_pack_generic(int transB, const float *B, ptrdiff_t ldb, int k0, int kc, int n0,
+                           int nc, int nr, float *out) {
+    int np = (nc + nr - 1) / nr;
+    for (int p = 0; p < np; p++) {
+        float *o = out + (size_t)p * kc * nr;
+        int j0 = n0 + p * nr, w = nc - p * nr < nr ? nc - p * nr : nr;
+        if (!transB) {
+            for (int k = 0; k < kc; k++) {
+                memcpy(o + (size_t)k * nr, B + (size_t)(k0 + k) * ldb + j0, (size_t)w * 4);
+                if (w < nr) memset(o + (size_t)k * nr + w, 0, (size_t)(nr - w) * 4);
+            }
+        } else {
+            for (int j = 0; j < w; j++) {
+                const float *s = B + (size_t)(j0 + j) * ldb + k0;
+                for (int k = 0; k < kc; k++) o[(size_t)k * nr + j] = s[k];
+            }
+            if (w < nr)
+                for (int k = 0; k < kc; k++) memset(o + (size_t)k * nr + w, 0, (size_t)(nr - w) * 4);
+        }
+    }
+}
+
+/* ---------------------------------------------------------------- portable kernel ---- */
+
+enum { SC_MR = 4, SC_NR = 16 };
+
+static inline void kern_scalar(int kc, const float *a, ptrdiff_t rs, ptrdiff_t cs,
+                               const float *bp, float *c, ptrdiff_t ldc, int mr, int nr,
+                               float alpha, float beta) {
+    float acc[SC_MR][SC_NR];
+    const float *ar[SC_MR];
+    memset(acc, 0, sizeof acc);
+    for (int i = 0; i < SC_MR; i++) ar[i] = a + (i < mr ? i : mr - 1) * rs;
+    for (int k = 0; k < kc; k++) {
+        const float *b = bp + (size_t)k * SC_NR;
+        for (int i = 0; i < SC_MR; i++) {
+            float av = ar[i][k * cs];
+            for (int j = 0; j < SC_NR; j++) acc[i][j] += av * b[j];
+        }
+    }
+    for (int i = 0; i < mr; i++) {
+        float *cr = c + i * ldc;
+        for (int j = 0; j < nr; j++)
+            cr[j] = beta == 0.0f ? acc[i][j] * alpha : acc[i][j] * alpha + cr[j] * beta;
+    }
+}
+
+static void kern_scalar_n(int kc, const float *a, ptrdiff_t lda, const float *bp, float *c,
+                          ptrdiff_t ldc, int mr, int nr, float alpha, float beta) {
+    kern_scalar(kc, a, lda, 1, bp, c, ldc, mr, nr, alpha, beta);
+}
+
+static void kern_scalar_t(int kc, const float *a, ptrdiff_t lda, const float *bp, float *c,
+                          ptrdiff_t ldc, int mr, int nr, float alpha, float beta) {
+    kern_scalar(kc, a, 1, lda, bp, c, ldc, mr, nr, alpha, beta);
+}
+
+static const nrf_gemm_arch arch_scalar = {
+    .mr = SC_MR,
+    .nr = SC_NR,
+    .kc_max = 256,
+    .mc = 64,
+    .nc = 256,
+    .kern_n = kern_scalar_n,
+    .kern_t = kern_scalar_t,
+    .pack = nrf_gemm_pack_generic,
+};
+
+/* ---------------------------------------------------------------- buffers ------------ */
+
+static _Thread_local float *tl_buf;
+static _Thread_local size_t tl_cap; /* floats */
+
+/* The calling thread's packing buffer, at least n floats; NULL if it cannot be had. */
+static float *tl_get(size_t n) {
+    if (n <= tl_cap) return tl_buf;
+    size_t cap = tl_cap * 2 > n ? tl_cap * 2 : n;
+    cap = (cap + 4095) & ~(size_t)4095;
+    float *p = nrf_alloc(cap * sizeof(float));
+    if (!p) return NULL;
+    nrf_free(tl_buf);
+    tl_buf = p;
+    tl_cap = cap;
+    return p;
+}
+
+void nrf_sgemm_release_buffers(void) {
+    nrf_free(tl_buf);
+    tl_buf = NULL;
+    tl_cap = 0;
+}
+
+/* ---------------------------------------------------------------- driver ------------- */
+
+/* Shared B is packed once when it is at most this many floats (fits L2 beside the C block). */
+#define SMALL_B_MAX_FLOATS (160 * 1024)
+
+typedef struct {
+    const nrf_gemm_arch *ar;
+    nrf_gemm_kern_fn kern;
+    int ta, tb, M, N, K;
+    float alpha, beta;
+    const float *A, *B;
+    ptrdiff_t lda, ldb, ldc;
+    float *C;
+    int nkb, kcb; /* K block b covers [b * kcb, min(K, (b + 1) * kcb)) */
+    /* small-B path */
+    float *bp;
+    int npan, mc, nmb;
+    int next; /* dynamic schedule counter */
+    int split_n, units;
+    int failed;
+} gemm_ctx;
+
+static inline const float *a_at(const gemm_ctx *g, int i, int k) {
+    return g->ta ? g->A + (size_t)k * g->lda + i : g->A + (size_t)i * g->lda + k;
+}
+
+/* Plain loops over a C region, used only if a packing buffer cannot be allocated. */
+static void region_plain(const gemm_ctx *g, int m0, int m1, int n0, int n1) {
+    for (int i = m0; i < m1; i++)
+        for (int j = n0; j < n1; j++) {
+            float s = 0.0f;
+            for (int k = 0; k < g->K; k++) {
+                float b = g->tb ? g->B[(size_t)j * g->ldb + k] : g->B[(size_t)k * g->ldb + j];
+                s += *a_at(g, i, k) * b;
+            }
+            float *c = &g->C[(size_t)i * g->ldc + j];
+            *c = g->beta == 0.0f ? g->alpha * s : g->alpha * s + g->beta * *c;
+        }
+}
+
+static void small_b_body(gemm_ctx *g, int tid, int nth) {
+    const nrf_gemm_arch *ar = g->ar;
+    const int NR = ar->nr, MR = ar->mr;
+    int ntask = g->nkb * g->npan;
+    for (int t = tid; t < ntask; t += nth) {
+        int b = t / g->npan, p = t % g->npan;
+        int k0 = b * g->kcb, kc = g->K - k0 < g->kcb ? g->K - k0 : g->kcb;
+        int j0 = p * NR, nc = g->N - j0 < NR ? g->N - j0 : NR;
+        ar->pack(g->tb, g->B, g->ldb, k0, kc, j0, nc, NR,
+                 g->bp + (size_t)k0 * g->npan * NR + (size_t)p * kc * NR);
+    }
+    if (nth > 1) {
+#pragma omp barrier
+    }
+    for (int mb = tid;;) {
+        if (nth > 1) mb = __atomic_fetch_add(&g->next, 1, __ATOMIC_RELAXED);
+        if (mb >= g->nmb) break;
+        int i0 = mb * g->mc, mc = g->M - i0 < g->mc ? g->M - i0 : g->mc;
+        for (int b = 0; b < g->nkb; b++) {
+            int k0 = b * g->kcb, kc = g->K - k0 < g->kcb ? g->K - k0 : g->kcb;
+            float be = b == 0 ? g->beta : 1.0f;
+            const float *bpb = g->bp + (size_t)k0 * g->npan * NR;
+            for (int p = 0; p < g->npan; p++) {
+                int j0 = p * NR, nr = g->N - j0 < NR ? g->N - j0 : NR;
+                const float *bpp = bpb + (size_t)p * kc * NR;
+                for (int ir = 0; ir < mc; ir += MR) {
+                    int i = i0 + ir;
+                    g->kern(kc, a_at(g, i, k0), g->lda, bpp, g->C + (size_t)i * g->ldc + j0,
+                            g->ldc, mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
+                }
+            }
+        }
+        if (nth == 1) mb++;
+    }
+}
+
+static void large_b_body(gemm_ctx *g, int tid, int nth) {
+    const nrf_gemm_arch *ar = g->ar;
+    const int NR = ar->nr, MR = ar->mr;
+    int u0 = (int)((long long)g->units * tid / nth), u1 = (int)((long long)g->units * (tid + 1) / nth);
+    int m0 = 0, m1 = g->M, n0 = 0, n1 = g->N;
+    if (g->split_n) {
+        n0 = u0 * 16;
+        n1 = u1 * 16 < g->N ? u1 * 16 : g->N;
+    } else {
+        m0 = u0 * MR;
+        m1 = u1 * MR < g->M ? u1 * MR : g->M;
+    }
+    if (m0 >= m1 || n0 >= n1) return;
+    int ncmax = n1 - n0 < ar->nc ? n1 - n0 : ar->nc;
+    float *bp = tl_get((size_t)g->kcb * ((ncmax + NR - 1) / NR) * NR);
+    if (!bp) {
+        region_plain(g, m0, m1, n0, n1);
+        return;
+    }
+    for (int jc = n0; jc < n1; jc += ar->nc) {
+        int nc = n1 - jc < ar->nc ? n1 - jc : ar->nc;
+        int npan = (nc + NR - 1) / NR;
+        for (int b = 0; b < g->nkb; b++) {
+            int k0 = b * g->kcb, kc = g->K - k0 < g->kcb ? g->K - k0 : g->kcb;
+            float be = b == 0 ? g->beta : 1.0f;
+            ar->pack(g->tb, g->B, g->ldb, k0, kc, jc, nc, NR, bp);
+            for (int ic = m0; ic < m1; ic += ar->mc) {
+                int mc = m1 - ic < ar->mc ? m1 - ic : ar->mc;
+                for (int p = 0; p < npan; p++) {
+                    int j0 = jc + p * NR, nr = jc + nc - j0 < NR ? jc + nc - j0 : NR;
+                    const float *bpp = bp + (size_t)p * kc * NR;
+                    for (int ir = 0; ir < mc; ir += MR) {
+                        int i = ic + ir;
+                        g->kern(kc, a_at(g, i, k0), g->lda, bpp, g->C + (size_t)i * g->ldc + j0,
+                                g->ldc, mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
+                    }
+                }
+            }
+        }
+    }
+}
+
+static void scale_c(int M, int N, float beta, float *C, int ldc) {
+    for (int i = 0; i < M; i++) {
+        float *c = C + (size_t)i * ldc;
+        if (beta == 0.0f) memset(c, 0, (size_t)N * sizeof(float));
+        else if (beta != 1.0f)
+            for (int j = 0; j < N; j++) c[j] *= beta;
+    }
+}
+
+static void gemm_run(const nrf_gemm_arch *ar, int transA, int transB, int M, int N, int K,
+                     float alpha, const float *A, int lda, const float *B, int ldb, float beta,
+                     float *C, int ldc) {
+    if (M <= 0 || N <= 0) return;
+    if (K <= 0 || alpha == 0.0f) {
+        scale_c(M, N, beta, C, ldc);
+        return;
+    }
+    gemm_ctx g = {
+        .ar = ar,
+        .kern = transA ? ar->kern_t : ar->kern_n,
+        .ta = transA != 0,
+        .tb = transB != 0,
+        .M = M,
+        .N = N,
+        .K = K,
+        .alpha = alpha,
+        .beta = beta,
+        .A = A,
+        .B = B,
+        .lda = lda,
+        .ldb = ldb,
+        .ldc = ldc,
+        .C = C,
+    };
+    /* K blocking: a function of K (and the kernel level) only. */
+    g.nkb = (K + ar->kc_max - 1) / ar->kc_max;
+    g.kcb = (K + g.nkb - 1) / g.nkb;
+
+    int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
+    double flops = 2.0 * M * N * K;
+    if (flops < 4e6) nt = 1;
+    if (nt < 1) nt = 1;
+
+    int npan = (N + ar->nr - 1) / ar->nr;
+    if ((size_t)K * npan * ar->nr <= SMALL_B_MAX_FLOATS) {
+        g.npan = npan;
+        g.bp = tl_get((size_t)K * npan * ar->nr);
+        if (!g.bp) {
+            region_plain(&g, 0, M, 0, N);
+            return;
+        }
+        /* Row blocks: a few per thread for balance (does not affect results). */
+        int mcmax = ar->mc;
+        int want = (M + 4 * nt - 1) / (4 * nt);
+        want = (want + ar->mr - 1) / ar->mr * ar->mr;
+        g.mc = want < mcmax ? want : mcmax;
+        if (g.mc < ar->mr) g.mc = ar->mr;
+        g.nmb = (M + g.mc - 1) / g.mc;
+        if (nt > g.nmb) nt = g.nmb;
+        if (nt == 1) small_b_body(&g, 0, 1);
+        else {
+#pragma omp parallel num_threads(nt)
+            small_b_body(&g, omp_get_thread_num(), omp_get_num_threads());
+        }
+    } else {
+        int un = (N + 15) / 16, um = (M + ar->mr - 1) / ar->mr;
+        g.split_n = un >= 2 * nt || un >= um;
+        g.units = g.split_n ? un : um;
+        if (nt > g.units) nt = g.units;
+        if (nt == 1) large_b_body(&g, 0, 1);
+        else {
+#pragma omp parallel num_threads(nt)
+            large_b_body(&g, omp_get_thread_num(), omp_get_num_threads());
+        }
+    }
+}
+
+static const nrf_gemm_arch *pick_arch(void) {
+    nrf_simd_level l = nrf_cpu_simd();
+    if (l >= NRF_SIMD_AVX512) return nrf_gemm_arch_avx512();
+    if (l >= NRF_SIMD_AVX2) return nrf_gemm_arch_avx2();
+    return &arch_scalar;
+}
+
+#include <stdlib.h>
+void nrf_sgemm(int transA, int transB, int M, int N, int K, float alpha, const float *A, int lda,
+               const float *B, int ldb, float beta, float *C, int ldc) {
+    static nrf_gemm_arch tune; /* TUNING HACK */
+    tune = *pick_arch();
+    if (getenv("KC")) tune.kc_max = atoi(getenv("KC"));
+    if (getenv("MC")) tune.mc = atoi(getenv("MC"));
+    if (getenv("NC")) tune.nc = atoi(getenv("NC"));
+    gemm_run(&tune, transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+}
+
+int nrf_sgemm_bf16_available(void) { return 0; }
+
+void nrf_sgemm_bf16(int transA, int transB, int M, int N, int K, float alpha, const float *A,
+                    int lda, const float *B, int ldb, float beta, float *C, int ldc) {
+    nrf_sgemm(transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+}

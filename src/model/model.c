@@ -1,0 +1,295 @@
+#include "model/model.h"
+
+#include "core/mem.h"
+#include "io/nrf.h"
+
+#include <cjson/cJSON.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+void nrf_config_default(nrf_config *c, const char *arch) {
+    memset(c, 0, sizeof *c);
+    snprintf(c->arch, sizeof c->arch, "%s", arch ? arch : "vanilla");
+    c->steps = 0;
+    c->time_budget = 0;
+    c->rays_per_batch = 1024;
+    c->n_coarse = 64;
+    c->n_fine = 128;
+    c->lr = 5e-4;
+    c->lr_final = 5e-5;
+    c->adam_b1 = 0.9;
+    c->adam_b2 = 0.999;
+    c->adam_eps = 1e-7;
+    c->seed = 0;
+    c->threads = 0;
+    c->background = NRF_BG_WHITE;
+    c->downscale = 1;
+    c->near = -1;
+    c->far = -1;
+    c->chunk = 256;
+    c->width = 256;
+    c->depth = 8;
+    c->freq_xyz = 10;
+    c->freq_dir = 4;
+}
+
+static const char *bg_names[] = {"white", "black", "random"};
+
+char *nrf_config_to_json(const nrf_config *c) {
+    cJSON *o = cJSON_CreateObject();
+    cJSON_AddStringToObject(o, "arch", c->arch);
+    cJSON_AddNumberToObject(o, "steps", (double)c->steps);
+    cJSON_AddNumberToObject(o, "time", c->time_budget);
+    cJSON_AddNumberToObject(o, "rays_per_batch", c->rays_per_batch);
+    cJSON_AddNumberToObject(o, "n_coarse", c->n_coarse);
+    cJSON_AddNumberToObject(o, "n_fine", c->n_fine);
+    cJSON_AddNumberToObject(o, "lr", c->lr);
+    cJSON_AddNumberToObject(o, "lr_final", c->lr_final);
+    cJSON_AddNumberToObject(o, "adam_b1", c->adam_b1);
+    cJSON_AddNumberToObject(o, "adam_b2", c->adam_b2);
+    cJSON_AddNumberToObject(o, "adam_eps", c->adam_eps);
+    cJSON_AddNumberToObject(o, "seed", (double)c->seed);
+    cJSON_AddNumberToObject(o, "threads", c->threads);
+    cJSON_AddStringToObject(o, "background", bg_names[c->background]);
+    cJSON_AddNumberToObject(o, "downscale", c->downscale);
+    cJSON_AddNumberToObject(o, "near", c->near);
+    cJSON_AddNumberToObject(o, "far", c->far);
+    cJSON_AddNumberToObject(o, "chunk", c->chunk);
+    cJSON_AddNumberToObject(o, "width", c->width);
+    cJSON_AddNumberToObject(o, "depth", c->depth);
+    cJSON_AddNumberToObject(o, "freq_xyz", c->freq_xyz);
+    cJSON_AddNumberToObject(o, "freq_dir", c->freq_dir);
+    char *s = cJSON_PrintUnformatted(o);
+    cJSON_Delete(o);
+    return s;
+}
+
+nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
+    cJSON *o = cJSON_Parse(json);
+    if (!cJSON_IsObject(o)) {
+        cJSON_Delete(o);
+        return nrf_fail(NRF_ERR_FORMAT, "config is not a JSON object");
+    }
+    cJSON *a = cJSON_GetObjectItemCaseSensitive(o, "arch");
+    nrf_config_default(c, cJSON_IsString(a) ? a->valuestring : "vanilla");
+#define GETN(key, field, type)                                                                     \
+    do {                                                                                           \
+        cJSON *v_ = cJSON_GetObjectItemCaseSensitive(o, key);                                      \
+        if (cJSON_IsNumber(v_)) c->field = (type)v_->valuedouble;                                  \
+    } while (0)
+    GETN("steps", steps, int64_t);
+    GETN("time", time_budget, double);
+    GETN("rays_per_batch", rays_per_batch, int);
+    GETN("n_coarse", n_coarse, int);
+    GETN("n_fine", n_fine, int);
+    GETN("lr", lr, double);
+    GETN("lr_final", lr_final, double);
+    GETN("adam_b1", adam_b1, double);
+    GETN("adam_b2", adam_b2, double);
+    GETN("adam_eps", adam_eps, double);
+    GETN("seed", seed, uint64_t);
+    GETN("threads", threads, int);
+    GETN("downscale", downscale, int);
+    GETN("near", near, float);
+    GETN("far", far, float);
+    GETN("chunk", chunk, int);
+    GETN("width", width, int);
+    GETN("depth", depth, int);
+    GETN("freq_xyz", freq_xyz, int);
+    GETN("freq_dir", freq_dir, int);
+#undef GETN
+    cJSON *b = cJSON_GetObjectItemCaseSensitive(o, "background");
+    if (cJSON_IsString(b)) nrf_parse_background(b->valuestring, &c->background);
+    cJSON_Delete(o);
+    return NRF_OK;
+}
+
+void nrf_model_free(nrf_model *m) {
+    nrf_hier_free(&m->hier);
+    nrf_field_destroy(m->coarse);
+    nrf_field_destroy(m->fine);
+    nrf_free(m->block);
+    memset(m, 0, sizeof *m);
+}
+
+nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, float far,
+                            int max_rays, int with_optimizer) {
+    memset(m, 0, sizeof *m);
+    m->cfg = *cfg;
+    if (strcmp(cfg->arch, "vanilla") != 0)
+        return nrf_fail(NRF_ERR_ARG, "unknown model architecture '%s'", cfg->arch);
+    if (!(near > 0) || !(far > near))
+        return nrf_fail(NRF_ERR_ARG, "bad ray range near %g far %g", near, far);
+    m->coarse = nrf_vanilla_create(cfg->width, cfg->depth, cfg->freq_xyz, cfg->freq_dir);
+    if (!m->coarse) return NRF_ERR_ARG;
+    if (cfg->n_fine > 0) {
+        m->fine = nrf_vanilla_create(cfg->width, cfg->depth, cfg->freq_xyz, cfg->freq_dir);
+        if (!m->fine) {
+            nrf_model_free(m);
+            return NRF_ERR_ARG;
+        }
+    }
+    m->off_coarse = 0;
+    m->off_fine = nrf_pad_floats(m->coarse->n_params);
+    m->n_params = m->off_fine + (m->fine ? nrf_pad_floats(m->fine->n_params) : 0);
+    size_t copies = with_optimizer ? 4 : 1;
+    m->block = nrf_alloc(sizeof(float) * m->n_params * copies);
+    if (!m->block) {
+        nrf_model_free(m);
+        return NRF_ERR_NOMEM;
+    }
+    m->params = m->block;
+    if (with_optimizer) {
+        m->grads = m->block + m->n_params;
+        m->adam_m = m->block + 2 * m->n_params;
+        m->adam_v = m->block + 3 * m->n_params;
+    }
+    m->near = near;
+    m->far = far;
+    m->max_rays = max_rays;
+    nrf_status s = nrf_hier_init(&m->hier, m->coarse, m->fine, cfg->n_coarse, cfg->n_fine,
+                                 max_rays, near, far);
+    if (s != NRF_OK) {
+        nrf_model_free(m);
+        return s;
+    }
+    return NRF_OK;
+}
+
+void nrf_model_init_params(nrf_model *m, uint64_t seed) {
+    nrf_rng rng;
+    nrf_rng_init(&rng, seed, 1);
+    m->coarse->ops->init_params(m->coarse, m->params + m->off_coarse, &rng);
+    if (m->fine) m->fine->ops->init_params(m->fine, m->params + m->off_fine, &rng);
+}
+
+void nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
+                      float *rgb, float *depth, float *opacity) {
+    /* n rays -> rgb [n][3], depth [n], opacity [n], in chunks of max_rays */
+    int R = m->max_rays;
+    float *bgs = malloc(sizeof(float) * 3 * (size_t)R);
+    NRF_ASSERT(bgs);
+    for (int i = 0; i < R; i++) memcpy(bgs + 3 * i, bg, sizeof(float) * 3);
+    for (int r0 = 0; r0 < n; r0 += R) {
+        int cnt = n - r0 < R ? n - r0 : R;
+        nrf_hier_forward(&m->hier, m->params + m->off_coarse, m->params + m->off_fine, cnt,
+                         o + 3 * (size_t)r0, d + 3 * (size_t)r0, bgs, 0, 0, NULL);
+        memcpy(rgb + 3 * (size_t)r0, m->hier.rgb_f, sizeof(float) * 3 * (size_t)cnt);
+        if (depth) memcpy(depth + r0, m->hier.depth, sizeof(float) * (size_t)cnt);
+        if (opacity) memcpy(opacity + r0, m->hier.opacity, sizeof(float) * (size_t)cnt);
+    }
+    free(bgs);
+}
+
+nrf_status nrf_model_save(const nrf_model *m, const char *path) {
+    nrf_mf_writer *w = nrf_mf_writer_new();
+    if (!w) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    char *cfg = nrf_config_to_json(&m->cfg);
+    nrf_status s = NRF_OK;
+    double aabb[6], views[5] = {m->views.w, m->views.h, m->views.focal, m->views.radius,
+                                m->views.elevation};
+    for (int i = 0; i < 6; i++) aabb[i] = m->aabb[i];
+    if (s == NRF_OK) s = nrf_mf_set_str(w, "field.arch", m->cfg.arch);
+    if (s == NRF_OK) s = nrf_mf_set_str(w, "config.json", cfg ? cfg : "{}");
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "train.step", m->step);
+    if (s == NRF_OK) s = nrf_mf_set_f64(w, "scene.near", m->near);
+    if (s == NRF_OK) s = nrf_mf_set_f64(w, "scene.far", m->far);
+    if (s == NRF_OK) s = nrf_mf_set_f64s(w, "scene.aabb", aabb, 6);
+    if (s == NRF_OK) s = nrf_mf_set_f64s(w, "scene.views", views, 5);
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.width", m->cfg.width);
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.depth", m->cfg.depth);
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.freq_xyz", m->cfg.freq_xyz);
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.freq_dir", m->cfg.freq_dir);
+    free(cfg);
+    int64_t nc = (int64_t)m->coarse->n_params;
+    if (s == NRF_OK) s = nrf_mf_add_tensor(w, "coarse.params", NRF_DTYPE_F32, 1, &nc, m->params + m->off_coarse);
+    if (s == NRF_OK && m->fine) {
+        int64_t nf = (int64_t)m->fine->n_params;
+        s = nrf_mf_add_tensor(w, "fine.params", NRF_DTYPE_F32, 1, &nf, m->params + m->off_fine);
+    }
+    if (s == NRF_OK && m->adam_m) {
+        int64_t n = (int64_t)m->n_params;
+        s = nrf_mf_add_tensor(w, "optim.adam_m", NRF_DTYPE_F32, 1, &n, m->adam_m);
+        if (s == NRF_OK) s = nrf_mf_add_tensor(w, "optim.adam_v", NRF_DTYPE_F32, 1, &n, m->adam_v);
+    }
+    if (s == NRF_OK) s = nrf_mf_write(w, path);
+    nrf_mf_writer_free(w);
+    return s;
+}
+
+nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with_optimizer) {
+    memset(m, 0, sizeof *m);
+    nrf_mf *r = NULL;
+    NRF_TRY(nrf_mf_open(&r, path));
+    const char *cfg_json = NULL, *arch = NULL;
+    double near = 0, far = 0;
+    nrf_config cfg;
+    nrf_status s = nrf_mf_get_str(r, "field.arch", &arch);
+    if (s == NRF_OK) s = nrf_mf_get_str(r, "config.json", &cfg_json);
+    if (s == NRF_OK) s = nrf_config_from_json(&cfg, cfg_json);
+    if (s == NRF_OK) s = nrf_mf_get_f64(r, "scene.near", &near);
+    if (s == NRF_OK) s = nrf_mf_get_f64(r, "scene.far", &far);
+    if (s != NRF_OK) {
+        nrf_mf_close(r);
+        return nrf_fail_prefix(s, "%s", path);
+    }
+    if (strcmp(arch, cfg.arch) != 0 || strcmp(arch, "vanilla") != 0) {
+        nrf_mf_close(r);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: unknown model architecture '%s'", path, arch);
+    }
+    if (cfg.n_coarse < 2 || cfg.n_coarse > 4096 || cfg.n_fine < 0 || cfg.n_fine > 4096 ||
+        cfg.width < 2 || cfg.width > 4096 || cfg.depth < 1 || cfg.depth > 16) {
+        nrf_mf_close(r);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: model shape out of range", path);
+    }
+    s = nrf_model_create(m, &cfg, (float)near, (float)far, max_rays, with_optimizer);
+    if (s != NRF_OK) {
+        nrf_mf_close(r);
+        return nrf_fail_prefix(s, "%s", path);
+    }
+    const void *data;
+    int ndim;
+    int64_t shape[4];
+    s = nrf_mf_tensor(r, "coarse.params", NRF_DTYPE_F32, (int64_t)m->coarse->n_params, &data, &ndim,
+                      shape);
+    if (s == NRF_OK) memcpy(m->params + m->off_coarse, data, sizeof(float) * m->coarse->n_params);
+    if (s == NRF_OK && m->fine) {
+        s = nrf_mf_tensor(r, "fine.params", NRF_DTYPE_F32, (int64_t)m->fine->n_params, &data,
+                          &ndim, shape);
+        if (s == NRF_OK) memcpy(m->params + m->off_fine, data, sizeof(float) * m->fine->n_params);
+    }
+    if (s == NRF_OK && with_optimizer && nrf_mf_has_tensor(r, "optim.adam_m")) {
+        s = nrf_mf_tensor(r, "optim.adam_m", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &ndim,
+                          shape);
+        if (s == NRF_OK) memcpy(m->adam_m, data, sizeof(float) * m->n_params);
+        if (s == NRF_OK)
+            s = nrf_mf_tensor(r, "optim.adam_v", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &ndim,
+                              shape);
+        if (s == NRF_OK) memcpy(m->adam_v, data, sizeof(float) * m->n_params);
+    }
+    int64_t step = 0;
+    if (s == NRF_OK && nrf_mf_get_i64(r, "train.step", &step) == NRF_OK) m->step = step;
+    const double *v;
+    int nv;
+    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.aabb", &v, &nv) == NRF_OK && nv == 6)
+        for (int i = 0; i < 6; i++) m->aabb[i] = (float)v[i];
+    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.views", &v, &nv) == NRF_OK && nv == 5) {
+        m->views.w = (int)v[0];
+        m->views.h = (int)v[1];
+        m->views.focal = (float)v[2];
+        m->views.radius = (float)v[3];
+        m->views.elevation = (float)v[4];
+    }
+    nrf_mf_close(r);
+    if (s != NRF_OK) {
+        nrf_model_free(m);
+        return s;
+    }
+    for (size_t i = 0; i < m->n_params; i++)
+        if (!isfinite(m->params[i])) {
+            nrf_model_free(m);
+            return nrf_fail(NRF_ERR_FORMAT, "%s: parameters contain non-finite values", path);
+        }
+    return NRF_OK;
+}

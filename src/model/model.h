@@ -1,0 +1,69 @@
+/* A trained (or training) radiance field: configuration, fields, sampler and parameters.
+ * Parameters, gradients and Adam moments sit in one allocation at matching offsets. This is
+ * what a .nrf file holds (docs/format.md). */
+#ifndef NRF_MODEL_MODEL_H
+#define NRF_MODEL_MODEL_H
+
+#include "field/field.h"
+#include "render/hier.h"
+#include "scene/dataset.h"
+
+#include <stdint.h>
+
+typedef struct {
+    char arch[16];         /* "vanilla" */
+    int64_t steps;         /* 0: unbounded (time only) */
+    double time_budget;    /* seconds for the whole command, 0: none */
+    int rays_per_batch;    /* 1024 */
+    int n_coarse, n_fine;  /* 64, 128 */
+    double lr, lr_final;   /* 5e-4 -> 5e-5, exponential over the run */
+    double adam_b1, adam_b2, adam_eps;
+    uint64_t seed;
+    int threads;           /* 0: OpenMP default */
+    nrf_background background;
+    int downscale;
+    float near, far;       /* <= 0: from the data */
+    int chunk;             /* rays per forward/backward pass (memory vs speed) */
+    int width, depth, freq_xyz, freq_dir;
+} nrf_config;
+
+void nrf_config_default(nrf_config *c, const char *arch);
+/* Full config as a JSON object (caller frees). */
+char *nrf_config_to_json(const nrf_config *c);
+/* Reads a config written by nrf_config_to_json; unknown keys ignored, missing keys default. */
+nrf_status nrf_config_from_json(nrf_config *c, const char *json);
+
+/* Statistics of the training cameras, kept for orbits and default render sizes. */
+typedef struct {
+    int w, h;
+    float focal, radius, elevation; /* mean camera distance from the origin and elevation (rad) */
+} nrf_view_stats;
+
+typedef struct {
+    nrf_config cfg;
+    nrf_field *coarse, *fine;
+    size_t n_params, off_coarse, off_fine;
+    float *params, *grads, *adam_m, *adam_v; /* grads/moments NULL when not training */
+    float *block;                             /* the one allocation */
+    nrf_hier hier;
+    int max_rays;
+    float near, far, aabb[6];
+    nrf_view_stats views;
+    int64_t step;
+} nrf_model;
+
+/* Builds the fields and sampler for cfg; with_optimizer allocates gradients and moments. */
+nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, float far,
+                            int max_rays, int with_optimizer);
+void nrf_model_init_params(nrf_model *m, uint64_t seed);
+void nrf_model_free(nrf_model *m);
+nrf_status nrf_model_save(const nrf_model *m, const char *path);
+/* Loads a model for inference (and with_optimizer for resuming). */
+nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with_optimizer);
+
+/* Inference: n rays (o, d unit [n][3]) on a constant background -> rgb [n][3], depth [n],
+ * opacity [n] (either may be NULL). Processes max_rays at a time. */
+void nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
+                      float *rgb, float *depth, float *opacity);
+
+#endif

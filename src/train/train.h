@@ -1,0 +1,27 @@
+/* The training loop: random ray batches over all training pixels, MSE on coarse and fine,
+ * Adam with an exponential learning-rate decay over the run, progress and metrics.jsonl. */
+#ifndef NRF_TRAIN_TRAIN_H
+#define NRF_TRAIN_TRAIN_H
+
+#include "model/model.h"
+
+typedef struct {
+    double t_start;        /* nrf_now() at command start: --time covers the whole command */
+    const char *data_dir;
+    const char *out_dir;
+    int quiet;
+    volatile int *stop;    /* set asynchronously (SIGINT) to stop early and save */
+    /* results */
+    int64_t steps_done;
+    double final_loss, final_psnr, rays_per_sec, train_seconds;
+} nrf_train_job;
+
+/* Trains on ds (the train split); writes out_dir/model.nrf and out_dir/metrics.jsonl. */
+nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job);
+
+/* One optimisation step on n rays with targets [n][3] and backgrounds [n][3]; returns the
+ * fine (or coarse) MSE. Exposed for tests and benchmarks. */
+double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
+                      const float *bg, uint64_t seed, double lr);
+
+#endif
