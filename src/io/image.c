@@ -5,6 +5,7 @@
 
 #include <errno.h>
 #include <jpeglib.h>
+#include <jerror.h>
 #include <png.h>
 #include <setjmp.h>
 #include <stdio.h>
@@ -86,12 +87,14 @@ static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c
         if (ctx->st != NRF_OK) return ctx->st;
         return nrf_fail(NRF_ERR_FORMAT, "%s: corrupt PNG: %s", path, perr.msg);
     }
-    png_set_user_limits(p, NRF_IMAGE_MAX_SIDE, NRF_IMAGE_MAX_SIDE);
+    /* Our limits are checked below (libpng's own check would call the file corrupt). */
+    png_set_user_limits(p, PNG_UINT_31_MAX, PNG_UINT_31_MAX);
     png_init_io(p, f);
     png_read_info(p, info);
     png_uint_32 w = png_get_image_width(p, info), h = png_get_image_height(p, info);
     int ct = png_get_color_type(p, info), bd = png_get_bit_depth(p, info);
-    if ((unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS) {
+    if (w > NRF_IMAGE_MAX_SIDE || h > NRF_IMAGE_MAX_SIDE ||
+        (unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS) {
         png_destroy_read_struct(&p, &info, NULL);
         return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u exceeds the limit", path, w, h);
     }
@@ -147,8 +150,8 @@ static void jpeg_error_exit(j_common_ptr cinfo) {
 }
 
 static void jpeg_silent(j_common_ptr cinfo, int level) {
-    (void)cinfo;
-    (void)level;
+    /* libjpeg only warns about a truncated file (and pads it with grey): make that an error. */
+    if (level < 0 && cinfo->err->msg_code == JWRN_JPEG_EOF) (*cinfo->err->error_exit)(cinfo);
 }
 
 static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_c) {

@@ -164,7 +164,7 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     size_t len = 0;
     NRF_TRY(nrf_read_file(json_path, NRF_JSON_MAX_BYTES, &text, &len));
     const char *err_at = NULL;
-    cJSON *root = cJSON_ParseWithOpts(text, &err_at, 0);
+    cJSON *root = cJSON_ParseWithOpts(text, &err_at, 1);
     if (!root) {
         long off = err_at ? (long)(err_at - text) : -1;
         free(text);

@@ -1,0 +1,177 @@
+/* Training: a step is independent of the thread count, and a short run on the built-in scene
+ * clears a PSNR floor on held-out views. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+
+#include "core/fs.h"
+#include "core/log.h"
+#include "eval/metrics.h"
+#include "model/view.h"
+#include "scene/synth.h"
+#include "train/train.h"
+
+#include <math.h>
+#include <omp.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+static char g_dir[256];
+
+static int setup(void **state) {
+    (void)state;
+    snprintf(g_dir, sizeof g_dir, "/tmp/nrf_test_train_XXXXXX");
+    if (!mkdtemp(g_dir)) return -1;
+    nrf_synth_opts so;
+    nrf_synth_opts_default(&so);
+    so.width = so.height = 32;
+    so.n_train = 40;
+    so.n_val = 2;
+    so.n_test = 8;
+    char data[512];
+    snprintf(data, sizeof data, "%s/data", g_dir);
+    if (nrf_mkdirs(data) != NRF_OK || nrf_synth_write(data, &so) != NRF_OK) return -1;
+    nrf_log_set_quiet(1);
+    return 0;
+}
+
+static int teardown(void **state) {
+    (void)state;
+    char cmd[600];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_dir);
+    return system(cmd) == 0 ? 0 : -1;
+}
+
+static void small_config(nrf_config *c) {
+    nrf_config_default(c, "vanilla");
+    c->width = 64;
+    c->n_coarse = 32;
+    c->n_fine = 32;
+    c->rays_per_batch = 512;
+    c->chunk = 128;
+    c->lr = 2e-3;
+    c->lr_final = 2e-4;
+}
+
+static void load_split(nrf_dataset *ds, const char *split) {
+    char data[512];
+    snprintf(data, sizeof data, "%s/data", g_dir);
+    nrf_load_opts lo;
+    nrf_load_opts_default(&lo);
+    lo.split = split;
+    assert_int_equal(nrf_dataset_load_blender(ds, data, &lo), NRF_OK);
+}
+
+/* Runs `steps` steps with `threads` threads and returns a copy of the parameters. */
+static float *run_steps(int threads, int steps, size_t *np) {
+    omp_set_num_threads(threads);
+    nrf_dataset ds;
+    load_split(&ds, "train");
+    nrf_config c;
+    small_config(&c);
+    nrf_model m;
+    assert_int_equal(nrf_model_create(&m, &c, ds.near, ds.far, c.chunk, 1), NRF_OK);
+    nrf_model_init_params(&m, 5);
+    enum { B = 300 };
+    static float o[3 * B], d[3 * B], tg[3 * B], bg[3 * B];
+    nrf_rng rng;
+    nrf_rng_init(&rng, 9, 9);
+    for (int s = 0; s < steps; s++) {
+        for (int i = 0; i < B; i++) {
+            int k = (int)nrf_rng_below(&rng, (uint32_t)ds.n);
+            int x = (int)nrf_rng_below(&rng, 32), y = (int)nrf_rng_below(&rng, 32);
+            nrf_camera_ray(&ds.cams[k], x + 0.5f, y + 0.5f, o + 3 * i, d + 3 * i);
+            float b[3] = {nrf_rng_f32(&rng), nrf_rng_f32(&rng), nrf_rng_f32(&rng)};
+            memcpy(bg + 3 * i, b, sizeof b);
+            nrf_dataset_pixel(&ds, k, x, y, b, tg + 3 * i);
+        }
+        double mse = nrf_train_step(&m, B, o, d, tg, bg, 77 + (uint64_t)s, 1e-3);
+        assert_true(isfinite(mse));
+    }
+    float *p = malloc(sizeof(float) * m.n_params);
+    memcpy(p, m.params, sizeof(float) * m.n_params);
+    *np = m.n_params;
+    nrf_model_free(&m);
+    nrf_dataset_free(&ds);
+    return p;
+}
+
+static void test_threads_agree(void **state) {
+    (void)state;
+    size_t n1, n2;
+    float *p1 = run_steps(1, 3, &n1);
+    float *p2 = run_steps(2, 3, &n2);
+    assert_int_equal(n1, n2);
+    size_t diff = 0;
+    double max_d = 0;
+    for (size_t i = 0; i < n1; i++) {
+        double dd = fabs((double)p1[i] - p2[i]);
+        if (dd > 0) diff++;
+        if (dd > max_d) max_d = dd;
+    }
+    /* the step is deterministic by construction: fixed reduction orders everywhere */
+    if (max_d > 0) fprintf(stderr, "1 vs 2 threads: %zu params differ, max %.3g\n", diff, max_d);
+    assert_true(max_d == 0.0);
+    free(p1);
+    free(p2);
+    omp_set_num_threads(2);
+}
+
+static void test_demo_scene_psnr_floor(void **state) {
+    (void)state;
+    omp_set_num_threads(2);
+    nrf_dataset tr, te;
+    load_split(&tr, "train");
+    load_split(&te, "test");
+    nrf_config c;
+    small_config(&c);
+    c.steps = 300;
+    c.seed = 1;
+    nrf_model m;
+    assert_int_equal(nrf_model_create(&m, &c, tr.near, tr.far, c.chunk, 1), NRF_OK);
+    nrf_model_init_params(&m, c.seed);
+    nrf_train_job job;
+    memset(&job, 0, sizeof job);
+    job.t_start = nrf_now();
+    char run[512];
+    snprintf(run, sizeof run, "%s/run", g_dir);
+    job.out_dir = run;
+    assert_int_equal(nrf_train_run(&m, &tr, &job), NRF_OK);
+    assert_int_equal(job.steps_done, 300);
+    /* reload from disk: exercises the model file, then score held-out views on white */
+    nrf_model m2;
+    char path[600];
+    snprintf(path, sizeof path, "%s/model.nrf", run);
+    assert_int_equal(nrf_model_load(&m2, path, 128, 0), NRF_OK);
+    float bg[3] = {1, 1, 1};
+    nrf_view_buffers vb = {0};
+    float *gt = malloc(sizeof(float) * 3 * 32 * 32);
+    double sum = 0;
+    for (int k = 0; k < te.n; k++) {
+        assert_int_equal(nrf_render_view(&m2, &te.cams[k], bg, &vb), NRF_OK);
+        for (int y = 0; y < 32; y++)
+            for (int x = 0; x < 32; x++) nrf_dataset_pixel(&te, k, x, y, bg, gt + 3 * (y * 32 + x));
+        sum += nrf_psnr(vb.rgb, gt, 32, 32);
+    }
+    double psnr = sum / te.n;
+    fprintf(stderr, "demo scene, 300 steps: held-out PSNR %.2f dB\n", psnr);
+    assert_true(psnr > 16.0); /* an untrained or constant-colour model scores about 11 dB here */
+    free(gt);
+    nrf_view_buffers_free(&vb);
+    nrf_model_free(&m2);
+    nrf_model_free(&m);
+    nrf_dataset_free(&tr);
+    nrf_dataset_free(&te);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_threads_agree),
+        cmocka_unit_test(test_demo_scene_psnr_floor),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
