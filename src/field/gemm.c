@@ -175,13 +175,78 @@ static void region_plain(const gemm_ctx *g, int m0, int m1, int n0, int n1) {
         }
 }
 
+/* Software prefetch of the next block's operands, spread over the current block's tiles so
+ * the DRAM reads overlap the arithmetic (the hardware prefetchers only start once a stream is
+ * being read, which would leave the packing and the first tiles of every block waiting). */
+typedef struct {
+    const char *base;
+    size_t stride; /* bytes between rows */
+    size_t width;  /* bytes per row */
+    int rows, r;
+    const char *p, *end; /* current row's remaining lines */
+    int write;
+} pf_stream;
+
+static void pf_init(pf_stream *s, const float *base, ptrdiff_t ld, int rows, int width, int write) {
+    s->base = (const char *)base;
+    s->stride = (size_t)ld * sizeof(float);
+    s->width = (size_t)width * sizeof(float);
+    s->rows = width > 0 ? rows : 0;
+    s->r = 0;
+    s->p = s->end = NULL;
+    s->write = write;
+}
+
+static size_t pf_lines(const pf_stream *s) {
+    if (s->rows <= 0) return 0;
+    return (size_t)s->rows * ((s->width + 63) / 64 + 1);
+}
+
+static void pf_step(pf_stream *s, int n) {
+    while (n > 0) {
+        if (s->p >= s->end) {
+            if (s->r >= s->rows) return;
+            const char *row = s->base + (size_t)s->r++ * s->stride;
+            s->p = (const char *)((uintptr_t)row & ~(uintptr_t)63);
+            s->end = row + s->width;
+        }
+        if (s->write) __builtin_prefetch(s->p, 1, 2);
+        else __builtin_prefetch(s->p, 0, 2);
+        s->p += 64;
+        n--;
+    }
+}
+
+/* Prefetch streams for op(A) rows i0..i0+mc, k range k0..k0+kc. */
+static void pf_a(pf_stream *s, const gemm_ctx *g, int i0, int mc, int k0, int kc) {
+    if (g->ta) pf_init(s, g->A + (size_t)k0 * g->lda + i0, g->lda, kc, mc, 0);
+    else pf_init(s, g->A + (size_t)i0 * g->lda + k0, g->lda, mc, kc, 0);
+}
+
+/* ... and op(B), k range k0..k0+kc, columns j0..j0+nc. */
+static void pf_b(pf_stream *s, const gemm_ctx *g, int k0, int kc, int j0, int nc) {
+    if (g->tb) pf_init(s, g->B + (size_t)j0 * g->ldb + k0, g->ldb, nc, kc, 0);
+    else pf_init(s, g->B + (size_t)k0 * g->ldb + j0, g->ldb, kc, nc, 0);
+}
+
+static inline int kblock(const gemm_ctx *g, int b, int *kc) {
+    int k0 = b * g->kcb;
+    *kc = g->K - k0 < g->kcb ? g->K - k0 : g->kcb;
+    return k0;
+}
+
+static int next_block(gemm_ctx *g, int nth, int *mine) {
+    if (nth == 1) return (*mine)++;
+    return __atomic_fetch_add(&g->next, 1, __ATOMIC_RELAXED);
+}
+
 static void small_b_body(gemm_ctx *g, int tid, int nth) {
     const nrf_gemm_arch *ar = g->ar;
     const int NR = ar->nr, MR = ar->mr;
     int ntask = g->nkb * g->npan;
     for (int t = tid; t < ntask; t += nth) {
-        int b = t / g->npan, p = t % g->npan;
-        int k0 = b * g->kcb, kc = g->K - k0 < g->kcb ? g->K - k0 : g->kcb;
+        int b = t / g->npan, p = t % g->npan, kc;
+        int k0 = kblock(g, b, &kc);
         int j0 = p * NR, nc = g->N - j0 < NR ? g->N - j0 : NR;
         ar->pack(g->tb, g->B, g->ldb, k0, kc, j0, nc, NR,
                  g->bp + (size_t)k0 * g->npan * NR + (size_t)p * kc * NR);
@@ -189,12 +254,24 @@ static void small_b_body(gemm_ctx *g, int tid, int nth) {
     if (nth > 1) {
 #pragma omp barrier
     }
-    for (int mb = tid;;) {
-        if (nth > 1) mb = __atomic_fetch_add(&g->next, 1, __ATOMIC_RELAXED);
-        if (mb >= g->nmb) break;
+    int mine = 0;
+    int mb = next_block(g, nth, &mine);
+    while (mb < g->nmb) {
+        int mbn = next_block(g, nth, &mine); /* look-ahead: prefetched while mb runs */
         int i0 = mb * g->mc, mc = g->M - i0 < g->mc ? g->M - i0 : g->mc;
+        pf_stream pa, pc;
+        pa.rows = pc.rows = 0;
+        size_t lines = 0;
+        if (mbn < g->nmb) {
+            int in = mbn * g->mc, mcn = g->M - in < g->mc ? g->M - in : g->mc;
+            pf_a(&pa, g, in, mcn, 0, g->K);
+            pf_init(&pc, g->C + (size_t)in * g->ldc, g->ldc, mcn, g->N, 1);
+            lines = pf_lines(&pa) + pf_lines(&pc);
+        }
+        int tiles = g->nkb * g->npan * ((mc + MR - 1) / MR);
+        int per = (int)(lines / (size_t)tiles) + 1;
         for (int b = 0; b < g->nkb; b++) {
-            int k0 = b * g->kcb, kc = g->K - k0 < g->kcb ? g->K - k0 : g->kcb;
+            int kc, k0 = kblock(g, b, &kc);
             float be = b == 0 ? g->beta : 1.0f;
             const float *bpb = g->bp + (size_t)k0 * g->npan * NR;
             for (int p = 0; p < g->npan; p++) {
@@ -204,10 +281,14 @@ static void small_b_body(gemm_ctx *g, int tid, int nth) {
                     int i = i0 + ir;
                     g->kern(kc, a_at(g, i, k0), g->lda, bpp, g->C + (size_t)i * g->ldc + j0,
                             g->ldc, mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
+                    if (lines) {
+                        pf_step(&pa, per);
+                        pf_step(&pc, per);
+                    }
                 }
             }
         }
-        if (nth == 1) mb++;
+        mb = mbn;
     }
 }
 
@@ -234,9 +315,29 @@ static void large_b_body(gemm_ctx *g, int tid, int nth) {
         int nc = n1 - jc < ar->nc ? n1 - jc : ar->nc;
         int npan = (nc + NR - 1) / NR;
         for (int b = 0; b < g->nkb; b++) {
-            int k0 = b * g->kcb, kc = g->K - k0 < g->kcb ? g->K - k0 : g->kcb;
+            int kc, k0 = kblock(g, b, &kc);
             float be = b == 0 ? g->beta : 1.0f;
             ar->pack(g->tb, g->B, g->ldb, k0, kc, jc, nc, NR, bp);
+            /* next block's operands: the following K block, or the first of the next jc */
+            pf_stream pa, pb;
+            pa.rows = pb.rows = 0;
+            size_t lines = 0;
+            {
+                int bn = b + 1, jn = jc, ncn = nc;
+                if (bn == g->nkb) {
+                    bn = 0;
+                    jn = jc + ar->nc;
+                    ncn = n1 - jn < ar->nc ? n1 - jn : ar->nc;
+                }
+                if (jn < n1) {
+                    int kcn, k0n = kblock(g, bn, &kcn);
+                    pf_b(&pb, g, k0n, kcn, jn, ncn);
+                    pf_a(&pa, g, m0, m1 - m0, k0n, kcn);
+                    lines = pf_lines(&pa) + pf_lines(&pb);
+                }
+            }
+            int tiles = npan * ((m1 - m0 + MR - 1) / MR);
+            int per = (int)(lines / (size_t)tiles) + 1;
             for (int ic = m0; ic < m1; ic += ar->mc) {
                 int mc = m1 - ic < ar->mc ? m1 - ic : ar->mc;
                 for (int p = 0; p < npan; p++) {
@@ -246,6 +347,10 @@ static void large_b_body(gemm_ctx *g, int tid, int nth) {
                         int i = ic + ir;
                         g->kern(kc, a_at(g, i, k0), g->lda, bpp, g->C + (size_t)i * g->ldc + j0,
                                 g->ldc, mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
+                        if (lines) {
+                            pf_step(&pb, per);
+                            pf_step(&pa, per);
+                        }
                     }
                 }
             }
