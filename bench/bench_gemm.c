@@ -33,8 +33,8 @@ typedef void (*gemm_fn)(int, int, int, int, int, float, const float *, int, cons
 
 static void blas_gemm(int ta, int tb, int M, int N, int K, float alpha, const float *A, int lda,
                       const float *B, int ldb, float beta, float *C, int ldc) {
-    cblas_sgemm(CblasRowMajor, ta ? CblasTrans : CblasNoTrans, tb ? CblasTrans : CblasNoTrans, M,
-                N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+    cblas_sgemm(CblasRowMajor, ta ? CblasTrans : CblasNoTrans, tb ? CblasTrans : CblasNoTrans, M, N,
+                K, alpha, A, lda, B, ldb, beta, C, ldc);
 }
 
 typedef struct {
@@ -85,17 +85,21 @@ static double max_rel(const float *a, const float *b, size_t n) {
 int main(int argc, char **argv) {
     int batch = 16384;
     int threads[8] = {1, 2}, nthreads = 2;
-    layer layers[32] = {{256, 256}, {63, 256}, {319, 256}, {283, 128}, {256, 257}, {128, 3},
-                        {256, 1}};
+    layer layers[32] = {{256, 256}, {63, 256}, {319, 256}, {283, 128},
+                        {256, 257}, {128, 3},  {256, 1}};
     int nlayers = 7;
     int do_bf16 = 0, do_blas = 1;
     const char *pk = getenv("NRF_PEAK_GFLOPS_PER_CORE");
     if (pk) peak_per_core = atof(pk);
     for (int i = 1; i < argc; i++) {
-        if (!strcmp(argv[i], "--batch") && i + 1 < argc) batch = atoi(argv[++i]);
-        else if (!strcmp(argv[i], "--time") && i + 1 < argc) min_time = atof(argv[++i]);
-        else if (!strcmp(argv[i], "--bf16")) do_bf16 = 1;
-        else if (!strcmp(argv[i], "--noblas")) do_blas = 0;
+        if (!strcmp(argv[i], "--batch") && i + 1 < argc)
+            batch = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--time") && i + 1 < argc)
+            min_time = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--bf16"))
+            do_bf16 = 1;
+        else if (!strcmp(argv[i], "--noblas"))
+            do_blas = 0;
         else if (!strcmp(argv[i], "--threads") && i + 1 < argc) {
             nthreads = 0;
             for (char *s = strtok(argv[++i], ","); s && nthreads < 8; s = strtok(NULL, ","))
@@ -138,8 +142,8 @@ int main(int argc, char **argv) {
     for (int l = 0; l < nlayers; l++) {
         int K = layers[l].k, M = layers[l].m;
         call uses[3] = {
-            {0, 0, batch, M, K, X, K, W, M, 0.0f, Y, M},    /* fwd */
-            {0, 1, batch, K, M, dY, M, W, M, 0.0f, dX, K},  /* dX */
+            {0, 0, batch, M, K, X, K, W, M, 0.0f, Y, M},   /* fwd */
+            {0, 1, batch, K, M, dY, M, W, M, 0.0f, dX, K}, /* dX */
             {1, 0, K, M, batch, X, K, dY, M, 1.0f, dW, M}, /* dW */
         };
         const char *names[3] = {"fwd", "dX", "dW"};
@@ -154,8 +158,10 @@ int main(int argc, char **argv) {
             {
                 call z = *c;
                 z.beta = 0.0f;
-                blas_gemm(z.ta, z.tb, z.M, z.N, z.K, 1.0f, z.A, z.lda, z.B, z.ldb, 0.0f, ref, z.ldc);
-                nrf_sgemm(z.ta, z.tb, z.M, z.N, z.K, 1.0f, z.A, z.lda, z.B, z.ldb, 0.0f, z.C, z.ldc);
+                blas_gemm(z.ta, z.tb, z.M, z.N, z.K, 1.0f, z.A, z.lda, z.B, z.ldb, 0.0f, ref,
+                          z.ldc);
+                nrf_sgemm(z.ta, z.tb, z.M, z.N, z.K, 1.0f, z.A, z.lda, z.B, z.ldb, 0.0f, z.C,
+                          z.ldc);
                 err = max_rel(z.C, ref, csz);
                 if (do_bf16) {
                     nrf_sgemm_bf16(z.ta, z.tb, z.M, z.N, z.K, 1.0f, z.A, z.lda, z.B, z.ldb, 0.0f,

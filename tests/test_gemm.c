@@ -55,7 +55,8 @@ static void make_problem(problem *p, int ta, int tb, int M, int N, int K, int pa
     fill(p->B, p->bsz, r);
     if (beta == 0.0f)
         for (size_t i = 0; i < p->csz; i++) p->C0[i] = NAN;
-    else fill(p->C0, p->csz, r);
+    else
+        fill(p->C0, p->csz, r);
 }
 
 static void free_problem(problem *p) {
@@ -88,8 +89,8 @@ static void check_close(const problem *p, const float *got, const float *ref, do
             if (!(err <= tol * bound + 1e-30)) {
                 print_error("ta=%d tb=%d M=%d N=%d K=%d alpha=%g beta=%g C[%d][%d]=%.9g ref=%.9g "
                             "bound=%g simd=%s\n",
-                            p->ta, p->tb, p->M, p->N, p->K, p->alpha, p->beta, i, j, got[o],
-                            ref[o], bound, nrf_simd_name(nrf_cpu_simd()));
+                            p->ta, p->tb, p->M, p->N, p->K, p->alpha, p->beta, i, j, got[o], ref[o],
+                            bound, nrf_simd_name(nrf_cpu_simd()));
                 fail();
             }
         }
@@ -109,10 +110,9 @@ static int max_level(void) {
 }
 
 static const shape shapes[] = {
-    {1, 1, 1},     {3, 5, 7},      {17, 63, 255},  {63, 256, 319},  {257, 3, 256},
-    {256, 257, 17}, {6, 64, 128},  {7, 65, 129},   {319, 1, 283},   {1, 300, 257},
-    {12, 128, 63}, {100, 129, 600}, {31, 47, 2100}, {70, 40, 5000}, {255, 17, 3},
-    {5, 1, 1000},  {64, 16, 1},    {13, 80, 300},
+    {1, 1, 1},      {3, 5, 7},      {17, 63, 255}, {63, 256, 319}, {257, 3, 256}, {256, 257, 17},
+    {6, 64, 128},   {7, 65, 129},   {319, 1, 283}, {1, 300, 257},  {12, 128, 63}, {100, 129, 600},
+    {31, 47, 2100}, {70, 40, 5000}, {255, 17, 3},  {5, 1, 1000},   {64, 16, 1},   {13, 80, 300},
 };
 
 static const float alphas[] = {1.0f, 0.5f, -1.5f, 2.0f};
@@ -215,8 +215,8 @@ static void test_concurrent_calls(void **state) {
     }
 #pragma omp parallel for num_threads(T) schedule(static, 1)
     for (int t = 0; t < T; t++)
-        nrf_sgemm(p[t].ta, p[t].tb, M, N, K, 1.0f, p[t].A, p[t].lda, p[t].B, p[t].ldb, 0.0f,
-                  got[t], p[t].ldc);
+        nrf_sgemm(p[t].ta, p[t].tb, M, N, K, 1.0f, p[t].A, p[t].lda, p[t].B, p[t].ldb, 0.0f, got[t],
+                  p[t].ldc);
     for (int t = 0; t < T; t++) {
         for (int i = 0; i < M; i++)
             assert_memory_equal(want[t] + (size_t)i * p[t].ldc, got[t] + (size_t)i * p[t].ldc,

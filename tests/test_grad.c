@@ -15,7 +15,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-static double urand(nrf_rng *r, double lo, double hi) { return lo + (hi - lo) * nrf_rng_f32(r); }
+static double urand(nrf_rng *r, double lo, double hi) {
+    return lo + (hi - lo) * nrf_rng_f32(r);
+}
 
 /* ---- frequency encoding: closed form ---- */
 static void test_freq_encoding(void **state) {
@@ -106,9 +108,15 @@ static void check_dense(nrf_act a) {
     }
 }
 
-static void test_dense_none(void **s) { (void)s, check_dense(NRF_ACT_NONE); }
-static void test_dense_relu(void **s) { (void)s, check_dense(NRF_ACT_RELU); }
-static void test_dense_sigmoid(void **s) { (void)s, check_dense(NRF_ACT_SIGMOID); }
+static void test_dense_none(void **s) {
+    (void)s, check_dense(NRF_ACT_NONE);
+}
+static void test_dense_relu(void **s) {
+    (void)s, check_dense(NRF_ACT_RELU);
+}
+static void test_dense_sigmoid(void **s) {
+    (void)s, check_dense(NRF_ACT_SIGMOID);
+}
 
 /* ---- compositing ---- */
 static void composite_d(int n, const double *sigma, const double *rgb, const double *delta,
@@ -265,7 +273,8 @@ static void test_vanilla_field_grad(void **state) {
         }
         rs[i] = urand(&rng, -1, 1);
         ds[i] = (float)rs[i];
-        for (int c = 0; c < 3; c++) rc[3 * i + c] = urand(&rng, -1, 1), dc[3 * i + c] = (float)rc[3 * i + c];
+        for (int c = 0; c < 3; c++)
+            rc[3 * i + c] = urand(&rng, -1, 1), dc[3 * i + c] = (float)rc[3 * i + c];
     }
     f->ops->forward(f, P, N, x, d, sigma, rgb);
     for (int i = 0; i < N; i++) {
@@ -311,9 +320,9 @@ static void test_vanilla_field_grad(void **state) {
 
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_freq_encoding),     cmocka_unit_test(test_dense_none),
-        cmocka_unit_test(test_dense_relu),        cmocka_unit_test(test_dense_sigmoid),
-        cmocka_unit_test(test_composite_grad),    cmocka_unit_test(test_vanilla_field_grad),
+        cmocka_unit_test(test_freq_encoding),  cmocka_unit_test(test_dense_none),
+        cmocka_unit_test(test_dense_relu),     cmocka_unit_test(test_dense_sigmoid),
+        cmocka_unit_test(test_composite_grad), cmocka_unit_test(test_vanilla_field_grad),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

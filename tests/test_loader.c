@@ -103,8 +103,8 @@ static void write_png_raw(const char *path, int w, int h, int color_type, int bi
         fail_msg("libpng failed writing %s", path);
     }
     png_init_io(p, f);
-    png_set_IHDR(p, info, (png_uint_32)w, (png_uint_32)h, bit_depth, color_type,
-                 PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+    png_set_IHDR(p, info, (png_uint_32)w, (png_uint_32)h, bit_depth, color_type, PNG_INTERLACE_NONE,
+                 PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
     if (pal) png_set_PLTE(p, info, pal, npal);
     if (trns) png_set_tRNS(p, info, trns, ntrns, NULL);
     png_write_info(p, info);
@@ -153,8 +153,10 @@ static void write_png8(const char *path, int w, int h, int c, const uint8_t *px)
 /* Expected want_c pixel from a file pixel of sc channels (grey replicated, alpha 255). */
 static void expect_px(const int *s, int sc, int dc, int *d) {
     int r, g, b, a;
-    if (sc <= 2) r = g = b = s[0];
-    else r = s[0], g = s[1], b = s[2];
+    if (sc <= 2)
+        r = g = b = s[0];
+    else
+        r = s[0], g = s[1], b = s[2];
     a = sc == 2 ? s[1] : sc == 4 ? s[3] : 255;
     if (dc == 0 || dc == sc) {
         for (int k = 0; k < sc; k++) d[k] = s[k];
@@ -164,8 +166,12 @@ static void expect_px(const int *s, int sc, int dc, int *d) {
     if (dc == 4) d[3] = a;
 }
 
-static int val8(int x, int y, int c) { return (x * 53 + y * 91 + c * 37 + 7) & 255; }
-static int val16(int x, int y, int c) { return (x * 13007 + y * 20011 + c * 7919 + 123) & 0xffff; }
+static int val8(int x, int y, int c) {
+    return (x * 53 + y * 91 + c * 37 + 7) & 255;
+}
+static int val16(int x, int y, int c) {
+    return (x * 13007 + y * 20011 + c * 7919 + 123) & 0xffff;
+}
 
 static const char *const ct_names[5] = {"", "grey", "grey+alpha", "rgb", "rgba"};
 
@@ -182,7 +188,8 @@ static void check_read_png_depth(int depth) {
             for (int x = 0; x < W; x++)
                 for (int c = 0; c < sc; c++) {
                     uint8_t *q = rows + ((size_t)(y * W + x) * sc + c) * bps;
-                    if (depth == 8) q[0] = (uint8_t)val8(x, y, c);
+                    if (depth == 8)
+                        q[0] = (uint8_t)val8(x, y, c);
                     else {
                         int v = val16(x, y, c);
                         q[0] = (uint8_t)(v >> 8), q[1] = (uint8_t)(v & 255);
@@ -206,8 +213,7 @@ static void check_read_png_depth(int depth) {
                 for (int x = 0; x < W; x++) {
                     int src[4], exp[4];
                     for (int c = 0; c < sc; c++)
-                        src[c] = depth == 8 ? val8(x, y, c)
-                                            : (int)lrint(val16(x, y, c) / 257.0);
+                        src[c] = depth == 8 ? val8(x, y, c) : (int)lrint(val16(x, y, c) / 257.0);
                     expect_px(src, sc, want, exp);
                     int synthetic_alpha = (dc == 4 && (sc == 1 || sc == 3));
                     for (int c = 0; c < dc; c++) {
@@ -238,7 +244,7 @@ static void test_png_16bit(void **state) {
 static void test_png_palette_and_low_depth(void **state) {
     (void)state;
     char path[4200];
-    static const png_color pal[6] = {{10, 20, 30},  {250, 0, 5},   {0, 255, 0},
+    static const png_color pal[6] = {{10, 20, 30}, {250, 0, 5},     {0, 255, 0},
                                      {70, 80, 90}, {255, 255, 255}, {1, 2, 3}};
     static const uint8_t trns[3] = {0, 100, 200};
     enum { W = 7, H = 2 };
@@ -412,7 +418,8 @@ static void test_corrupt_images(void **state) {
 
     uint8_t junk[1000];
     uint32_t st = 12345;
-    for (size_t i = 0; i < sizeof junk; i++) junk[i] = (uint8_t)((st = st * 1664525u + 1013904223u) >> 24);
+    for (size_t i = 0; i < sizeof junk; i++)
+        junk[i] = (uint8_t)((st = st * 1664525u + 1013904223u) >> 24);
     write_bytes(tpath(path, sizeof path, "junk.png"), junk, sizeof junk);
     assert_int_equal(expect_read_error(path, "random bytes"), NRF_ERR_FORMAT);
     /* random bytes behind a valid PNG signature / JPEG SOI */
@@ -427,7 +434,8 @@ static void test_corrupt_images(void **state) {
     /* truncated PNG: a noisy 32x32 RGBA image (large IDAT), cut at many lengths */
     enum { W = 32, H = 32 };
     uint8_t px[W * H * 4];
-    for (size_t i = 0; i < sizeof px; i++) px[i] = (uint8_t)((st = st * 1664525u + 1013904223u) >> 24);
+    for (size_t i = 0; i < sizeof px; i++)
+        px[i] = (uint8_t)((st = st * 1664525u + 1013904223u) >> 24);
     write_png8(tpath(src, sizeof src, "full.png"), W, H, 4, px);
     size_t n;
     uint8_t *full = read_bytes(src, &n);
@@ -436,8 +444,8 @@ static void test_corrupt_images(void **state) {
     assert_int_equal(nrf_image_read(&ok, src, 4), NRF_OK);
     assert_memory_equal(ok.data, px, sizeof px);
     nrf_image_free(&ok);
-    size_t cuts[] = {1, 7, 8, 12, 16, 29, 33, 37, 41, 60, 200, n / 2, n - 100, n - 13, n - 12, n - 8,
-                     n - 1};
+    size_t cuts[] = {1,  7,   8,     12,      16,     29,     33,    37,   41,
+                     60, 200, n / 2, n - 100, n - 13, n - 12, n - 8, n - 1};
     for (size_t k = 0; k < sizeof cuts / sizeof *cuts; k++) {
         char name[64], what[64];
         snprintf(name, sizeof name, "trunc_%zu.png", cuts[k]);
@@ -453,7 +461,8 @@ static void test_corrupt_images(void **state) {
 
     /* truncated JPEG */
     uint8_t rgb[W * H * 3];
-    for (size_t i = 0; i < sizeof rgb; i++) rgb[i] = (uint8_t)((st = st * 1664525u + 1013904223u) >> 24);
+    for (size_t i = 0; i < sizeof rgb; i++)
+        rgb[i] = (uint8_t)((st = st * 1664525u + 1013904223u) >> 24);
     write_jpeg_raw(tpath(src, sizeof src, "full.jpg"), W, H, 3, rgb, 90);
     full = read_bytes(src, &n);
     assert_true(n > 1000);
@@ -480,11 +489,13 @@ static void test_corrupt_images(void **state) {
 }
 
 static void put_be32(uint8_t *p, uint32_t v) {
-    p[0] = (uint8_t)(v >> 24), p[1] = (uint8_t)(v >> 16), p[2] = (uint8_t)(v >> 8), p[3] = (uint8_t)v;
+    p[0] = (uint8_t)(v >> 24), p[1] = (uint8_t)(v >> 16), p[2] = (uint8_t)(v >> 8),
+    p[3] = (uint8_t)v;
 }
 
 /* Appends a chunk (length, type, data, CRC over type+data) at buf + *len. */
-static void put_chunk(uint8_t *buf, size_t *len, const char *type, const uint8_t *data, uint32_t n) {
+static void put_chunk(uint8_t *buf, size_t *len, const char *type, const uint8_t *data,
+                      uint32_t n) {
     uint8_t *p = buf + *len;
     put_be32(p, n);
     memcpy(p + 4, type, 4);
@@ -542,8 +553,8 @@ static void mat_json(char *buf, size_t cap, const double m[16]) {
     snprintf(buf, cap,
              "[[%.17g,%.17g,%.17g,%.17g],[%.17g,%.17g,%.17g,%.17g],[%.17g,%.17g,%.17g,%.17g],"
              "[%.17g,%.17g,%.17g,%.17g]]",
-             m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10], m[11], m[12],
-             m[13], m[14], m[15]);
+             m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10], m[11], m[12], m[13],
+             m[14], m[15]);
 }
 
 /* Rotation about axis (unit) by angle, translation t. */
@@ -592,7 +603,8 @@ static void make_dataset(const char *dir) {
                 g_rgba[k][y][x][3] = (uint8_t)(k < 2 ? g_alpha[k][blk][in] : 255);
             }
         snprintf(path, sizeof path, "%s/r_%d.png", sub, k);
-        if (k < 2) write_png8(path, DW, DH, 4, &g_rgba[k][0][0][0]);
+        if (k < 2)
+            write_png8(path, DW, DH, 4, &g_rgba[k][0][0][0]);
         else {
             uint8_t rgb[DH * DW * 3];
             for (int i = 0; i < DW * DH; i++)
@@ -652,8 +664,8 @@ static void test_blender_round_trip(void **state) {
                 for (int ch = 0; ch < 3; ch++) {
                     int exp = (int)floor(q[ch] * q[3] / 255.0 + 0.5);
                     if (p[ch] != exp)
-                        fail_msg("frame %d (%d,%d) ch %d premultiplied %d, expected %d (%d*%d)",
-                                 k, x, y, ch, p[ch], exp, q[ch], q[3]);
+                        fail_msg("frame %d (%d,%d) ch %d premultiplied %d, expected %d (%d*%d)", k,
+                                 x, y, ch, p[ch], exp, q[ch], q[3]);
                 }
                 assert_int_equal(p[3], q[3]);
                 for (int b = 0; b < 2; b++) {
@@ -789,8 +801,8 @@ static void test_blender_bad_inputs(void **state) {
          "infinite camera_angle_x", 1},
         {HDR ",{\"file_path\":\"./train/r_9\",\"transform_matrix\":" ID "}]}", "train/r_9",
          "missing image", 1},
-        {HDR ",{\"file_path\":\"./train/r_9.png\",\"transform_matrix\":" ID "}]}",
-         "train/r_9.png", "missing image with extension", 1},
+        {HDR ",{\"file_path\":\"./train/r_9.png\",\"transform_matrix\":" ID "}]}", "train/r_9.png",
+         "missing image with extension", 1},
         {HDR ",{\"file_path\":\"./train/big\",\"transform_matrix\":" ID "}]}", "train/big.png",
          "different image size", 1},
         {HDR ",{\"file_path\":\"./train/corrupt\",\"transform_matrix\":" ID "}]}",

@@ -86,9 +86,16 @@ typedef struct {
     float radius, density;
 } sphere_field;
 
-static void sph_destroy(nrf_field *f) { free(f); }
-static nrf_status sph_reserve(nrf_field *f, int n) { (void)f, (void)n; return NRF_OK; }
-static void sph_init(nrf_field *f, float *p, nrf_rng *r) { (void)f, (void)p, (void)r; }
+static void sph_destroy(nrf_field *f) {
+    free(f);
+}
+static nrf_status sph_reserve(nrf_field *f, int n) {
+    (void)f, (void)n;
+    return NRF_OK;
+}
+static void sph_init(nrf_field *f, float *p, nrf_rng *r) {
+    (void)f, (void)p, (void)r;
+}
 static void sph_forward(nrf_field *f, const float *p, int n, const float *x, const float *d,
                         float *sigma, float *rgb) {
     (void)p, (void)d;
@@ -104,8 +111,8 @@ static void sph_backward(nrf_field *f, const float *p, float *dp, int n, const f
                          const float *dc) {
     (void)f, (void)p, (void)dp, (void)n, (void)ds, (void)dc;
 }
-static const nrf_field_ops sph_ops = {"sphere", sph_destroy, sph_reserve, sph_init, sph_forward,
-                                      sph_backward};
+static const nrf_field_ops sph_ops = {"sphere",    sph_destroy,  sph_reserve, sph_init,
+                                      sph_forward, sph_backward, NULL};
 
 static void test_hier_sphere(void **state) {
     (void)state;

@@ -29,10 +29,14 @@ int nrf_cmd_demo(int argc, char **argv) {
         if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
             fputs(demo_help, stdout);
             return 0;
-        } else if (!strcmp(opt, "--out")) s = nrf_args_value(&a, opt, &out);
-        else if (!strcmp(opt, "--time")) s = nrf_args_double(&a, opt, 5, 1e6, &budget);
-        else if (!strcmp(opt, "--threads")) s = nrf_args_int(&a, opt, 1, 1024, &threads);
-        else return nrf_cli_unknown("demo", opt);
+        } else if (!strcmp(opt, "--out"))
+            s = nrf_args_value(&a, opt, &out);
+        else if (!strcmp(opt, "--time"))
+            s = nrf_args_double(&a, opt, 5, 1e6, &budget);
+        else if (!strcmp(opt, "--threads"))
+            s = nrf_args_int(&a, opt, 1, 1024, &threads);
+        else
+            return nrf_cli_unknown("demo", opt);
     }
     if (s != NRF_OK) return nrf_cli_error("demo") + 1;
     char data[4200], run[4200], model[4300], renders[4200];

@@ -115,9 +115,10 @@ int nrf_run_eval(nrf_eval_args *ea) {
             free(txt);
             cJSON_Delete(o);
         } else {
-            nrf_log("%s split: %d views of %dx%d  PSNR %.2f dB  SSIM %.4f  render %.2fs (%.3f s/view)",
-                    ea->split, ds.n, ds.cams[0].w, ds.cams[0].h, ea->psnr, ea->ssim, seconds,
-                    seconds / ds.n);
+            nrf_log(
+                "%s split: %d views of %dx%d  PSNR %.2f dB  SSIM %.4f  render %.2fs (%.3f s/view)",
+                ea->split, ds.n, ds.cams[0].w, ds.cams[0].h, ea->psnr, ea->ssim, seconds,
+                seconds / ds.n);
         }
     }
     free(gt);
@@ -143,9 +144,12 @@ int nrf_cmd_eval(int argc, char **argv) {
         if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
             fputs(eval_help, stdout);
             return 0;
-        } else if (!strcmp(opt, "--model")) s = nrf_args_value(&a, opt, &ea.model);
-        else if (!strcmp(opt, "--data")) s = nrf_args_value(&a, opt, &ea.data);
-        else if (!strcmp(opt, "--out")) s = nrf_args_value(&a, opt, &ea.out);
+        } else if (!strcmp(opt, "--model"))
+            s = nrf_args_value(&a, opt, &ea.model);
+        else if (!strcmp(opt, "--data"))
+            s = nrf_args_value(&a, opt, &ea.data);
+        else if (!strcmp(opt, "--out"))
+            s = nrf_args_value(&a, opt, &ea.out);
         else if (!strcmp(opt, "--split")) {
             if ((s = nrf_args_value(&a, opt, &ea.split)) == NRF_OK && strcmp(ea.split, "test") &&
                 strcmp(ea.split, "val") && strcmp(ea.split, "train"))
@@ -160,8 +164,10 @@ int nrf_cmd_eval(int argc, char **argv) {
             if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK &&
                 (s = nrf_parse_background(str, &ea.bg)) == NRF_OK && ea.bg == NRF_BG_RANDOM)
                 s = nrf_fail(NRF_ERR_ARG, "--background: evaluation needs white or black");
-        } else if (!strcmp(opt, "--json")) ea.json = 1;
-        else return nrf_cli_unknown("eval", opt);
+        } else if (!strcmp(opt, "--json"))
+            ea.json = 1;
+        else
+            return nrf_cli_unknown("eval", opt);
     }
     if (s != NRF_OK) return nrf_cli_error("eval") + 1;
     if (!ea.model || !ea.data) {

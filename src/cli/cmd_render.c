@@ -39,23 +39,34 @@ int nrf_cmd_render(int argc, char **argv) {
         if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
             fputs(render_help, stdout);
             return 0;
-        } else if (!strcmp(opt, "--model")) s = nrf_args_value(&a, opt, &model);
-        else if (!strcmp(opt, "--data")) s = nrf_args_value(&a, opt, &data);
-        else if (!strcmp(opt, "--split")) s = nrf_args_value(&a, opt, &split);
-        else if (!strcmp(opt, "--out")) s = nrf_args_value(&a, opt, &out);
-        else if (!strcmp(opt, "--orbit")) s = nrf_args_int(&a, opt, 1, 100000, &orbit);
-        else if (!strcmp(opt, "--width")) s = nrf_args_int(&a, opt, 1, 16384, &width);
-        else if (!strcmp(opt, "--height")) s = nrf_args_int(&a, opt, 1, 16384, &height);
-        else if (!strcmp(opt, "--downscale")) s = nrf_args_int(&a, opt, 1, 64, &downscale);
-        else if (!strcmp(opt, "--limit")) s = nrf_args_int(&a, opt, 1, 1000000, &limit);
-        else if (!strcmp(opt, "--depth")) depth = 1;
+        } else if (!strcmp(opt, "--model"))
+            s = nrf_args_value(&a, opt, &model);
+        else if (!strcmp(opt, "--data"))
+            s = nrf_args_value(&a, opt, &data);
+        else if (!strcmp(opt, "--split"))
+            s = nrf_args_value(&a, opt, &split);
+        else if (!strcmp(opt, "--out"))
+            s = nrf_args_value(&a, opt, &out);
+        else if (!strcmp(opt, "--orbit"))
+            s = nrf_args_int(&a, opt, 1, 100000, &orbit);
+        else if (!strcmp(opt, "--width"))
+            s = nrf_args_int(&a, opt, 1, 16384, &width);
+        else if (!strcmp(opt, "--height"))
+            s = nrf_args_int(&a, opt, 1, 16384, &height);
+        else if (!strcmp(opt, "--downscale"))
+            s = nrf_args_int(&a, opt, 1, 64, &downscale);
+        else if (!strcmp(opt, "--limit"))
+            s = nrf_args_int(&a, opt, 1, 1000000, &limit);
+        else if (!strcmp(opt, "--depth"))
+            depth = 1;
         else if (!strcmp(opt, "--threads")) {
             if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) omp_set_num_threads((int)v);
         } else if (!strcmp(opt, "--background")) {
             if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK &&
                 (s = nrf_parse_background(str, &bgm)) == NRF_OK && bgm == NRF_BG_RANDOM)
                 s = nrf_fail(NRF_ERR_ARG, "--background: rendering needs white or black");
-        } else return nrf_cli_unknown("render", opt);
+        } else
+            return nrf_cli_unknown("render", opt);
     }
     if (s != NRF_OK) return nrf_cli_error("render") + 1;
     if (!model || !out || (!data && !orbit) || (data && orbit)) {

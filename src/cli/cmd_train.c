@@ -17,16 +17,21 @@ static const char *train_help =
     "\n"
     "  --data DIR            dataset folder (required)\n"
     "  --out DIR             run folder (default: runs/latest)\n"
-    "  --model vanilla       field architecture (default: vanilla)\n"
+    "  --model ngp|vanilla   field architecture (default ngp: hash grid + occupancy marching;\n"
+    "                        vanilla: the 2020 paper's MLP with hierarchical sampling)\n"
     "  --steps N             optimisation steps (default 20000 unless --time is given)\n"
     "  --time SEC            wall-clock budget for the whole command; stops in time to save\n"
-    "  --rays N              rays per batch (default 1024)\n"
-    "  --samples C,F         coarse and fine samples per ray (default 64,128)\n"
-    "  --lr X                initial learning rate (default 5e-4, decays 10x over the run)\n"
+    "  --rays N              vanilla: rays per batch (default 1024); ngp: first batch\n"
+    "  --batch-samples N     ngp: samples per batch; rays per batch adapt (default 262144)\n"
+    "  --samples C,F         vanilla: coarse and fine samples per ray (default 64,128)\n"
+    "  --levels L --feat F --log2-table T   ngp hash grid shape (default 16, 2, 19)\n"
+    "  --lr X                initial learning rate (vanilla 5e-4, ngp 1e-2; decays 10x over the "
+    "run)\n"
     "  --threads N           OpenMP threads (default: all cores)\n"
     "  --seed N              random seed (default 0)\n"
     "  --downscale N         integer image downscale by area averaging (default 1)\n"
-    "  --background B        white|black|random compositing of RGBA images (default white)\n"
+    "  --background B        white|black|random compositing of RGBA images\n"
+    "                        (default: random for ngp, white for vanilla)\n"
     "  --near X --far X      ray range (default: from the data; Blender 2 and 6)\n"
     "  --width N --depth N   MLP width and depth (default 256, 8)\n"
     "  --chunk N             rays per forward/backward pass (default 256)\n"
@@ -60,7 +65,11 @@ int nrf_run_train(nrf_train_args *ta) {
             omp_get_max_threads());
     nrf_model m;
     int chunk = cfg->chunk < cfg->rays_per_batch ? cfg->chunk : cfg->rays_per_batch;
-    if (nrf_model_create(&m, cfg, ds.near, ds.far, chunk, 1) != NRF_OK) {
+    nrf_status cs = !strcmp(cfg->arch, "ngp")
+                        ? nrf_model_create_ngp(&m, cfg, ds.near, ds.far, ds.aabb, 1 << 16,
+                                               2 * cfg->target_samples, 1)
+                        : nrf_model_create(&m, cfg, ds.near, ds.far, chunk, 1);
+    if (cs != NRF_OK) {
         nrf_dataset_free(&ds);
         return nrf_cli_error("train");
     }
@@ -80,7 +89,7 @@ int nrf_run_train(nrf_train_args *ta) {
     m.views.elevation = (float)(elev / ds.n);
     nrf_log("model %s: %zu parameters, %d rays/batch, %d+%d samples/ray, %s background", cfg->arch,
             m.n_params, cfg->rays_per_batch, cfg->n_coarse, cfg->n_fine,
-            cfg->background == NRF_BG_WHITE ? "white"
+            cfg->background == NRF_BG_WHITE   ? "white"
             : cfg->background == NRF_BG_BLACK ? "black"
                                               : "random");
     nrf_train_job job;
@@ -112,11 +121,12 @@ int nrf_cmd_train(int argc, char **argv) {
     memset(&ta, 0, sizeof ta);
     ta.t_start = nrf_now();
     ta.out = "runs/latest";
-    const char *arch = "vanilla";
+    const char *arch = "ngp";
     for (int i = 0; i < argc; i++)
         if (!strcmp(argv[i], "--model") && i + 1 < argc) arch = argv[i + 1];
-    if (strcmp(arch, "vanilla") != 0) {
-        fprintf(stderr, "nerfc train: --model: unknown architecture '%s' (known: vanilla)\n", arch);
+    if (strcmp(arch, "vanilla") != 0 && strcmp(arch, "ngp") != 0) {
+        fprintf(stderr, "nerfc train: --model: unknown architecture '%s' (known: ngp, vanilla)\n",
+                arch);
         return 2;
     }
     nrf_config_default(&ta.cfg, arch);
@@ -130,15 +140,19 @@ int nrf_cmd_train(int argc, char **argv) {
         if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
             fputs(train_help, stdout);
             return 0;
-        } else if (!strcmp(opt, "--data")) s = nrf_args_value(&a, opt, &ta.data);
-        else if (!strcmp(opt, "--out")) s = nrf_args_value(&a, opt, &ta.out);
-        else if (!strcmp(opt, "--model")) s = nrf_args_value(&a, opt, &str);
+        } else if (!strcmp(opt, "--data"))
+            s = nrf_args_value(&a, opt, &ta.data);
+        else if (!strcmp(opt, "--out"))
+            s = nrf_args_value(&a, opt, &ta.out);
+        else if (!strcmp(opt, "--model"))
+            s = nrf_args_value(&a, opt, &str);
         else if (!strcmp(opt, "--steps")) {
             if ((s = nrf_args_int(&a, opt, 1, 100000000, &v)) == NRF_OK) ta.cfg.steps = v;
         } else if (!strcmp(opt, "--time")) {
             if ((s = nrf_args_double(&a, opt, 1, 1e7, &x)) == NRF_OK) ta.cfg.time_budget = x;
         } else if (!strcmp(opt, "--rays")) {
-            if ((s = nrf_args_int(&a, opt, 1, 1 << 20, &v)) == NRF_OK) ta.cfg.rays_per_batch = (int)v;
+            if ((s = nrf_args_int(&a, opt, 1, 1 << 20, &v)) == NRF_OK)
+                ta.cfg.rays_per_batch = (int)v;
         } else if (!strcmp(opt, "--samples")) {
             int c = 0, f = 0;
             if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK &&
@@ -153,7 +167,8 @@ int nrf_cmd_train(int argc, char **argv) {
         } else if (!strcmp(opt, "--threads")) {
             if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) ta.cfg.threads = (int)v;
         } else if (!strcmp(opt, "--seed")) {
-            if ((s = nrf_args_int(&a, opt, 0, 2147483647L, &v)) == NRF_OK) ta.cfg.seed = (uint64_t)v;
+            if ((s = nrf_args_int(&a, opt, 0, 2147483647L, &v)) == NRF_OK)
+                ta.cfg.seed = (uint64_t)v;
         } else if (!strcmp(opt, "--downscale")) {
             if ((s = nrf_args_int(&a, opt, 1, 64, &v)) == NRF_OK) ta.cfg.downscale = (int)v;
         } else if (!strcmp(opt, "--background")) {
@@ -172,8 +187,19 @@ int nrf_cmd_train(int argc, char **argv) {
             if ((s = nrf_args_int(&a, opt, 1, 16, &v)) == NRF_OK) ta.cfg.depth = (int)v;
         } else if (!strcmp(opt, "--chunk")) {
             if ((s = nrf_args_int(&a, opt, 1, 65536, &v)) == NRF_OK) ta.cfg.chunk = (int)v;
-        } else if (!strcmp(opt, "--quiet")) ta.quiet = 1;
-        else return nrf_cli_unknown("train", opt);
+        } else if (!strcmp(opt, "--batch-samples")) {
+            if ((s = nrf_args_int(&a, opt, 1024, 1 << 22, &v)) == NRF_OK)
+                ta.cfg.target_samples = (int)v;
+        } else if (!strcmp(opt, "--levels")) {
+            if ((s = nrf_args_int(&a, opt, 1, 32, &v)) == NRF_OK) ta.cfg.levels = (int)v;
+        } else if (!strcmp(opt, "--feat")) {
+            if ((s = nrf_args_int(&a, opt, 1, 8, &v)) == NRF_OK) ta.cfg.feat = (int)v;
+        } else if (!strcmp(opt, "--log2-table")) {
+            if ((s = nrf_args_int(&a, opt, 8, 24, &v)) == NRF_OK) ta.cfg.log2_table = (int)v;
+        } else if (!strcmp(opt, "--quiet"))
+            ta.quiet = 1;
+        else
+            return nrf_cli_unknown("train", opt);
     }
     if (s != NRF_OK) return nrf_cli_error("train") + 1;
     if (!ta.data) {

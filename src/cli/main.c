@@ -15,8 +15,10 @@ static const char *usage =
     "\n"
     "commands:\n"
     "  train   train a field on a dataset             nerfc train --data DIR --out RUN\n"
-    "  eval    PSNR/SSIM of a model on a split          nerfc eval --model RUN/model.nrf --data DIR\n"
-    "  render  render dataset views or an orbit        nerfc render --model FILE --orbit 60 --out DIR\n"
+    "  eval    PSNR/SSIM of a model on a split          nerfc eval --model RUN/model.nrf --data "
+    "DIR\n"
+    "  render  render dataset views or an orbit        nerfc render --model FILE --orbit 60 --out "
+    "DIR\n"
     "  info    describe a model file                   nerfc info RUN/model.nrf\n"
     "  demo    make a scene, train, evaluate, render   nerfc demo --out demo_out\n";
 
@@ -85,6 +87,6 @@ int main(int argc, char **argv) {
     if (!strcmp(cmd, "render")) return nrf_cmd_render(argc - 2, argv + 2);
     if (!strcmp(cmd, "info")) return nrf_cmd_info(argc - 2, argv + 2);
     if (!strcmp(cmd, "demo")) return nrf_cmd_demo(argc - 2, argv + 2);
-    fprintf(stderr, "nerfc: unknown command '%s'\n\n%s", cmd, usage);
+    fprintf(stderr, "nerfc: unknown command '%s' (see nerfc --help)\n", cmd);
     return 2;
 }

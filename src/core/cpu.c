@@ -17,9 +17,12 @@ static nrf_simd_level detect(void) {
     const char *env = getenv("NRF_SIMD");
     if (env) {
         nrf_simd_level cap = l;
-        if (!strcmp(env, "scalar")) cap = NRF_SIMD_SCALAR;
-        else if (!strcmp(env, "avx2")) cap = NRF_SIMD_AVX2;
-        else if (!strcmp(env, "avx512")) cap = NRF_SIMD_AVX512;
+        if (!strcmp(env, "scalar"))
+            cap = NRF_SIMD_SCALAR;
+        else if (!strcmp(env, "avx2"))
+            cap = NRF_SIMD_AVX2;
+        else if (!strcmp(env, "avx512"))
+            cap = NRF_SIMD_AVX512;
         if (cap < l) l = cap;
     }
     return l;
@@ -32,13 +35,18 @@ nrf_simd_level nrf_cpu_simd(void) {
     return (nrf_simd_level)cached;
 }
 
-void nrf_cpu_force_simd(int level) { forced = level; }
+void nrf_cpu_force_simd(int level) {
+    forced = level;
+}
 
 const char *nrf_simd_name(nrf_simd_level l) {
     switch (l) {
-    case NRF_SIMD_SCALAR: return "scalar";
-    case NRF_SIMD_AVX2: return "avx2";
-    case NRF_SIMD_AVX512: return "avx512";
+    case NRF_SIMD_SCALAR:
+        return "scalar";
+    case NRF_SIMD_AVX2:
+        return "avx2";
+    case NRF_SIMD_AVX512:
+        return "avx512";
     }
     return "?";
 }

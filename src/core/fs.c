@@ -114,8 +114,10 @@ int nrf_file_exists(const char *path) {
 
 nrf_status nrf_path_join(char *out, size_t cap, const char *dir, const char *name) {
     int n;
-    if (name[0] == '/' || !dir || !dir[0]) n = snprintf(out, cap, "%s", name);
-    else n = snprintf(out, cap, "%s/%s", dir, name);
+    if (name[0] == '/' || !dir || !dir[0])
+        n = snprintf(out, cap, "%s", name);
+    else
+        n = snprintf(out, cap, "%s/%s", dir, name);
     if (n < 0 || (size_t)n >= cap) return nrf_fail(NRF_ERR_ARG, "%s/%s: path too long", dir, name);
     return NRF_OK;
 }

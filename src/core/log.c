@@ -15,7 +15,9 @@ double nrf_now(void) {
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-void nrf_log_set_quiet(int q) { quiet = q; }
+void nrf_log_set_quiet(int q) {
+    quiet = q;
+}
 
 void nrf_log(const char *fmt, ...) {
     if (quiet) return;

@@ -17,4 +17,6 @@ void *nrf_alloc(size_t bytes) {
     return p;
 }
 
-void nrf_free(void *p) { free(p); }
+void nrf_free(void *p) {
+    free(p);
+}

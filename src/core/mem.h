@@ -10,6 +10,8 @@
 void *nrf_alloc(size_t bytes);
 void nrf_free(void *p);
 /* Rounds n up to a multiple of NRF_ALIGN/sizeof(float) floats. */
-static inline size_t nrf_pad_floats(size_t n) { return (n + 15) & ~(size_t)15; }
+static inline size_t nrf_pad_floats(size_t n) {
+    return (n + 15) & ~(size_t)15;
+}
 
 #endif

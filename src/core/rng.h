@@ -25,7 +25,9 @@ static inline void nrf_rng_init(nrf_rng *r, uint64_t seed, uint64_t stream) {
 }
 
 /* Uniform in [0, 1). */
-static inline float nrf_rng_f32(nrf_rng *r) { return (float)(nrf_rng_u32(r) >> 8) * 0x1.0p-24f; }
+static inline float nrf_rng_f32(nrf_rng *r) {
+    return (float)(nrf_rng_u32(r) >> 8) * 0x1.0p-24f;
+}
 
 /* Uniform integer in [0, n). */
 static inline uint32_t nrf_rng_below(nrf_rng *r, uint32_t n) {

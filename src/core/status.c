@@ -31,17 +31,26 @@ nrf_status nrf_fail_prefix(nrf_status s, const char *fmt, ...) {
     return s;
 }
 
-const char *nrf_last_error(void) { return nrf_err_buf[0] ? nrf_err_buf : "unknown error"; }
+const char *nrf_last_error(void) {
+    return nrf_err_buf[0] ? nrf_err_buf : "unknown error";
+}
 
 const char *nrf_status_name(nrf_status s) {
     switch (s) {
-    case NRF_OK: return "ok";
-    case NRF_ERR_ARG: return "bad argument";
-    case NRF_ERR_IO: return "i/o error";
-    case NRF_ERR_FORMAT: return "bad format";
-    case NRF_ERR_LIMIT: return "limit exceeded";
-    case NRF_ERR_NOMEM: return "out of memory";
-    case NRF_ERR_STATE: return "bad state";
+    case NRF_OK:
+        return "ok";
+    case NRF_ERR_ARG:
+        return "bad argument";
+    case NRF_ERR_IO:
+        return "i/o error";
+    case NRF_ERR_FORMAT:
+        return "bad format";
+    case NRF_ERR_LIMIT:
+        return "limit exceeded";
+    case NRF_ERR_NOMEM:
+        return "out of memory";
+    case NRF_ERR_STATE:
+        return "bad state";
     }
     return "unknown";
 }

@@ -34,7 +34,7 @@ const char *nrf_status_name(nrf_status s);
 #define NRF_ASSERT(cond)                                                                           \
     do {                                                                                           \
         if (!(cond)) {                                                                             \
-            fprintf(stderr, "nerfc: internal error: %s:%d: assertion '%s' failed\n", __FILE__,    \
+            fprintf(stderr, "nerfc: internal error: %s:%d: assertion '%s' failed\n", __FILE__,     \
                     __LINE__, #cond);                                                              \
             abort();                                                                               \
         }                                                                                          \

@@ -24,6 +24,8 @@ typedef struct {
     /* Adds dL/dparams for the batch of the last forward, given dL/dsigma [n], dL/drgb [n][3]. */
     void (*backward)(nrf_field *f, const float *params, float *d_params, int n,
                      const float *d_sigma, const float *d_rgb);
+    /* Density only (no colour, nothing kept for backward); NULL: use forward. */
+    void (*density)(nrf_field *f, const float *params, int n, const float *xyz, float *sigma);
 } nrf_field_ops;
 
 struct nrf_field {
@@ -39,10 +41,24 @@ static inline void nrf_field_destroy(nrf_field *f) {
  * out = [x, sin(2^0 x), cos(2^0 x), ..., sin(2^(L-1) x), cos(2^(L-1) x)], each block 3 wide.
  * out has 3 + 6 L values per sample. */
 void nrf_freq_encode(float *restrict out, int ld_out, const float *restrict x, int n, int n_freq);
-static inline int nrf_freq_encode_dim(int n_freq) { return 3 + 6 * n_freq; }
+static inline int nrf_freq_encode_dim(int n_freq) {
+    return 3 + 6 * n_freq;
+}
 
 /* Vanilla NeRF field (Mildenhall et al. 2020): PE(L=10) position, PE(L=4) direction,
  * 8 x 256 ReLU with a skip after the 4th, sigma head, 256 feature + direction -> 128 -> RGB. */
 nrf_field *nrf_vanilla_create(int width, int depth, int n_freq_xyz, int n_freq_dir);
+
+/* Hash-grid field (instant-ngp): multiresolution hash encoding of the position normalised to
+ * the aabb, density MLP (L*F -> hidden -> 16, first output is log-density), colour MLP
+ * (16 + SH4(d) -> hidden -> hidden -> RGB). */
+typedef struct {
+    int n_levels, n_feat, log2_table, base_res, finest_res;
+    int hidden;    /* 64 */
+    float aabb[6]; /* min xyz, max xyz of the region the grid covers */
+} nrf_ngp_shape;
+nrf_field *nrf_ngp_create(const nrf_ngp_shape *s);
+/* Parameter ranges for per-group optimiser settings: [0, grid_params) is the hash table. */
+size_t nrf_ngp_grid_params(const nrf_field *f);
 
 #endif

@@ -60,7 +60,8 @@ void nrf_gemm_pack_generic(int transB, const float *B, ptrdiff_t ldb, int k0, in
                 for (int k = 0; k < kc; k++) o[(size_t)k * nr + j] = s[k];
             }
             if (w < nr)
-                for (int k = 0; k < kc; k++) memset(o + (size_t)k * nr + w, 0, (size_t)(nr - w) * 4);
+                for (int k = 0; k < kc; k++)
+                    memset(o + (size_t)k * nr + w, 0, (size_t)(nr - w) * 4);
         }
     }
 }
@@ -69,9 +70,8 @@ void nrf_gemm_pack_generic(int transB, const float *B, ptrdiff_t ldb, int k0, in
 
 enum { SC_MR = 4, SC_NR = 16 };
 
-static inline void kern_scalar(int kc, const float *a, ptrdiff_t rs, ptrdiff_t cs,
-                               const float *bp, float *c, ptrdiff_t ldc, int mr, int nr,
-                               float alpha, float beta) {
+static inline void kern_scalar(int kc, const float *a, ptrdiff_t rs, ptrdiff_t cs, const float *bp,
+                               float *c, ptrdiff_t ldc, int mr, int nr, float alpha, float beta) {
     float acc[SC_MR][SC_NR];
     const float *ar[SC_MR];
     memset(acc, 0, sizeof acc);
@@ -113,26 +113,31 @@ static const nrf_gemm_arch arch_scalar = {
 
 /* ---------------------------------------------------------------- buffers ------------ */
 
-static _Thread_local float *tl_buf;
-static _Thread_local size_t tl_cap; /* floats */
+/* Slot 0: packed B (shared by the team on the small-B path: the calling thread's), slot 1:
+ * packed A (bf16 only). */
+enum { TL_B = 0, TL_A = 1, TL_SLOTS = 2 };
+static _Thread_local float *tl_buf[TL_SLOTS];
+static _Thread_local size_t tl_cap[TL_SLOTS]; /* floats */
 
 /* The calling thread's packing buffer, at least n floats; NULL if it cannot be had. */
-static float *tl_get(size_t n) {
-    if (n <= tl_cap) return tl_buf;
-    size_t cap = tl_cap * 2 > n ? tl_cap * 2 : n;
+static float *tl_get(int slot, size_t n) {
+    if (n <= tl_cap[slot]) return tl_buf[slot];
+    size_t cap = tl_cap[slot] * 2 > n ? tl_cap[slot] * 2 : n;
     cap = (cap + 4095) & ~(size_t)4095;
     float *p = nrf_alloc(cap * sizeof(float));
     if (!p) return NULL;
-    nrf_free(tl_buf);
-    tl_buf = p;
-    tl_cap = cap;
+    nrf_free(tl_buf[slot]);
+    tl_buf[slot] = p;
+    tl_cap[slot] = cap;
     return p;
 }
 
 void nrf_sgemm_release_buffers(void) {
-    nrf_free(tl_buf);
-    tl_buf = NULL;
-    tl_cap = 0;
+    for (int i = 0; i < TL_SLOTS; i++) {
+        nrf_free(tl_buf[i]);
+        tl_buf[i] = NULL;
+        tl_cap[i] = 0;
+    }
 }
 
 /* ---------------------------------------------------------------- driver ------------- */
@@ -154,7 +159,6 @@ typedef struct {
     int npan, mc, nmb;
     int next; /* dynamic schedule counter */
     int split_n, units;
-    int failed;
 } gemm_ctx;
 
 static inline const float *a_at(const gemm_ctx *g, int i, int k) {
@@ -184,17 +188,15 @@ typedef struct {
     size_t width;  /* bytes per row */
     int rows, r;
     const char *p, *end; /* current row's remaining lines */
-    int write;
 } pf_stream;
 
-static void pf_init(pf_stream *s, const float *base, ptrdiff_t ld, int rows, int width, int write) {
+static void pf_init(pf_stream *s, const float *base, ptrdiff_t ld, int rows, int width) {
     s->base = (const char *)base;
     s->stride = (size_t)ld * sizeof(float);
     s->width = (size_t)width * sizeof(float);
     s->rows = width > 0 ? rows : 0;
     s->r = 0;
     s->p = s->end = NULL;
-    s->write = write;
 }
 
 static size_t pf_lines(const pf_stream *s) {
@@ -210,8 +212,7 @@ static void pf_step(pf_stream *s, int n) {
             s->p = (const char *)((uintptr_t)row & ~(uintptr_t)63);
             s->end = row + s->width;
         }
-        if (s->write) __builtin_prefetch(s->p, 1, 2);
-        else __builtin_prefetch(s->p, 0, 2);
+        __builtin_prefetch(s->p, 0, 2); /* into L2 */
         s->p += 64;
         n--;
     }
@@ -219,14 +220,18 @@ static void pf_step(pf_stream *s, int n) {
 
 /* Prefetch streams for op(A) rows i0..i0+mc, k range k0..k0+kc. */
 static void pf_a(pf_stream *s, const gemm_ctx *g, int i0, int mc, int k0, int kc) {
-    if (g->ta) pf_init(s, g->A + (size_t)k0 * g->lda + i0, g->lda, kc, mc, 0);
-    else pf_init(s, g->A + (size_t)i0 * g->lda + k0, g->lda, mc, kc, 0);
+    if (g->ta)
+        pf_init(s, g->A + (size_t)k0 * g->lda + i0, g->lda, kc, mc);
+    else
+        pf_init(s, g->A + (size_t)i0 * g->lda + k0, g->lda, mc, kc);
 }
 
 /* ... and op(B), k range k0..k0+kc, columns j0..j0+nc. */
 static void pf_b(pf_stream *s, const gemm_ctx *g, int k0, int kc, int j0, int nc) {
-    if (g->tb) pf_init(s, g->B + (size_t)j0 * g->ldb + k0, g->ldb, nc, kc, 0);
-    else pf_init(s, g->B + (size_t)k0 * g->ldb + j0, g->ldb, kc, nc, 0);
+    if (g->tb)
+        pf_init(s, g->B + (size_t)j0 * g->ldb + k0, g->ldb, nc, kc);
+    else
+        pf_init(s, g->B + (size_t)k0 * g->ldb + j0, g->ldb, kc, nc);
 }
 
 static inline int kblock(const gemm_ctx *g, int b, int *kc) {
@@ -254,48 +259,44 @@ static void small_b_body(gemm_ctx *g, int tid, int nth) {
     if (nth > 1) {
 #pragma omp barrier
     }
+    float *ap = NULL;
+    size_t aps = nrf_gemm_apanel_floats(g->kcb, MR);
+    if (ar->pack_a) ap = tl_get(TL_A, aps * ((g->mc + MR - 1) / MR));
     int mine = 0;
     int mb = next_block(g, nth, &mine);
     while (mb < g->nmb) {
-        int mbn = next_block(g, nth, &mine); /* look-ahead: prefetched while mb runs */
         int i0 = mb * g->mc, mc = g->M - i0 < g->mc ? g->M - i0 : g->mc;
-        pf_stream pa, pc;
-        pa.rows = pc.rows = 0;
-        size_t lines = 0;
-        if (mbn < g->nmb) {
-            int in = mbn * g->mc, mcn = g->M - in < g->mc ? g->M - in : g->mc;
-            pf_a(&pa, g, in, mcn, 0, g->K);
-            pf_init(&pc, g->C + (size_t)in * g->ldc, g->ldc, mcn, g->N, 1);
-            lines = pf_lines(&pa) + pf_lines(&pc);
+        if (ar->pack_a && !ap) { /* no buffer: this block the slow way */
+            region_plain(g, i0, i0 + mc, 0, g->N);
+            mb = next_block(g, nth, &mine);
+            continue;
         }
-        int tiles = g->nkb * g->npan * ((mc + MR - 1) / MR);
-        int per = (int)(lines / (size_t)tiles) + 1;
         for (int b = 0; b < g->nkb; b++) {
             int kc, k0 = kblock(g, b, &kc);
             float be = b == 0 ? g->beta : 1.0f;
             const float *bpb = g->bp + (size_t)k0 * g->npan * NR;
+            if (ap) ar->pack_a(g->ta, g->A, g->lda, i0, mc, k0, kc, ap);
             for (int p = 0; p < g->npan; p++) {
                 int j0 = p * NR, nr = g->N - j0 < NR ? g->N - j0 : NR;
                 const float *bpp = bpb + (size_t)p * kc * NR;
                 for (int ir = 0; ir < mc; ir += MR) {
                     int i = i0 + ir;
-                    g->kern(kc, a_at(g, i, k0), g->lda, bpp, g->C + (size_t)i * g->ldc + j0,
-                            g->ldc, mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
-                    if (lines) {
-                        pf_step(&pa, per);
-                        pf_step(&pc, per);
-                    }
+                    const float *a = ap ? ap + nrf_gemm_apanel_floats(kc, MR) * (size_t)(ir / MR)
+                                        : a_at(g, i, k0);
+                    g->kern(kc, a, g->lda, bpp, g->C + (size_t)i * g->ldc + j0, g->ldc,
+                            mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
                 }
             }
         }
-        mb = mbn;
+        mb = next_block(g, nth, &mine);
     }
 }
 
 static void large_b_body(gemm_ctx *g, int tid, int nth) {
     const nrf_gemm_arch *ar = g->ar;
     const int NR = ar->nr, MR = ar->mr;
-    int u0 = (int)((long long)g->units * tid / nth), u1 = (int)((long long)g->units * (tid + 1) / nth);
+    int u0 = (int)((long long)g->units * tid / nth),
+        u1 = (int)((long long)g->units * (tid + 1) / nth);
     int m0 = 0, m1 = g->M, n0 = 0, n1 = g->N;
     if (g->split_n) {
         n0 = u0 * 16;
@@ -306,8 +307,11 @@ static void large_b_body(gemm_ctx *g, int tid, int nth) {
     }
     if (m0 >= m1 || n0 >= n1) return;
     int ncmax = n1 - n0 < ar->nc ? n1 - n0 : ar->nc;
-    float *bp = tl_get((size_t)g->kcb * ((ncmax + NR - 1) / NR) * NR);
-    if (!bp) {
+    float *bp = tl_get(TL_B, (size_t)g->kcb * ((ncmax + NR - 1) / NR) * NR);
+    float *ap = NULL;
+    size_t aps = nrf_gemm_apanel_floats(g->kcb, MR);
+    if (ar->pack_a) ap = tl_get(TL_A, aps * ((ar->mc + MR - 1) / MR));
+    if (!bp || (ar->pack_a && !ap)) {
         region_plain(g, m0, m1, n0, n1);
         return;
     }
@@ -319,8 +323,7 @@ static void large_b_body(gemm_ctx *g, int tid, int nth) {
             float be = b == 0 ? g->beta : 1.0f;
             ar->pack(g->tb, g->B, g->ldb, k0, kc, jc, nc, NR, bp);
             /* next block's operands: the following K block, or the first of the next jc */
-            pf_stream pa, pb;
-            pa.rows = pb.rows = 0;
+            pf_stream pa = {0}, pb = {0};
             size_t lines = 0;
             {
                 int bn = b + 1, jn = jc, ncn = nc;
@@ -340,13 +343,17 @@ static void large_b_body(gemm_ctx *g, int tid, int nth) {
             int per = (int)(lines / (size_t)tiles) + 1;
             for (int ic = m0; ic < m1; ic += ar->mc) {
                 int mc = m1 - ic < ar->mc ? m1 - ic : ar->mc;
+                if (ap) ar->pack_a(g->ta, g->A, g->lda, ic, mc, k0, kc, ap);
                 for (int p = 0; p < npan; p++) {
                     int j0 = jc + p * NR, nr = jc + nc - j0 < NR ? jc + nc - j0 : NR;
                     const float *bpp = bp + (size_t)p * kc * NR;
                     for (int ir = 0; ir < mc; ir += MR) {
                         int i = ic + ir;
-                        g->kern(kc, a_at(g, i, k0), g->lda, bpp, g->C + (size_t)i * g->ldc + j0,
-                                g->ldc, mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
+                        const float *a =
+                            ap ? ap + nrf_gemm_apanel_floats(kc, MR) * (size_t)(ir / MR)
+                               : a_at(g, i, k0);
+                        g->kern(kc, a, g->lda, bpp, g->C + (size_t)i * g->ldc + j0, g->ldc,
+                                mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
                         if (lines) {
                             pf_step(&pb, per);
                             pf_step(&pa, per);
@@ -361,7 +368,8 @@ static void large_b_body(gemm_ctx *g, int tid, int nth) {
 static void scale_c(int M, int N, float beta, float *C, int ldc) {
     for (int i = 0; i < M; i++) {
         float *c = C + (size_t)i * ldc;
-        if (beta == 0.0f) memset(c, 0, (size_t)N * sizeof(float));
+        if (beta == 0.0f)
+            memset(c, 0, (size_t)N * sizeof(float));
         else if (beta != 1.0f)
             for (int j = 0; j < N; j++) c[j] *= beta;
     }
@@ -395,6 +403,10 @@ static void gemm_run(const nrf_gemm_arch *ar, int transA, int transB, int M, int
     /* K blocking: a function of K (and the kernel level) only. */
     g.nkb = (K + ar->kc_max - 1) / ar->kc_max;
     g.kcb = (K + g.nkb - 1) / g.nkb;
+    if (ar->kpair && (g.kcb & 1)) {
+        g.kcb++;
+        g.nkb = (K + g.kcb - 1) / g.kcb;
+    }
 
     int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
     double flops = 2.0 * M * N * K;
@@ -404,7 +416,7 @@ static void gemm_run(const nrf_gemm_arch *ar, int transA, int transB, int M, int
     int npan = (N + ar->nr - 1) / ar->nr;
     if ((size_t)K * npan * ar->nr <= SMALL_B_MAX_FLOATS) {
         g.npan = npan;
-        g.bp = tl_get((size_t)K * npan * ar->nr);
+        g.bp = tl_get(TL_B, (size_t)K * npan * ar->nr);
         if (!g.bp) {
             region_plain(&g, 0, M, 0, N);
             return;
@@ -417,7 +429,8 @@ static void gemm_run(const nrf_gemm_arch *ar, int transA, int transB, int M, int
         if (g.mc < ar->mr) g.mc = ar->mr;
         g.nmb = (M + g.mc - 1) / g.mc;
         if (nt > g.nmb) nt = g.nmb;
-        if (nt == 1) small_b_body(&g, 0, 1);
+        if (nt == 1)
+            small_b_body(&g, 0, 1);
         else {
 #pragma omp parallel num_threads(nt)
             small_b_body(&g, omp_get_thread_num(), omp_get_num_threads());
@@ -427,7 +440,8 @@ static void gemm_run(const nrf_gemm_arch *ar, int transA, int transB, int M, int
         g.split_n = un >= 2 * nt || un >= um;
         g.units = g.split_n ? un : um;
         if (nt > g.units) nt = g.units;
-        if (nt == 1) large_b_body(&g, 0, 1);
+        if (nt == 1)
+            large_b_body(&g, 0, 1);
         else {
 #pragma omp parallel num_threads(nt)
             large_b_body(&g, omp_get_thread_num(), omp_get_num_threads());
@@ -442,20 +456,20 @@ static const nrf_gemm_arch *pick_arch(void) {
     return &arch_scalar;
 }
 
-#include <stdlib.h>
 void nrf_sgemm(int transA, int transB, int M, int N, int K, float alpha, const float *A, int lda,
                const float *B, int ldb, float beta, float *C, int ldc) {
-    static nrf_gemm_arch tune; /* TUNING HACK */
-    tune = *pick_arch();
-    if (getenv("KC")) tune.kc_max = atoi(getenv("KC"));
-    if (getenv("MC")) tune.mc = atoi(getenv("MC"));
-    if (getenv("NC")) tune.nc = atoi(getenv("NC"));
-    gemm_run(&tune, transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+    gemm_run(pick_arch(), transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
 }
 
-int nrf_sgemm_bf16_available(void) { return 0; }
+int nrf_sgemm_bf16_available(void) {
+    return nrf_cpu_simd() >= NRF_SIMD_AVX512 && nrf_cpu_has_avx512bf16();
+}
 
 void nrf_sgemm_bf16(int transA, int transB, int M, int N, int K, float alpha, const float *A,
                     int lda, const float *B, int ldb, float beta, float *C, int ldc) {
-    nrf_sgemm(transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+    if (!nrf_sgemm_bf16_available()) {
+        nrf_sgemm(transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+        return;
+    }
+    gemm_run(nrf_gemm_arch_bf16(), transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
 }

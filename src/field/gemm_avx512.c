@@ -14,6 +14,7 @@ enum { MR = 6, NR = 64 };
 INLINE T512 void body(const int NV, const int TA, const int FULL, int kc, const float *a,
                       ptrdiff_t lda, const float *bp, float *c, ptrdiff_t ldc, int mr, int nr,
                       float alpha, float beta) {
+    if (kc < 1) __builtin_unreachable(); /* the driver never calls with an empty K block */
     __m512 acc[MR][4];
     for (int i = 0; i < MR; i++)
         for (int j = 0; j < NV; j++) acc[i][j] = _mm512_setzero_ps();
@@ -48,17 +49,23 @@ INLINE T512 void body(const int NV, const int TA, const int FULL, int kc, const 
     int rem = nr - 16 * (NV - 1);
     __mmask16 lm = rem >= 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << rem) - 1);
     __m512 va = _mm512_set1_ps(alpha), vb = _mm512_set1_ps(beta);
+#pragma GCC unroll 8
     for (int i = 0; i < MR; i++) {
-        if (!FULL && i >= mr) break;
+        if (!FULL && i >= mr) continue;
         float *cr = c + i * ldc;
+#pragma GCC unroll 4
         for (int j = 0; j < NV; j++) {
             __m512 v;
             if (j < NV - 1) {
-                if (beta == 0.0f) v = _mm512_mul_ps(acc[i][j], va);
-                else v = _mm512_fmadd_ps(acc[i][j], va, _mm512_mul_ps(_mm512_loadu_ps(cr + 16 * j), vb));
+                if (beta == 0.0f)
+                    v = _mm512_mul_ps(acc[i][j], va);
+                else
+                    v = _mm512_fmadd_ps(acc[i][j], va,
+                                        _mm512_mul_ps(_mm512_loadu_ps(cr + 16 * j), vb));
                 _mm512_storeu_ps(cr + 16 * j, v);
             } else {
-                if (beta == 0.0f) v = _mm512_mul_ps(acc[i][j], va);
+                if (beta == 0.0f)
+                    v = _mm512_mul_ps(acc[i][j], va);
                 else
                     v = _mm512_fmadd_ps(acc[i][j], va,
                                         _mm512_mul_ps(_mm512_maskz_loadu_ps(lm, cr + 16 * j), vb));
@@ -71,32 +78,36 @@ INLINE T512 void body(const int NV, const int TA, const int FULL, int kc, const 
 #define KERN_CASES(TA)                                                                             \
     switch ((nr + 15) >> 4) {                                                                      \
     case 4:                                                                                        \
-        if (mr == MR) body(4, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                 \
-        else body(4, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                          \
+        if (mr == MR)                                                                              \
+            body(4, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
+        else                                                                                       \
+            body(4, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
         break;                                                                                     \
     case 3:                                                                                        \
-        if (mr == MR) body(3, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                 \
-        else body(3, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                          \
+        if (mr == MR)                                                                              \
+            body(3, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
+        else                                                                                       \
+            body(3, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
         break;                                                                                     \
     case 2:                                                                                        \
-        if (mr == MR) body(2, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                 \
-        else body(2, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                          \
+        if (mr == MR)                                                                              \
+            body(2, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
+        else                                                                                       \
+            body(2, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
         break;                                                                                     \
     default:                                                                                       \
-        if (mr == MR) body(1, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                 \
-        else body(1, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                          \
+        if (mr == MR)                                                                              \
+            body(1, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
+        else                                                                                       \
+            body(1, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
         break;                                                                                     \
     }
 
 T512 static void kern_n(int kc, const float *a, ptrdiff_t lda, const float *bp, float *c,
-                        ptrdiff_t ldc, int mr, int nr, float alpha, float beta) {
-    KERN_CASES(0)
-}
+                        ptrdiff_t ldc, int mr, int nr, float alpha, float beta){KERN_CASES(0)}
 
 T512 static void kern_t(int kc, const float *a, ptrdiff_t lda, const float *bp, float *c,
-                        ptrdiff_t ldc, int mr, int nr, float alpha, float beta) {
-    KERN_CASES(1)
-}
+                        ptrdiff_t ldc, int mr, int nr, float alpha, float beta){KERN_CASES(1)}
 
 /* Packs op(B) panels; the non-transposed case (the dW path packs B on every K block) copies
  * with full-width vector moves. */
@@ -124,12 +135,125 @@ T512 static void pack512(int transB, const float *B, ptrdiff_t ldb, int k0, int 
             for (int k = 0; k < kc; k++, s += ldb, o += NR)
                 for (int j = 0; j < NR; j += 16) {
                     int r = w - j;
-                    __mmask16 m = r >= 16 ? (__mmask16)0xFFFF
+                    __mmask16 m = r >= 16  ? (__mmask16)0xFFFF
                                   : r <= 0 ? (__mmask16)0
                                            : (__mmask16)((1u << r) - 1);
                     _mm512_store_ps(o + j, _mm512_maskz_loadu_ps(m, s + j));
                 }
         }
+    }
+}
+
+/* ---------------------------------------------------------------- narrow C ----------- */
+
+INLINE __mmask16 mask_n(int n) {
+    return n >= 16 ? (__mmask16)0xFFFF : n <= 0 ? (__mmask16)0 : (__mmask16)((1u << n) - 1);
+}
+
+INLINE float out1(float s, float *c, float alpha, float beta) {
+    return beta == 0.0f ? s * alpha : s * alpha + *c * beta;
+}
+
+/* RR rows x NN columns of C by dot products over K. */
+INLINE T512 void dot_body(const int NN, const int RR, int K, const float *A, ptrdiff_t lda,
+                          const float *bt, ptrdiff_t ldbt, float *C, ptrdiff_t ldc, float alpha,
+                          float beta) {
+    __m512 acc[8][4];
+    for (int r = 0; r < RR; r++)
+        for (int j = 0; j < NN; j++) acc[r][j] = _mm512_setzero_ps();
+    int k = 0;
+    for (; k + 16 <= K; k += 16) {
+        __m512 b[4];
+        for (int j = 0; j < NN; j++) b[j] = _mm512_load_ps(bt + j * ldbt + k);
+        for (int r = 0; r < RR; r++) {
+            __m512 a = _mm512_loadu_ps(A + r * lda + k);
+            for (int j = 0; j < NN; j++) acc[r][j] = _mm512_fmadd_ps(a, b[j], acc[r][j]);
+        }
+    }
+    if (k < K) {
+        __mmask16 m = mask_n(K - k);
+        __m512 b[4];
+        for (int j = 0; j < NN; j++) b[j] = _mm512_load_ps(bt + j * ldbt + k);
+        for (int r = 0; r < RR; r++) {
+            __m512 a = _mm512_maskz_loadu_ps(m, A + r * lda + k);
+            for (int j = 0; j < NN; j++) acc[r][j] = _mm512_fmadd_ps(a, b[j], acc[r][j]);
+        }
+    }
+    for (int r = 0; r < RR; r++)
+        for (int j = 0; j < NN; j++) {
+            float *c = C + r * ldc + j;
+            *c = out1(_mm512_reduce_add_ps(acc[r][j]), c, alpha, beta);
+        }
+}
+
+#define DOT_ROWS(NN, RR)                                                                           \
+    do {                                                                                           \
+        int i = 0;                                                                                 \
+        for (; i + RR <= rows; i += RR)                                                            \
+            dot_body(NN, RR, K, A + i * lda, lda, bt, ldbt, C + i * ldc, ldc, alpha, beta);       \
+        for (; i < rows; i++)                                                                      \
+            dot_body(NN, 1, K, A + i * lda, lda, bt, ldbt, C + i * ldc, ldc, alpha, beta);        \
+    } while (0)
+
+T512 static void dot512(int rows, int N, int K, const float *A, ptrdiff_t lda, const float *bt,
+                        ptrdiff_t ldbt, float *C, ptrdiff_t ldc, float alpha, float beta) {
+    switch (N) {
+    case 1: DOT_ROWS(1, 8); break;
+    case 2: DOT_ROWS(2, 4); break;
+    case 3: DOT_ROWS(3, 4); break;
+    default: DOT_ROWS(4, 4); break;
+    }
+}
+
+/* VV x 16 columns of op(A) = A^T (the last vector masked by lm) times NN columns of op(B). */
+INLINE T512 void mvec_body(const int NN, const int VV, int K, const float *A, ptrdiff_t lda,
+                           int transB, const float *B, ptrdiff_t ldb, float *C, ptrdiff_t ldc,
+                           int rows, float alpha, float beta) {
+    __m512 acc[8][4];
+    for (int v = 0; v < VV; v++)
+        for (int j = 0; j < NN; j++) acc[v][j] = _mm512_setzero_ps();
+    __mmask16 lm = mask_n(rows - 16 * (VV - 1));
+    ptrdiff_t bk = transB ? 1 : ldb, bj = transB ? ldb : 1;
+    for (int k = 0; k < K; k++) {
+        const float *ar = A + (size_t)k * lda;
+        const float *br = B + k * bk;
+        __m512 a[8];
+        for (int v = 0; v < VV; v++)
+            a[v] = v < VV - 1 ? _mm512_loadu_ps(ar + 16 * v) : _mm512_maskz_loadu_ps(lm, ar + 16 * v);
+        for (int j = 0; j < NN; j++) {
+            __m512 b = _mm512_set1_ps(br[j * bj]);
+            for (int v = 0; v < VV; v++) acc[v][j] = _mm512_fmadd_ps(a[v], b, acc[v][j]);
+        }
+    }
+    float t[4][8 * 16] __attribute__((aligned(64)));
+    for (int v = 0; v < VV; v++)
+        for (int j = 0; j < NN; j++) _mm512_store_ps(&t[j][16 * v], acc[v][j]);
+    for (int i = 0; i < rows; i++)
+        for (int j = 0; j < NN; j++) {
+            float *c = C + i * ldc + j;
+            *c = out1(t[j][i], c, alpha, beta);
+        }
+}
+
+#define MVEC_COLS(NN, VV)                                                                          \
+    do {                                                                                           \
+        int i = 0;                                                                                 \
+        for (; i + 16 * VV <= rows; i += 16 * VV)                                                  \
+            mvec_body(NN, VV, K, A + i, lda, transB, B, ldb, C + i * ldc, ldc, 16 * VV, alpha,     \
+                      beta);                                                                       \
+        for (; i < rows; i += 16)                                                                  \
+            mvec_body(NN, 1, K, A + i, lda, transB, B, ldb, C + i * ldc, ldc,                      \
+                      rows - i < 16 ? rows - i : 16, alpha, beta);                                 \
+    } while (0)
+
+T512 static void mvec512(int rows, int N, int K, const float *A, ptrdiff_t lda, int transB,
+                         const float *B, ptrdiff_t ldb, float *C, ptrdiff_t ldc, float alpha,
+                         float beta) {
+    switch (N) {
+    case 1: MVEC_COLS(1, 8); break;
+    case 2: MVEC_COLS(2, 8); break;
+    case 3: MVEC_COLS(3, 6); break;
+    default: MVEC_COLS(4, 5); break;
     }
 }
 
@@ -142,6 +266,10 @@ static const nrf_gemm_arch arch = {
     .kern_n = kern_n,
     .kern_t = kern_t,
     .pack = pack512,
+    .dot = dot512,
+    .mvec = mvec512,
 };
 
-const nrf_gemm_arch *nrf_gemm_arch_avx512(void) { return &arch; }
+const nrf_gemm_arch *nrf_gemm_arch_avx512(void) {
+    return &arch;
+}

@@ -27,13 +27,13 @@ typedef struct {
     van_layer L[VAN_MAX_DEPTH + 4];
     int cap;
     /* activations, [cap][...] */
-    float *enc;               /* [ex] */
+    float *enc;                /* [ex] */
     float *act[VAN_MAX_DEPTH]; /* trunk outputs; act[VAN_SKIP] has width + ex columns */
-    float *sig_raw;           /* [1] pre-ReLU sigma */
-    float *viewin;            /* [width + ed]: feature then PE(d) */
-    float *hview;             /* [width / 2] */
-    float *rgb;               /* [3] */
-    float *g0, *g1;           /* gradient scratch, [width + ex] each */
+    float *sig_raw;            /* [1] pre-ReLU sigma */
+    float *viewin;             /* [width + ed]: feature then PE(d) */
+    float *hview;              /* [width / 2] */
+    float *rgb;                /* [3] */
+    float *g0, *g1;            /* gradient scratch, [width + ex] each */
 } van_field;
 
 static int trunk_ld(const van_field *v, int i) {
@@ -100,8 +100,8 @@ static void van_forward(nrf_field *f, const float *P, int n, const float *xyz, c
     int ld_in = v->ex;
     for (int i = 0; i < D; i++) {
         const van_layer *l = &v->L[i];
-        nrf_dense_forward(v->act[i], trunk_ld(v, i), in, ld_in, P + l->w_off, P + l->b_off, n,
-                          l->k, l->m, NRF_ACT_RELU);
+        nrf_dense_forward(v->act[i], trunk_ld(v, i), in, ld_in, P + l->w_off, P + l->b_off, n, l->k,
+                          l->m, NRF_ACT_RELU);
         if (i == VAN_SKIP && D > VAN_SKIP + 1) {
             int ld = W + v->ex;
 #pragma omp parallel for schedule(static) if (n >= 4096)
@@ -130,8 +130,8 @@ static void van_forward(nrf_field *f, const float *P, int n, const float *xyz, c
             memcpy(v->viewin + (size_t)(s0 + s) * ldv + W, tmp + (size_t)s * v->ed,
                    sizeof(float) * v->ed);
     }
-    nrf_dense_forward(v->hview, W / 2, v->viewin, ldv, P + lv->w_off, P + lv->b_off, n, lv->k, lv->m,
-                      NRF_ACT_RELU);
+    nrf_dense_forward(v->hview, W / 2, v->viewin, ldv, P + lv->w_off, P + lv->b_off, n, lv->k,
+                      lv->m, NRF_ACT_RELU);
     nrf_dense_forward(v->rgb, 3, v->hview, W / 2, P + lr->w_off, P + lr->b_off, n, lr->k, 3,
                       NRF_ACT_SIGMOID);
     for (int s = 0; s < n; s++) sigma[s] = v->sig_raw[s] > 0.0f ? v->sig_raw[s] : 0.0f;
@@ -213,7 +213,8 @@ static const nrf_field_ops van_ops = {
 nrf_field *nrf_vanilla_create(int width, int depth, int n_freq_xyz, int n_freq_dir) {
     if (depth < 1 || depth > VAN_MAX_DEPTH || width < 2 || width % 2 || n_freq_xyz < 0 ||
         n_freq_xyz > 16 || n_freq_dir < 0 || n_freq_dir > 4) {
-        nrf_fail(NRF_ERR_ARG, "vanilla field: unsupported shape (width %d, depth %d)", width, depth);
+        nrf_fail(NRF_ERR_ARG, "vanilla field: unsupported shape (width %d, depth %d)", width,
+                 depth);
         return NULL;
     }
     van_field *v = calloc(1, sizeof *v);
@@ -234,10 +235,10 @@ nrf_field *nrf_vanilla_create(int width, int depth, int n_freq_xyz, int n_freq_d
         int k = i == 0 ? v->ex : (i == VAN_SKIP + 1 ? width + v->ex : width);
         v->L[nl++] = (van_layer){k, width, 0, 0};
     }
-    v->L[nl++] = (van_layer){width, 1, 0, 0};              /* sigma */
-    v->L[nl++] = (van_layer){width, width, 0, 0};          /* feature */
+    v->L[nl++] = (van_layer){width, 1, 0, 0};                 /* sigma */
+    v->L[nl++] = (van_layer){width, width, 0, 0};             /* feature */
     v->L[nl++] = (van_layer){width + v->ed, width / 2, 0, 0}; /* view */
-    v->L[nl++] = (van_layer){width / 2, 3, 0, 0};          /* rgb */
+    v->L[nl++] = (van_layer){width / 2, 3, 0, 0};             /* rgb */
     v->n_layers = nl;
     for (int i = 0; i < nl; i++) {
         v->L[i].w_off = off;

@@ -36,11 +36,15 @@ static void convert_channels(uint8_t *dst, int dc, const uint8_t *src, int sc, s
         const uint8_t *s = src + i * sc;
         uint8_t *d = dst + i * dc;
         uint8_t r, g, b, a;
-        if (sc <= 2) r = g = b = s[0];
-        else r = s[0], g = s[1], b = s[2];
+        if (sc <= 2)
+            r = g = b = s[0];
+        else
+            r = s[0], g = s[1], b = s[2];
         a = (sc == 2) ? s[1] : (sc == 4) ? s[3] : 255;
-        if (dc == 1) d[0] = (uint8_t)((r * 77 + g * 150 + b * 29 + 128) >> 8);
-        else if (dc == 2) d[0] = (uint8_t)((r * 77 + g * 150 + b * 29 + 128) >> 8), d[1] = a;
+        if (dc == 1)
+            d[0] = (uint8_t)((r * 77 + g * 150 + b * 29 + 128) >> 8);
+        else if (dc == 2)
+            d[0] = (uint8_t)((r * 77 + g * 150 + b * 29 + 128) >> 8), d[1] = a;
         else {
             d[0] = r, d[1] = g, d[2] = b;
             if (dc == 4) d[3] = a;
@@ -207,17 +211,20 @@ static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_
 
 nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c) {
     memset(out, 0, sizeof *out);
-    if (want_c < 0 || want_c > 4) return nrf_fail(NRF_ERR_ARG, "%s: bad channel count %d", path, want_c);
+    if (want_c < 0 || want_c > 4)
+        return nrf_fail(NRF_ERR_ARG, "%s: bad channel count %d", path, want_c);
     FILE *f = fopen(path, "rb");
     if (!f) return nrf_fail(NRF_ERR_IO, "%s: cannot open: %s", path, strerror(errno));
     unsigned char sig[8] = {0};
     size_t n = fread(sig, 1, 8, f);
     rewind(f);
     nrf_status s;
-    if (n == 8 && !png_sig_cmp(sig, 0, 8)) s = read_png(out, path, f, want_c);
+    if (n == 8 && !png_sig_cmp(sig, 0, 8))
+        s = read_png(out, path, f, want_c);
     else if (n >= 3 && sig[0] == 0xFF && sig[1] == 0xD8 && sig[2] == 0xFF)
         s = read_jpeg(out, path, f, want_c);
-    else s = nrf_fail(NRF_ERR_FORMAT, "%s: not a PNG or JPEG file", path);
+    else
+        s = nrf_fail(NRF_ERR_FORMAT, "%s: not a PNG or JPEG file", path);
     fclose(f);
     return s;
 }

@@ -10,7 +10,7 @@
 
 void nrf_config_default(nrf_config *c, const char *arch) {
     memset(c, 0, sizeof *c);
-    snprintf(c->arch, sizeof c->arch, "%s", arch ? arch : "vanilla");
+    snprintf(c->arch, sizeof c->arch, "%s", arch ? arch : "ngp");
     c->steps = 0;
     c->time_budget = 0;
     c->rays_per_batch = 1024;
@@ -32,6 +32,26 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->depth = 8;
     c->freq_xyz = 10;
     c->freq_dir = 4;
+    c->levels = 16;
+    c->feat = 2;
+    c->log2_table = 19;
+    c->base_res = 16;
+    c->finest_res = 2048;
+    c->hidden = 64;
+    c->grid_res = 128;
+    c->target_samples = 1 << 18;
+    c->weight_decay = 0;
+    c->grid_interval = 16;
+    if (!strcmp(c->arch, "ngp")) {
+        c->rays_per_batch = 4096; /* first batch; later batches adapt to target_samples */
+        c->lr = 1e-2;
+        c->lr_final = 1e-3;
+        c->adam_b2 = 0.99;
+        c->adam_eps = 1e-15;
+        c->weight_decay = 1e-6;
+        c->background = NRF_BG_RANDOM;
+        c->chunk = 65536;
+    }
 }
 
 static const char *bg_names[] = {"white", "black", "random"};
@@ -60,6 +80,16 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "depth", c->depth);
     cJSON_AddNumberToObject(o, "freq_xyz", c->freq_xyz);
     cJSON_AddNumberToObject(o, "freq_dir", c->freq_dir);
+    cJSON_AddNumberToObject(o, "levels", c->levels);
+    cJSON_AddNumberToObject(o, "feat", c->feat);
+    cJSON_AddNumberToObject(o, "log2_table", c->log2_table);
+    cJSON_AddNumberToObject(o, "base_res", c->base_res);
+    cJSON_AddNumberToObject(o, "finest_res", c->finest_res);
+    cJSON_AddNumberToObject(o, "hidden", c->hidden);
+    cJSON_AddNumberToObject(o, "grid_res", c->grid_res);
+    cJSON_AddNumberToObject(o, "target_samples", c->target_samples);
+    cJSON_AddNumberToObject(o, "weight_decay", c->weight_decay);
+    cJSON_AddNumberToObject(o, "grid_interval", c->grid_interval);
     char *s = cJSON_PrintUnformatted(o);
     cJSON_Delete(o);
     return s;
@@ -98,6 +128,16 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("depth", depth, int);
     GETN("freq_xyz", freq_xyz, int);
     GETN("freq_dir", freq_dir, int);
+    GETN("levels", levels, int);
+    GETN("feat", feat, int);
+    GETN("log2_table", log2_table, int);
+    GETN("base_res", base_res, int);
+    GETN("finest_res", finest_res, int);
+    GETN("hidden", hidden, int);
+    GETN("grid_res", grid_res, int);
+    GETN("target_samples", target_samples, int);
+    GETN("weight_decay", weight_decay, double);
+    GETN("grid_interval", grid_interval, int);
 #undef GETN
     cJSON *b = cJSON_GetObjectItemCaseSensitive(o, "background");
     if (cJSON_IsString(b)) nrf_parse_background(b->valuestring, &c->background);
@@ -107,20 +147,51 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
 
 void nrf_model_free(nrf_model *m) {
     nrf_hier_free(&m->hier);
+    nrf_march_free(&m->march);
     nrf_field_destroy(m->coarse);
     nrf_field_destroy(m->fine);
     nrf_free(m->block);
     memset(m, 0, sizeof *m);
 }
 
+static nrf_status alloc_params(nrf_model *m, int with_optimizer) {
+    size_t copies = with_optimizer ? 4 : 1;
+    m->block = nrf_alloc(sizeof(float) * m->n_params * copies);
+    if (!m->block) return NRF_ERR_NOMEM;
+    m->params = m->block;
+    if (with_optimizer) {
+        m->grads = m->block + m->n_params;
+        m->adam_m = m->block + 2 * m->n_params;
+        m->adam_v = m->block + 3 * m->n_params;
+    }
+    return NRF_OK;
+}
+
+/* Step of the occupancy-grid march: sqrt(3)/1024 of the aabb's largest side. */
+static float march_step(const float aabb[6]) {
+    float s = 0;
+    for (int k = 0; k < 3; k++)
+        if (aabb[k + 3] - aabb[k] > s) s = aabb[k + 3] - aabb[k];
+    return s * 1.7320508f / 1024.0f;
+}
+
 nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, float far,
                             int max_rays, int with_optimizer) {
     memset(m, 0, sizeof *m);
     m->cfg = *cfg;
-    if (strcmp(cfg->arch, "vanilla") != 0)
-        return nrf_fail(NRF_ERR_ARG, "unknown model architecture '%s'", cfg->arch);
     if (!(near > 0) || !(far > near))
         return nrf_fail(NRF_ERR_ARG, "bad ray range near %g far %g", near, far);
+    m->near = near;
+    m->far = far;
+    m->max_rays = max_rays;
+    if (!strcmp(cfg->arch, "ngp")) {
+        m->is_ngp = 1;
+        /* the aabb must be known (set by the caller into cfg-independent m->aabb later);
+         * Blender scenes: [-1.5, 1.5]^3 */
+        return NRF_OK;
+    }
+    if (strcmp(cfg->arch, "vanilla") != 0)
+        return nrf_fail(NRF_ERR_ARG, "unknown model architecture '%s'", cfg->arch);
     m->coarse = nrf_vanilla_create(cfg->width, cfg->depth, cfg->freq_xyz, cfg->freq_dir);
     if (!m->coarse) return NRF_ERR_ARG;
     if (cfg->n_fine > 0) {
@@ -133,23 +204,12 @@ nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, flo
     m->off_coarse = 0;
     m->off_fine = nrf_pad_floats(m->coarse->n_params);
     m->n_params = m->off_fine + (m->fine ? nrf_pad_floats(m->fine->n_params) : 0);
-    size_t copies = with_optimizer ? 4 : 1;
-    m->block = nrf_alloc(sizeof(float) * m->n_params * copies);
-    if (!m->block) {
+    if (alloc_params(m, with_optimizer) != NRF_OK) {
         nrf_model_free(m);
         return NRF_ERR_NOMEM;
     }
-    m->params = m->block;
-    if (with_optimizer) {
-        m->grads = m->block + m->n_params;
-        m->adam_m = m->block + 2 * m->n_params;
-        m->adam_v = m->block + 3 * m->n_params;
-    }
-    m->near = near;
-    m->far = far;
-    m->max_rays = max_rays;
-    nrf_status s = nrf_hier_init(&m->hier, m->coarse, m->fine, cfg->n_coarse, cfg->n_fine,
-                                 max_rays, near, far);
+    nrf_status s = nrf_hier_init(&m->hier, m->coarse, m->fine, cfg->n_coarse, cfg->n_fine, max_rays,
+                                 near, far);
     if (s != NRF_OK) {
         nrf_model_free(m);
         return s;
@@ -157,16 +217,86 @@ nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, flo
     return NRF_OK;
 }
 
+nrf_status nrf_model_create_ngp(nrf_model *m, const nrf_config *cfg, float near, float far,
+                                const float aabb[6], int max_rays, int max_samples,
+                                int with_optimizer) {
+    NRF_TRY(nrf_model_create(m, cfg, near, far, max_rays, with_optimizer));
+    if (!m->is_ngp) return nrf_fail(NRF_ERR_ARG, "not an ngp config");
+    memcpy(m->aabb, aabb, sizeof m->aabb);
+    nrf_ngp_shape sh = {cfg->levels, cfg->feat, cfg->log2_table, cfg->base_res, cfg->finest_res,
+                        cfg->hidden, {0}};
+    memcpy(sh.aabb, aabb, sizeof sh.aabb);
+    m->coarse = nrf_ngp_create(&sh);
+    if (!m->coarse) {
+        nrf_model_free(m);
+        return NRF_ERR_ARG;
+    }
+    m->grid_params = nrf_ngp_grid_params(m->coarse);
+    m->n_params = m->coarse->n_params;
+    if (alloc_params(m, with_optimizer) != NRF_OK) {
+        nrf_model_free(m);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu parameters", m->n_params);
+    }
+    nrf_status s = nrf_march_init(&m->march, m->coarse, aabb, cfg->grid_res, near, far,
+                                  march_step(aabb), max_rays, max_samples);
+    if (s != NRF_OK) {
+        nrf_model_free(m);
+        return s;
+    }
+    m->rays_next = cfg->rays_per_batch < max_rays ? cfg->rays_per_batch : max_rays;
+    return NRF_OK;
+}
+
+int nrf_model_max_batch_rays(const nrf_model *m) {
+    return m->max_rays;
+}
+
+typedef struct {
+    nrf_model *m;
+} density_ctx;
+
+static void density_cb(void *ctx, int n, const float *xyz, float *sigma) {
+    nrf_model *m = ((density_ctx *)ctx)->m;
+    nrf_field *f = m->coarse;
+    if (f->ops->density) f->ops->density(f, m->params, n, xyz, sigma);
+}
+
+nrf_status nrf_model_update_grid(nrf_model *m, int64_t step, uint64_t seed) {
+    if (!m->is_ngp) return NRF_OK;
+    int every = m->cfg.grid_interval > 0 ? m->cfg.grid_interval : 16;
+    if (step % every) return NRF_OK;
+    nrf_rng rng;
+    nrf_rng_init(&rng, seed, 0x6a1dull + (uint64_t)step);
+    density_ctx ctx = {m};
+    size_t cells = (size_t)m->march.grid.res * m->march.grid.res * m->march.grid.res;
+    int all = step < 256;
+    int batch = m->march.max_samples < (1 << 18) ? m->march.max_samples : (1 << 18);
+    float max_thr = 0.01f / m->march.dt;
+    return nrf_occgrid_update(&m->march.grid, density_cb, &ctx, all, (int)(cells / 4),
+                              (int)(cells / 4), 0.95f, max_thr, batch, &rng);
+}
+
 void nrf_model_init_params(nrf_model *m, uint64_t seed) {
     nrf_rng rng;
     nrf_rng_init(&rng, seed, 1);
     m->coarse->ops->init_params(m->coarse, m->params + m->off_coarse, &rng);
+    if (m->is_ngp) return;
     if (m->fine) m->fine->ops->init_params(m->fine, m->params + m->off_fine, &rng);
 }
 
-void nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
-                      float *rgb, float *depth, float *opacity) {
+nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
+                            float *rgb, float *depth, float *opacity) {
     /* n rays -> rgb [n][3], depth [n], opacity [n], in chunks of max_rays */
+    if (m->is_ngp) {
+        for (int r0 = 0; r0 < n; r0 += m->max_rays) {
+            int cnt = n - r0 < m->max_rays ? n - r0 : m->max_rays;
+            NRF_TRY(nrf_march_render(&m->march, m->params, cnt, o + 3 * (size_t)r0,
+                                     d + 3 * (size_t)r0, bg, rgb + 3 * (size_t)r0,
+                                     depth ? depth + r0 : m->march.depth,
+                                     opacity ? opacity + r0 : NULL));
+        }
+        return NRF_OK;
+    }
     int R = m->max_rays;
     float *bgs = malloc(sizeof(float) * 3 * (size_t)R);
     NRF_ASSERT(bgs);
@@ -180,6 +310,7 @@ void nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const
         if (opacity) memcpy(opacity + r0, m->hier.opacity, sizeof(float) * (size_t)cnt);
     }
     free(bgs);
+    return NRF_OK;
 }
 
 nrf_status nrf_model_save(const nrf_model *m, const char *path) {
@@ -187,8 +318,8 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     if (!w) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
     char *cfg = nrf_config_to_json(&m->cfg);
     nrf_status s = NRF_OK;
-    double aabb[6], views[5] = {m->views.w, m->views.h, m->views.focal, m->views.radius,
-                                m->views.elevation};
+    double aabb[6],
+        views[5] = {m->views.w, m->views.h, m->views.focal, m->views.radius, m->views.elevation};
     for (int i = 0; i < 6; i++) aabb[i] = m->aabb[i];
     if (s == NRF_OK) s = nrf_mf_set_str(w, "field.arch", m->cfg.arch);
     if (s == NRF_OK) s = nrf_mf_set_str(w, "config.json", cfg ? cfg : "{}");
@@ -203,7 +334,15 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.freq_dir", m->cfg.freq_dir);
     free(cfg);
     int64_t nc = (int64_t)m->coarse->n_params;
-    if (s == NRF_OK) s = nrf_mf_add_tensor(w, "coarse.params", NRF_DTYPE_F32, 1, &nc, m->params + m->off_coarse);
+    if (s == NRF_OK && m->is_ngp) {
+        int64_t gr = m->march.grid.res, shape[3] = {gr, gr, gr};
+        s = nrf_mf_set_i64(w, "field.grid_params", (int64_t)m->grid_params);
+        if (s == NRF_OK) s = nrf_mf_set_f64(w, "occ.threshold", m->march.grid.threshold);
+        if (s == NRF_OK)
+            s = nrf_mf_add_tensor(w, "occ.density", NRF_DTYPE_F32, 3, shape, m->march.grid.density);
+    }
+    if (s == NRF_OK)
+        s = nrf_mf_add_tensor(w, "coarse.params", NRF_DTYPE_F32, 1, &nc, m->params + m->off_coarse);
     if (s == NRF_OK && m->fine) {
         int64_t nf = (int64_t)m->fine->n_params;
         s = nrf_mf_add_tensor(w, "fine.params", NRF_DTYPE_F32, 1, &nf, m->params + m->off_fine);
@@ -234,16 +373,47 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
         nrf_mf_close(r);
         return nrf_fail_prefix(s, "%s", path);
     }
-    if (strcmp(arch, cfg.arch) != 0 || strcmp(arch, "vanilla") != 0) {
+    int is_ngp = !strcmp(arch, "ngp");
+    if (strcmp(arch, cfg.arch) != 0 || (strcmp(arch, "vanilla") != 0 && !is_ngp)) {
         nrf_mf_close(r);
         return nrf_fail(NRF_ERR_FORMAT, "%s: unknown model architecture '%s'", path, arch);
     }
-    if (cfg.n_coarse < 2 || cfg.n_coarse > 4096 || cfg.n_fine < 0 || cfg.n_fine > 4096 ||
-        cfg.width < 2 || cfg.width > 4096 || cfg.depth < 1 || cfg.depth > 16) {
+    if (!is_ngp &&
+        (cfg.n_coarse < 2 || cfg.n_coarse > 4096 || cfg.n_fine < 0 || cfg.n_fine > 4096 ||
+         cfg.width < 2 || cfg.width > 4096 || cfg.depth < 1 || cfg.depth > 16)) {
         nrf_mf_close(r);
         return nrf_fail(NRF_ERR_FORMAT, "%s: model shape out of range", path);
     }
-    s = nrf_model_create(m, &cfg, (float)near, (float)far, max_rays, with_optimizer);
+    if (is_ngp) {
+        const double *ab;
+        int nab;
+        float aabb[6];
+        s = nrf_mf_get_f64s(r, "scene.aabb", &ab, &nab);
+        if (s == NRF_OK && nab != 6) s = nrf_fail(NRF_ERR_FORMAT, "scene.aabb has %d values", nab);
+        if (s == NRF_OK)
+            for (int i = 0; i < 6; i++) aabb[i] = (float)ab[i];
+        /* inference renders whole views at once: rays = pixels of a view, samples in rounds */
+        if (s == NRF_OK)
+            s = nrf_model_create_ngp(m, &cfg, (float)near, (float)far, aabb,
+                                     max_rays > (1 << 16) ? max_rays : (1 << 16), 1 << 18,
+                                     with_optimizer);
+        if (s == NRF_OK) {
+            const void *dd;
+            int nd;
+            int64_t sh[4], gr = m->march.grid.res;
+            s = nrf_mf_tensor(r, "occ.density", NRF_DTYPE_F32, gr * gr * gr, &dd, &nd, sh);
+            double thr = 0;
+            if (s == NRF_OK) s = nrf_mf_get_f64(r, "occ.threshold", &thr);
+            if (s == NRF_OK) {
+                memcpy(m->march.grid.density, dd, sizeof(float) * (size_t)(gr * gr * gr));
+                nrf_occgrid_rebuild_bits(&m->march.grid, (float)thr);
+            } else {
+                nrf_model_free(m);
+            }
+        }
+    } else {
+        s = nrf_model_create(m, &cfg, (float)near, (float)far, max_rays, with_optimizer);
+    }
     if (s != NRF_OK) {
         nrf_mf_close(r);
         return nrf_fail_prefix(s, "%s", path);
@@ -255,8 +425,8 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
                       shape);
     if (s == NRF_OK) memcpy(m->params + m->off_coarse, data, sizeof(float) * m->coarse->n_params);
     if (s == NRF_OK && m->fine) {
-        s = nrf_mf_tensor(r, "fine.params", NRF_DTYPE_F32, (int64_t)m->fine->n_params, &data,
-                          &ndim, shape);
+        s = nrf_mf_tensor(r, "fine.params", NRF_DTYPE_F32, (int64_t)m->fine->n_params, &data, &ndim,
+                          shape);
         if (s == NRF_OK) memcpy(m->params + m->off_fine, data, sizeof(float) * m->fine->n_params);
     }
     if (s == NRF_OK && with_optimizer && nrf_mf_has_tensor(r, "optim.adam_m")) {

@@ -6,25 +6,31 @@
 
 #include "field/field.h"
 #include "render/hier.h"
+#include "render/march.h"
 #include "scene/dataset.h"
 
 #include <stdint.h>
 
 typedef struct {
-    char arch[16];         /* "vanilla" */
-    int64_t steps;         /* 0: unbounded (time only) */
-    double time_budget;    /* seconds for the whole command, 0: none */
-    int rays_per_batch;    /* 1024 */
-    int n_coarse, n_fine;  /* 64, 128 */
-    double lr, lr_final;   /* 5e-4 -> 5e-5, exponential over the run */
+    char arch[16];        /* "vanilla" */
+    int64_t steps;        /* 0: unbounded (time only) */
+    double time_budget;   /* seconds for the whole command, 0: none */
+    int rays_per_batch;   /* 1024 */
+    int n_coarse, n_fine; /* 64, 128 */
+    double lr, lr_final;  /* 5e-4 -> 5e-5, exponential over the run */
     double adam_b1, adam_b2, adam_eps;
     uint64_t seed;
-    int threads;           /* 0: OpenMP default */
+    int threads; /* 0: OpenMP default */
     nrf_background background;
     int downscale;
-    float near, far;       /* <= 0: from the data */
-    int chunk;             /* rays per forward/backward pass (memory vs speed) */
+    float near, far; /* <= 0: from the data */
+    int chunk;       /* rays per forward/backward pass (memory vs speed) */
     int width, depth, freq_xyz, freq_dir;
+    /* ngp */
+    int levels, feat, log2_table, base_res, finest_res, hidden, grid_res;
+    int target_samples;  /* samples per batch; rays per batch adapt to it */
+    double weight_decay; /* L2 on MLP weights */
+    int grid_interval;   /* occupancy-grid update period in steps */
 } nrf_config;
 
 void nrf_config_default(nrf_config *c, const char *arch);
@@ -44,8 +50,13 @@ typedef struct {
     nrf_field *coarse, *fine;
     size_t n_params, off_coarse, off_fine;
     float *params, *grads, *adam_m, *adam_v; /* grads/moments NULL when not training */
-    float *block;                             /* the one allocation */
-    nrf_hier hier;
+    float *block;                            /* the one allocation */
+    nrf_hier hier;                           /* vanilla */
+    nrf_march march;                         /* ngp */
+    int is_ngp;
+    size_t grid_params; /* ngp: parameters [0, grid_params) of the field are hash tables */
+    int rays_next;      /* ngp: rays for the next batch */
+    int last_samples;   /* ngp: samples in the last batch */
     int max_rays;
     float near, far, aabb[6];
     nrf_view_stats views;
@@ -55,15 +66,25 @@ typedef struct {
 /* Builds the fields and sampler for cfg; with_optimizer allocates gradients and moments. */
 nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, float far,
                             int max_rays, int with_optimizer);
+/* The ngp architecture also needs the region its grids cover and the sample capacity. */
+nrf_status nrf_model_create_ngp(nrf_model *m, const nrf_config *cfg, float near, float far,
+                                const float aabb[6], int max_rays, int max_samples,
+                                int with_optimizer);
 void nrf_model_init_params(nrf_model *m, uint64_t seed);
 void nrf_model_free(nrf_model *m);
 nrf_status nrf_model_save(const nrf_model *m, const char *path);
 /* Loads a model for inference (and with_optimizer for resuming). */
 nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with_optimizer);
 
+/* Maximum rays one training batch may use. */
+int nrf_model_max_batch_rays(const nrf_model *m);
+
+/* Occupancy-grid maintenance between training steps (ngp; no-op for vanilla). */
+nrf_status nrf_model_update_grid(nrf_model *m, int64_t step, uint64_t seed);
+
 /* Inference: n rays (o, d unit [n][3]) on a constant background -> rgb [n][3], depth [n],
  * opacity [n] (either may be NULL). Processes max_rays at a time. */
-void nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
-                      float *rgb, float *depth, float *opacity);
+nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
+                            float *rgb, float *depth, float *opacity);
 
 #endif

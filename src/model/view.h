@@ -5,9 +5,9 @@
 #include "model/model.h"
 
 typedef struct {
-    int cap;          /* pixels */
-    float *o, *d;     /* ray buffers [cap][3] */
-    float *rgb;       /* [cap][3] */
+    int cap;      /* pixels */
+    float *o, *d; /* ray buffers [cap][3] */
+    float *rgb;   /* [cap][3] */
     float *depth, *opacity;
 } nrf_view_buffers;
 

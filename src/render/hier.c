@@ -7,18 +7,18 @@
 #include <string.h>
 
 void nrf_hier_free(nrf_hier *h) {
-    float **bufs[] = {&h->rgb_c, &h->rgb_f, &h->depth, &h->opacity, &h->t_c, &h->delta_c,
-                      &h->xyz_c, &h->dir_c, &h->sig_c, &h->col_c, &h->w_c, &h->t_f,
-                      &h->delta_f, &h->xyz_f, &h->dir_f, &h->sig_f, &h->col_f, &h->bg,
-                      &h->d_sig, &h->d_col};
+    float **bufs[] = {&h->rgb_c,   &h->rgb_f, &h->depth,   &h->opacity, &h->t_c,
+                      &h->delta_c, &h->xyz_c, &h->dir_c,   &h->sig_c,   &h->col_c,
+                      &h->w_c,     &h->t_f,   &h->delta_f, &h->xyz_f,   &h->dir_f,
+                      &h->sig_f,   &h->col_f, &h->bg,      &h->d_sig,   &h->d_col};
     for (size_t i = 0; i < sizeof bufs / sizeof *bufs; i++) {
         nrf_free(*bufs[i]);
         *bufs[i] = NULL;
     }
 }
 
-nrf_status nrf_hier_init(nrf_hier *h, nrf_field *coarse, nrf_field *fine, int n_coarse,
-                         int n_fine, int max_rays, float near, float far) {
+nrf_status nrf_hier_init(nrf_hier *h, nrf_field *coarse, nrf_field *fine, int n_coarse, int n_fine,
+                         int max_rays, float near, float far) {
     memset(h, 0, sizeof *h);
     if (n_coarse < 2 || n_coarse > 4096 || n_fine < 0 || n_fine > 4096 || max_rays < 1)
         return nrf_fail(NRF_ERR_ARG, "renderer: bad sample counts (%d coarse, %d fine)", n_coarse,

@@ -15,13 +15,13 @@ typedef struct {
     /* per-sample scratch */
     float *t_c, *delta_c, *xyz_c, *dir_c, *sig_c, *col_c, *w_c;
     float *t_f, *delta_f, *xyz_f, *dir_f, *sig_f, *col_f;
-    float *bg;       /* [max_rays][3] of the last forward */
+    float *bg; /* [max_rays][3] of the last forward */
     float *d_sig, *d_col;
     int last_n;
 } nrf_hier;
 
-nrf_status nrf_hier_init(nrf_hier *h, nrf_field *coarse, nrf_field *fine, int n_coarse,
-                         int n_fine, int max_rays, float near, float far);
+nrf_status nrf_hier_init(nrf_hier *h, nrf_field *coarse, nrf_field *fine, int n_coarse, int n_fine,
+                         int max_rays, float near, float far);
 void nrf_hier_free(nrf_hier *h);
 
 /* Renders n rays (o, d [n][3] unit, bg [n][3]); jitter: stratified random samples seeded per ray

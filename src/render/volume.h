@@ -4,13 +4,15 @@
 #ifndef NRF_RENDER_VOLUME_H
 #define NRF_RENDER_VOLUME_H
 
-/* sigma [n], rgb [n][3], t [n], delta [n] -> out_rgb [3], depth, opacity; weights [n] if not NULL */
+/* sigma [n], rgb [n][3], t [n], delta [n] -> out_rgb [3], depth, opacity; weights [n] if not NULL
+ */
 void nrf_composite_forward(int n, const float *sigma, const float *rgb, const float *t,
                            const float *delta, const float bg[3], float out_rgb[3], float *depth,
                            float *opacity, float *weights);
 
 /* Gradient of the composite colour: given dL/dC (d_out [3]) writes dL/dsigma [n] and
- * dL/dc [n][3]. Uses dC/dsigma_i = delta_i (T_{i+1} c_i - S_i), S_i = sum_{k>i} w_k c_k + T_n bg. */
+ * dL/dc [n][3]. Uses dC/dsigma_i = delta_i (T_{i+1} c_i - S_i), S_i = sum_{k>i} w_k c_k + T_n bg.
+ */
 void nrf_composite_backward(int n, const float *sigma, const float *rgb, const float *delta,
                             const float bg[3], const float d_out[3], float *d_sigma, float *d_rgb);
 

@@ -26,10 +26,14 @@ void nrf_dataset_free(nrf_dataset *ds) {
 }
 
 nrf_status nrf_parse_background(const char *s, nrf_background *bg) {
-    if (!strcmp(s, "white")) *bg = NRF_BG_WHITE;
-    else if (!strcmp(s, "black")) *bg = NRF_BG_BLACK;
-    else if (!strcmp(s, "random")) *bg = NRF_BG_RANDOM;
-    else return nrf_fail(NRF_ERR_ARG, "--background: '%s' is not white, black or random", s);
+    if (!strcmp(s, "white"))
+        *bg = NRF_BG_WHITE;
+    else if (!strcmp(s, "black"))
+        *bg = NRF_BG_BLACK;
+    else if (!strcmp(s, "random"))
+        *bg = NRF_BG_RANDOM;
+    else
+        return nrf_fail(NRF_ERR_ARG, "--background: '%s' is not white, black or random", s);
     return NRF_OK;
 }
 
@@ -83,8 +87,10 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
     char dir[4096];
     snprintf(dir, sizeof dir, "%s", json_path);
     char *slash = strrchr(dir, '/');
-    if (slash) *slash = 0;
-    else snprintf(dir, sizeof dir, ".");
+    if (slash)
+        *slash = 0;
+    else
+        snprintf(dir, sizeof dir, ".");
     for (int i = 0; i < n; i++) {
         cJSON *fr = cJSON_GetArrayItem(frames, i);
         cJSON *fp = cJSON_GetObjectItemCaseSensitive(fr, "file_path");
@@ -110,8 +116,8 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
                 if (!cJSON_IsNumber(v)) {
                     free(fi);
                     return nrf_fail(NRF_ERR_FORMAT,
-                                    "%s: frame %d: \"transform_matrix\" has a non-number", json_path,
-                                    i);
+                                    "%s: frame %d: \"transform_matrix\" has a non-number",
+                                    json_path, i);
                 }
                 fi[i].m[r * 4 + c] = v->valuedouble;
             }
@@ -124,14 +130,16 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
         const char *rel = fp->valuestring;
         if (rel[0] == '.' && rel[1] == '/') rel += 2;
         char base[4200];
-        if (rel[0] == '/') snprintf(base, sizeof base, "%s", rel);
-        else snprintf(base, sizeof base, "%s/%s", dir, rel);
+        if (rel[0] == '/')
+            snprintf(base, sizeof base, "%s", rel);
+        else
+            snprintf(base, sizeof base, "%s/%s", dir, rel);
         /* file_path with or without extension */
         const char *ext = strrchr(base, '.');
         const char *sl = strrchr(base, '/');
-        int has_ext = ext && (!sl || ext > sl) &&
-                      (!strcasecmp(ext, ".png") || !strcasecmp(ext, ".jpg") ||
-                       !strcasecmp(ext, ".jpeg"));
+        int has_ext =
+            ext && (!sl || ext > sl) &&
+            (!strcasecmp(ext, ".png") || !strcasecmp(ext, ".jpg") || !strcasecmp(ext, ".jpeg"));
         if (strlen(base) + 6 >= sizeof fi[i].path) {
             free(fi);
             return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d: path too long", json_path, i);
@@ -255,7 +263,8 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     ds->far = o->far > 0 ? o->far : 6.0f;
     if (ds->far <= ds->near) {
         nrf_dataset_free(ds);
-        return nrf_fail(NRF_ERR_ARG, "--far (%g) must be greater than --near (%g)", o->far, o->near);
+        return nrf_fail(NRF_ERR_ARG, "--far (%g) must be greater than --near (%g)", o->far,
+                        o->near);
     }
     /* Blender synthetic scenes fit in [-1.5, 1.5]^3. */
     for (int k = 0; k < 3; k++) ds->aabb[k] = -1.5f, ds->aabb[k + 3] = 1.5f;

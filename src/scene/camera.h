@@ -9,7 +9,8 @@
 #include "core/status.h"
 
 typedef struct {
-    float c2w[12]; /* row-major 3x4: rotation columns are the camera x, y, z axes; last column the centre */
+    float c2w[12]; /* row-major 3x4: rotation columns are the camera x, y, z axes; last column the
+                      centre */
     float fx, fy, cx, cy;
     int w, h;
 } nrf_camera;
@@ -32,6 +33,7 @@ static inline void nrf_camera_ray(const nrf_camera *c, float px, float py, float
 nrf_status nrf_check_rigid(const double m[16], double tol);
 
 /* Camera looking from eye at target with world up (for orbits). */
-void nrf_camera_look_at(nrf_camera *c, const float eye[3], const float target[3], const float up[3]);
+void nrf_camera_look_at(nrf_camera *c, const float eye[3], const float target[3],
+                        const float up[3]);
 
 #endif

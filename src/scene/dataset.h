@@ -13,15 +13,15 @@
 typedef enum { NRF_BG_WHITE = 0, NRF_BG_BLACK = 1, NRF_BG_RANDOM = 2 } nrf_background;
 
 typedef struct {
-    int n;               /* number of images */
-    nrf_camera *cams;    /* n cameras */
-    uint8_t *pixels;     /* all images, premultiplied RGBA, image k at offset[k] */
-    size_t *offset;      /* byte offset of image k in pixels */
-    size_t n_pixels;     /* total pixel count over all images */
-    float near, far;     /* ray range in world units */
-    float aabb[6];       /* scene bounds min xyz, max xyz */
-    int has_alpha;       /* any image carried alpha < 255 */
-    char name[64];       /* split name */
+    int n;            /* number of images */
+    nrf_camera *cams; /* n cameras */
+    uint8_t *pixels;  /* all images, premultiplied RGBA, image k at offset[k] */
+    size_t *offset;   /* byte offset of image k in pixels */
+    size_t n_pixels;  /* total pixel count over all images */
+    float near, far;  /* ray range in world units */
+    float aabb[6];    /* scene bounds min xyz, max xyz */
+    int has_alpha;    /* any image carried alpha < 255 */
+    char name[64];    /* split name */
 } nrf_dataset;
 
 typedef struct {

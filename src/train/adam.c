@@ -3,8 +3,8 @@
 #include <math.h>
 
 void nrf_adam_update(float *restrict p, float *restrict m, float *restrict v,
-                     const float *restrict g, size_t n, double lr, double b1, double b2,
-                     double eps, double weight_decay, int64_t step) {
+                     const float *restrict g, size_t n, double lr, double b1, double b2, double eps,
+                     double weight_decay, int64_t step) {
     /* p, m, v, g [n] */
     float c1 = (float)(1.0 / (1.0 - pow(b1, (double)step)));
     float c2 = (float)(1.0 / (1.0 - pow(b2, (double)step)));

@@ -11,9 +11,41 @@
 #include <stdlib.h>
 #include <string.h>
 
+static double ngp_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
+                       const float *bg, uint64_t seed, double lr) {
+    /* n rays -> one Adam step; returns the MSE over the batch */
+    memset(m->grads, 0, sizeof(float) * m->n_params);
+    int samples = nrf_march_forward_train(&m->march, m->params, n, o, d, bg, seed);
+    float *g = m->march.d_ray;
+    double sse = 0;
+    float scale = 2.0f / (3.0f * (float)n);
+    for (int i = 0; i < 3 * n; i++) {
+        float e = m->march.rgb[i] - target[i];
+        g[i] = scale * e;
+        sse += (double)e * e;
+    }
+    nrf_march_backward(&m->march, m->params, m->grads, g);
+    m->step++;
+    size_t ng = m->grid_params;
+    nrf_adam_update(m->params, m->adam_m, m->adam_v, m->grads, ng, lr, m->cfg.adam_b1,
+                    m->cfg.adam_b2, m->cfg.adam_eps, 0.0, m->step);
+    nrf_adam_update(m->params + ng, m->adam_m + ng, m->adam_v + ng, m->grads + ng, m->n_params - ng,
+                    lr, m->cfg.adam_b1, m->cfg.adam_b2, m->cfg.adam_eps, m->cfg.weight_decay,
+                    m->step);
+    /* rays per batch follow the sample budget */
+    double want = (double)n * m->cfg.target_samples / (samples > 0 ? samples : 1);
+    int next = (int)(0.8 * m->rays_next + 0.2 * want);
+    if (next < 256) next = 256;
+    if (next > m->max_rays) next = m->max_rays;
+    m->rays_next = next;
+    m->last_samples = samples;
+    return sse / (3.0 * n);
+}
+
 double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
                       const float *bg, uint64_t seed, double lr) {
     /* n rays -> one Adam step; returns the fine MSE over the batch */
+    if (m->is_ngp) return ngp_step(m, n, o, d, target, bg, seed, lr);
     memset(m->grads, 0, sizeof(float) * m->n_params);
     int R = m->max_rays;
     double sse_f = 0;
@@ -27,8 +59,7 @@ double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const
         int cnt = n - r0 < R ? n - r0 : R;
         for (int i = 0; i < cnt; i++) ids[i] = (uint64_t)(r0 + i);
         nrf_hier_forward(&m->hier, m->params + m->off_coarse, m->params + m->off_fine, cnt,
-                         o + 3 * (size_t)r0, d + 3 * (size_t)r0, bg + 3 * (size_t)r0, 1, seed,
-                         ids);
+                         o + 3 * (size_t)r0, d + 3 * (size_t)r0, bg + 3 * (size_t)r0, 1, seed, ids);
         const float *tg = target + 3 * (size_t)r0;
         for (int i = 0; i < 3 * cnt; i++) {
             float ec = m->hier.rgb_c[i] - tg[i];
@@ -56,8 +87,10 @@ static void pick_pixel(const nrf_dataset *ds, const size_t *cum, nrf_rng *rng, i
     int lo = 0, hi = ds->n - 1;
     while (lo < hi) {
         int mid = (lo + hi + 1) / 2;
-        if (cum[mid] <= idx) lo = mid;
-        else hi = mid - 1;
+        if (cum[mid] <= idx)
+            lo = mid;
+        else
+            hi = mid - 1;
     }
     size_t local = idx - cum[lo];
     *k = lo;
@@ -79,7 +112,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     NRF_TRY(nrf_path_join(metrics_path, sizeof metrics_path, job->out_dir, "metrics.jsonl"));
     FILE *mf = fopen(metrics_path, "w");
     if (!mf) return nrf_fail(NRF_ERR_IO, "%s: cannot create: %s", metrics_path, strerror(errno));
-    int B = c->rays_per_batch;
+    int B = m->is_ngp ? nrf_model_max_batch_rays(m) : c->rays_per_batch;
     float *o = nrf_alloc(sizeof(float) * 12 * (size_t)B);
     size_t *cum = malloc(sizeof(size_t) * (size_t)ds->n);
     if (!o || !cum) {
@@ -95,7 +128,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     double t_train0 = nrf_now();
     double budget = c->time_budget > 0 ? c->time_budget - (t_train0 - job->t_start) : 0;
     double save_reserve = 2.0; /* seconds kept for writing the model at the end */
-    double step_time = 0, last_ckpt = t_train0, loss = 0, psnr = 0;
+    double step_time = 0, last_ckpt = t_train0, loss = 0, psnr = 0, rays_total = 0;
     int64_t step0 = m->step;
     nrf_status st = NRF_OK;
     for (;;) {
@@ -111,6 +144,8 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         double prog_time = c->time_budget > 0 && budget > 0 ? el / budget : 0;
         double progress = prog_steps > prog_time ? prog_steps : prog_time;
         double lr = lr_at(c, progress);
+        if ((st = nrf_model_update_grid(m, m->step, c->seed)) != NRF_OK) break;
+        if (m->is_ngp) B = m->rays_next;
         nrf_rng rng;
         nrf_rng_init(&rng, c->seed, 0x5eed0000ull + (uint64_t)m->step);
         for (int i = 0; i < B; i++) {
@@ -120,13 +155,14 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             float b[3];
             if (c->background == NRF_BG_RANDOM)
                 b[0] = nrf_rng_f32(&rng), b[1] = nrf_rng_f32(&rng), b[2] = nrf_rng_f32(&rng);
-            else nrf_background_rgb(c->background, b);
+            else
+                nrf_background_rgb(c->background, b);
             memcpy(bg + 3 * i, b, sizeof b);
             nrf_dataset_pixel(ds, k, x, y, b, tgt + 3 * i);
         }
         double ts = nrf_now();
-        double mse = nrf_train_step(m, B, o, d, tgt, bg, c->seed * 1000003ull + (uint64_t)m->step,
-                                    lr);
+        double mse =
+            nrf_train_step(m, B, o, d, tgt, bg, c->seed * 1000003ull + (uint64_t)m->step, lr);
         double dt = nrf_now() - ts;
         step_time = step_time == 0 ? dt : 0.9 * step_time + 0.1 * dt;
         loss = mse;
@@ -138,18 +174,20 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         }
         done = m->step - step0;
         el = nrf_now() - t_train0;
-        double rps = (double)B * done / el;
+        rays_total += B;
+        double rps = (double)rays_total / el;
         double eta = -1;
         if (c->steps > 0) eta = (double)(c->steps - m->step) * step_time;
         if (c->time_budget > 0) {
             double left = budget - el;
             if (eta < 0 || left < eta) eta = left;
         }
-        nrf_progress(done == 1, "step %lld%s%lld  loss %.5f  psnr %.2f dB  %.0f rays/s  lr %.2e  "
-                                "elapsed %.0fs  eta %.0fs",
-                     (long long)m->step, c->steps > 0 ? "/" : "",
-                     c->steps > 0 ? (long long)c->steps : 0LL, loss, psnr, rps, lr, el,
-                     eta > 0 ? eta : 0);
+        char total[32] = "";
+        if (c->steps > 0) snprintf(total, sizeof total, "/%lld", (long long)c->steps);
+        nrf_progress(done == 1,
+                     "step %lld%s  loss %.5f  psnr %.2f dB  %.0f rays/s  lr %.2e  elapsed %.0fs  "
+                     "eta %.0fs",
+                     (long long)m->step, total, loss, psnr, rps, lr, el, eta > 0 ? eta : 0);
         if (done == 1 || m->step % 10 == 0) {
             fprintf(mf,
                     "{\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"lr\":%.6g,\"rays_per_sec\":%.1f,"
@@ -168,8 +206,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     job->train_seconds = nrf_now() - t_train0;
     job->final_loss = loss;
     job->final_psnr = psnr;
-    job->rays_per_sec =
-        job->train_seconds > 0 ? (double)B * job->steps_done / job->train_seconds : 0;
+    job->rays_per_sec = job->train_seconds > 0 ? rays_total / job->train_seconds : 0;
     fprintf(mf,
             "{\"event\":\"end\",\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"rays_per_sec\":%.1f,"
             "\"seconds\":%.3f}\n",

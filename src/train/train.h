@@ -6,11 +6,11 @@
 #include "model/model.h"
 
 typedef struct {
-    double t_start;        /* nrf_now() at command start: --time covers the whole command */
+    double t_start; /* nrf_now() at command start: --time covers the whole command */
     const char *data_dir;
     const char *out_dir;
     int quiet;
-    volatile int *stop;    /* set asynchronously (SIGINT) to stop early and save */
+    volatile int *stop; /* set asynchronously (SIGINT) to stop early and save */
     /* results */
     int64_t steps_done;
     double final_loss, final_psnr, rays_per_sec, train_seconds;

@@ -1,0 +1,304 @@
+/* Multiresolution hash encoding: layout, references, portable kernels, threading, dispatch.
+ *
+ * Loop structure (both directions): the samples are cut into chunks; a chunk runs level by
+ * level, and inside a level sample by sample, so one level's table is the working set while
+ * its lookups run (the tables of all levels together are usually far larger than the caches).
+ * Forward: each thread takes a contiguous range of samples. Backward: each thread owns a fixed
+ * set of levels (balanced by an estimated cost) and runs all chunks over its own levels, so
+ * every table entry is accumulated by one thread in sample order: deterministic, no atomics,
+ * no barriers, results independent of the thread count and of the chunking. */
+#include "field/hashgrid.h"
+
+#include "core/cpu.h"
+
+#include <math.h>
+#include <omp.h>
+#include <string.h>
+
+#define P1 2654435761u
+#define P2 805459861u
+
+/* Level tables above this many bytes get software prefetch in the SIMD kernels. */
+#define PREFETCH_MIN_BYTES (256u << 10)
+
+static nrf_hashgrid_tuning tuning = {0, 0, 1};
+
+enum { DEFAULT_FWD_CHUNK = 1 << 30, DEFAULT_BWD_CHUNK = 1 << 30 };
+
+nrf_hashgrid_tuning nrf_hashgrid_get_tuning(void) {
+    return tuning;
+}
+void nrf_hashgrid_set_tuning(const nrf_hashgrid_tuning *t) {
+    tuning = *t;
+}
+
+/* ---------------------------------------------------------------- layout --------------- */
+
+nrf_status nrf_hashgrid_init(nrf_hashgrid *g, int n_levels, int n_feat, int log2_table,
+                             int base_res, int finest_res) {
+    memset(g, 0, sizeof *g);
+    if (n_levels < 1 || n_levels > NRF_HASHGRID_MAX_LEVELS)
+        return nrf_fail(NRF_ERR_ARG, "hash grid: n_levels %d out of range [1, %d]", n_levels,
+                        NRF_HASHGRID_MAX_LEVELS);
+    if (n_feat != 1 && n_feat != 2 && n_feat != 4 && n_feat != 8)
+        return nrf_fail(NRF_ERR_ARG, "hash grid: n_feat %d must be 1, 2, 4 or 8", n_feat);
+    if (log2_table < NRF_HASHGRID_MIN_LOG2_TABLE || log2_table > NRF_HASHGRID_MAX_LOG2_TABLE)
+        return nrf_fail(NRF_ERR_ARG, "hash grid: log2_table %d out of range [%d, %d]", log2_table,
+                        NRF_HASHGRID_MIN_LOG2_TABLE, NRF_HASHGRID_MAX_LOG2_TABLE);
+    if (base_res < 1 || base_res > NRF_HASHGRID_MAX_RES)
+        return nrf_fail(NRF_ERR_ARG, "hash grid: base_res %d out of range [1, %d]", base_res,
+                        NRF_HASHGRID_MAX_RES);
+    if (finest_res < base_res || finest_res > NRF_HASHGRID_MAX_RES)
+        return nrf_fail(NRF_ERR_ARG, "hash grid: finest_res %d out of range [base_res %d, %d]",
+                        finest_res, base_res, NRF_HASHGRID_MAX_RES);
+    g->n_levels = n_levels;
+    g->n_feat = n_feat;
+    g->log2_table = log2_table;
+    g->base_res = base_res;
+    g->finest_res = finest_res;
+    g->per_level_scale =
+        n_levels > 1 ? exp(log((double)finest_res / base_res) / (n_levels - 1)) : 1.0;
+    uint64_t tmax = (uint64_t)1 << log2_table;
+    size_t off = 0;
+    for (int l = 0; l < n_levels; l++) {
+        double r = base_res * pow(g->per_level_scale, l);
+        /* guard against b^l landing a hair below an integer (N_max itself, typically) */
+        int res = (int)floor(r * (1.0 + 1e-12));
+        if (res > finest_res) res = finest_res;
+        if (res < 1) res = 1;
+        uint64_t verts = (uint64_t)(res + 1) * (res + 1) * (res + 1);
+        g->res[l] = res;
+        g->dense[l] = verts <= tmax;
+        uint64_t sz = (verts + 7) & ~(uint64_t)7;
+        g->size[l] = (uint32_t)(sz < tmax ? sz : tmax);
+        g->offset[l] = off;
+        off += (size_t)g->size[l] * n_feat;
+    }
+    g->n_params = off;
+    return NRF_OK;
+}
+
+void nrf_hashgrid_init_params(const nrf_hashgrid *g, float *params, nrf_rng *rng) {
+    for (size_t i = 0; i < g->n_params; i++) params[i] = (2.0f * nrf_rng_f32(rng) - 1.0f) * 1e-4f;
+}
+
+void nrf_hashgrid_level_setup(const nrf_hashgrid *g, int l, const float *table, float *dtable,
+                              int prefetch, nrf_hashgrid_level *lv) {
+    lv->table = table;
+    lv->dtable = dtable;
+    lv->res = g->res[l];
+    lv->dense = g->dense[l];
+    lv->log2_feat = g->n_feat == 1 ? 0 : g->n_feat == 2 ? 1 : g->n_feat == 4 ? 2 : 3;
+    lv->stride1 = (uint32_t)(g->res[l] + 1);
+    lv->stride2 = lv->stride1 * lv->stride1;
+    lv->mask = (uint32_t)((1u << g->log2_table) - 1);
+    lv->prefetch = prefetch && (size_t)g->size[l] * g->n_feat * sizeof(float) > PREFETCH_MIN_BYTES;
+}
+
+/* ---------------------------------------------------------------- scalar core ---------- */
+
+static inline float clamp01(float v) {
+    v = v > 0.0f ? v : 0.0f;
+    return v < 1.0f ? v : 1.0f;
+}
+
+/* Entry indices (times F) and weights of the 8 corners of one sample. */
+static inline void corners1(const nrf_hashgrid_level *lv, const float *xp, uint32_t off[8],
+                            float w[8]) {
+    int c[3];
+    float w1[3];
+    for (int a = 0; a < 3; a++) {
+        float p = clamp01(xp[a]) * (float)lv->res;
+        int ci = (int)p;
+        if (ci > lv->res - 1) ci = lv->res - 1;
+        c[a] = ci;
+        w1[a] = p - (float)ci;
+    }
+    float wx[2] = {1.0f - w1[0], w1[0]}, wy[2] = {1.0f - w1[1], w1[1]};
+    float wz[2] = {1.0f - w1[2], w1[2]};
+    for (int k = 0; k < 8; k++) {
+        uint32_t i = (uint32_t)c[0] + (k & 1), j = (uint32_t)c[1] + ((k >> 1) & 1);
+        uint32_t kk = (uint32_t)c[2] + (k >> 2);
+        uint32_t e = lv->dense ? i + j * lv->stride1 + kk * lv->stride2
+                               : ((i * 1u) ^ (j * P1) ^ (kk * P2)) & lv->mask;
+        off[k] = e << lv->log2_feat;
+        w[k] = (wx[k & 1] * wy[(k >> 1) & 1]) * wz[k >> 2];
+    }
+}
+
+static inline void fwd_level_c(const int F, const nrf_hashgrid_level *lv, int n, const float *x,
+                               float *out, ptrdiff_t ld) {
+    const float *t = lv->table;
+    for (int i = 0; i < n; i++) {
+        uint32_t off[8];
+        float w[8], acc[8];
+        corners1(lv, x + 3 * i, off, w);
+        for (int f = 0; f < F; f++) acc[f] = t[off[0] + f] * w[0];
+        for (int k = 1; k < 8; k++)
+            for (int f = 0; f < F; f++) acc[f] = acc[f] + t[off[k] + f] * w[k];
+        for (int f = 0; f < F; f++) out[i * ld + f] = acc[f];
+    }
+}
+
+static inline void bwd_level_c(const int F, const nrf_hashgrid_level *lv, int n, const float *x,
+                               const float *g, ptrdiff_t ld) {
+    float *t = lv->dtable;
+    for (int i = 0; i < n; i++) {
+        uint32_t off[8];
+        float w[8], d[8];
+        corners1(lv, x + 3 * i, off, w);
+        for (int f = 0; f < F; f++) d[f] = g[i * ld + f];
+        for (int k = 0; k < 8; k++)
+            for (int f = 0; f < F; f++) t[off[k] + f] = t[off[k] + f] + w[k] * d[f];
+    }
+}
+
+static void fwd_level_scalar(const nrf_hashgrid_level *lv, int n, const float *x, float *out,
+                             int ld) {
+    switch (lv->log2_feat) {
+    case 0:
+        fwd_level_c(1, lv, n, x, out, ld);
+        break;
+    case 1:
+        fwd_level_c(2, lv, n, x, out, ld);
+        break;
+    case 2:
+        fwd_level_c(4, lv, n, x, out, ld);
+        break;
+    default:
+        fwd_level_c(8, lv, n, x, out, ld);
+        break;
+    }
+}
+
+static void bwd_level_scalar(const nrf_hashgrid_level *lv, int n, const float *x, const float *g,
+                             int ld) {
+    switch (lv->log2_feat) {
+    case 0:
+        bwd_level_c(1, lv, n, x, g, ld);
+        break;
+    case 1:
+        bwd_level_c(2, lv, n, x, g, ld);
+        break;
+    case 2:
+        bwd_level_c(4, lv, n, x, g, ld);
+        break;
+    default:
+        bwd_level_c(8, lv, n, x, g, ld);
+        break;
+    }
+}
+
+/* ---------------------------------------------------------------- references ----------- */
+
+void nrf_hashgrid_forward_ref(const nrf_hashgrid *g, const float *params, int n, const float *x,
+                              float *out, int ld_out) {
+    for (int i = 0; i < n; i++)
+        for (int l = 0; l < g->n_levels; l++) {
+            nrf_hashgrid_level lv;
+            nrf_hashgrid_level_setup(g, l, params + g->offset[l], NULL, 0, &lv);
+            fwd_level_scalar(&lv, 1, x + 3 * (size_t)i, out + (size_t)i * ld_out + l * g->n_feat,
+                             ld_out);
+        }
+}
+
+void nrf_hashgrid_backward_ref(const nrf_hashgrid *g, float *d_params, int n, const float *x,
+                               const float *d_out, int ld) {
+    for (int i = 0; i < n; i++)
+        for (int l = 0; l < g->n_levels; l++) {
+            nrf_hashgrid_level lv;
+            nrf_hashgrid_level_setup(g, l, NULL, d_params + g->offset[l], 0, &lv);
+            bwd_level_scalar(&lv, 1, x + 3 * (size_t)i, d_out + (size_t)i * ld + l * g->n_feat, ld);
+        }
+}
+
+/* ---------------------------------------------------------------- drivers -------------- */
+
+typedef void (*fwd_fn)(const nrf_hashgrid_level *, int, const float *, float *, int);
+typedef void (*bwd_fn)(const nrf_hashgrid_level *, int, const float *, const float *, int);
+
+static int use_avx512(void) {
+    return nrf_cpu_simd() >= NRF_SIMD_AVX512;
+}
+
+/* Threads for n samples: 1 inside a parallel region or for small batches. */
+static int n_threads(int n) {
+    if (omp_in_parallel()) return 1;
+    int t = omp_get_max_threads();
+    int by_work = n / 2048;
+    if (t > by_work) t = by_work;
+    return t < 1 ? 1 : t;
+}
+
+void nrf_hashgrid_forward(const nrf_hashgrid *g, const float *params, int n, const float *x,
+                          float *out, int ld_out) {
+    if (n <= 0) return;
+    fwd_fn fn = use_avx512() ? nrf_hashgrid_fwd_level_avx512 : fwd_level_scalar;
+    nrf_hashgrid_level lv[NRF_HASHGRID_MAX_LEVELS];
+    for (int l = 0; l < g->n_levels; l++)
+        nrf_hashgrid_level_setup(g, l, params + g->offset[l], NULL, tuning.prefetch, &lv[l]);
+    int chunk = tuning.fwd_chunk > 0 ? tuning.fwd_chunk : DEFAULT_FWD_CHUNK;
+    int nt = n_threads(n);
+#pragma omp parallel num_threads(nt) if (nt > 1)
+    {
+        int t = omp_get_thread_num(), T = omp_get_num_threads();
+        /* contiguous sample ranges, multiples of 16 so the SIMD blocks stay whole */
+        int per = ((n + T - 1) / T + 15) & ~15;
+        int i0 = t * per, i1 = i0 + per < n ? i0 + per : n;
+        for (int c0 = i0; c0 < i1; c0 += chunk) {
+            int m = i1 - c0 < chunk ? i1 - c0 : chunk;
+            for (int l = 0; l < g->n_levels; l++)
+                fn(&lv[l], m, x + 3 * (size_t)c0, out + (size_t)c0 * ld_out + l * g->n_feat,
+                   ld_out);
+        }
+    }
+}
+
+/* Estimated relative cost of a backward level pass: tables that stay in L1/L2 are cheap. */
+static double level_cost(const nrf_hashgrid *g, int l) {
+    double bytes = (double)g->size[l] * g->n_feat * sizeof(float);
+    if (bytes <= 64e3) return 1.0;
+    if (bytes <= 1e6) return 1.5;
+    return 2.5;
+}
+
+/* Levels of thread t of T: greedy longest-first onto the least loaded thread. */
+static int owned_levels(const nrf_hashgrid *g, int t, int T, int *lev) {
+    double load[64] = {0};
+    int order[NRF_HASHGRID_MAX_LEVELS], cnt = 0;
+    for (int l = 0; l < g->n_levels; l++) order[l] = g->n_levels - 1 - l;
+    for (int q = 0; q < g->n_levels; q++) {
+        int l = order[q], best = 0;
+        for (int u = 1; u < T; u++)
+            if (load[u] < load[best]) best = u;
+        load[best] += level_cost(g, l);
+        if (best == t) lev[cnt++] = l;
+    }
+    return cnt;
+}
+
+void nrf_hashgrid_backward(const nrf_hashgrid *g, float *d_params, int n, const float *x,
+                           const float *d_out, int ld) {
+    if (n <= 0) return;
+    bwd_fn fn = use_avx512() ? nrf_hashgrid_bwd_level_avx512 : bwd_level_scalar;
+    nrf_hashgrid_level lv[NRF_HASHGRID_MAX_LEVELS];
+    for (int l = 0; l < g->n_levels; l++)
+        nrf_hashgrid_level_setup(g, l, NULL, d_params + g->offset[l], tuning.prefetch, &lv[l]);
+    int chunk = tuning.bwd_chunk > 0 ? tuning.bwd_chunk : DEFAULT_BWD_CHUNK;
+    int nt = n_threads(n);
+    if (nt > g->n_levels) nt = g->n_levels;
+    if (nt > 64) nt = 64;
+#pragma omp parallel num_threads(nt) if (nt > 1)
+    {
+        int t = omp_get_thread_num(), T = omp_get_num_threads();
+        int lev[NRF_HASHGRID_MAX_LEVELS];
+        int nl = owned_levels(g, t, T, lev);
+        for (int c0 = 0; c0 < n; c0 += chunk) {
+            int m = n - c0 < chunk ? n - c0 : chunk;
+            for (int q = 0; q < nl; q++) {
+                int l = lev[q];
+                fn(&lv[l], m, x + 3 * (size_t)c0, d_out + (size_t)c0 * ld + l * g->n_feat, ld);
+            }
+        }
+    }
+}

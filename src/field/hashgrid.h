@@ -1,0 +1,97 @@
+/* Multiresolution hash encoding (instant-ngp, Mueller et al. 2022), forward and backward.
+ *
+ * Level l has resolution res[l] = floor(N_min * b^l), b = exp(ln(N_max / N_min) / (L - 1)).
+ * A point x in [0,1]^3 (clamped) is looked up at pos = x * res: cell c = floor(pos) clamped to
+ * [0, res-1], w = pos - c, and the 8 corners c + {0,1}^3 are blended trilinearly. A corner
+ * (i,j,k) of a dense level (one with (res+1)^3 <= 2^T vertices) is entry
+ * i + j (res+1) + k (res+1)^2; of a hashed level, entry
+ * ((i * 1) ^ (j * 2654435761u) ^ (k * 805459861u)) & (2^T - 1). Entry e of level l holds its
+ * F features at params[offset[l] + e F + f]. The output is level-major: out[i][l F + f].
+ *
+ * Arithmetic (all float): p = x * res; c = (int)p (p >= 0), min(c, res-1); w = p - c;
+ * corner weight ((wx' * wy') * wz') with wx' = 1 - wx or wx; forward sums the 8 corners in
+ * order c = i + 2j + 4k starting from the first product, backward adds w * g into each corner
+ * in sample order, corners in the same order. The SIMD paths do exactly these operations (no
+ * fused multiply-add), so every path and every thread count gives bit-identical results.
+ *
+ * Threading: forward splits samples, backward splits levels (a level's table is owned by one
+ * thread and accumulated in sample order: deterministic, no atomics). Called inside an OpenMP
+ * parallel region both run on the calling thread only. No allocation per call.
+ * Kernels are picked at run time from nrf_cpu_simd(): AVX-512 (index and weight computation on
+ * 16 samples per vector, table loads per corner with software prefetch) or portable C. */
+#ifndef NRF_FIELD_HASHGRID_H
+#define NRF_FIELD_HASHGRID_H
+
+#include "core/rng.h"
+#include "core/status.h"
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define NRF_HASHGRID_MAX_LEVELS 32
+#define NRF_HASHGRID_MIN_LOG2_TABLE 4
+#define NRF_HASHGRID_MAX_LOG2_TABLE 26
+#define NRF_HASHGRID_MAX_RES (1 << 20)
+
+typedef struct {
+    int n_levels, n_feat, log2_table;       /* L, F (1, 2, 4 or 8), T */
+    int base_res, finest_res;               /* N_min, N_max */
+    double per_level_scale;                 /* b (1 when L == 1) */
+    int res[NRF_HASHGRID_MAX_LEVELS];       /* resolution of level l */
+    uint32_t size[NRF_HASHGRID_MAX_LEVELS]; /* entries: min(round8((res+1)^3), 2^T) */
+    int dense[NRF_HASHGRID_MAX_LEVELS];     /* 1 if directly indexed ((res+1)^3 <= 2^T) */
+    size_t offset[NRF_HASHGRID_MAX_LEVELS]; /* float offset of level l's table */
+    size_t n_params;                        /* total floats, sum size[l] * F */
+} nrf_hashgrid;
+
+/* Validates 1 <= L <= 32, F in {1,2,4,8}, 4 <= T <= 26, 1 <= N_min <= N_max <= 2^20. */
+nrf_status nrf_hashgrid_init(nrf_hashgrid *g, int n_levels, int n_feat, int log2_table,
+                             int base_res, int finest_res);
+
+/* params[n_params] ~ U(-1e-4, 1e-4), as instant-ngp. */
+void nrf_hashgrid_init_params(const nrf_hashgrid *g, float *params, nrf_rng *rng);
+
+static inline int nrf_hashgrid_dim(const nrf_hashgrid *g) {
+    return g->n_levels * g->n_feat;
+}
+
+/* x [n][3] -> out [n][ld_out] (ld_out >= L F), columns l F + f written. */
+void nrf_hashgrid_forward(const nrf_hashgrid *g, const float *params, int n, const float *x,
+                          float *out, int ld_out);
+
+/* d_out [n][ld] -> d_params[n_params] += dL/dparams. */
+void nrf_hashgrid_backward(const nrf_hashgrid *g, float *d_params, int n, const float *x,
+                           const float *d_out, int ld);
+
+/* Scalar references (plain per-sample loops, serial), same arithmetic. For tests. */
+void nrf_hashgrid_forward_ref(const nrf_hashgrid *g, const float *params, int n, const float *x,
+                              float *out, int ld_out);
+void nrf_hashgrid_backward_ref(const nrf_hashgrid *g, float *d_params, int n, const float *x,
+                               const float *d_out, int ld);
+
+/* Tuning knobs for benchmarks: samples per chunk (a chunk runs all levels before the next;
+ * 0 = default, n or more = level-major passes over all samples) and software prefetch on/off.
+ * Results do not depend on them. Not thread-safe; set before use. */
+typedef struct {
+    int fwd_chunk, bwd_chunk, prefetch;
+} nrf_hashgrid_tuning;
+nrf_hashgrid_tuning nrf_hashgrid_get_tuning(void);
+void nrf_hashgrid_set_tuning(const nrf_hashgrid_tuning *t);
+
+/* ---- internal: per-level kernels shared by hashgrid.c and hashgrid_avx512.c ---- */
+typedef struct {
+    const float *table; /* forward: params + offset; backward: d_params + offset */
+    float *dtable;
+    int res, dense, log2_feat, prefetch;
+    uint32_t stride1, stride2, mask; /* dense: res+1, (res+1)^2; hashed: 2^T - 1 */
+} nrf_hashgrid_level;
+
+void nrf_hashgrid_level_setup(const nrf_hashgrid *g, int l, const float *table, float *dtable,
+                              int prefetch, nrf_hashgrid_level *lv);
+/* Samples [0, n) of x / out / d_out (already offset to the chunk start) for one level. */
+void nrf_hashgrid_fwd_level_avx512(const nrf_hashgrid_level *lv, int n, const float *x, float *out,
+                                   int ld_out);
+void nrf_hashgrid_bwd_level_avx512(const nrf_hashgrid_level *lv, int n, const float *x,
+                                   const float *d_out, int ld);
+
+#endif

@@ -1,0 +1,219 @@
+/* The instant-ngp field: hash encoding + tiny MLPs, on the dense-layer kernels. Parameter
+ * layout: [hash tables | density MLP (W, b per layer) | colour MLP]. */
+#include "core/mem.h"
+#include "field/field.h"
+#include "field/hashgrid.h"
+#include "field/mlp.h"
+#include "field/sh.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define NGP_GEO 16 /* density MLP outputs: log-density + 15 features */
+#define NGP_SH 16
+
+typedef struct {
+    int k, m;
+    size_t w_off, b_off;
+} ngp_layer;
+
+typedef struct {
+    nrf_field base;
+    nrf_ngp_shape shape;
+    nrf_hashgrid grid;
+    int enc_dim, H;
+    ngp_layer L[5]; /* d0: enc->H, d1: H->16, c0: 32->H, c1: H->H, c2: H->3 */
+    int cap;
+    float *u;         /* [3] positions in the unit cube */
+    float *enc;       /* [enc_dim] */
+    float *h0;        /* [H] */
+    float *colin;     /* [16 + 16]: density MLP output, then SH(d) */
+    float *c0, *c1;   /* [H] */
+    float *rgb;       /* [3] */
+    float *g_a, *g_b; /* gradient scratch [max(H, enc_dim, 32)] */
+} ngp_field;
+
+size_t nrf_ngp_grid_params(const nrf_field *f) {
+    return ((const ngp_field *)f)->grid.n_params;
+}
+
+static void ngp_free_buffers(ngp_field *v) {
+    float **b[] = {&v->u, &v->enc, &v->h0, &v->colin, &v->c0, &v->c1, &v->rgb, &v->g_a, &v->g_b};
+    for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(*b[i]), *b[i] = NULL;
+    v->cap = 0;
+}
+
+static void ngp_destroy(nrf_field *f) {
+    ngp_free_buffers((ngp_field *)f);
+    free(f);
+}
+
+static int gwidth(const ngp_field *v) {
+    int w = v->H > v->enc_dim ? v->H : v->enc_dim;
+    return w > 32 ? w : 32;
+}
+
+static nrf_status ngp_reserve(nrf_field *f, int n) {
+    ngp_field *v = (ngp_field *)f;
+    if (n <= v->cap) return NRF_OK;
+    ngp_free_buffers(v);
+    size_t N = (size_t)n;
+    int ok = 1;
+#define NGP_ALLOC(p, cols) ok &= ((p) = nrf_alloc(N * (size_t)(cols) * sizeof(float))) != NULL
+    NGP_ALLOC(v->u, 3);
+    NGP_ALLOC(v->enc, v->enc_dim);
+    NGP_ALLOC(v->h0, v->H);
+    NGP_ALLOC(v->colin, NGP_GEO + NGP_SH);
+    NGP_ALLOC(v->c0, v->H);
+    NGP_ALLOC(v->c1, v->H);
+    NGP_ALLOC(v->rgb, 3);
+    NGP_ALLOC(v->g_a, gwidth(v));
+    NGP_ALLOC(v->g_b, gwidth(v));
+#undef NGP_ALLOC
+    if (!ok) {
+        ngp_free_buffers(v);
+        return nrf_fail(NRF_ERR_NOMEM, "ngp field: out of memory for a batch of %d samples", n);
+    }
+    v->cap = n;
+    return NRF_OK;
+}
+
+static void ngp_init_params(nrf_field *f, float *P, nrf_rng *rng) {
+    ngp_field *v = (ngp_field *)f;
+    nrf_hashgrid_init_params(&v->grid, P, rng);
+    for (int i = 0; i < 5; i++)
+        nrf_dense_init(P + v->L[i].w_off, P + v->L[i].b_off, v->L[i].k, v->L[i].m, rng);
+}
+
+static void to_unit(const ngp_field *v, int n, const float *xyz, float *u) {
+    const float *a = v->shape.aabb;
+    float s[3] = {1.0f / (a[3] - a[0]), 1.0f / (a[4] - a[1]), 1.0f / (a[5] - a[2])};
+#pragma omp parallel for schedule(static) if (n >= 16384)
+    for (int i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) u[3 * i + c] = (xyz[3 * i + c] - a[c]) * s[c];
+}
+
+static inline float trunc_exp(float x) {
+    return expf(x < 15.0f ? x : 15.0f);
+}
+
+static void ngp_density_part(ngp_field *v, const float *P, int n, const float *xyz) {
+    /* xyz -> u, enc, h0, colin[0..15] */
+    to_unit(v, n, xyz, v->u);
+    nrf_hashgrid_forward(&v->grid, P, n, v->u, v->enc, v->enc_dim);
+    const ngp_layer *d0 = &v->L[0], *d1 = &v->L[1];
+    nrf_dense_forward(v->h0, v->H, v->enc, v->enc_dim, P + d0->w_off, P + d0->b_off, n, d0->k,
+                      d0->m, NRF_ACT_RELU);
+    nrf_dense_forward(v->colin, NGP_GEO + NGP_SH, v->h0, v->H, P + d1->w_off, P + d1->b_off, n,
+                      d1->k, d1->m, NRF_ACT_NONE);
+}
+
+static void ngp_forward(nrf_field *f, const float *P, int n, const float *xyz, const float *dir,
+                        float *sigma, float *rgb) {
+    /* xyz [n][3], dir [n][3] -> sigma [n], rgb [n][3] */
+    ngp_field *v = (ngp_field *)f;
+    NRF_ASSERT(n <= v->cap);
+    ngp_density_part(v, P, n, xyz);
+    int ldc = NGP_GEO + NGP_SH;
+#pragma omp parallel for schedule(static) if (n >= 16384)
+    for (int i = 0; i < n; i++) {
+        sigma[i] = trunc_exp(v->colin[(size_t)i * ldc]);
+        nrf_sh4_encode(v->colin + (size_t)i * ldc + NGP_GEO, NGP_SH, dir + 3 * (size_t)i, 1);
+    }
+    const ngp_layer *c0 = &v->L[2], *c1 = &v->L[3], *c2 = &v->L[4];
+    nrf_dense_forward(v->c0, v->H, v->colin, ldc, P + c0->w_off, P + c0->b_off, n, c0->k, c0->m,
+                      NRF_ACT_RELU);
+    nrf_dense_forward(v->c1, v->H, v->c0, v->H, P + c1->w_off, P + c1->b_off, n, c1->k, c1->m,
+                      NRF_ACT_RELU);
+    nrf_dense_forward(v->rgb, 3, v->c1, v->H, P + c2->w_off, P + c2->b_off, n, c2->k, 3,
+                      NRF_ACT_SIGMOID);
+    memcpy(rgb, v->rgb, sizeof(float) * 3 * (size_t)n);
+}
+
+static void ngp_density(nrf_field *f, const float *P, int n, const float *xyz, float *sigma) {
+    ngp_field *v = (ngp_field *)f;
+    NRF_ASSERT(n <= v->cap);
+    ngp_density_part(v, P, n, xyz);
+    int ldc = NGP_GEO + NGP_SH;
+    for (int i = 0; i < n; i++) sigma[i] = trunc_exp(v->colin[(size_t)i * ldc]);
+}
+
+static void ngp_backward(nrf_field *f, const float *P, float *dP, int n, const float *d_sigma,
+                         const float *d_rgb) {
+    /* d_sigma [n], d_rgb [n][3] -> dP += */
+    ngp_field *v = (ngp_field *)f;
+    int H = v->H, ldc = NGP_GEO + NGP_SH;
+    const ngp_layer *d0 = &v->L[0], *d1 = &v->L[1], *c0 = &v->L[2], *c1 = &v->L[3], *c2 = &v->L[4];
+    float *g3 = v->g_a;
+    memcpy(g3, d_rgb, sizeof(float) * 3 * (size_t)n);
+    float *g_c1 = v->g_b;
+    nrf_dense_backward(g_c1, H, H, dP + c2->w_off, dP + c2->b_off, g3, 3, v->rgb, 3, v->c1, H,
+                       P + c2->w_off, n, c2->k, 3, NRF_ACT_SIGMOID);
+    float *g_c0 = v->g_a;
+    nrf_dense_backward(g_c0, H, H, dP + c1->w_off, dP + c1->b_off, g_c1, H, v->c1, H, v->c0, H,
+                       P + c1->w_off, n, c1->k, c1->m, NRF_ACT_RELU);
+    float *g_geo = v->g_b; /* [n][16]: gradient of the density MLP outputs */
+    nrf_dense_backward(g_geo, NGP_GEO, NGP_GEO, dP + c0->w_off, dP + c0->b_off, g_c0, H, v->c0, H,
+                       v->colin, ldc, P + c0->w_off, n, c0->k, c0->m, NRF_ACT_RELU);
+    /* sigma = exp(raw) (clamped at 15: no gradient past the clamp) */
+    for (int i = 0; i < n; i++) {
+        float raw = v->colin[(size_t)i * ldc];
+        g_geo[(size_t)i * NGP_GEO] += raw < 15.0f ? d_sigma[i] * expf(raw) : 0.0f;
+    }
+    float *g_h0 = v->g_a;
+    nrf_dense_backward(g_h0, H, H, dP + d1->w_off, dP + d1->b_off, g_geo, NGP_GEO, v->colin, ldc,
+                       v->h0, H, P + d1->w_off, n, d1->k, d1->m, NRF_ACT_NONE);
+    float *g_enc = v->g_b;
+    nrf_dense_backward(g_enc, v->enc_dim, v->enc_dim, dP + d0->w_off, dP + d0->b_off, g_h0, H,
+                       v->h0, H, v->enc, v->enc_dim, P + d0->w_off, n, d0->k, d0->m, NRF_ACT_RELU);
+    nrf_hashgrid_backward(&v->grid, dP, n, v->u, g_enc, v->enc_dim);
+}
+
+static const nrf_field_ops ngp_ops = {
+    .name = "ngp",
+    .destroy = ngp_destroy,
+    .reserve = ngp_reserve,
+    .init_params = ngp_init_params,
+    .forward = ngp_forward,
+    .backward = ngp_backward,
+    .density = ngp_density,
+};
+
+nrf_field *nrf_ngp_create(const nrf_ngp_shape *s) {
+    ngp_field *v = calloc(1, sizeof *v);
+    if (!v) {
+        nrf_fail(NRF_ERR_NOMEM, "out of memory");
+        return NULL;
+    }
+    if (s->hidden < 8 || s->hidden > 1024 || !(s->aabb[3] > s->aabb[0]) ||
+        !(s->aabb[4] > s->aabb[1]) || !(s->aabb[5] > s->aabb[2])) {
+        free(v);
+        nrf_fail(NRF_ERR_ARG, "ngp field: bad shape (hidden %d)", s->hidden);
+        return NULL;
+    }
+    if (nrf_hashgrid_init(&v->grid, s->n_levels, s->n_feat, s->log2_table, s->base_res,
+                          s->finest_res) != NRF_OK) {
+        free(v);
+        return NULL;
+    }
+    v->base.ops = &ngp_ops;
+    v->shape = *s;
+    v->enc_dim = nrf_hashgrid_dim(&v->grid);
+    v->H = s->hidden;
+    int H = v->H;
+    v->L[0] = (ngp_layer){v->enc_dim, H, 0, 0};
+    v->L[1] = (ngp_layer){H, NGP_GEO, 0, 0};
+    v->L[2] = (ngp_layer){NGP_GEO + NGP_SH, H, 0, 0};
+    v->L[3] = (ngp_layer){H, H, 0, 0};
+    v->L[4] = (ngp_layer){H, 3, 0, 0};
+    size_t off = v->grid.n_params;
+    for (int i = 0; i < 5; i++) {
+        v->L[i].w_off = off;
+        off += (size_t)v->L[i].k * v->L[i].m;
+        v->L[i].b_off = off;
+        off += (size_t)v->L[i].m;
+    }
+    v->base.n_params = off;
+    return &v->base;
+}

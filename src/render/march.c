@@ -1,0 +1,242 @@
+#include "render/march.h"
+
+#include "core/mem.h"
+#include "render/volume.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+void nrf_march_free(nrf_march *m) {
+    nrf_occgrid_free(&m->grid);
+    void *b[] = {m->ray_off, m->ray_cnt, m->rgb, m->depth, m->opacity, m->bg,    m->d_ray,
+                 m->t,       m->xyz,     m->dir, m->sigma, m->col,     m->delta, m->d_sig,
+                 m->d_col,   m->s_t,     m->s_T, m->s_acc, m->alive,   m->s_ray};
+    for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
+    memset(m, 0, sizeof *m);
+}
+
+nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int grid_res, float near,
+                          float far, float dt, int max_rays, int max_samples) {
+    memset(m, 0, sizeof *m);
+    NRF_TRY(nrf_occgrid_init(&m->grid, grid_res, aabb));
+    m->field = f;
+    m->near = near;
+    m->far = far;
+    m->dt = dt;
+    m->t_floor = 1e-4f;
+    m->max_per_ray = 1024;
+    m->max_rays = max_rays;
+    m->max_samples = max_samples;
+    size_t R = (size_t)max_rays, S = (size_t)max_samples;
+    int ok = 1;
+#define M_ALLOC(p, bytes) ok &= ((p) = nrf_alloc(bytes)) != NULL
+    M_ALLOC(m->ray_off, sizeof(int) * R);
+    M_ALLOC(m->ray_cnt, sizeof(int) * R);
+    M_ALLOC(m->rgb, sizeof(float) * 3 * R);
+    M_ALLOC(m->depth, sizeof(float) * R);
+    M_ALLOC(m->opacity, sizeof(float) * R);
+    M_ALLOC(m->bg, sizeof(float) * 3 * R);
+    M_ALLOC(m->d_ray, sizeof(float) * 3 * R);
+    M_ALLOC(m->t, sizeof(float) * S);
+    M_ALLOC(m->xyz, sizeof(float) * 3 * S);
+    M_ALLOC(m->dir, sizeof(float) * 3 * S);
+    M_ALLOC(m->sigma, sizeof(float) * S);
+    M_ALLOC(m->col, sizeof(float) * 3 * S);
+    M_ALLOC(m->delta, sizeof(float) * S);
+    M_ALLOC(m->d_sig, sizeof(float) * S);
+    M_ALLOC(m->d_col, sizeof(float) * 3 * S);
+    M_ALLOC(m->s_ray, sizeof(int) * S);
+#undef M_ALLOC
+    if (!ok) {
+        nrf_march_free(m);
+        return nrf_fail(NRF_ERR_NOMEM, "renderer: out of memory for %d samples", max_samples);
+    }
+    nrf_status s = f->ops->reserve(f, max_samples);
+    if (s != NRF_OK) nrf_march_free(m);
+    return s;
+}
+
+/* Where the march of a ray starts and ends: [near, far] clipped to the aabb. */
+static int ray_range(const nrf_march *m, const float *o, const float *d, float *t0, float *t1) {
+    float a, b;
+    if (!nrf_ray_aabb(m->grid.aabb, o, d, &a, &b)) return 0;
+    if (a < m->near) a = m->near;
+    if (b > m->far) b = m->far;
+    if (!(b > a)) return 0;
+    *t0 = a;
+    *t1 = b;
+    return 1;
+}
+
+int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o, const float *d,
+                            const float *bg, uint64_t seed) {
+    NRF_ASSERT(n <= m->max_rays);
+    float dt = m->dt;
+    /* pass 1: count */
+#pragma omp parallel
+    {
+        float *tmp = malloc(sizeof(float) * (size_t)m->max_per_ray);
+        NRF_ASSERT(tmp);
+#pragma omp for schedule(static)
+        for (int r = 0; r < n; r++) {
+            float t0, t1, tn;
+            m->ray_cnt[r] = 0;
+            if (!ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1)) continue;
+            nrf_rng rng;
+            nrf_rng_init(&rng, seed, (uint64_t)r);
+            float start = t0 + nrf_rng_f32(&rng) * dt;
+            m->ray_cnt[r] = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, start, t1, dt,
+                                              m->max_per_ray, tmp, &tn);
+        }
+        free(tmp);
+    }
+    int total = 0;
+    for (int r = 0; r < n; r++) {
+        if (total + m->ray_cnt[r] > m->max_samples) m->ray_cnt[r] = 0;
+        m->ray_off[r] = total;
+        total += m->ray_cnt[r];
+    }
+    /* pass 2: fill */
+#pragma omp parallel for schedule(static)
+    for (int r = 0; r < n; r++) {
+        if (!m->ray_cnt[r]) continue;
+        float t0 = 0, t1 = 0, tn;
+        ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1);
+        nrf_rng rng;
+        nrf_rng_init(&rng, seed, (uint64_t)r);
+        float start = t0 + nrf_rng_f32(&rng) * dt;
+        int off = m->ray_off[r];
+        int c = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, start, t1, dt, m->ray_cnt[r],
+                                  m->t + off, &tn);
+        NRF_ASSERT(c == m->ray_cnt[r]);
+        for (int j = 0; j < c; j++) {
+            size_t s = (size_t)off + j;
+            for (int k = 0; k < 3; k++) {
+                m->xyz[3 * s + k] = o[3 * r + k] + m->t[s] * d[3 * r + k];
+                m->dir[3 * s + k] = d[3 * r + k];
+            }
+            m->delta[s] = dt;
+        }
+    }
+    m->n_rays = n;
+    m->n_samples = total;
+    memcpy(m->bg, bg, sizeof(float) * 3 * (size_t)n);
+    if (total > 0) m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
+#pragma omp parallel for schedule(static)
+    for (int r = 0; r < n; r++) {
+        size_t off = (size_t)m->ray_off[r];
+        nrf_composite_forward(m->ray_cnt[r], m->sigma + off, m->col + 3 * off, m->t + off,
+                              m->delta + off, bg + 3 * r, m->rgb + 3 * r, m->depth + r,
+                              m->opacity + r, NULL);
+    }
+    return total;
+}
+
+void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb) {
+    /* d_rgb [n_rays][3] -> dP += */
+#pragma omp parallel for schedule(static)
+    for (int r = 0; r < m->n_rays; r++) {
+        size_t off = (size_t)m->ray_off[r];
+        nrf_composite_backward(m->ray_cnt[r], m->sigma + off, m->col + 3 * off, m->delta + off,
+                               m->bg + 3 * r, d_rgb + 3 * r, m->d_sig + off, m->d_col + 3 * off);
+    }
+    if (m->n_samples > 0)
+        m->field->ops->backward(m->field, P, dP, m->n_samples, m->d_sig, m->d_col);
+}
+
+nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o, const float *d,
+                            const float bg[3], float *rgb, float *depth, float *opacity) {
+    if (m->inf_cap < n) {
+        nrf_free(m->s_t);
+        nrf_free(m->s_T);
+        nrf_free(m->s_acc);
+        nrf_free(m->alive);
+        m->s_t = nrf_alloc(sizeof(float) * 2 * (size_t)n);
+        m->s_T = nrf_alloc(sizeof(float) * (size_t)n);
+        m->s_acc = nrf_alloc(sizeof(float) * (size_t)n);
+        m->alive = nrf_alloc(sizeof(int) * (size_t)n);
+        if (!m->s_t || !m->s_T || !m->s_acc || !m->alive) {
+            m->inf_cap = 0;
+            return nrf_fail(NRF_ERR_NOMEM, "renderer: out of memory for %d rays", n);
+        }
+        m->inf_cap = n;
+    }
+    float *t_end = m->s_t + n;
+    int n_alive = 0;
+    for (int r = 0; r < n; r++) {
+        float t0, t1;
+        rgb[3 * r] = rgb[3 * r + 1] = rgb[3 * r + 2] = 0;
+        depth[r] = 0;
+        m->s_T[r] = 1.0f;
+        if (ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1)) {
+            /* half a step in: the same lattice the training jitter averages over */
+            m->s_t[r] = t0 + 0.5f * m->dt;
+            t_end[r] = t1;
+            m->alive[n_alive++] = r;
+        }
+    }
+    int cap = m->max_samples;
+    while (n_alive > 0) {
+        int K = cap / n_alive;
+        if (K < 1) K = 1;
+        if (K > 16) K = 16;
+        int rays_now = n_alive < cap ? n_alive : cap;
+        if (rays_now > m->max_rays) rays_now = m->max_rays;
+            /* march K steps for each alive ray (serial prefix over counts: cheap) */
+#pragma omp parallel for schedule(static)
+        for (int i = 0; i < rays_now; i++) {
+            int r = m->alive[i];
+            float tn;
+            int c = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, m->s_t[r], t_end[r], m->dt, K,
+                                      m->t + (size_t)i * K, &tn);
+            m->ray_cnt[i] = c;
+            m->s_t[r] = tn;
+        }
+        int total = 0;
+        for (int i = 0; i < rays_now; i++) {
+            int c = m->ray_cnt[i];
+            int r = m->alive[i];
+            /* compact in place: the slot of ray i starts at i*K >= total */
+            memmove(m->t + total, m->t + (size_t)i * K, sizeof(float) * (size_t)c);
+            m->ray_off[i] = total;
+            for (int j = 0; j < c; j++) m->s_ray[total + j] = r;
+            total += c;
+        }
+#pragma omp parallel for schedule(static)
+        for (int s = 0; s < total; s++) {
+            int r = m->s_ray[s];
+            for (int k = 0; k < 3; k++) {
+                m->xyz[3 * (size_t)s + k] = o[3 * r + k] + m->t[s] * d[3 * r + k];
+                m->dir[3 * (size_t)s + k] = d[3 * r + k];
+            }
+        }
+        if (total > 0) m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
+        int kept = 0;
+        for (int i = 0; i < rays_now; i++) {
+            int r = m->alive[i];
+            float T = m->s_T[r];
+            for (int j = 0; j < m->ray_cnt[i]; j++) {
+                int s = m->ray_off[i] + j;
+                float a = 1.0f - expf(-m->sigma[s] * m->dt);
+                float w = T * a;
+                rgb[3 * r] += w * m->col[3 * s];
+                rgb[3 * r + 1] += w * m->col[3 * s + 1];
+                rgb[3 * r + 2] += w * m->col[3 * s + 2];
+                depth[r] += w * m->t[s];
+                T *= 1.0f - a;
+            }
+            m->s_T[r] = T;
+            if (T > m->t_floor && m->s_t[r] < t_end[r]) m->alive[kept++] = r;
+        }
+        /* rays not processed this round (beyond capacity) stay alive */
+        for (int i = rays_now; i < n_alive; i++) m->alive[kept++] = m->alive[i];
+        n_alive = kept;
+    }
+    for (int r = 0; r < n; r++) {
+        float T = m->s_T[r];
+        for (int c = 0; c < 3; c++) rgb[3 * r + c] += T * bg[c];
+        if (opacity) opacity[r] = 1.0f - T;
+    }
+    return NRF_OK;
+}

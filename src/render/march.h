@@ -1,0 +1,44 @@
+/* The instant-ngp renderer: rays march with a fixed step through the occupied cells of an
+ * occupancy grid; only those samples reach the field (compacted, ray by ray). Training
+ * evaluates every sample of a ray; inference runs in rounds and stops a ray once its
+ * transmittance falls below a floor. */
+#ifndef NRF_RENDER_MARCH_H
+#define NRF_RENDER_MARCH_H
+
+#include "field/field.h"
+#include "render/occgrid.h"
+
+typedef struct {
+    nrf_field *field;
+    nrf_occgrid grid;
+    float near, far, dt, t_floor;
+    int max_per_ray, max_rays, max_samples;
+    /* per ray (last training forward) */
+    int *ray_off, *ray_cnt;
+    float *rgb, *depth, *opacity, *bg, *d_ray;
+    /* per sample */
+    float *t, *xyz, *dir, *sigma, *col, *delta, *d_sig, *d_col;
+    int n_rays, n_samples;
+    /* inference state */
+    float *s_t, *s_T, *s_acc;
+    int *alive, *s_ray;
+    int inf_cap;
+} nrf_march;
+
+nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int grid_res, float near,
+                          float far, float dt, int max_rays, int max_samples);
+void nrf_march_free(nrf_march *m);
+
+/* Marches n rays (o, d unit, bg [n][3]) with per-ray jitter from seed, evaluates the field and
+ * composites; per-ray colours in m->rgb. Rays beyond the sample capacity get no samples.
+ * Returns the number of samples used. */
+int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o, const float *d,
+                            const float *bg, uint64_t seed);
+/* Adds parameter gradients given dL/d(colour) [n][3] for the last training forward. */
+void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb);
+
+/* Inference: n rays on a constant background -> rgb [n][3], depth [n], opacity [n]. */
+nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o, const float *d,
+                            const float bg[3], float *rgb, float *depth, float *opacity);
+
+#endif

@@ -1,0 +1,169 @@
+#include "render/occgrid.h"
+
+#include "core/mem.h"
+
+#include <math.h>
+#include <string.h>
+
+nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6]) {
+    memset(g, 0, sizeof *g);
+    if (res < 8 || res > 512 || res % 8)
+        return nrf_fail(NRF_ERR_ARG,
+                        "occupancy grid: resolution %d not a multiple of 8 in [8, 512]", res);
+    size_t n = (size_t)res * res * res;
+    g->res = res;
+    memcpy(g->aabb, aabb, sizeof g->aabb);
+    g->density = nrf_alloc(sizeof(float) * n);
+    g->bits = nrf_alloc(n / 8);
+    if (!g->density || !g->bits) {
+        nrf_occgrid_free(g);
+        return nrf_fail(NRF_ERR_NOMEM, "occupancy grid: out of memory");
+    }
+    memset(g->bits, 0xff, n / 8); /* everything may hold matter until measured */
+    g->occupied_frac = 1.0;
+    return NRF_OK;
+}
+
+void nrf_occgrid_free(nrf_occgrid *g) {
+    nrf_free(g->density);
+    nrf_free(g->bits);
+    nrf_free(g->pts);
+    nrf_free(g->sig);
+    nrf_free(g->cells);
+    memset(g, 0, sizeof *g);
+}
+
+void nrf_occgrid_rebuild_bits(nrf_occgrid *g, float threshold) {
+    size_t n = (size_t)g->res * g->res * g->res;
+    size_t occ = 0;
+    g->threshold = threshold;
+#pragma omp parallel for schedule(static) reduction(+ : occ)
+    for (size_t b = 0; b < n / 8; b++) {
+        uint8_t v = 0;
+        for (int k = 0; k < 8; k++)
+            if (g->density[b * 8 + k] > threshold) v |= (uint8_t)(1u << k), occ++;
+        g->bits[b] = v;
+    }
+    g->occupied_frac = (double)occ / (double)n;
+}
+
+nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int all_cells,
+                              int n_uniform, int n_occupied, float decay, float max_threshold,
+                              int batch, nrf_rng *rng) {
+    int R = g->res;
+    size_t n_cells = (size_t)R * R * R;
+    if (g->scratch_cap < batch) {
+        nrf_free(g->pts);
+        nrf_free(g->sig);
+        nrf_free(g->cells);
+        g->pts = nrf_alloc(sizeof(float) * 3 * (size_t)batch);
+        g->sig = nrf_alloc(sizeof(float) * (size_t)batch);
+        g->cells = nrf_alloc(sizeof(uint32_t) * (size_t)batch);
+        if (!g->pts || !g->sig || !g->cells) {
+            g->scratch_cap = 0;
+            return nrf_fail(NRF_ERR_NOMEM, "occupancy grid: out of memory for updates");
+        }
+        g->scratch_cap = batch;
+    }
+    /* decay every cell once per update */
+#pragma omp parallel for schedule(static)
+    for (size_t i = 0; i < n_cells; i++) g->density[i] *= decay;
+    size_t total = all_cells ? n_cells : (size_t)n_uniform + (size_t)n_occupied;
+    float cs[3];
+    for (int k = 0; k < 3; k++) cs[k] = (g->aabb[k + 3] - g->aabb[k]) / (float)R;
+    size_t done = 0;
+    while (done < total) {
+        int cnt = (int)(total - done < (size_t)batch ? total - done : (size_t)batch);
+        for (int i = 0; i < cnt; i++) {
+            uint32_t cell;
+            size_t j = done + (size_t)i;
+            if (all_cells)
+                cell = (uint32_t)j;
+            else if (j < (size_t)n_uniform)
+                cell = nrf_rng_below(rng, (uint32_t)n_cells);
+            else {
+                /* a random occupied cell: rejection sampling, bounded tries */
+                cell = nrf_rng_below(rng, (uint32_t)n_cells);
+                for (int t = 0; t < 64 && !nrf_occgrid_test(g, (int)cell); t++)
+                    cell = nrf_rng_below(rng, (uint32_t)n_cells);
+            }
+            g->cells[i] = cell;
+            int cx = (int)(cell % (uint32_t)R), cy = (int)((cell / (uint32_t)R) % (uint32_t)R),
+                cz = (int)(cell / ((uint32_t)R * R));
+            g->pts[3 * i] = g->aabb[0] + ((float)cx + nrf_rng_f32(rng)) * cs[0];
+            g->pts[3 * i + 1] = g->aabb[1] + ((float)cy + nrf_rng_f32(rng)) * cs[1];
+            g->pts[3 * i + 2] = g->aabb[2] + ((float)cz + nrf_rng_f32(rng)) * cs[2];
+        }
+        fn(ctx, cnt, g->pts, g->sig);
+        for (int i = 0; i < cnt; i++) {
+            float s = g->sig[i];
+            if (!(s == s)) s = 0; /* NaN guard */
+            if (s > g->density[g->cells[i]]) g->density[g->cells[i]] = s;
+        }
+        done += (size_t)cnt;
+    }
+    double sum = 0;
+#pragma omp parallel for schedule(static) reduction(+ : sum)
+    for (size_t i = 0; i < n_cells; i++) sum += g->density[i];
+    float mean = (float)(sum / (double)n_cells);
+    nrf_occgrid_rebuild_bits(g, mean < max_threshold ? mean : max_threshold);
+    return NRF_OK;
+}
+
+int nrf_ray_aabb(const float aabb[6], const float o[3], const float d[3], float *t0, float *t1) {
+    float lo = -INFINITY, hi = INFINITY;
+    for (int k = 0; k < 3; k++) {
+        float inv = 1.0f / d[k];
+        float a = (aabb[k] - o[k]) * inv, b = (aabb[k + 3] - o[k]) * inv;
+        if (a > b) {
+            float t = a;
+            a = b;
+            b = t;
+        }
+        if (a > lo) lo = a;
+        if (b < hi) hi = b;
+    }
+    if (!(hi > lo) || hi < 0) return 0;
+    *t0 = lo;
+    *t1 = hi;
+    return 1;
+}
+
+int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], float t_start,
+                      float far, float dt, int max_out, float *t_out, float *t_next) {
+    int R = g->res, n = 0;
+    float cs[3], inv[3];
+    for (int k = 0; k < 3; k++) {
+        cs[k] = (g->aabb[k + 3] - g->aabb[k]) / (float)R;
+        inv[k] = 1.0f / d[k];
+    }
+    float t = t_start;
+    while (t < far) {
+        float p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
+        int cell = nrf_occgrid_cell_of(g, p);
+        if (cell < 0) break;
+        if (nrf_occgrid_test(g, cell)) {
+            if (n == max_out) {
+                *t_next = t;
+                return n;
+            }
+            t_out[n++] = t;
+            t += dt;
+            continue;
+        }
+        /* skip to the exit of this empty cell, then on to the next step of the dt lattice */
+        float t_exit = INFINITY;
+        for (int k = 0; k < 3; k++) {
+            if (d[k] == 0.0f) continue;
+            float lo = g->aabb[k] + cs[k] * floorf((p[k] - g->aabb[k]) / cs[k]);
+            float bound = d[k] > 0 ? lo + cs[k] : lo;
+            float te = (bound - o[k]) * inv[k];
+            if (te > t && te < t_exit) t_exit = te;
+        }
+        if (!(t_exit < INFINITY)) break;
+        float steps = ceilf((t_exit - t) / dt);
+        t += (steps < 1.0f ? 1.0f : steps) * dt;
+    }
+    *t_next = INFINITY;
+    return n;
+}

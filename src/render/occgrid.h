@@ -1,0 +1,66 @@
+/* Occupancy grid (instant-ngp): a res^3 grid of density estimates over the aabb, kept as an
+ * exponential moving maximum of the field's density, and a bitfield of cells whose density
+ * passes a threshold. Rays march only through occupied cells. */
+#ifndef NRF_RENDER_OCCGRID_H
+#define NRF_RENDER_OCCGRID_H
+
+#include "core/rng.h"
+#include "core/status.h"
+
+#include <stdint.h>
+
+typedef struct {
+    int res;
+    float aabb[6];
+    float *density;  /* [res^3], x fastest */
+    uint8_t *bits;   /* [res^3 / 8] */
+    float threshold; /* last threshold used */
+    double occupied_frac;
+    /* scratch for updates */
+    float *pts, *sig;
+    uint32_t *cells;
+    int scratch_cap;
+} nrf_occgrid;
+
+nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6]);
+void nrf_occgrid_free(nrf_occgrid *g);
+
+/* The density callback evaluates sigma at n world points (n <= max batch it was told). */
+typedef void (*nrf_density_fn)(void *ctx, int n, const float *xyz, float *sigma);
+
+/* One update: evaluates the density at a jittered point in each selected cell and sets
+ * density = max(density * decay, new). all_cells: every cell; otherwise n_uniform random
+ * cells plus n_occupied random occupied cells. Then rebuilds the bitfield with
+ * threshold = min(max_threshold, mean density). batch: points per callback. */
+nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int all_cells,
+                              int n_uniform, int n_occupied, float decay, float max_threshold,
+                              int batch, nrf_rng *rng);
+
+/* Rebuilds the bitfield from the densities with the given threshold. */
+void nrf_occgrid_rebuild_bits(nrf_occgrid *g, float threshold);
+
+static inline int nrf_occgrid_cell_of(const nrf_occgrid *g, const float p[3]) {
+    int c[3];
+    for (int k = 0; k < 3; k++) {
+        float u = (p[k] - g->aabb[k]) / (g->aabb[k + 3] - g->aabb[k]);
+        int i = (int)(u * (float)g->res);
+        if (u < 0.0f || i >= g->res) return -1;
+        c[k] = i;
+    }
+    return c[0] + g->res * (c[1] + g->res * c[2]);
+}
+
+static inline int nrf_occgrid_test(const nrf_occgrid *g, int cell) {
+    return (g->bits[cell >> 3] >> (cell & 7)) & 1;
+}
+
+/* Marches a ray (o, unit d) from t_start within [near, far] ∩ aabb with fixed step dt,
+ * skipping unoccupied cells; writes up to max_out sample positions t_out and returns their
+ * count. *t_next receives where the march stopped (for resuming), or +inf at the end. */
+int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], float t_start,
+                      float far, float dt, int max_out, float *t_out, float *t_next);
+
+/* Ray-aabb intersection: returns 0 on a miss, else [*t0, *t1]. */
+int nrf_ray_aabb(const float aabb[6], const float o[3], const float d[3], float *t0, float *t1);
+
+#endif

@@ -1,0 +1,346 @@
+#!/usr/bin/env python3
+"""nerfc on bad inputs: every failure exits non-zero without crashing, prints exactly one line
+to stderr (starting "nerfc") naming the offending file or option, and nothing on stdout.
+Usage: python3 test_cli_errors.py PATH_TO_NERFC (standard library only)."""
+import json
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import zlib
+
+NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
+passed = 0
+failed = 0
+
+
+def run(args, timeout=60):
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "2")
+    p = subprocess.run([NERFC] + args, capture_output=True, text=True, errors="replace",
+                       timeout=timeout, env=env)
+    return p.returncode, p.stdout, p.stderr
+
+
+def report(ok, name, detail=""):
+    global passed, failed
+    if ok:
+        passed += 1
+    else:
+        failed += 1
+        print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
+
+
+def crashed(rc):
+    return rc < 0 or rc in (134, 136, 139)
+
+
+def expect_error(name, args, needles):
+    """args must fail: rc > 0, no crash, nothing on stdout, one stderr line naming needles."""
+    if isinstance(needles, str):
+        needles = [needles]
+    try:
+        rc, out, err = run(args)
+    except subprocess.TimeoutExpired:
+        report(False, name, "timed out")
+        return
+    lines = err.splitlines()
+    problems = []
+    if crashed(rc):
+        problems.append("crashed (rc %d)" % rc)
+    elif rc == 0:
+        problems.append("exit status 0")
+    if out:
+        problems.append("stdout not empty: %r" % out[:200])
+    if len(lines) != 1:
+        problems.append("%d stderr lines: %r" % (len(lines), err[:400]))
+    elif not lines[0].startswith("nerfc"):
+        problems.append("stderr does not start with 'nerfc': %r" % lines[0])
+    for n in needles:
+        if n not in err:
+            problems.append("stderr does not name %r: %r" % (n, err[:400]))
+    report(not problems, name, "; ".join(problems))
+
+
+def png_rgba(path, w, h, pixels):
+    """pixels: list of rows of (r, g, b, a) tuples; 8-bit RGBA PNG via zlib + struct."""
+    def chunk(tag, data):
+        c = struct.pack(">I", len(data)) + tag + data
+        return c + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+    raw = b"".join(b"\x00" + bytes(v for px in row for v in px) for row in pixels)
+    data = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 6, 0, 0, 0)) +
+            chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+    with open(path, "wb") as f:
+        f.write(data)
+
+
+POSES = [
+    # camera at (0, 0, 4) looking down -z at the origin
+    [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]],
+    # camera at (0, -4, 0) looking along +y, z up
+    [[1, 0, 0, 0], [0, 0, -1, -4], [0, 1, 0, 0], [0, 0, 0, 1]],
+]
+
+
+def make_dataset(d, w=8, h=8, frames=None, splits=("train", "test")):
+    """A tiny Blender-format dataset: per split two RGBA frames (a disk on transparent)."""
+    for split in splits:
+        os.makedirs(os.path.join(d, split), exist_ok=True)
+        fr = []
+        for k, pose in enumerate(POSES):
+            rows = []
+            for y in range(h):
+                row = []
+                for x in range(w):
+                    inside = (x - w / 2 + 0.5) ** 2 + (y - h / 2 + 0.5) ** 2 < (w / 3) ** 2
+                    row.append((200, 40 + 20 * k, 90, 255) if inside else (0, 0, 0, 0))
+                rows.append(row)
+            png_rgba(os.path.join(d, split, "r_%d.png" % k), w, h, rows)
+            fr.append({"file_path": "./%s/r_%d" % (split, k), "transform_matrix": pose})
+        if frames is not None:
+            fr = frames
+        with open(os.path.join(d, "transforms_%s.json" % split), "w") as f:
+            json.dump({"camera_angle_x": 0.6911112070083618, "frames": fr}, f)
+
+
+def leftovers(out_dir):
+    if not os.path.isdir(out_dir):
+        return []
+    return [n for n in os.listdir(out_dir) if n == "model.nrf" or ".tmp." in n]
+
+
+def main():
+    if not os.access(NERFC, os.X_OK):
+        print("nerfc not found at %s" % NERFC)
+        return 1
+    tmp = tempfile.mkdtemp(prefix="nrf_cli_errors_")
+    try:
+        return body(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def body(tmp):
+    good = os.path.join(tmp, "good")
+    make_dataset(good)
+    run_dir = os.path.join(tmp, "run")
+    # a vanilla field keeps the model file small and the run well under a second
+    tiny = ["--model", "vanilla", "--steps", "1", "--width", "16", "--samples", "4,4", "--rays",
+            "16", "--quiet"]
+    rc, out, err = run(["train", "--data", good, "--out", run_dir] + tiny)
+    model = os.path.join(run_dir, "model.nrf")
+    ok = rc == 0 and os.path.isfile(model)
+    report(ok, "tiny training run", "rc %d, stderr %r" % (rc, err[:400]))
+    if not ok:
+        print("%d passed, %d failed" % (passed, failed))
+        return 1
+    rc, out, err = run(["info", model])
+    report(rc == 0 and out and not err, "info on the good model", "rc %d %r" % (rc, err[:300]))
+
+    # --help: exit 0, usage on stdout, nothing on stderr
+    for cmd in ["train", "eval", "render", "info", "demo"]:
+        rc, out, err = run([cmd, "--help"])
+        report(rc == 0 and out.startswith("usage: nerfc %s" % cmd) and not err,
+               "%s --help" % cmd, "rc %d stdout %r stderr %r" % (rc, out[:100], err[:200]))
+    rc, out, err = run(["--help"])
+    report(rc == 0 and "usage: nerfc" in out and not err, "nerfc --help")
+    rc, out, err = run([])
+    report(rc == 2 and not out and "usage" in err, "nerfc with no arguments",
+           "rc %d stdout %r" % (rc, out[:100]))
+
+    # unknown subcommand / options
+    expect_error("unknown subcommand", ["frobnicate"], "'frobnicate'")
+    expect_error("unknown subcommand like an option", ["--frobnicate"], "'--frobnicate'")
+    for cmd in ["train", "eval", "render", "demo"]:
+        expect_error("%s: unknown option" % cmd, [cmd, "--bogus-option"], "--bogus-option")
+        expect_error("%s: stray argument" % cmd, [cmd, "stray"], "stray")
+    expect_error("train: unknown option after good ones",
+                 ["train", "--data", good, "--out", os.path.join(tmp, "x"), "--colour", "red"],
+                 "--colour")
+    expect_error("info: option instead of file", ["info", "--bogus-option"], "--bogus-option")
+    expect_error("info: two files", ["info", model, model], "FILE")
+
+    # missing required options and values
+    expect_error("train without --data", ["train"], "--data")
+    expect_error("train without --data (with --out)", ["train", "--out", os.path.join(tmp, "y")],
+                 "--data")
+    expect_error("eval without options", ["eval"], "--model")
+    expect_error("eval without --data", ["eval", "--model", model], "--data")
+    expect_error("eval without --model", ["eval", "--data", good], "--model")
+    expect_error("render without options", ["render"], "--model")
+    expect_error("render without --out", ["render", "--model", model, "--orbit", "2"], "--out")
+    expect_error("render with --data and --orbit",
+                 ["render", "--model", model, "--data", good, "--orbit", "2", "--out",
+                  os.path.join(tmp, "r")], "--orbit")
+    expect_error("info without a file", ["info"], "FILE")
+    for cmd, opt in [("train", "--data"), ("train", "--steps"), ("eval", "--model"),
+                     ("render", "--out"), ("demo", "--out")]:
+        expect_error("%s %s without a value" % (cmd, opt), [cmd, opt], opt)
+
+    # bad option values
+    base = ["train", "--data", good, "--out", os.path.join(tmp, "badval")]
+    for opt, val in [("--steps", "abc"), ("--steps", "0"), ("--steps", "-5"), ("--steps", "1.5"),
+                     ("--steps", "99999999999999999999999"), ("--steps", ""),
+                     ("--downscale", "0"), ("--downscale", "65"), ("--rays", "0"),
+                     ("--samples", "1,2"), ("--samples", "abc"), ("--samples", "8"),
+                     ("--lr", "nan"), ("--lr", "inf"), ("--lr", "-1"), ("--time", "0"),
+                     ("--near", "inf"), ("--far", "-2"), ("--width", "15"), ("--width", "x"),
+                     ("--depth", "0"), ("--threads", "0"), ("--seed", "-1"), ("--chunk", "0"),
+                     ("--background", "purple"), ("--model", "nerfacto")]:
+        expect_error("train %s %r" % (opt, val), base + [opt, val], opt)
+    rc, out, err = run(["train", "--help"])
+    for opt, val in [("--levels", "0"), ("--feat", "abc"), ("--log2-table", "99"),
+                     ("--batch-samples", "-1")]:
+        if opt in out:  # hash-grid options, where the build has them
+            expect_error("train --model ngp %s %r" % (opt, val),
+                         base + ["--model", "ngp", opt, val], opt)
+    expect_error("train --downscale 3 not dividing 8x8",
+                 ["train", "--data", good, "--out", os.path.join(tmp, "ds3"), "--downscale", "3",
+                  "--quiet"], "transforms_train.json")
+    expect_error("train --far <= --near",
+                 ["train", "--data", good, "--out", os.path.join(tmp, "nf"), "--near", "5",
+                  "--far", "3", "--quiet"], "--far")
+    ebase = ["eval", "--model", model, "--data", good]
+    for opt, val in [("--split", "bogus"), ("--downscale", "0"), ("--limit", "0"),
+                     ("--background", "random"), ("--threads", "abc")]:
+        expect_error("eval %s %r" % (opt, val), ebase + [opt, val], opt)
+    rbase = ["render", "--model", model, "--out", os.path.join(tmp, "rv")]
+    for opt, val in [("--orbit", "0"), ("--width", "-3"), ("--height", "abc"),
+                     ("--background", "random")]:
+        expect_error("render %s %r" % (opt, val), rbase + [opt, val], opt)
+    expect_error("demo --time 1", ["demo", "--out", os.path.join(tmp, "demo"), "--time", "1"],
+                 "--time")
+    report(not os.path.exists(os.path.join(tmp, "demo")), "failed demo creates nothing")
+
+    # bad datasets
+    expect_error("train --data /nonexistent", ["train", "--data", "/nonexistent", "--out",
+                                               os.path.join(tmp, "r1")],
+                 "/nonexistent/transforms_train.json")
+    report(leftovers(os.path.join(tmp, "r1")) == [], "no model after missing data")
+
+    bad_json = os.path.join(tmp, "bad_json")
+    make_dataset(bad_json)
+    with open(os.path.join(bad_json, "transforms_train.json"), "w") as f:
+        f.write('{"camera_angle_x": 0.69, "frames": [ {"file_path": "./train/r_0",')
+    out2 = os.path.join(tmp, "r2")
+    expect_error("malformed transforms_train.json",
+                 ["train", "--data", bad_json, "--out", out2] + tiny,
+                 os.path.join(bad_json, "transforms_train.json"))
+    report(leftovers(out2) == [], "no model after malformed json", str(leftovers(out2)))
+
+    missing_img = os.path.join(tmp, "missing_img")
+    make_dataset(missing_img)
+    os.remove(os.path.join(missing_img, "train", "r_1.png"))
+    out3 = os.path.join(tmp, "r3")
+    expect_error("dataset with a missing image",
+                 ["train", "--data", missing_img, "--out", out3] + tiny, "train/r_1")
+    report(leftovers(out3) == [], "no model after missing image", str(leftovers(out3)))
+
+    corrupt_img = os.path.join(tmp, "corrupt_img")
+    make_dataset(corrupt_img)
+    img0 = os.path.join(corrupt_img, "train", "r_0.png")
+    with open(img0, "rb") as f:
+        png = f.read()
+    with open(img0, "wb") as f:
+        f.write(png[: len(png) // 2])
+    expect_error("dataset with a truncated image",
+                 ["train", "--data", corrupt_img, "--out", os.path.join(tmp, "r4")] + tiny,
+                 "train/r_0.png")
+
+    sizes = os.path.join(tmp, "sizes")
+    make_dataset(sizes)
+    png_rgba(os.path.join(sizes, "train", "r_1.png"), 4, 4, [[(1, 2, 3, 255)] * 4] * 4)
+    expect_error("dataset with images of different sizes",
+                 ["train", "--data", sizes, "--out", os.path.join(tmp, "r5")] + tiny,
+                 "train/r_1.png")
+
+    nonrigid = os.path.join(tmp, "nonrigid")
+    make_dataset(nonrigid, frames=[{"file_path": "./train/r_0",
+                                    "transform_matrix": [[2, 0, 0, 0], [0, 2, 0, 0],
+                                                         [0, 0, 2, 4], [0, 0, 0, 1]]}])
+    expect_error("dataset with a non-rigid pose",
+                 ["train", "--data", nonrigid, "--out", os.path.join(tmp, "r6")] + tiny,
+                 "transforms_train.json")
+
+    # a failing train must leave an existing model untouched and no temporaries
+    with open(model, "rb") as f:
+        before = f.read()
+    expect_error("train over an existing run with a bad dataset",
+                 ["train", "--data", missing_img, "--out", run_dir] + tiny, "train/r_1")
+    with open(model, "rb") as f:
+        report(f.read() == before, "existing model untouched by a failed train")
+    report([n for n in os.listdir(run_dir) if ".tmp." in n] == [], "no temporaries in run dir")
+    # model.nrf cannot be written (a directory is in the way): the error names it
+    blocked = os.path.join(tmp, "blocked")
+    os.makedirs(os.path.join(blocked, "model.nrf"))
+    expect_error("train whose model.nrf is a directory",
+                 ["train", "--data", good, "--out", blocked] + tiny, "model.nrf")
+    report([n for n in os.listdir(blocked) if ".tmp." in n] == [],
+           "no temporaries after a failed model write", str(os.listdir(blocked)))
+    # --out is a regular file
+    afile = os.path.join(tmp, "afile")
+    with open(afile, "w") as f:
+        f.write("x")
+    expect_error("train --out is a file", ["train", "--data", good, "--out", afile] + tiny, "afile")
+
+    # info on bad files
+    expect_error("info on a missing file", ["info", os.path.join(tmp, "missing.nrf")],
+                 os.path.join(tmp, "missing.nrf"))
+    empty = os.path.join(tmp, "empty.nrf")
+    open(empty, "wb").close()
+    expect_error("info on an empty file", ["info", empty], empty)
+    junk = os.path.join(tmp, "junk.nrf")
+    with open(junk, "wb") as f:
+        f.write(bytes((i * 7919 + 13) % 251 for i in range(5000)))
+    expect_error("info on random bytes", ["info", junk], junk)
+    expect_error("info on a directory", ["info", tmp], tmp)
+    n = len(before)
+    for cut in sorted({1, 4, 8, 16, 64, n // 4, n // 2, n - 100, n - 1}):
+        if cut <= 0 or cut >= n:
+            continue
+        t = os.path.join(tmp, "trunc_%d.nrf" % cut)
+        with open(t, "wb") as f:
+            f.write(before[:cut])
+        expect_error("info on a model truncated to %d of %d bytes" % (cut, n), ["info", t], t)
+    flipped = bytearray(before)
+    flipped[n // 2] ^= 0xFF
+    fl = os.path.join(tmp, "flipped.nrf")
+    with open(fl, "wb") as f:
+        f.write(flipped)
+    expect_error("info on a model with a flipped byte", ["info", fl], fl)
+
+    # eval / render on bad models and data
+    missing_model = os.path.join(tmp, "missing.nrf")
+    expect_error("eval --model missing.nrf", ["eval", "--model", missing_model, "--data", good],
+                 missing_model)
+    expect_error("eval on a truncated model",
+                 ["eval", "--model", os.path.join(tmp, "trunc_%d.nrf" % (n // 2)), "--data",
+                  good], "trunc_%d.nrf" % (n // 2))
+    expect_error("eval on a junk model", ["eval", "--model", junk, "--data", good], junk)
+    expect_error("eval --data /nonexistent", ["eval", "--model", model, "--data", "/nonexistent"],
+                 "/nonexistent/transforms_test.json")
+    expect_error("eval on a split that is not there",
+                 ["eval", "--model", model, "--data", good, "--split", "val"],
+                 "transforms_val.json")
+    expect_error("eval with a missing image",
+                 ["eval", "--model", model, "--data", missing_img, "--split", "train"],
+                 "train/r_1")
+    expect_error("render --model missing.nrf",
+                 ["render", "--model", missing_model, "--orbit", "2", "--out",
+                  os.path.join(tmp, "rr")], missing_model)
+    report(not os.path.exists(os.path.join(tmp, "rr")), "failed render creates no out dir")
+    expect_error("render --data /nonexistent",
+                 ["render", "--model", model, "--data", "/nonexistent", "--out",
+                  os.path.join(tmp, "rr2")], "/nonexistent/transforms_test.json")
+    expect_error("render --out is a file",
+                 ["render", "--model", model, "--orbit", "1", "--width", "4", "--height", "4",
+                  "--out", afile], "afile")
+
+    print("%d passed, %d failed" % (passed, failed))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

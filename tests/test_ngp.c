@@ -1,0 +1,253 @@
+/* The fast path: spherical harmonics, the occupancy grid and marcher against a dense
+ * reference renderer, and the whole ngp field's gradient. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+
+#include "field/field.h"
+#include "field/sh.h"
+#include "render/march.h"
+#include "render/occgrid.h"
+#include "render/volume.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Orthonormality of the 16 real SH functions, by quadrature on a Fibonacci sphere: an
+ * independent check of every constant and polynomial. */
+static void test_sh_orthonormal(void **state) {
+    (void)state;
+    enum { N = 200000 };
+    float *dir = malloc(sizeof(float) * 3 * N), *y = malloc(sizeof(float) * 16 * N);
+    for (int i = 0; i < N; i++) {
+        double z = 1 - (2.0 * i + 1) / N, r = sqrt(1 - z * z), ph = i * 2.399963229728653;
+        dir[3 * i] = (float)(r * cos(ph)), dir[3 * i + 1] = (float)(r * sin(ph)),
+                dir[3 * i + 2] = (float)z;
+    }
+    nrf_sh4_encode(y, 16, dir, N);
+    for (int a = 0; a < 16; a++)
+        for (int b = a; b < 16; b++) {
+            double s = 0;
+            for (int i = 0; i < N; i++) s += (double)y[16 * i + a] * y[16 * i + b];
+            s *= 4 * M_PI / N;
+            assert_float_equal(s, a == b ? 1.0 : 0.0, 2e-3);
+        }
+    free(dir);
+    free(y);
+}
+
+static void test_sh_backward(void **state) {
+    (void)state;
+    float d[3] = {0.3f, -0.5f, 0.81f}, g[16], out_p[16], out_m[16], dd[3];
+    for (int k = 0; k < 16; k++) g[k] = 0.1f * (float)(k - 7);
+    nrf_sh4_backward(dd, d, g, 16, 1);
+    for (int c = 0; c < 3; c++) {
+        float h = 1e-2f, dp[3], dm[3];
+        memcpy(dp, d, sizeof d);
+        memcpy(dm, d, sizeof d);
+        dp[c] += h, dm[c] -= h;
+        nrf_sh4_encode(out_p, 16, dp, 1);
+        nrf_sh4_encode(out_m, 16, dm, 1);
+        double fd = 0;
+        for (int k = 0; k < 16; k++) fd += g[k] * ((double)out_p[k] - out_m[k]) / (2 * h);
+        assert_float_equal(dd[c], fd, 2e-3);
+    }
+}
+
+/* ---- an analytic field: a soft ball of radius 0.6 at (0.1, 0, 0) ---- */
+typedef struct {
+    nrf_field base;
+} ball_field;
+
+static float ball_sigma(const float *p) {
+    float x = p[0] - 0.1f, y = p[1], z = p[2], r = sqrtf(x * x + y * y + z * z);
+    return r < 0.6f ? 40.0f * (0.6f - r) / 0.6f + 5.0f : 0.0f;
+}
+static void ball_destroy(nrf_field *f) {
+    free(f);
+}
+static nrf_status ball_reserve(nrf_field *f, int n) {
+    (void)f, (void)n;
+    return NRF_OK;
+}
+static void ball_init(nrf_field *f, float *p, nrf_rng *r) {
+    (void)f, (void)p, (void)r;
+}
+static void ball_forward(nrf_field *f, const float *P, int n, const float *x, const float *d,
+                         float *sigma, float *rgb) {
+    (void)f, (void)P;
+    for (int i = 0; i < n; i++) {
+        sigma[i] = ball_sigma(x + 3 * i);
+        rgb[3 * i] = 0.5f + 0.5f * d[3 * i];
+        rgb[3 * i + 1] = 0.5f + 0.4f * sinf(6 * x[3 * i + 2]);
+        rgb[3 * i + 2] = 0.3f;
+    }
+}
+static void ball_density(nrf_field *f, const float *P, int n, const float *x, float *sigma) {
+    (void)f, (void)P;
+    for (int i = 0; i < n; i++) sigma[i] = ball_sigma(x + 3 * i);
+}
+static void ball_backward(nrf_field *f, const float *p, float *dp, int n, const float *ds,
+                          const float *dc) {
+    (void)f, (void)p, (void)dp, (void)n, (void)ds, (void)dc;
+}
+static const nrf_field_ops ball_ops = {"ball",       ball_destroy,  ball_reserve, ball_init,
+                                       ball_forward, ball_backward, ball_density};
+
+static void ball_cb(void *ctx, int n, const float *xyz, float *sigma) {
+    nrf_field *f = ctx;
+    f->ops->density(f, NULL, n, xyz, sigma);
+}
+
+static void test_march_matches_dense(void **state) {
+    (void)state;
+    ball_field *bf = calloc(1, sizeof *bf);
+    bf->base.ops = &ball_ops;
+    float aabb[6] = {-1, -1, -1, 1, 1, 1};
+    nrf_march m;
+    float dt = 2.0f * 1.7320508f / 1024.0f;
+    assert_int_equal(nrf_march_init(&m, &bf->base, aabb, 64, 0.5f, 5.0f, dt, 4096, 1 << 16),
+                     NRF_OK);
+    nrf_rng rng;
+    nrf_rng_init(&rng, 1, 1);
+    /* repeated updates (as in training) let every boundary cell see a point inside the ball */
+    for (int u = 0; u < 24; u++)
+        assert_int_equal(
+            nrf_occgrid_update(&m.grid, ball_cb, &bf->base, 1, 0, 0, 0.95f, 0.01f / dt, 8192, &rng),
+            NRF_OK);
+    /* the ball covers 4/3 pi 0.6^3 / 8 = 11% of the box: the grid must see about that */
+    assert_true(m.grid.occupied_frac > 0.08 && m.grid.occupied_frac < 0.16);
+    enum { R = 400 };
+    float o[3 * R], d[3 * R], rgb[3 * R], depth[R], opac[R], bg[3] = {1, 1, 1};
+    for (int i = 0; i < R; i++) {
+        float u = -0.9f + 1.8f * (float)(i % 20) / 19, v = -0.9f + 1.8f * (float)(i / 20) / 19;
+        float dir[3] = {u * 0.3f, v * 0.3f, -1}, n = sqrtf(dir[0] * dir[0] + dir[1] * dir[1] + 1);
+        o[3 * i] = 0, o[3 * i + 1] = 0, o[3 * i + 2] = 3;
+        for (int k = 0; k < 3; k++) d[3 * i + k] = dir[k] / n;
+    }
+    assert_int_equal(nrf_march_render(&m, NULL, R, o, d, bg, rgb, depth, opac), NRF_OK);
+    /* dense reference: 20000 stratified samples over [0.5, 5], no grid, no early stop */
+    enum { S = 20000 };
+    float *t = malloc(sizeof(float) * S), *del = malloc(sizeof(float) * S),
+          *sg = malloc(sizeof(float) * S), *col = malloc(sizeof(float) * 3 * S),
+          *x = malloc(sizeof(float) * 3 * S), *dr = malloc(sizeof(float) * 3 * S);
+    double max_err = 0;
+    int hits = 0;
+    for (int i = 0; i < R; i++) {
+        for (int j = 0; j < S; j++) {
+            t[j] = 0.5f + 4.5f * (j + 0.5f) / S;
+            del[j] = 4.5f / S;
+            for (int k = 0; k < 3; k++) x[3 * j + k] = o[3 * i + k] + t[j] * d[3 * i + k];
+            memcpy(dr + 3 * j, d + 3 * i, sizeof(float) * 3);
+        }
+        ball_forward(&bf->base, NULL, S, x, dr, sg, col);
+        float ref[3], rd, ra;
+        nrf_composite_forward(S, sg, col, t, del, bg, ref, &rd, &ra, NULL);
+        for (int c = 0; c < 3; c++) {
+            double e = fabs(ref[c] - rgb[3 * i + c]);
+            if (e > max_err) max_err = e;
+        }
+        assert_float_equal(opac[i], ra, 2e-2);
+        if (ra > 0.5f) hits++;
+    }
+    assert_true(hits > 50);
+    assert_true(max_err < 2e-2);
+    /* the training path (jittered, no early stop) agrees too */
+    float bgs[3 * R];
+    for (int i = 0; i < 3 * R; i++) bgs[i] = 1.0f;
+    int ns = nrf_march_forward_train(&m, NULL, R, o, d, bgs, 7);
+    assert_true(ns > 0);
+    for (int i = 0; i < 3 * R; i++) assert_float_equal(m.rgb[i], rgb[i], 3e-2);
+    free(t), free(del), free(sg), free(col), free(x), free(dr);
+    nrf_march_free(&m);
+    free(bf);
+}
+
+static void test_march_skips_empty_space(void **state) {
+    (void)state;
+    float aabb[6] = {-1, -1, -1, 1, 1, 1};
+    nrf_occgrid g;
+    assert_int_equal(nrf_occgrid_init(&g, 32, aabb), NRF_OK);
+    memset(g.density, 0, sizeof(float) * 32 * 32 * 32);
+    /* one occupied cell at the centre */
+    int c = 16 + 32 * (16 + 32 * 16);
+    g.density[c] = 100;
+    nrf_occgrid_rebuild_bits(&g, 1.0f);
+    float o[3] = {-2, 1.0f / 32 + 0.001f, 1.0f / 32 + 0.001f}, d[3] = {1, 0, 0}, t[64], tn;
+    float dt = 0.01f;
+    int n = nrf_occgrid_march(&g, o, d, 1.0f, 3.0f, dt, 64, t, &tn);
+    /* the cell spans x in [0, 1/16]: about 6 steps of 0.01, all inside it */
+    assert_true(n >= 5 && n <= 7);
+    for (int i = 0; i < n; i++) {
+        float x = o[0] + t[i] * d[0];
+        assert_true(x >= 0.0f && x <= 1.0f / 16 + 1e-5f);
+    }
+    nrf_occgrid_free(&g);
+}
+
+/* Whole ngp field: backward against central differences of the float forward (a wiring
+ * check across hash grid, both MLPs and the exp/sigmoid heads). */
+static void test_ngp_field_grad(void **state) {
+    (void)state;
+    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}};
+    nrf_field *f = nrf_ngp_create(&sh);
+    assert_non_null(f);
+    enum { N = 6 };
+    assert_int_equal(f->ops->reserve(f, N), NRF_OK);
+    size_t np = f->n_params, ng = nrf_ngp_grid_params(f);
+    float *P = calloc(np, sizeof(float)), *dP = calloc(np, sizeof(float));
+    nrf_rng rng;
+    nrf_rng_init(&rng, 5, 5);
+    f->ops->init_params(f, P, &rng);
+    for (size_t i = 0; i < ng; i++) P[i] = 0.5f * (nrf_rng_f32(&rng) - 0.5f); /* live grid */
+    float x[3 * N], d[3 * N], sg[N], rgb[3 * N], ws[N], wc[3 * N];
+    for (int i = 0; i < N; i++) {
+        for (int k = 0; k < 3; k++) x[3 * i + k] = 1.6f * (nrf_rng_f32(&rng) - 0.5f);
+        float v[3] = {nrf_rng_f32(&rng) - 0.5f, nrf_rng_f32(&rng) - 0.5f, 0.5f};
+        float n = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        for (int k = 0; k < 3; k++) d[3 * i + k] = v[k] / n;
+        ws[i] = 0.01f * (nrf_rng_f32(&rng) - 0.5f);
+        for (int k = 0; k < 3; k++) wc[3 * i + k] = nrf_rng_f32(&rng) - 0.5f;
+    }
+    f->ops->forward(f, P, N, x, d, sg, rgb);
+    f->ops->backward(f, P, dP, N, ws, wc);
+    int checked = 0, nonzero = 0;
+    for (size_t i = 0; i < np; i += 1 + np / 500) {
+        float sv = P[i];
+        double lp = 0, lm = 0;
+        float h = 1e-3f;
+        P[i] = sv + h;
+        f->ops->forward(f, P, N, x, d, sg, rgb);
+        for (int s = 0; s < N; s++) {
+            lp += ws[s] * sg[s];
+            for (int k = 0; k < 3; k++) lp += wc[3 * s + k] * rgb[3 * s + k];
+        }
+        P[i] = sv - h;
+        f->ops->forward(f, P, N, x, d, sg, rgb);
+        for (int s = 0; s < N; s++) {
+            lm += ws[s] * sg[s];
+            for (int k = 0; k < 3; k++) lm += wc[3 * s + k] * rgb[3 * s + k];
+        }
+        P[i] = sv;
+        double fd = (lp - lm) / (2 * h);
+        assert_float_equal(dP[i], fd, 2e-3 + 2e-2 * fabs(fd));
+        checked++;
+        if (fabs(fd) > 1e-4) nonzero++;
+    }
+    assert_true(checked > 200 && nonzero > 20);
+    free(P);
+    free(dP);
+    nrf_field_destroy(f);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_sh_orthonormal),      cmocka_unit_test(test_sh_backward),
+        cmocka_unit_test(test_march_matches_dense), cmocka_unit_test(test_march_skips_empty_space),
+        cmocka_unit_test(test_ngp_field_grad),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
