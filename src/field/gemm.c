@@ -1,20 +1,24 @@
 /* GEMM driver: blocking, packing, threading and run-time dispatch. The micro-kernels live in
- * gemm_avx512.c and gemm_avx2.c (one register-blocked tile each, see gemm_kernels.h); the
- * portable C kernel below is the fallback.
+ * gemm_avx512.c, gemm_avx2.c and gemm_bf16.c (one register-blocked tile each, see
+ * gemm_kernels.h); the portable C kernel below is the fallback.
  *
  * Design (BLIS-like, shaped for the MLP: K and N of a few hundred, M = batch up to 64k):
- *  - op(B) is packed into panels of kc x NR (NR = 64 floats for AVX-512), op(A) is read in place
- *    by the kernel (broadcasts from its rows or, for A^T, from its contiguous k-rows), so the
- *    big activation matrices are never copied.
+ *  - op(B) is packed into panels of kc x NR (NR = 64 floats for AVX-512); op(A) is read in
+ *    place by the fp32 kernels (broadcasts from its rows or, for A^T, from its contiguous
+ *    k-rows), so the big activation matrices are never copied.
  *  - K is cut into blocks of at most kc_max, balanced, fixed by K alone: the summation order of
  *    every C element (fma chain inside a block, blocks added into C in ascending order)
  *    depends on the shape only, never on the thread count or on the tiling.
- *  - Small B (forward and dX: K x N fits in L2): B is packed once per call, shared, and the
- *    threads take blocks of mc rows of C (dynamic schedule), looping over all of K per block,
- *    so each C block stays in L2 while the K blocks are added in.
+ *  - Small B (forward and dX: K x N fits in L2): B is packed once per call and shared; each
+ *    thread takes blocks of mc rows of C from its own contiguous range (then helps the
+ *    others), looping over all of K per block, so a C block stays in L2 while the K blocks
+ *    are added in, and a layer's output rows stay on the core that reads them next.
  *  - Large B (dW: the reduction runs over the batch): each thread owns a fixed slab of C
  *    (columns, or rows if C is narrow) and runs the classic jc / pc / ic loops over it with
- *    its own packed B panels; no barriers, no cross-thread reduction. */
+ *    its own packed B panels, prefetching the next K block while it computes this one; no
+ *    barriers, no cross-thread reduction.
+ *  - Narrow C (N <= 4: the density and colour heads): dot products along K (op(A) = A) or
+ *    vectors along M (op(A) = A^T), instead of a 64-wide tile that would be mostly padding. */
 #include "field/gemm.h"
 
 #include "core/cpu.h"
@@ -114,8 +118,8 @@ static const nrf_gemm_arch arch_scalar = {
 /* ---------------------------------------------------------------- buffers ------------ */
 
 /* Slot 0: packed B (shared by the team on the small-B path: the calling thread's), slot 1:
- * packed A (bf16 only). */
-enum { TL_B = 0, TL_A = 1, TL_SLOTS = 2 };
+ * packed A (bf16 only), slot 2: the calling thread's partial sums (large-B chunk mode). */
+enum { TL_B = 0, TL_A = 1, TL_P = 2, TL_SLOTS = 3 };
 static _Thread_local float *tl_buf[TL_SLOTS];
 static _Thread_local size_t tl_cap[TL_SLOTS]; /* floats */
 
@@ -144,6 +148,14 @@ void nrf_sgemm_release_buffers(void) {
 
 /* Shared B is packed once when it is at most this many floats (fits L2 beside the C block). */
 #define SMALL_B_MAX_FLOATS (160 * 1024)
+/* Large-B chunk mode: K chunks of about CHUNK_K, at most CHUNK_MAX of them and
+ * CHUNK_MAX_FLOATS of partial sums, for C of at most CHUNK_C_MAX_FLOATS. */
+#define CHUNK_K 2048
+#define CHUNK_MAX 16
+#define CHUNK_MAX_FLOATS (4u << 20)
+#define CHUNK_C_MAX_FLOATS (512u << 10)
+/* Team size cap (the per-thread schedule slots). */
+#define NRF_GEMM_MAX_THREADS 64
 
 typedef struct {
     const nrf_gemm_arch *ar;
@@ -157,8 +169,13 @@ typedef struct {
     /* small-B path */
     float *bp;
     int npan, mc, nmb;
-    int next; /* dynamic schedule counter */
+    struct {
+        _Alignas(64) int next;
+    } sched[NRF_GEMM_MAX_THREADS]; /* per-thread claim counters, see next_block */
     int split_n, units;
+    /* large-B chunk mode */
+    float *part;
+    int bpc, failed;
 } gemm_ctx;
 
 static inline const float *a_at(const gemm_ctx *g, int i, int k) {
@@ -240,9 +257,23 @@ static inline int kblock(const gemm_ctx *g, int b, int *kc) {
     return k0;
 }
 
-static int next_block(gemm_ctx *g, int nth, int *mine) {
-    if (nth == 1) return (*mine)++;
-    return __atomic_fetch_add(&g->next, 1, __ATOMIC_RELAXED);
+/* Row blocks: thread t owns the contiguous range [t * nmb / nth, (t + 1) * nmb / nth), so
+ * consecutive calls touch the same rows from the same core (the layer's output is the next
+ * layer's input); a thread that runs out claims blocks from the others' ranges, so a core
+ * slowed by other work does not hold up the call. Claims are fetch-adds on the owner's
+ * counter; which thread computes a block does not change its result. */
+static int block_lo(const gemm_ctx *g, int t, int nth) {
+    return (int)((long long)g->nmb * t / nth);
+}
+
+static int next_block(gemm_ctx *g, int tid, int nth, int *victim) {
+    if (nth == 1) return g->sched[0].next++;
+    for (; *victim < nth; ++*victim) {
+        int v = (tid + *victim) % nth;
+        int b = __atomic_fetch_add(&g->sched[v].next, 1, __ATOMIC_RELAXED);
+        if (b < block_lo(g, v + 1, nth)) return b;
+    }
+    return g->nmb;
 }
 
 static void small_b_body(gemm_ctx *g, int tid, int nth) {
@@ -256,19 +287,20 @@ static void small_b_body(gemm_ctx *g, int tid, int nth) {
         ar->pack(g->tb, g->B, g->ldb, k0, kc, j0, nc, NR,
                  g->bp + (size_t)k0 * g->npan * NR + (size_t)p * kc * NR);
     }
-    if (nth > 1) {
-#pragma omp barrier
-    }
     float *ap = NULL;
     size_t aps = nrf_gemm_apanel_floats(g->kcb, MR);
     if (ar->pack_a) ap = tl_get(TL_A, aps * ((g->mc + MR - 1) / MR));
-    int mine = 0;
-    int mb = next_block(g, nth, &mine);
+    g->sched[tid].next = block_lo(g, tid, nth);
+    if (nth > 1) {
+#pragma omp barrier
+    }
+    int victim = 0;
+    int mb = next_block(g, tid, nth, &victim);
     while (mb < g->nmb) {
         int i0 = mb * g->mc, mc = g->M - i0 < g->mc ? g->M - i0 : g->mc;
         if (ar->pack_a && !ap) { /* no buffer: this block the slow way */
             region_plain(g, i0, i0 + mc, 0, g->N);
-            mb = next_block(g, nth, &mine);
+            mb = next_block(g, tid, nth, &victim);
             continue;
         }
         for (int b = 0; b < g->nkb; b++) {
@@ -288,47 +320,37 @@ static void small_b_body(gemm_ctx *g, int tid, int nth) {
                 }
             }
         }
-        mb = next_block(g, nth, &mine);
+        mb = next_block(g, tid, nth, &victim);
     }
 }
 
-static void large_b_body(gemm_ctx *g, int tid, int nth) {
+/* C region rows m0..m1, columns n0..n1, over K blocks kb0..kb1, written to out (row i of the
+ * region at out + (i - m0) * ldo, columns from n0) as alpha * sum + beta * out.
+ * Returns 0 if a packing buffer cannot be had (nothing done). */
+static int large_b_region(gemm_ctx *g, int m0, int m1, int n0, int n1, int kb0, int kb1, float *out,
+                          ptrdiff_t ldo, float alpha, float beta) {
     const nrf_gemm_arch *ar = g->ar;
     const int NR = ar->nr, MR = ar->mr;
-    int u0 = (int)((long long)g->units * tid / nth),
-        u1 = (int)((long long)g->units * (tid + 1) / nth);
-    int m0 = 0, m1 = g->M, n0 = 0, n1 = g->N;
-    if (g->split_n) {
-        n0 = u0 * 16;
-        n1 = u1 * 16 < g->N ? u1 * 16 : g->N;
-    } else {
-        m0 = u0 * MR;
-        m1 = u1 * MR < g->M ? u1 * MR : g->M;
-    }
-    if (m0 >= m1 || n0 >= n1) return;
     int ncmax = n1 - n0 < ar->nc ? n1 - n0 : ar->nc;
     float *bp = tl_get(TL_B, (size_t)g->kcb * ((ncmax + NR - 1) / NR) * NR);
     float *ap = NULL;
-    size_t aps = nrf_gemm_apanel_floats(g->kcb, MR);
-    if (ar->pack_a) ap = tl_get(TL_A, aps * ((ar->mc + MR - 1) / MR));
-    if (!bp || (ar->pack_a && !ap)) {
-        region_plain(g, m0, m1, n0, n1);
-        return;
-    }
+    if (ar->pack_a)
+        ap = tl_get(TL_A, nrf_gemm_apanel_floats(g->kcb, MR) * ((ar->mc + MR - 1) / MR));
+    if (!bp || (ar->pack_a && !ap)) return 0;
     for (int jc = n0; jc < n1; jc += ar->nc) {
         int nc = n1 - jc < ar->nc ? n1 - jc : ar->nc;
         int npan = (nc + NR - 1) / NR;
-        for (int b = 0; b < g->nkb; b++) {
+        for (int b = kb0; b < kb1; b++) {
             int kc, k0 = kblock(g, b, &kc);
-            float be = b == 0 ? g->beta : 1.0f;
+            float be = b == kb0 ? beta : 1.0f;
             ar->pack(g->tb, g->B, g->ldb, k0, kc, jc, nc, NR, bp);
             /* next block's operands: the following K block, or the first of the next jc */
             pf_stream pa = {0}, pb = {0};
             size_t lines = 0;
             {
                 int bn = b + 1, jn = jc, ncn = nc;
-                if (bn == g->nkb) {
-                    bn = 0;
+                if (bn == kb1) {
+                    bn = kb0;
                     jn = jc + ar->nc;
                     ncn = n1 - jn < ar->nc ? n1 - jn : ar->nc;
                 }
@@ -352,8 +374,8 @@ static void large_b_body(gemm_ctx *g, int tid, int nth) {
                         const float *a =
                             ap ? ap + nrf_gemm_apanel_floats(kc, MR) * (size_t)(ir / MR)
                                : a_at(g, i, k0);
-                        g->kern(kc, a, g->lda, bpp, g->C + (size_t)i * g->ldc + j0, g->ldc,
-                                mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
+                        g->kern(kc, a, g->lda, bpp, out + (size_t)(i - m0) * ldo + (j0 - n0), ldo,
+                                mc - ir < MR ? mc - ir : MR, nr, alpha, be);
                         if (lines) {
                             pf_step(&pb, per);
                             pf_step(&pa, per);
@@ -363,6 +385,134 @@ static void large_b_body(gemm_ctx *g, int tid, int nth) {
             }
         }
     }
+    return 1;
+}
+
+/* Slab mode: thread tid owns a fixed slab of C and runs all of K over it. */
+static void large_b_slab(gemm_ctx *g, int tid, int nth) {
+    int u0 = (int)((long long)g->units * tid / nth),
+        u1 = (int)((long long)g->units * (tid + 1) / nth);
+    int m0 = 0, m1 = g->M, n0 = 0, n1 = g->N;
+    if (g->split_n) {
+        n0 = u0 * 16;
+        n1 = u1 * 16 < g->N ? u1 * 16 : g->N;
+    } else {
+        m0 = u0 * g->ar->mr;
+        m1 = u1 * g->ar->mr < g->M ? u1 * g->ar->mr : g->M;
+    }
+    if (m0 >= m1 || n0 >= n1) return;
+    if (!large_b_region(g, m0, m1, n0, n1, 0, g->nkb, g->C + (size_t)m0 * g->ldc + n0, g->ldc,
+                        g->alpha, g->beta))
+        region_plain(g, m0, m1, n0, n1);
+}
+
+/* Chunk mode (small C, long K: dW): K is cut into nmb fixed chunks of bpc K blocks; chunk c's
+ * product goes to its own partial P_c (M x N), the chunks are shared out like the row blocks
+ * of the small-B path, and C = alpha * (P_0 + P_1 + ...) + beta * C is summed in chunk order.
+ * Every thread works on all of C and reads only its chunks' rows of A and B. */
+static void large_b_chunks(gemm_ctx *g, int tid, int nth) {
+    size_t psz = (size_t)g->M * g->N;
+    g->sched[tid].next = block_lo(g, tid, nth);
+    if (nth > 1) {
+#pragma omp barrier
+    }
+    int victim = 0;
+    for (int c = next_block(g, tid, nth, &victim); c < g->nmb;
+         c = next_block(g, tid, nth, &victim)) {
+        int kb0 = c * g->bpc, kb1 = kb0 + g->bpc < g->nkb ? kb0 + g->bpc : g->nkb;
+        if (!large_b_region(g, 0, g->M, 0, g->N, kb0, kb1, g->part + psz * c, g->N, 1.0f, 0.0f))
+            __atomic_store_n(&g->failed, 1, __ATOMIC_RELAXED);
+    }
+    if (nth > 1) {
+#pragma omp barrier
+    }
+    if (__atomic_load_n(&g->failed, __ATOMIC_RELAXED)) {
+        if (tid == 0) region_plain(g, 0, g->M, 0, g->N);
+        return;
+    }
+    int i0 = (int)((long long)g->M * tid / nth), i1 = (int)((long long)g->M * (tid + 1) / nth);
+    for (int i = i0; i < i1; i++) {
+        float *cr = g->C + (size_t)i * g->ldc;
+        const float *p0 = g->part + (size_t)i * g->N;
+        for (int j = 0; j < g->N; j++) {
+            float s = p0[j];
+            for (int c = 1; c < g->nmb; c++) s += p0[psz * c + j];
+            cr[j] = g->beta == 0.0f ? s * g->alpha : s * g->alpha + cr[j] * g->beta;
+        }
+    }
+}
+
+/* Narrow C (N <= NRF_GEMM_NARROW_N): dot products (op(A) = A) or A^T-vectorised chains. */
+#define NARROW_DOT_MAX_K 8192
+
+typedef struct {
+    const nrf_gemm_arch *ar;
+    int ta, tb, M, N, K;
+    float alpha, beta;
+    const float *A, *B, *bt;
+    ptrdiff_t lda, ldb, ldc, ldbt;
+    float *C;
+    int unit;
+} narrow_ctx;
+
+static void narrow_body(const narrow_ctx *g, int tid, int nth) {
+    int units = (g->M + g->unit - 1) / g->unit;
+    int i0 = (int)((long long)units * tid / nth) * g->unit;
+    int i1 = (int)((long long)units * (tid + 1) / nth) * g->unit;
+    if (i1 > g->M) i1 = g->M;
+    if (i0 >= i1) return;
+    if (g->ta)
+        g->ar->mvec(i1 - i0, g->N, g->K, g->A + i0, g->lda, g->tb, g->B, g->ldb,
+                    g->C + (size_t)i0 * g->ldc, g->ldc, g->alpha, g->beta);
+    else
+        g->ar->dot(i1 - i0, g->N, g->K, g->A + (size_t)i0 * g->lda, g->lda, g->bt, g->ldbt,
+                   g->C + (size_t)i0 * g->ldc, g->ldc, g->alpha, g->beta);
+}
+
+/* Returns 0 (nothing done) when the narrow path does not apply. */
+static int narrow_run(const nrf_gemm_arch *ar, int ta, int tb, int M, int N, int K, float alpha,
+                      const float *A, int lda, const float *B, int ldb, float beta, float *C,
+                      int ldc, int nt) {
+    if (N > NRF_GEMM_NARROW_N) return 0;
+    narrow_ctx g = {.ar = ar,
+                    .ta = ta != 0,
+                    .tb = tb != 0,
+                    .M = M,
+                    .N = N,
+                    .K = K,
+                    .alpha = alpha,
+                    .beta = beta,
+                    .A = A,
+                    .B = B,
+                    .lda = lda,
+                    .ldb = ldb,
+                    .ldc = ldc,
+                    .C = C};
+    if (ta) {
+        if (!ar->mvec || M < 16) return 0;
+        g.unit = 16;
+    } else {
+        if (!ar->dot || K > NARROW_DOT_MAX_K) return 0;
+        g.ldbt = (K + 15) & ~15;
+        float *bt = tl_get(TL_B, (size_t)N * g.ldbt);
+        if (!bt) return 0;
+        for (int j = 0; j < N; j++) {
+            float *o = bt + (size_t)j * g.ldbt;
+            for (int k = 0; k < K; k++) o[k] = tb ? B[(size_t)j * ldb + k] : B[(size_t)k * ldb + j];
+            for (int k = K; k < g.ldbt; k++) o[k] = 0.0f;
+        }
+        g.bt = bt;
+        g.unit = 8;
+    }
+    int units = (M + g.unit - 1) / g.unit;
+    if (nt > units) nt = units;
+    if (nt <= 1)
+        narrow_body(&g, 0, 1);
+    else {
+#pragma omp parallel num_threads(nt)
+        narrow_body(&g, omp_get_thread_num(), omp_get_num_threads());
+    }
+    return 1;
 }
 
 static void scale_c(int M, int N, float beta, float *C, int ldc) {
@@ -409,9 +559,12 @@ static void gemm_run(const nrf_gemm_arch *ar, int transA, int transB, int M, int
     }
 
     int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
+    if (nt > NRF_GEMM_MAX_THREADS) nt = NRF_GEMM_MAX_THREADS;
     double flops = 2.0 * M * N * K;
     if (flops < 4e6) nt = 1;
     if (nt < 1) nt = 1;
+
+    if (narrow_run(ar, transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc, nt)) return;
 
     int npan = (N + ar->nr - 1) / ar->nr;
     if ((size_t)K * npan * ar->nr <= SMALL_B_MAX_FLOATS) {
@@ -436,15 +589,39 @@ static void gemm_run(const nrf_gemm_arch *ar, int transA, int transB, int M, int
             small_b_body(&g, omp_get_thread_num(), omp_get_num_threads());
         }
     } else {
+        /* Chunk mode for long K with a small C (a function of the shape only). */
+        size_t psz = (size_t)M * N;
+        g.bpc = (CHUNK_K + g.kcb - 1) / g.kcb;
+        if (g.bpc < 1) g.bpc = 1;
+        g.nmb = (g.nkb + g.bpc - 1) / g.bpc;
+        while (g.nmb > CHUNK_MAX || (g.nmb > 1 && (size_t)g.nmb * psz > CHUNK_MAX_FLOATS)) {
+            g.bpc *= 2;
+            g.nmb = (g.nkb + g.bpc - 1) / g.bpc;
+        }
+        if (g.nmb >= 2 && psz <= CHUNK_C_MAX_FLOATS) {
+            g.part = tl_get(TL_P, psz * g.nmb);
+            if (!g.part) {
+                region_plain(&g, 0, M, 0, N);
+                return;
+            }
+            if (nt > g.nmb) nt = g.nmb;
+            if (nt == 1)
+                large_b_chunks(&g, 0, 1);
+            else {
+#pragma omp parallel num_threads(nt)
+                large_b_chunks(&g, omp_get_thread_num(), omp_get_num_threads());
+            }
+            return;
+        }
         int un = (N + 15) / 16, um = (M + ar->mr - 1) / ar->mr;
         g.split_n = un >= 2 * nt || un >= um;
         g.units = g.split_n ? un : um;
         if (nt > g.units) nt = g.units;
         if (nt == 1)
-            large_b_body(&g, 0, 1);
+            large_b_slab(&g, 0, 1);
         else {
 #pragma omp parallel num_threads(nt)
-            large_b_body(&g, omp_get_thread_num(), omp_get_num_threads());
+            large_b_slab(&g, omp_get_thread_num(), omp_get_num_threads());
         }
     }
 }

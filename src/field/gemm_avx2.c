@@ -69,25 +69,29 @@ INLINE T2 void body(const int NV, const int TA, const int FULL, int kc, const fl
     }
 }
 
-#define KERN_CASES(TA)                                                                             \
-    if (nr > 8) {                                                                                  \
-        if (mr == MR)                                                                              \
-            body(2, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
-        else                                                                                       \
-            body(2, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
-    } else {                                                                                       \
-        if (mr == MR)                                                                              \
-            body(1, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
-        else                                                                                       \
-            body(1, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);                           \
+INLINE T2 void dispatch(const int TA, int kc, const float *a, ptrdiff_t lda, const float *bp,
+                        float *c, ptrdiff_t ldc, int mr, int nr, float alpha, float beta) {
+    if (nr > 8) {
+        if (mr == MR)
+            body(2, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);
+        else
+            body(2, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);
+    } else {
+        if (mr == MR)
+            body(1, TA, 1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);
+        else
+            body(1, TA, 0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);
     }
+}
 
 T2 static void kern_n(int kc, const float *a, ptrdiff_t lda, const float *bp, float *c,
-                      ptrdiff_t ldc, int mr, int nr, float alpha, float beta){KERN_CASES(0)}
+                      ptrdiff_t ldc, int mr, int nr, float alpha, float beta) {
+    dispatch(0, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);
+}
 
 T2 static void kern_t(int kc, const float *a, ptrdiff_t lda, const float *bp, float *c,
                       ptrdiff_t ldc, int mr, int nr, float alpha, float beta) {
-    KERN_CASES(1)
+    dispatch(1, kc, a, lda, bp, c, ldc, mr, nr, alpha, beta);
 }
 
 static const nrf_gemm_arch arch = {

@@ -27,6 +27,20 @@ typedef void (*nrf_gemm_pack_fn)(int transB, const float *B, ptrdiff_t ldb, int 
 typedef void (*nrf_gemm_packa_fn)(int transA, const float *A, ptrdiff_t lda, int i0, int mc, int k0,
                                   int kc, float *out);
 
+/* Narrow-C kernels (N <= NRF_GEMM_NARROW_N), where a 64-wide tile would be mostly padding.
+ * dot: op(A) = A; C[i][j] (i < rows) from dot products of A rows with bt rows (bt = op(B)^T,
+ * N rows of ldbt >= K floats, zero past K, 64-byte aligned): each lane accumulates
+ * k = lane (mod 16) in ascending order, then the lanes are summed by a fixed tree.
+ * mvec: op(A) = A^T stored K x M (lda); vectorised over i, one fma chain per element in
+ * ascending k over all of K; columns i0..i0+rows. */
+#define NRF_GEMM_NARROW_N 4
+typedef void (*nrf_gemm_dot_fn)(int rows, int N, int K, const float *A, ptrdiff_t lda,
+                                const float *bt, ptrdiff_t ldbt, float *C, ptrdiff_t ldc,
+                                float alpha, float beta);
+typedef void (*nrf_gemm_mvec_fn)(int rows, int N, int K, const float *A, ptrdiff_t lda, int transB,
+                                 const float *B, ptrdiff_t ldb, float *C, ptrdiff_t ldc,
+                                 float alpha, float beta);
+
 typedef struct {
     int mr, nr; /* tile */
     int kc_max; /* reduction block (B panel kc x nr should sit in L1) */

@@ -102,7 +102,8 @@ static inline float clamp01(float v) {
     return v < 1.0f ? v : 1.0f;
 }
 
-/* Entry indices (times F) and weights of the 8 corners of one sample. */
+/* Entry indices (times F) and weights of the 8 corners of one sample, corner c = i + 2j + 4k,
+ * weight wx' * (wy' * wz'). */
 static inline void corners1(const nrf_hashgrid_level *lv, const float *xp, uint32_t off[8],
                             float w[8]) {
     int c[3];
@@ -122,24 +123,28 @@ static inline void corners1(const nrf_hashgrid_level *lv, const float *xp, uint3
         uint32_t e = lv->dense ? i + j * lv->stride1 + kk * lv->stride2
                                : ((i * 1u) ^ (j * P1) ^ (kk * P2)) & lv->mask;
         off[k] = e << lv->log2_feat;
-        w[k] = (wx[k & 1] * wy[(k >> 1) & 1]) * wz[k >> 2];
+        w[k] = wx[k & 1] * (wy[(k >> 1) & 1] * wz[k >> 2]);
     }
 }
 
+/* Forward sum order: ((c0 + c2) + (c4 + c6)) + ((c1 + c3) + (c5 + c7)), the x-pair tree the
+ * SIMD kernels use. */
 static inline void fwd_level_c(const int F, const nrf_hashgrid_level *lv, int n, const float *x,
                                float *out, ptrdiff_t ld) {
     const float *t = lv->table;
     for (int i = 0; i < n; i++) {
         uint32_t off[8];
-        float w[8], acc[8];
+        float w[8];
         corners1(lv, x + 3 * i, off, w);
-        for (int f = 0; f < F; f++) acc[f] = t[off[0] + f] * w[0];
-        for (int k = 1; k < 8; k++)
-            for (int f = 0; f < F; f++) acc[f] = acc[f] + t[off[k] + f] * w[k];
-        for (int f = 0; f < F; f++) out[i * ld + f] = acc[f];
+        for (int f = 0; f < F; f++) {
+            float p[8];
+            for (int k = 0; k < 8; k++) p[k] = t[off[k] + f] * w[k];
+            out[i * ld + f] = ((p[0] + p[2]) + (p[4] + p[6])) + ((p[1] + p[3]) + (p[5] + p[7]));
+        }
     }
 }
 
+/* Backward: d = d + w * g per corner, corners in order, samples in order. */
 static inline void bwd_level_c(const int F, const nrf_hashgrid_level *lv, int n, const float *x,
                                const float *g, ptrdiff_t ld) {
     float *t = lv->dtable;

@@ -1,16 +1,23 @@
-/* AVX-512 hash-grid kernels for one level over a run of samples.
+/* AVX-512 hash-grid kernels: one level over a run of samples.
  *
- * Per block of 16 samples the coordinates are deinterleaved and clamped, and the 8 corner
- * table offsets and trilinear weights are computed in zmm registers and parked in two small
- * stack arrays. The table is then read per (sample, corner) with one scalar / xmm / ymm load
- * of the entry's F floats: on Zen 5 plain loads sustain a higher random-access rate than
- * vgatherdps / vgatherdpd (measured: ~1.5-2.5x in L1/L2, and they keep more misses in flight
- * out of L3 and DRAM), so gathers are used only for F = 1. Where a level's table is larger
- * than the L2, the offsets of block b + 1 are computed, and prefetched, before block b is
- * read, which hides most of the L3 / DRAM latency.
+ * Two stages per block of 16 samples:
+ *  - prep (zmm, 16 samples per vector): deinterleave and clamp x, cell and fractional
+ *    position per axis, and per sample the hash terms (cx, cy * P1, cz * P2, pre-shifted by
+ *    log2 F; dense levels: the base entry cx + cy (res+1) + cz (res+1)^2), the x weights
+ *    1 - wx, wx and the four yz weights wy' * wz'. Parked in a small ring of stack blocks.
+ *  - read / update (per sample): the 8 corner offsets are recombined in general-purpose
+ *    registers (xor / add / and, the ALUs are otherwise idle) and the corners are handled in
+ *    x-pairs: corner (0,j,k) and (1,j,k) share one vector of 2F floats [c0 | c1], weighted by
+ *    [1-wx | wx] * (wy' wz'). On a dense level the pair is adjacent in memory, one load; on a
+ *    hashed level it is two loads into the halves. On Zen 5 plain loads sustain a higher
+ *    random-access rate than vgatherdps / vgatherdpd (~1.5-2.5x measured), so no gathers.
+ *  - where a level's table exceeds the L2, the corners of block b + PF_BLOCKS are prefetched
+ *    while block b is read, which hides most of the L3 / DRAM latency.
  *
- * Arithmetic is the reference's, operation for operation (mul then add, no FMA), so results
- * are bit-identical to the portable path. */
+ * Arithmetic is the reference's (hashgrid.c corners1 / fwd_level_c / bwd_level_c) operation
+ * for operation: weights wx' * (wy' * wz'), forward sum ((c0 + c2) + (c4 + c6)) + ((c1 + c3) +
+ * (c5 + c7)), backward d = d + w * g per corner in corner order; no FMA. Results are
+ * bit-identical to the portable path. */
 #include "field/hashgrid.h"
 
 #include <immintrin.h>
@@ -21,10 +28,20 @@
 #define P1 2654435761u
 #define P2 805459861u
 
+enum { PF_BLOCKS = 2, RING = 4 };
+
 typedef struct {
-    int32_t off[8][16]; /* float offsets into the level's table */
-    float w[8][16];     /* trilinear weights */
-} block_buf;
+    uint32_t hx[16];   /* dense: base entry << log2 F; hashed: x-pair delta (below) */
+    uint32_t o[4][16]; /* hashed: offsets (entry << log2 F) of the corners (0, j, k) */
+    float wx0[16], wx1[16];          /* 1 - wx, wx */
+    float wyz[4][16];                /* (wy' * wz') for (j, k) = (q & 1, q >> 1) */
+} blk;
+
+typedef struct {
+    const float *t; /* table (forward) or gradient table (backward) */
+    uint32_t dx, dy, dz, mask; /* hashed: 1, P1, P2, 2^T - 1, all << log2 F */
+    uint32_t p1, p2, p3;       /* dense: pair offsets (res+1) F, (res+1)^2 F, sum */
+} kc;
 
 /* x [m][3] (m <= 16) -> clamped x, y, z of 16 lanes (lanes >= m are 0). */
 INLINE T512 void load_xyz(const float *x, int m, __m512 *px, __m512 *py, __m512 *pz) {
@@ -67,29 +84,23 @@ INLINE T512 void axis(__m512 p, __m512 scale, __m512i rm1, __m512i *c, __m512 *w
     *w = _mm512_sub_ps(f, _mm512_cvtepi32_ps(ci));
 }
 
-/* Offsets (in floats, entry << log2 F) and weights of the 8 corners of 16 samples. */
-INLINE T512 void corners(const nrf_hashgrid_level *lv, __m512 px, __m512 py, __m512 pz,
-                         __m512i off[8], __m512 w[8]) {
+INLINE T512 void prep(const int DENSE, const nrf_hashgrid_level *lv, const float *x, int m,
+                      blk *b) {
+    __m512 px, py, pz;
+    load_xyz(x, m, &px, &py, &pz);
     const __m512 scale = _mm512_set1_ps((float)lv->res);
     const __m512i rm1 = _mm512_set1_epi32(lv->res - 1);
     __m512i cx, cy, cz;
-    __m512 wx1, wy1, wz1;
-    axis(px, scale, rm1, &cx, &wx1);
-    axis(py, scale, rm1, &cy, &wy1);
-    axis(pz, scale, rm1, &cz, &wz1);
+    __m512 wx, wy, wz;
+    axis(px, scale, rm1, &cx, &wx);
+    axis(py, scale, rm1, &cy, &wy);
+    axis(pz, scale, rm1, &cz, &wz);
     const __m128i sh = _mm_cvtsi32_si128(lv->log2_feat);
-    if (lv->dense) {
+    if (DENSE) {
         __m512i s1 = _mm512_set1_epi32((int)lv->stride1), s2 = _mm512_set1_epi32((int)lv->stride2);
-        __m512i b = _mm512_add_epi32(
+        __m512i base = _mm512_add_epi32(
             cx, _mm512_add_epi32(_mm512_mullo_epi32(cy, s1), _mm512_mullo_epi32(cz, s2)));
-        b = _mm512_sll_epi32(b, sh);
-        __m512i d1 = _mm512_sll_epi32(_mm512_set1_epi32(1), sh);
-        __m512i dy = _mm512_sll_epi32(s1, sh), dz = _mm512_sll_epi32(s2, sh);
-        off[0] = b;
-        off[1] = _mm512_add_epi32(b, d1);
-        off[2] = _mm512_add_epi32(b, dy);
-        off[3] = _mm512_add_epi32(off[2], d1);
-        for (int c = 0; c < 4; c++) off[4 + c] = _mm512_add_epi32(off[c], dz);
+        _mm512_store_si512((void *)b->hx, _mm512_sll_epi32(base, sh));
     } else {
         const __m512i p1 = _mm512_set1_epi32((int)P1), p2 = _mm512_set1_epi32((int)P2);
         const __m512i mask = _mm512_set1_epi32((int)lv->mask);
@@ -100,196 +111,254 @@ INLINE T512 void corners(const nrf_hashgrid_level *lv, __m512 px, __m512 py, __m
         hy[1] = _mm512_add_epi32(hy[0], p1);
         hz[0] = _mm512_mullo_epi32(cz, p2);
         hz[1] = _mm512_add_epi32(hz[0], p2);
-        for (int c = 0; c < 8; c++) {
-            __m512i h = _mm512_xor_si512(_mm512_xor_si512(hx[c & 1], hy[(c >> 1) & 1]), hz[c >> 2]);
-            off[c] = _mm512_sll_epi32(_mm512_and_si512(h, mask), sh);
+        /* corner (1,j,k) = corner (0,j,k) ^ ((cx ^ (cx + 1)) & mask), the same for all j, k */
+        for (int q = 0; q < 4; q++) {
+            __m512i h = _mm512_xor_si512(_mm512_xor_si512(cx, hy[q & 1]), hz[q >> 1]);
+            _mm512_store_si512((void *)b->o[q], _mm512_sll_epi32(_mm512_and_si512(h, mask), sh));
         }
+        __m512i dx = _mm512_and_si512(_mm512_xor_si512(hx[0], hx[1]), mask);
+        _mm512_store_si512((void *)b->hx, _mm512_sll_epi32(dx, sh));
     }
     const __m512 one = _mm512_set1_ps(1.0f);
-    __m512 wx[2] = {_mm512_sub_ps(one, wx1), wx1}, wy[2] = {_mm512_sub_ps(one, wy1), wy1};
-    __m512 wz[2] = {_mm512_sub_ps(one, wz1), wz1};
-    for (int c = 0; c < 4; c++) {
-        __m512 wxy = _mm512_mul_ps(wx[c & 1], wy[c >> 1]);
-        w[c] = _mm512_mul_ps(wxy, wz[0]);
-        w[c + 4] = _mm512_mul_ps(wxy, wz[1]);
+    __m512 wy0 = _mm512_sub_ps(one, wy), wz0 = _mm512_sub_ps(one, wz);
+    _mm512_store_ps(b->wx0, _mm512_sub_ps(one, wx));
+    _mm512_store_ps(b->wx1, wx);
+    _mm512_store_ps(b->wyz[0], _mm512_mul_ps(wy0, wz0));
+    _mm512_store_ps(b->wyz[1], _mm512_mul_ps(wy, wz0));
+    _mm512_store_ps(b->wyz[2], _mm512_mul_ps(wy0, wz));
+    _mm512_store_ps(b->wyz[3], _mm512_mul_ps(wy, wz));
+}
+
+/* Float offsets of the 8 corners of sample s (hashed), or of the 4 x-pairs (dense: o[2q]). */
+INLINE void offsets(const int DENSE, const kc *k, const blk *b, int s, uint32_t o[8]) {
+    if (DENSE) {
+        uint32_t base = b->hx[s];
+        o[0] = base, o[2] = base + k->p1, o[4] = base + k->p2, o[6] = base + k->p3;
+        o[1] = o[3] = o[5] = o[7] = 0;
+    } else {
+        uint32_t dx = b->hx[s];
+        for (int q = 0; q < 4; q++) o[2 * q] = b->o[q][s], o[2 * q + 1] = b->o[q][s] ^ dx;
     }
 }
 
-INLINE T512 void prep_block(const nrf_hashgrid_level *lv, const float *x, int m, block_buf *bb,
-                            const float *pf_base, int pf_write) {
-    __m512 px, py, pz;
-    __m512i off[8];
-    __m512 w[8];
-    load_xyz(x, m, &px, &py, &pz);
-    corners(lv, px, py, pz, off, w);
-    for (int c = 0; c < 8; c++) {
-        _mm512_store_si512((void *)bb->off[c], off[c]);
-        _mm512_store_ps(bb->w[c], w[c]);
-    }
-    if (pf_base) {
-        for (int c = 0; c < 8; c++)
-            for (int s = 0; s < m; s++) {
-                if (pf_write)
-                    __builtin_prefetch(pf_base + bb->off[c][s], 1, 3);
-                else
-                    __builtin_prefetch(pf_base + bb->off[c][s], 0, 3);
-            }
+INLINE void prefetch_block(const int F, const int DENSE, const int WRITE, const kc *k,
+                           const blk *b) {
+    for (int s = 0; s < 16; s++) {
+        uint32_t o[8];
+        offsets(DENSE, k, b, s, o);
+        for (int c = 0; c < 8; c += DENSE ? 2 : 1) {
+            if (WRITE) __builtin_prefetch(k->t + o[c], 1, 3);
+            else __builtin_prefetch(k->t + o[c], 0, 3);
+            if (DENSE && F == 8) __builtin_prefetch(k->t + o[c] + 8, WRITE, 3);
+        }
     }
 }
 
 /* ---------------------------------------------------------------- forward -------------- */
 
-INLINE T512 void fwd_read(const int F, const float *t, const block_buf *bb, int m, float *out,
-                          ptrdiff_t ld) {
+INLINE T512 void fwd_sample(const int F, const int DENSE, const kc *k, const blk *b, int s,
+                            float *out) {
+    uint32_t o[8];
+    offsets(DENSE, k, b, s, o);
+    const float *t = k->t;
     if (F == 1) {
-        for (int s = 0; s < m; s++) {
-            float acc = t[bb->off[0][s]] * bb->w[0][s];
-            for (int c = 1; c < 8; c++) acc = acc + t[bb->off[c][s]] * bb->w[c][s];
-            out[s * ld] = acc;
+        __m128 a = _mm_unpacklo_ps(_mm_load_ss(b->wx0 + s), _mm_load_ss(b->wx1 + s));
+        __m128 p[4];
+        for (int q = 0; q < 4; q++) {
+            __m128 d = DENSE ? _mm_castpd_ps(_mm_load_sd((const double *)(t + o[2 * q])))
+                             : _mm_unpacklo_ps(_mm_load_ss(t + o[2 * q]),
+                                               _mm_load_ss(t + o[2 * q + 1]));
+            p[q] = _mm_mul_ps(d, _mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])));
         }
+        __m128 S = _mm_add_ps(_mm_add_ps(p[0], p[1]), _mm_add_ps(p[2], p[3]));
+        _mm_store_ss(out, _mm_add_ss(S, _mm_movehdup_ps(S)));
     } else if (F == 2) {
-        for (int s = 0; s < m; s++) {
-            __m128 acc = _mm_mul_ps(_mm_castpd_ps(_mm_load_sd((const double *)(t + bb->off[0][s]))),
-                                    _mm_set1_ps(bb->w[0][s]));
-            for (int c = 1; c < 8; c++) {
-                __m128 v = _mm_castpd_ps(_mm_load_sd((const double *)(t + bb->off[c][s])));
-                acc = _mm_add_ps(acc, _mm_mul_ps(v, _mm_set1_ps(bb->w[c][s])));
-            }
-            _mm_store_sd((double *)(out + s * ld), _mm_castps_pd(acc));
+        __m128 a = _mm_blend_ps(_mm_set1_ps(b->wx0[s]), _mm_set1_ps(b->wx1[s]), 0xC);
+        __m128 p[4];
+        for (int q = 0; q < 4; q++) {
+            __m128 d;
+            if (DENSE) d = _mm_loadu_ps(t + o[2 * q]);
+            else
+                d = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd((const double *)(t + o[2 * q]))),
+                                 (const __m64 *)(t + o[2 * q + 1]));
+            p[q] = _mm_mul_ps(d, _mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])));
         }
+        __m128 S = _mm_add_ps(_mm_add_ps(p[0], p[1]), _mm_add_ps(p[2], p[3]));
+        _mm_store_sd((double *)out, _mm_castps_pd(_mm_add_ps(S, _mm_movehl_ps(S, S))));
     } else if (F == 4) {
-        for (int s = 0; s < m; s++) {
-            __m128 acc = _mm_mul_ps(_mm_loadu_ps(t + bb->off[0][s]), _mm_set1_ps(bb->w[0][s]));
-            for (int c = 1; c < 8; c++)
-                acc = _mm_add_ps(
-                    acc, _mm_mul_ps(_mm_loadu_ps(t + bb->off[c][s]), _mm_set1_ps(bb->w[c][s])));
-            _mm_storeu_ps(out + s * ld, acc);
+        __m256 a = _mm256_blend_ps(_mm256_set1_ps(b->wx0[s]), _mm256_set1_ps(b->wx1[s]), 0xF0);
+        __m256 p[4];
+        for (int q = 0; q < 4; q++) {
+            __m256 d;
+            if (DENSE) d = _mm256_loadu_ps(t + o[2 * q]);
+            else
+                d = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(t + o[2 * q])),
+                                         _mm_loadu_ps(t + o[2 * q + 1]), 1);
+            p[q] = _mm256_mul_ps(d, _mm256_mul_ps(a, _mm256_set1_ps(b->wyz[q][s])));
         }
+        __m256 S = _mm256_add_ps(_mm256_add_ps(p[0], p[1]), _mm256_add_ps(p[2], p[3]));
+        _mm_storeu_ps(out, _mm_add_ps(_mm256_castps256_ps128(S), _mm256_extractf128_ps(S, 1)));
     } else {
-        for (int s = 0; s < m; s++) {
-            __m256 acc =
-                _mm256_mul_ps(_mm256_loadu_ps(t + bb->off[0][s]), _mm256_set1_ps(bb->w[0][s]));
-            for (int c = 1; c < 8; c++)
-                acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_loadu_ps(t + bb->off[c][s]),
-                                                       _mm256_set1_ps(bb->w[c][s])));
-            _mm256_storeu_ps(out + s * ld, acc);
+        __m512 a = _mm512_mask_blend_ps((__mmask16)0xFF00, _mm512_set1_ps(b->wx0[s]),
+                                        _mm512_set1_ps(b->wx1[s]));
+        __m512 p[4];
+        for (int q = 0; q < 4; q++) {
+            __m512 d;
+            if (DENSE) d = _mm512_loadu_ps(t + o[2 * q]);
+            else
+                d = _mm512_insertf32x8(_mm512_castps256_ps512(_mm256_loadu_ps(t + o[2 * q])),
+                                       _mm256_loadu_ps(t + o[2 * q + 1]), 1);
+            p[q] = _mm512_mul_ps(d, _mm512_mul_ps(a, _mm512_set1_ps(b->wyz[q][s])));
         }
-    }
-}
-
-INLINE T512 void fwd_run(const int F, const nrf_hashgrid_level *lv, int n, const float *x,
-                         float *out, ptrdiff_t ld) {
-    const float *t = lv->table;
-    const float *pf = lv->prefetch ? t : 0;
-    block_buf bb[2] __attribute__((aligned(64)));
-    int cur = 0;
-    int m0 = n < 16 ? n : 16;
-    prep_block(lv, x, m0, &bb[0], 0, 0);
-    for (int i = 0; i < n; i += 16) {
-        int m = n - i < 16 ? n - i : 16;
-        if (i + 16 < n) {
-            int mn = n - i - 16 < 16 ? n - i - 16 : 16;
-            prep_block(lv, x + 3 * (i + 16), mn, &bb[cur ^ 1], pf, 0);
-        }
-        fwd_read(F, t, &bb[cur], m, out + i * ld, ld);
-        cur ^= 1;
-    }
-}
-
-T512 void nrf_hashgrid_fwd_level_avx512(const nrf_hashgrid_level *lv, int n, const float *x,
-                                        float *out, int ld_out) {
-    switch (lv->log2_feat) {
-    case 0:
-        fwd_run(1, lv, n, x, out, ld_out);
-        break;
-    case 1:
-        fwd_run(2, lv, n, x, out, ld_out);
-        break;
-    case 2:
-        fwd_run(4, lv, n, x, out, ld_out);
-        break;
-    default:
-        fwd_run(8, lv, n, x, out, ld_out);
-        break;
+        __m512 S = _mm512_add_ps(_mm512_add_ps(p[0], p[1]), _mm512_add_ps(p[2], p[3]));
+        _mm256_storeu_ps(out, _mm256_add_ps(_mm512_castps512_ps256(S),
+                                            _mm512_extractf32x8_ps(S, 1)));
     }
 }
 
 /* ---------------------------------------------------------------- backward ------------- */
 
-INLINE T512 void bwd_write(const int F, float *t, const block_buf *bb, int m, const float *g,
-                           ptrdiff_t ld) {
+INLINE T512 void bwd_sample(const int F, const int DENSE, const kc *k, const blk *b, int s,
+                            const float *g) {
+    uint32_t o[8];
+    offsets(DENSE, k, b, s, o);
+    float *t = (float *)k->t;
     if (F == 1) {
-        for (int s = 0; s < m; s++) {
-            float d = g[s * ld];
-            for (int c = 0; c < 8; c++) {
-                float *p = t + bb->off[c][s];
-                *p = *p + bb->w[c][s] * d;
+        __m128 a = _mm_unpacklo_ps(_mm_load_ss(b->wx0 + s), _mm_load_ss(b->wx1 + s));
+        __m128 G = _mm_set1_ps(*g);
+        for (int q = 0; q < 4; q++) {
+            __m128 u = _mm_mul_ps(_mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])), G);
+            if (DENSE) {
+                double *p = (double *)(t + o[2 * q]);
+                _mm_store_sd(p, _mm_castps_pd(_mm_add_ps(_mm_castpd_ps(_mm_load_sd(p)), u)));
+            } else {
+                float *p0 = t + o[2 * q], *p1 = t + o[2 * q + 1];
+                __m128 v = _mm_add_ps(_mm_unpacklo_ps(_mm_load_ss(p0), _mm_load_ss(p1)), u);
+                _mm_store_ss(p0, v);
+                _mm_store_ss(p1, _mm_movehdup_ps(v));
             }
         }
     } else if (F == 2) {
-        for (int s = 0; s < m; s++) {
-            __m128 d = _mm_castpd_ps(_mm_load_sd((const double *)(g + s * ld)));
-            for (int c = 0; c < 8; c++) {
-                double *p = (double *)(t + bb->off[c][s]);
-                __m128 v = _mm_castpd_ps(_mm_load_sd(p));
-                v = _mm_add_ps(v, _mm_mul_ps(_mm_set1_ps(bb->w[c][s]), d));
-                _mm_store_sd(p, _mm_castps_pd(v));
+        __m128 a = _mm_blend_ps(_mm_set1_ps(b->wx0[s]), _mm_set1_ps(b->wx1[s]), 0xC);
+        __m128 G = _mm_castpd_ps(_mm_loaddup_pd((const double *)g));
+        for (int q = 0; q < 4; q++) {
+            __m128 u = _mm_mul_ps(_mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])), G);
+            if (DENSE) {
+                float *p = t + o[2 * q];
+                _mm_storeu_ps(p, _mm_add_ps(_mm_loadu_ps(p), u));
+            } else {
+                double *p0 = (double *)(t + o[2 * q]), *p1 = (double *)(t + o[2 * q + 1]);
+                __m128 v = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(p0)), (const __m64 *)p1);
+                v = _mm_add_ps(v, u);
+                _mm_store_sd(p0, _mm_castps_pd(v));
+                _mm_storeh_pd(p1, _mm_castps_pd(v));
             }
         }
     } else if (F == 4) {
-        for (int s = 0; s < m; s++) {
-            __m128 d = _mm_loadu_ps(g + s * ld);
-            for (int c = 0; c < 8; c++) {
-                float *p = t + bb->off[c][s];
-                _mm_storeu_ps(p,
-                              _mm_add_ps(_mm_loadu_ps(p), _mm_mul_ps(_mm_set1_ps(bb->w[c][s]), d)));
+        __m256 a = _mm256_blend_ps(_mm256_set1_ps(b->wx0[s]), _mm256_set1_ps(b->wx1[s]), 0xF0);
+        __m256 G = _mm256_broadcast_ps((const __m128 *)g);
+        for (int q = 0; q < 4; q++) {
+            __m256 u = _mm256_mul_ps(_mm256_mul_ps(a, _mm256_set1_ps(b->wyz[q][s])), G);
+            if (DENSE) {
+                float *p = t + o[2 * q];
+                _mm256_storeu_ps(p, _mm256_add_ps(_mm256_loadu_ps(p), u));
+            } else {
+                float *p0 = t + o[2 * q], *p1 = t + o[2 * q + 1];
+                __m256 v = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(p0)),
+                                                _mm_loadu_ps(p1), 1);
+                v = _mm256_add_ps(v, u);
+                _mm_storeu_ps(p0, _mm256_castps256_ps128(v));
+                _mm_storeu_ps(p1, _mm256_extractf128_ps(v, 1));
             }
         }
     } else {
-        for (int s = 0; s < m; s++) {
-            __m256 d = _mm256_loadu_ps(g + s * ld);
-            for (int c = 0; c < 8; c++) {
-                float *p = t + bb->off[c][s];
-                _mm256_storeu_ps(p, _mm256_add_ps(_mm256_loadu_ps(p),
-                                                  _mm256_mul_ps(_mm256_set1_ps(bb->w[c][s]), d)));
+        __m512 a = _mm512_mask_blend_ps((__mmask16)0xFF00, _mm512_set1_ps(b->wx0[s]),
+                                        _mm512_set1_ps(b->wx1[s]));
+        __m512 G = _mm512_broadcast_f32x8(_mm256_loadu_ps(g));
+        for (int q = 0; q < 4; q++) {
+            __m512 u = _mm512_mul_ps(_mm512_mul_ps(a, _mm512_set1_ps(b->wyz[q][s])), G);
+            if (DENSE) {
+                float *p = t + o[2 * q];
+                _mm512_storeu_ps(p, _mm512_add_ps(_mm512_loadu_ps(p), u));
+            } else {
+                float *p0 = t + o[2 * q], *p1 = t + o[2 * q + 1];
+                __m512 v = _mm512_insertf32x8(_mm512_castps256_ps512(_mm256_loadu_ps(p0)),
+                                              _mm256_loadu_ps(p1), 1);
+                v = _mm512_add_ps(v, u);
+                _mm256_storeu_ps(p0, _mm512_castps512_ps256(v));
+                _mm256_storeu_ps(p1, _mm512_extractf32x8_ps(v, 1));
             }
         }
     }
 }
 
-INLINE T512 void bwd_run(const int F, const nrf_hashgrid_level *lv, int n, const float *x,
-                         const float *g, ptrdiff_t ld) {
-    float *t = lv->dtable;
-    const float *pf = lv->prefetch ? t : 0;
-    block_buf bb[2] __attribute__((aligned(64)));
-    int cur = 0;
-    int m0 = n < 16 ? n : 16;
-    prep_block(lv, x, m0, &bb[0], 0, 1);
-    for (int i = 0; i < n; i += 16) {
-        int m = n - i < 16 ? n - i : 16;
-        if (i + 16 < n) {
-            int mn = n - i - 16 < 16 ? n - i - 16 : 16;
-            prep_block(lv, x + 3 * (i + 16), mn, &bb[cur ^ 1], pf, 1);
-        }
-        bwd_write(F, t, &bb[cur], m, g + i * ld, ld);
-        cur ^= 1;
+/* ---------------------------------------------------------------- drivers -------------- */
+
+INLINE void make_kc(const nrf_hashgrid_level *lv, const float *t, kc *k) {
+    int sh = lv->log2_feat;
+    k->t = t;
+    k->dx = 1u << sh;
+    k->dy = P1 << sh;
+    k->dz = P2 << sh;
+    k->mask = lv->mask << sh;
+    k->p1 = lv->stride1 << sh;
+    k->p2 = lv->stride2 << sh;
+    k->p3 = k->p1 + k->p2;
+}
+
+/* BWD = 0: x -> out; BWD = 1: g -> table. io is out or d_out, at the level's first column. */
+INLINE T512 void run(const int F, const int DENSE, const int BWD, const nrf_hashgrid_level *lv,
+                     int n, const float *x, float *io, ptrdiff_t ld) {
+    kc k;
+    make_kc(lv, BWD ? lv->dtable : lv->table, &k);
+    blk ring[RING] __attribute__((aligned(64)));
+    int nb = (n + 15) / 16;
+    for (int b = 0; b < PF_BLOCKS && b < nb; b++) {
+        int m = n - 16 * b < 16 ? n - 16 * b : 16;
+        prep(DENSE, lv, x + (size_t)48 * b, m, &ring[b]);
     }
+    for (int b = 0; b < nb; b++) {
+        int bn = b + PF_BLOCKS;
+        if (bn < nb) {
+            int mn = n - 16 * bn < 16 ? n - 16 * bn : 16;
+            prep(DENSE, lv, x + (size_t)48 * bn, mn, &ring[bn % RING]);
+            if (lv->prefetch) prefetch_block(F, DENSE, BWD, &k, &ring[bn % RING]);
+        }
+        const blk *cur = &ring[b % RING];
+        int m = n - 16 * b < 16 ? n - 16 * b : 16;
+        float *row = io + (size_t)16 * b * ld;
+        if (BWD)
+            for (int s = 0; s < m; s++) bwd_sample(F, DENSE, &k, cur, s, row + s * ld);
+        else
+            for (int s = 0; s < m; s++) fwd_sample(F, DENSE, &k, cur, s, row + s * ld);
+    }
+}
+
+#define DISPATCH(BWD, lv, n, x, io, ld)                                                            \
+    do {                                                                                           \
+        if ((lv)->dense) {                                                                         \
+            switch ((lv)->log2_feat) {                                                             \
+            case 0: run(1, 1, BWD, lv, n, x, io, ld); break;                                       \
+            case 1: run(2, 1, BWD, lv, n, x, io, ld); break;                                       \
+            case 2: run(4, 1, BWD, lv, n, x, io, ld); break;                                       \
+            default: run(8, 1, BWD, lv, n, x, io, ld); break;                                      \
+            }                                                                                      \
+        } else {                                                                                   \
+            switch ((lv)->log2_feat) {                                                             \
+            case 0: run(1, 0, BWD, lv, n, x, io, ld); break;                                       \
+            case 1: run(2, 0, BWD, lv, n, x, io, ld); break;                                       \
+            case 2: run(4, 0, BWD, lv, n, x, io, ld); break;                                       \
+            default: run(8, 0, BWD, lv, n, x, io, ld); break;                                      \
+            }                                                                                      \
+        }                                                                                          \
+    } while (0)
+
+T512 void nrf_hashgrid_fwd_level_avx512(const nrf_hashgrid_level *lv, int n, const float *x,
+                                        float *out, int ld_out) {
+    DISPATCH(0, lv, n, x, out, ld_out);
 }
 
 T512 void nrf_hashgrid_bwd_level_avx512(const nrf_hashgrid_level *lv, int n, const float *x,
                                         const float *d_out, int ld) {
-    switch (lv->log2_feat) {
-    case 0:
-        bwd_run(1, lv, n, x, d_out, ld);
-        break;
-    case 1:
-        bwd_run(2, lv, n, x, d_out, ld);
-        break;
-    case 2:
-        bwd_run(4, lv, n, x, d_out, ld);
-        break;
-    default:
-        bwd_run(8, lv, n, x, d_out, ld);
-        break;
-    }
+    DISPATCH(1, lv, n, x, (float *)d_out, ld);
 }
