@@ -2,6 +2,12 @@
  *
  *   bench_gemm [--batch N] [--threads 1,2] [--shapes KxM,...] [--time S] [--bf16] [--noblas]
  *
+ * Layer shapes KxM (inputs x outputs), default the vanilla NeRF set 256x256, 63x256, 319x256,
+ * 283x128, 256x257, 128x3, 256x1; per shape and thread count the forward Y = X.W, dX = dY.W^T
+ * and dW += X^T.dY at batch N (default 16384). Each timing is the best of five rounds of
+ * --time / 5 seconds (default 0.2 s per timing, ~30 s for everything); the machine is shared,
+ * so rerun when numbers look noisy.
+ *
  * Prints one JSON line per (kernel, use, shape, threads) to stdout:
  *   {"kernel":"nrf_sgemm","shape":"fwd N=16384 K=256 M=256","threads":1,"gflops":..,
  *    "frac_peak":..,"ms":..,"max_rel_err":..}
@@ -26,7 +32,7 @@ typedef struct {
 } layer;
 
 static double peak_per_core = 200.0;
-static double min_time = 0.25;
+static double min_time = 0.2;
 
 typedef void (*gemm_fn)(int, int, int, int, int, float, const float *, int, const float *, int,
                         float, float *, int);
@@ -51,7 +57,7 @@ typedef struct {
 /* Best of five timed rounds, each repeating the call for at least min_time / 5 seconds. */
 static double time_call(gemm_fn f, const call *c) {
     /* let the other library's spinning worker threads go to sleep first */
-    struct timespec ts = {0, 200 * 1000 * 1000};
+    struct timespec ts = {0, 100 * 1000 * 1000};
     nanosleep(&ts, NULL);
     f(c->ta, c->tb, c->M, c->N, c->K, 1.0f, c->A, c->lda, c->B, c->ldb, c->beta, c->C, c->ldc);
     double best = 1e30;

@@ -26,8 +26,19 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 static double min_time = 0.12;
+static int cpu_clock = 0;
+
+/* Wall-clock seconds, or with --cpu-time this process's CPU seconds (for 1-thread A/B runs on
+ * a loaded machine: time spent preempted is not counted). */
+static double clock_s(void) {
+    if (!cpu_clock) return nrf_now();
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
 
 static int parse_list(const char *s, int *out, int max) {
     int n = 0;
@@ -63,11 +74,11 @@ static double time_it(void (*f)(const job *), const job *j) {
     double best = 1e30;
     for (int round = 0; round < 5; round++) {
         int reps = 0;
-        double t0 = nrf_now(), t;
+        double t0 = clock_s(), t;
         do {
             f(j);
             reps++;
-            t = nrf_now() - t0;
+            t = clock_s() - t0;
         } while (t < min_time / 5);
         if (t / reps < best) best = t / reps;
     }
@@ -138,10 +149,16 @@ int main(int argc, char **argv) {
             min_time = atof(v), i++;
         else if (!strcmp(a, "--rays"))
             rays = 1;
+        else if (!strcmp(a, "--cpu-time"))
+            cpu_clock = 1;
         else if (!strcmp(a, "--fwd-chunk"))
             tu.fwd_chunk = atoi(v), i++;
         else if (!strcmp(a, "--bwd-chunk"))
             tu.bwd_chunk = atoi(v), i++;
+        else if (!strcmp(a, "--fwd-group"))
+            tu.fwd_group_kb = atoi(v), i++;
+        else if (!strcmp(a, "--bwd-group"))
+            tu.bwd_group_kb = atoi(v), i++;
         else if (!strcmp(a, "--no-prefetch"))
             tu.prefetch = 0;
         else if (!strcmp(a, "--configs")) {
@@ -156,7 +173,8 @@ int main(int argc, char **argv) {
         } else {
             fprintf(stderr, "usage: bench_hashgrid [--n N] [--threads 1,2] [--tables 15,...] "
                             "[--configs LxF,...] [--base R] [--finest R] [--time S] [--rays] "
-                            "[--fwd-chunk C] [--bwd-chunk C] [--no-prefetch]\n");
+                            "[--fwd-chunk C] [--bwd-chunk C] [--fwd-group KB] [--bwd-group KB] "
+                            "[--no-prefetch]\n");
             return 2;
         }
     }

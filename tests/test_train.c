@@ -168,10 +168,68 @@ static void test_demo_scene_psnr_floor(void **state) {
     nrf_dataset_free(&te);
 }
 
+static void test_ngp_demo_scene_psnr_floor(void **state) {
+    (void)state;
+    omp_set_num_threads(2);
+    nrf_dataset tr, te;
+    load_split(&tr, "train");
+    load_split(&te, "test");
+    nrf_config c;
+    nrf_config_default(&c, "ngp");
+    c.levels = 8;
+    c.log2_table = 14;
+    c.finest_res = 128;
+    c.target_samples = 1 << 14;
+    c.rays_per_batch = 512;
+    c.grid_res = 64;
+    c.steps = 300;
+    c.seed = 3;
+    nrf_model m;
+    assert_int_equal(
+        nrf_model_create_ngp(&m, &c, tr.near, tr.far, tr.aabb, 1 << 14, 2 * c.target_samples, 1),
+        NRF_OK);
+    nrf_model_init_params(&m, c.seed);
+    nrf_train_job job;
+    memset(&job, 0, sizeof job);
+    job.t_start = nrf_now();
+    char run[512];
+    snprintf(run, sizeof run, "%s/run_ngp", g_dir);
+    job.out_dir = run;
+    assert_int_equal(nrf_train_run(&m, &tr, &job), NRF_OK);
+    nrf_model m2;
+    char path[600];
+    snprintf(path, sizeof path, "%s/model.nrf", run);
+    assert_int_equal(nrf_model_load(&m2, path, 128, 0), NRF_OK);
+    assert_true(m2.is_ngp);
+    /* the grid must have carved away most of the empty box */
+    assert_true(m2.march.grid.occupied_frac < 0.6);
+    float bg[3] = {1, 1, 1};
+    nrf_view_buffers vb = {0};
+    float *gt = malloc(sizeof(float) * 3 * 32 * 32);
+    double sum = 0;
+    for (int k = 0; k < te.n; k++) {
+        assert_int_equal(nrf_render_view(&m2, &te.cams[k], bg, &vb), NRF_OK);
+        for (int y = 0; y < 32; y++)
+            for (int x = 0; x < 32; x++) nrf_dataset_pixel(&te, k, x, y, bg, gt + 3 * (y * 32 + x));
+        sum += nrf_psnr(vb.rgb, gt, 32, 32);
+    }
+    double psnr = sum / te.n;
+    fprintf(stderr, "ngp on the demo scene, 300 steps: held-out PSNR %.2f dB (occupied %.3f)\n",
+            psnr, m2.march.grid.occupied_frac);
+    assert_true(psnr > 20.0);
+    free(gt);
+    nrf_view_buffers_free(&vb);
+    nrf_model_free(&m2);
+    nrf_model_free(&m);
+    nrf_dataset_free(&tr);
+    nrf_dataset_free(&te);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_threads_agree),
         cmocka_unit_test(test_demo_scene_psnr_floor),
+        cmocka_unit_test(test_ngp_demo_scene_psnr_floor),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -87,11 +87,17 @@ int nrf_run_train(nrf_train_args *ta) {
     m.views.focal = ds.cams[0].fx;
     m.views.radius = (float)(rad / ds.n);
     m.views.elevation = (float)(elev / ds.n);
-    nrf_log("model %s: %zu parameters, %d rays/batch, %d+%d samples/ray, %s background", cfg->arch,
-            m.n_params, cfg->rays_per_batch, cfg->n_coarse, cfg->n_fine,
-            cfg->background == NRF_BG_WHITE   ? "white"
-            : cfg->background == NRF_BG_BLACK ? "black"
-                                              : "random");
+    const char *bgname = cfg->background == NRF_BG_WHITE   ? "white"
+                         : cfg->background == NRF_BG_BLACK ? "black"
+                                                           : "random";
+    if (m.is_ngp)
+        nrf_log("model ngp: %zu parameters (hash grid %d levels x %d features, 2^%d entries), "
+                "%d samples/batch, occupancy grid %d^3, %s background",
+                m.n_params, cfg->levels, cfg->feat, cfg->log2_table, cfg->target_samples,
+                cfg->grid_res, bgname);
+    else
+        nrf_log("model vanilla: %zu parameters, %d rays/batch, %d+%d samples/ray, %s background",
+                m.n_params, cfg->rays_per_batch, cfg->n_coarse, cfg->n_fine, bgname);
     nrf_train_job job;
     memset(&job, 0, sizeof job);
     job.t_start = ta->t_start;
@@ -109,10 +115,10 @@ int nrf_run_train(nrf_train_args *ta) {
     nrf_model_free(&m);
     nrf_dataset_free(&ds);
     if (s != NRF_OK) return nrf_cli_error("train");
-    nrf_log("trained %lld steps in %.1fs (%.0f rays/s); final train loss %.5f (%.2f dB); "
-            "model in %s/model.nrf",
-            (long long)job.steps_done, job.train_seconds, job.rays_per_sec, job.final_loss,
-            job.final_psnr, ta->out);
+    nrf_log("trained %lld steps in %.1fs (%.0f rays/s, %.1fs in occupancy updates); final "
+            "train loss %.5f (%.2f dB); model in %s/model.nrf",
+            (long long)job.steps_done, job.train_seconds, job.rays_per_sec, job.grid_seconds,
+            job.final_loss, job.final_psnr, ta->out);
     return g_stop_sig ? 130 : 0;
 }
 

@@ -21,9 +21,11 @@
 /* Level tables above this many bytes get software prefetch in the SIMD kernels. */
 #define PREFETCH_MIN_BYTES (256u << 10)
 
-static nrf_hashgrid_tuning tuning = {0, 0, 1};
+static nrf_hashgrid_tuning tuning = {0, 0, 0, 0, 1};
 
-enum { DEFAULT_FWD_CHUNK = 1 << 30, DEFAULT_BWD_CHUNK = 1 << 30 };
+enum { DEFAULT_FWD_CHUNK = 8192, DEFAULT_BWD_CHUNK = 4096 };
+#define DEFAULT_FWD_GROUP 1e30
+#define DEFAULT_BWD_GROUP 1e30
 
 nrf_hashgrid_tuning nrf_hashgrid_get_tuning(void) {
     return tuning;
@@ -222,9 +224,7 @@ void nrf_hashgrid_backward_ref(const nrf_hashgrid *g, float *d_params, int n, co
 typedef void (*fwd_fn)(const nrf_hashgrid_level *, int, const float *, float *, int);
 typedef void (*bwd_fn)(const nrf_hashgrid_level *, int, const float *, const float *, int);
 
-static int use_avx512(void) {
-    return nrf_cpu_simd() >= NRF_SIMD_AVX512;
-}
+static int use_avx512(void) { return nrf_cpu_simd() >= NRF_SIMD_AVX512; }
 
 /* Threads for n samples: 1 inside a parallel region or for small batches. */
 static int n_threads(int n) {
@@ -235,50 +235,80 @@ static int n_threads(int n) {
     return t < 1 ? 1 : t;
 }
 
+static double table_bytes(const nrf_hashgrid *g, int l) {
+    return (double)g->size[l] * g->n_feat * sizeof(float);
+}
+
+/* Cuts the level list lev[0..nl) into consecutive groups whose tables total at most budget
+ * bytes (a level larger than the budget is a group of its own); group q is
+ * lev[start[q] .. start[q + 1]). Returns the number of groups. */
+static int level_groups(const nrf_hashgrid *g, const int *lev, int nl, double budget,
+                        int *start) {
+    int ng = 0;
+    double acc = 0;
+    for (int q = 0; q < nl; q++) {
+        double b = table_bytes(g, lev[q]);
+        if (q == 0 || acc + b > budget) {
+            start[ng++] = q;
+            acc = 0;
+        }
+        acc += b;
+    }
+    start[ng] = nl;
+    return ng;
+}
+
 void nrf_hashgrid_forward(const nrf_hashgrid *g, const float *params, int n, const float *x,
                           float *out, int ld_out) {
     if (n <= 0) return;
     fwd_fn fn = use_avx512() ? nrf_hashgrid_fwd_level_avx512 : fwd_level_scalar;
     nrf_hashgrid_level lv[NRF_HASHGRID_MAX_LEVELS];
-    for (int l = 0; l < g->n_levels; l++)
+    int lev[NRF_HASHGRID_MAX_LEVELS], start[NRF_HASHGRID_MAX_LEVELS + 1];
+    for (int l = 0; l < g->n_levels; l++) {
         nrf_hashgrid_level_setup(g, l, params + g->offset[l], NULL, tuning.prefetch, &lv[l]);
+        lev[l] = l;
+    }
     int chunk = tuning.fwd_chunk > 0 ? tuning.fwd_chunk : DEFAULT_FWD_CHUNK;
+    double budget = tuning.fwd_group_kb > 0 ? tuning.fwd_group_kb * 1024.0 : DEFAULT_FWD_GROUP;
+    int ng = level_groups(g, lev, g->n_levels, budget, start);
     int nt = n_threads(n);
 #pragma omp parallel num_threads(nt) if (nt > 1)
     {
         int t = omp_get_thread_num(), T = omp_get_num_threads();
         /* contiguous sample ranges, multiples of 16 so the SIMD blocks stay whole */
         int per = ((n + T - 1) / T + 15) & ~15;
-        int i0 = t * per, i1 = i0 + per < n ? i0 + per : n;
-        for (int c0 = i0; c0 < i1; c0 += chunk) {
-            int m = i1 - c0 < chunk ? i1 - c0 : chunk;
-            for (int l = 0; l < g->n_levels; l++)
-                fn(&lv[l], m, x + 3 * (size_t)c0, out + (size_t)c0 * ld_out + l * g->n_feat,
-                   ld_out);
-        }
+        int i0 = t * per < n ? t * per : n, i1 = i0 + per < n ? i0 + per : n;
+        for (int q = 0; q < ng; q++)
+            for (int c0 = i0; c0 < i1; c0 += chunk) {
+                int m = i1 - c0 < chunk ? i1 - c0 : chunk;
+                for (int k = start[q]; k < start[q + 1]; k++)
+                    fn(&lv[k], m, x + 3 * (size_t)c0, out + (size_t)c0 * ld_out + k * g->n_feat,
+                       ld_out);
+            }
     }
 }
 
 /* Estimated relative cost of a backward level pass: tables that stay in L1/L2 are cheap. */
 static double level_cost(const nrf_hashgrid *g, int l) {
-    double bytes = (double)g->size[l] * g->n_feat * sizeof(float);
+    double bytes = table_bytes(g, l);
     if (bytes <= 64e3) return 1.0;
     if (bytes <= 1e6) return 1.5;
     return 2.5;
 }
 
-/* Levels of thread t of T: greedy longest-first onto the least loaded thread. */
+/* Levels of thread t of T, ascending: greedy costliest-first onto the least loaded thread. */
 static int owned_levels(const nrf_hashgrid *g, int t, int T, int *lev) {
     double load[64] = {0};
-    int order[NRF_HASHGRID_MAX_LEVELS], cnt = 0;
-    for (int l = 0; l < g->n_levels; l++) order[l] = g->n_levels - 1 - l;
-    for (int q = 0; q < g->n_levels; q++) {
-        int l = order[q], best = 0;
+    int owner[NRF_HASHGRID_MAX_LEVELS], cnt = 0;
+    for (int l = g->n_levels - 1; l >= 0; l--) {
+        int best = 0;
         for (int u = 1; u < T; u++)
             if (load[u] < load[best]) best = u;
         load[best] += level_cost(g, l);
-        if (best == t) lev[cnt++] = l;
+        owner[l] = best;
     }
+    for (int l = 0; l < g->n_levels; l++)
+        if (owner[l] == t) lev[cnt++] = l;
     return cnt;
 }
 
@@ -290,20 +320,25 @@ void nrf_hashgrid_backward(const nrf_hashgrid *g, float *d_params, int n, const 
     for (int l = 0; l < g->n_levels; l++)
         nrf_hashgrid_level_setup(g, l, NULL, d_params + g->offset[l], tuning.prefetch, &lv[l]);
     int chunk = tuning.bwd_chunk > 0 ? tuning.bwd_chunk : DEFAULT_BWD_CHUNK;
+    double budget = tuning.bwd_group_kb > 0 ? tuning.bwd_group_kb * 1024.0 : DEFAULT_BWD_GROUP;
     int nt = n_threads(n);
     if (nt > g->n_levels) nt = g->n_levels;
     if (nt > 64) nt = 64;
 #pragma omp parallel num_threads(nt) if (nt > 1)
     {
         int t = omp_get_thread_num(), T = omp_get_num_threads();
-        int lev[NRF_HASHGRID_MAX_LEVELS];
+        int lev[NRF_HASHGRID_MAX_LEVELS], start[NRF_HASHGRID_MAX_LEVELS + 1];
         int nl = owned_levels(g, t, T, lev);
-        for (int c0 = 0; c0 < n; c0 += chunk) {
-            int m = n - c0 < chunk ? n - c0 : chunk;
-            for (int q = 0; q < nl; q++) {
-                int l = lev[q];
-                fn(&lv[l], m, x + 3 * (size_t)c0, d_out + (size_t)c0 * ld + l * g->n_feat, ld);
+        int ng = level_groups(g, lev, nl, budget, start);
+        /* each level in sample order by its one owner: deterministic */
+        for (int q = 0; q < ng; q++)
+            for (int c0 = 0; c0 < n; c0 += chunk) {
+                int m = n - c0 < chunk ? n - c0 : chunk;
+                for (int k = start[q]; k < start[q + 1]; k++) {
+                    int l = lev[k];
+                    fn(&lv[l], m, x + 3 * (size_t)c0, d_out + (size_t)c0 * ld + l * g->n_feat,
+                       ld);
+                }
             }
-        }
     }
 }

@@ -69,11 +69,12 @@ void nrf_hashgrid_forward_ref(const nrf_hashgrid *g, const float *params, int n,
 void nrf_hashgrid_backward_ref(const nrf_hashgrid *g, float *d_params, int n, const float *x,
                                const float *d_out, int ld);
 
-/* Tuning knobs for benchmarks: samples per chunk (a chunk runs all levels before the next;
- * 0 = default, n or more = level-major passes over all samples) and software prefetch on/off.
- * Results do not depend on them. Not thread-safe; set before use. */
+/* Schedule knobs, for benchmarks: the levels are cut into consecutive groups whose tables
+ * total at most group_kb KB; each group runs over the samples in chunks of chunk samples, a
+ * chunk running all of the group's levels. 0 = default. prefetch: software prefetch on/off.
+ * Results never depend on them. Not thread-safe; set before use. */
 typedef struct {
-    int fwd_chunk, bwd_chunk, prefetch;
+    int fwd_chunk, bwd_chunk, fwd_group_kb, bwd_group_kb, prefetch;
 } nrf_hashgrid_tuning;
 nrf_hashgrid_tuning nrf_hashgrid_get_tuning(void);
 void nrf_hashgrid_set_tuning(const nrf_hashgrid_tuning *t);

@@ -1,18 +1,21 @@
 /* AVX-512 hash-grid kernels: one level over a run of samples.
  *
  * Two stages per block of 16 samples:
- *  - prep (zmm, 16 samples per vector): deinterleave and clamp x, cell and fractional
- *    position per axis, and per sample the hash terms (cx, cy * P1, cz * P2, pre-shifted by
- *    log2 F; dense levels: the base entry cx + cy (res+1) + cz (res+1)^2), the x weights
- *    1 - wx, wx and the four yz weights wy' * wz'. Parked in a small ring of stack blocks.
- *  - read / update (per sample): the 8 corner offsets are recombined in general-purpose
- *    registers (xor / add / and, the ALUs are otherwise idle) and the corners are handled in
- *    x-pairs: corner (0,j,k) and (1,j,k) share one vector of 2F floats [c0 | c1], weighted by
- *    [1-wx | wx] * (wy' wz'). On a dense level the pair is adjacent in memory, one load; on a
- *    hashed level it is two loads into the halves. On Zen 5 plain loads sustain a higher
- *    random-access rate than vgatherdps / vgatherdpd (~1.5-2.5x measured), so no gathers.
- *  - where a level's table exceeds the L2, the corners of block b + PF_BLOCKS are prefetched
- *    while block b is read, which hides most of the L3 / DRAM latency.
+ *  - prep (zmm, 16 samples per vector): deinterleave and clamp x; cell and fractional position
+ *    per axis; the table offsets (entry << log2 F) of the four corners (0,j,k) and the x-pair
+ *    delta (corner (1,j,k) = corner (0,j,k) ^ ((cx ^ (cx+1)) & mask); dense levels: the base
+ *    entry only, the rest are fixed strides); the x weights 1 - wx, wx and the four yz weights
+ *    wy' * wz'. Parked in a small ring of stack blocks.
+ *  - read / update (per sample): corners are handled in x-pairs: corner (0,j,k) and (1,j,k)
+ *    share one vector of 2F floats [c0 | c1], weighted by [1-wx | wx] * (wy' wz'). On a dense
+ *    level the pair is adjacent in memory (one load, or one read-modify-write); on a hashed
+ *    level it is two loads into the two halves. On Zen 5 plain loads sustain a far higher
+ *    random-access rate than vgatherdps / vgatherdpd (measured ~0.4 vs ~2 cycles per element
+ *    out of L1), so there are no gathers; the kernel is bound by load throughput in cache and
+ *    by the L3 / DRAM random-access rate beyond it.
+ *  - where a level's table exceeds 256 KB, the corners of block b + PF_BLOCKS are prefetched
+ *    (prefetcht0 / prefetchw) while block b is read, which hides most of the L3 / DRAM latency
+ *    (2x at 2^19 entries).
  *
  * Arithmetic is the reference's (hashgrid.c corners1 / fwd_level_c / bwd_level_c) operation
  * for operation: weights wx' * (wy' * wz'), forward sum ((c0 + c2) + (c4 + c6)) + ((c1 + c3) +
@@ -28,19 +31,20 @@
 #define P1 2654435761u
 #define P2 805459861u
 
+/* Prefetch distance in blocks of 16 samples (measured: 2 beats 1 and 4; prefetcht0 beats
+ * prefetcht1 / t2 / nta), and the ring of prepared blocks (a power of two > PF_BLOCKS). */
 enum { PF_BLOCKS = 2, RING = 4 };
 
 typedef struct {
-    uint32_t hx[16];   /* dense: base entry << log2 F; hashed: x-pair delta (below) */
-    uint32_t o[4][16]; /* hashed: offsets (entry << log2 F) of the corners (0, j, k) */
-    float wx0[16], wx1[16];          /* 1 - wx, wx */
-    float wyz[4][16];                /* (wy' * wz') for (j, k) = (q & 1, q >> 1) */
+    uint32_t hx[16];        /* dense: base entry << log2 F; hashed: x-pair delta << log2 F */
+    uint32_t o[4][16];      /* hashed: offsets of the corners (0, j, k), q = j + 2k */
+    float wx0[16], wx1[16]; /* 1 - wx, wx */
+    float wyz[4][16];       /* wy' * wz' for (j, k) = (q & 1, q >> 1) */
 } blk;
 
 typedef struct {
-    const float *t; /* table (forward) or gradient table (backward) */
-    uint32_t dx, dy, dz, mask; /* hashed: 1, P1, P2, 2^T - 1, all << log2 F */
-    uint32_t p1, p2, p3;       /* dense: pair offsets (res+1) F, (res+1)^2 F, sum */
+    const float *t;      /* table (forward) or gradient table (backward) */
+    uint32_t p1, p2, p3; /* dense: pair offsets (res+1) F, (res+1)^2 F, their sum */
 } kc;
 
 /* x [m][3] (m <= 16) -> clamped x, y, z of 16 lanes (lanes >= m are 0). */
@@ -297,10 +301,6 @@ INLINE T512 void bwd_sample(const int F, const int DENSE, const kc *k, const blk
 INLINE void make_kc(const nrf_hashgrid_level *lv, const float *t, kc *k) {
     int sh = lv->log2_feat;
     k->t = t;
-    k->dx = 1u << sh;
-    k->dy = P1 << sh;
-    k->dz = P2 << sh;
-    k->mask = lv->mask << sh;
     k->p1 = lv->stride1 << sh;
     k->p2 = lv->stride2 << sh;
     k->p3 = k->p1 + k->p2;

@@ -1,12 +1,45 @@
+/* Dense layers on row-major batches.
+ *
+ * Two paths:
+ *  - GEMM path (nrf_dense_forward_gemm / nrf_dense_backward_gemm): nrf_sgemm, then separate
+ *    passes for bias + activation, the activation derivative and the bias column sums. Used for
+ *    K > 128 or M > 128 (the vanilla field's 256-wide layers) and at the AVX2 level (whose gemm
+ *    kernels beat the portable small-shape code).
+ *  - Small-shape path (K <= 128 and M <= 128: the instant-ngp MLPs, run on 2^18..2^19 rows).
+ *    Everything is fused per block of rows, W is read in place (row-major, it sits in L1):
+ *      forward:  register-tiled micro-kernel (MR rows x NV zmm of outputs, X broadcast), bias
+ *                and activation applied on the store. Narrow outputs (the rgb head, M = 3):
+ *                per output column, 16 rows' dot products along K, summed by a transpose tree.
+ *      backward: per sub-block of rows (L1-resident): activation derivative written back into
+ *                dY + db column sums, then dX = dY W^T (the forward kernel on a transposed
+ *                copy of W, made once per call), then dW += X^T dY into a per-chunk partial.
+ *                Partials (fixed chunks of BWD_CHUNK rows) are added in chunk order, so dW and
+ *                db are bit-identical for any thread count.
+ *    Each SIMD kernel has a plain-C twin (NRF_SIMD=scalar, non-AVX-512 CPUs without AVX2);
+ *    they agree to float rounding, not bit for bit.
+ * Both paths run on omp_get_max_threads() threads from serial code and on the calling thread
+ * alone inside a parallel region. Scratch (transposed W, partial sums) is per calling thread,
+ * grown on demand and kept, so steady-state calls allocate nothing. */
 #include "field/mlp.h"
 
+#include "core/cpu.h"
+#include "core/mem.h"
 #include "field/gemm.h"
 
+#include <immintrin.h>
 #include <math.h>
+#include <omp.h>
 #include <string.h>
 
-void nrf_dense_forward(float *Y, int ldy, const float *X, int ldx, const float *W, const float *b,
-                       int n, int k, int m, nrf_act act) {
+#define SMALL_MAX 128  /* small path: K <= SMALL_MAX and M <= SMALL_MAX */
+#define FWD_BLOCK 192  /* forward rows per work unit (a multiple of every row tile) */
+#define BWD_CHUNK 4096 /* backward rows per dW/db partial: fixes the summation order */
+#define BWD_SUB 32     /* backward rows per fused sub-block (dY, X, dX rows stay in L1) */
+
+/* ================================================================ GEMM path ========== */
+
+void nrf_dense_forward_gemm(float *Y, int ldy, const float *X, int ldx, const float *W,
+                            const float *b, int n, int k, int m, nrf_act act) {
     /* X [n][k] . W [k][m] + b -> Y [n][m] */
     nrf_sgemm(0, 0, n, m, k, 1.0f, X, ldx, W, m, 0.0f, Y, ldy);
 #pragma omp parallel for schedule(static) if (n >= 2048)
@@ -41,9 +74,9 @@ static void colsum_add(float *db, const float *dY, int ld, int n, int m) {
     }
 }
 
-void nrf_dense_backward(float *dX, int lddx, int k_dx, float *dW, float *db, float *dY, int lddy,
-                        const float *Y, int ldy, const float *X, int ldx, const float *W, int n,
-                        int k, int m, nrf_act act) {
+void nrf_dense_backward_gemm(float *dX, int lddx, int k_dx, float *dW, float *db, float *dY,
+                             int lddy, const float *Y, int ldy, const float *X, int ldx,
+                             const float *W, int n, int k, int m, nrf_act act) {
     /* dY [n][m] (post-act grad) -> pre-act grad; dW [k][m] += X^T dY; dX [n][k_dx] = dY W^T */
     if (act != NRF_ACT_NONE) {
 #pragma omp parallel for schedule(static) if (n >= 2048)
@@ -59,6 +92,536 @@ void nrf_dense_backward(float *dX, int lddx, int k_dx, float *dW, float *db, flo
     nrf_sgemm(1, 0, k, m, n, 1.0f, X, ldx, dY, lddy, 1.0f, dW, m);
     colsum_add(db, dY, lddy, n, m);
     if (dX) nrf_sgemm(0, 1, n, k_dx, m, 1.0f, dY, lddy, W, m, 0.0f, dX, lddx);
+}
+
+/* ================================================================ scratch ============ */
+
+enum { TL_WT = 0, TL_PART = 1, TL_SLOTS = 2 };
+static _Thread_local float *tl_buf[TL_SLOTS];
+static _Thread_local size_t tl_cap[TL_SLOTS]; /* floats */
+
+/* The calling thread's scratch slot, at least n floats (contents undefined); NULL on OOM. */
+static float *tl_get(int slot, size_t n) {
+    if (n <= tl_cap[slot]) return tl_buf[slot];
+    size_t cap = tl_cap[slot] * 2 > n ? tl_cap[slot] * 2 : n;
+    cap = (cap + 1023) & ~(size_t)1023;
+    float *p = nrf_alloc(cap * sizeof(float));
+    if (!p) return NULL;
+    nrf_free(tl_buf[slot]);
+    tl_buf[slot] = p;
+    tl_cap[slot] = cap;
+    return p;
+}
+
+void nrf_dense_release_buffers(void) {
+    for (int i = 0; i < TL_SLOTS; i++) {
+        nrf_free(tl_buf[i]);
+        tl_buf[i] = NULL;
+        tl_cap[i] = 0;
+    }
+}
+
+/* out [cols][rows] = in [rows][cols] (ld ldi) */
+static void transpose(float *out, const float *in, int ldi, int rows, int cols) {
+    for (int r = 0; r < rows; r++)
+        for (int c = 0; c < cols; c++) out[(size_t)c * rows + r] = in[(size_t)r * ldi + c];
+}
+
+/* ================================================================ shape decisions ==== */
+
+/* Forward of an [n][K] x [K][M] product: the 16-row dot-product kernel (needs W^T) rather
+ * than the register tile, when M is narrow enough that the tile's lanes would mostly idle.
+ * Rough instruction counts per row: tile ~ 2K (broadcast + fma per k), narrow ~ M per-column
+ * dot products over ceil(K/16) vectors plus the reduction tree and the scattered stores. */
+static int fwd_narrow_better(int K, int M) {
+    if (M >= 16) return 0;
+    int nkv = (K + 15) / 16;
+    return 16 * M * (2 * nkv + 2) + 45 * M < 16 * 2 * K;
+}
+
+/* dW layout for the AVX-512 kernel: vectors along M (P[k][j], "a") or along K (P[j][k], "b"),
+ * whichever wastes fewer lanes. */
+static int dw_transposed(int K, int M) {
+    return ((M + 15) / 16) * K > ((K + 15) / 16) * M;
+}
+
+/* ================================================================ scalar kernels ===== */
+
+static inline float act_scalar(float v, nrf_act act) {
+    if (act == NRF_ACT_RELU) return v > 0.0f ? v : 0.0f;
+    if (act == NRF_ACT_SIGMOID) return 1.0f / (1.0f + expf(-v));
+    return v;
+}
+
+/* y [rows][M] (ldy) = act(a [rows][K] (lda) . b [K][M] (ldb) + bias) (bias may be NULL) */
+static void fwd_rows_scalar(int rows, int K, int M, const float *a, ptrdiff_t lda, const float *b,
+                            ptrdiff_t ldb, const float *bias, nrf_act act, float *y,
+                            ptrdiff_t ldy) {
+    float acc[SMALL_MAX];
+    for (int r = 0; r < rows; r++) {
+        const float *ar = a + r * lda;
+        for (int j = 0; j < M; j++) acc[j] = 0.0f;
+        for (int k = 0; k < K; k++) {
+            float av = ar[k];
+            const float *bk = b + k * ldb;
+            for (int j = 0; j < M; j++) acc[j] += av * bk[j];
+        }
+        float *yr = y + r * ldy;
+        for (int j = 0; j < M; j++) yr[j] = act_scalar(acc[j] + (bias ? bias[j] : 0.0f), act);
+    }
+}
+
+/* g [rows][M] (dL/dy) -> dL/d(pre-activation) in place, using y; db [M] += column sums */
+static void act_db_scalar(int rows, int M, float *g, ptrdiff_t ldg, const float *y, ptrdiff_t ldy,
+                          nrf_act act, float *db) {
+    for (int r = 0; r < rows; r++) {
+        float *gr = g + r * ldg;
+        const float *yr = y + r * ldy;
+        if (act == NRF_ACT_RELU)
+            for (int j = 0; j < M; j++) gr[j] = yr[j] > 0.0f ? gr[j] : 0.0f;
+        else if (act == NRF_ACT_SIGMOID)
+            for (int j = 0; j < M; j++) gr[j] *= yr[j] * (1.0f - yr[j]);
+        for (int j = 0; j < M; j++) db[j] += gr[j];
+    }
+}
+
+/* p [KB][MV] (ldp) += sum_r bs[r][i] * vs[r][v] */
+static void dw_scalar(int rows, int KB, int MV, const float *bs, ptrdiff_t ldb, const float *vs,
+                      ptrdiff_t ldv, float *p, ptrdiff_t ldp) {
+    for (int r = 0; r < rows; r++) {
+        const float *br = bs + r * ldb, *vr = vs + r * ldv;
+        for (int i = 0; i < KB; i++) {
+            float bv = br[i];
+            float *pi = p + i * ldp;
+            for (int v = 0; v < MV; v++) pi[v] += bv * vr[v];
+        }
+    }
+}
+
+/* ================================================================ AVX-512 kernels ==== */
+
+#define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,fma")))
+#define INLINE static inline __attribute__((always_inline))
+
+INLINE T512 __mmask16 tail_mask(int w) {
+    return w >= 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << (w > 0 ? w : 0)) - 1);
+}
+
+/* expf to ~1 ulp (Cephes polynomial, 2^n by scalef); NaN propagates. */
+INLINE T512 __m512 exp512(__m512 x) {
+    x = _mm512_max_ps(_mm512_set1_ps(-100.0f), _mm512_min_ps(_mm512_set1_ps(100.0f), x));
+    __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
+                                    _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    __m512 r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693359375f), x);
+    r = _mm512_fnmadd_ps(n, _mm512_set1_ps(-2.12194440e-4f), r);
+    __m512 p = _mm512_set1_ps(1.9875691500e-4f);
+    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.3981999507e-3f));
+    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(8.3334519073e-3f));
+    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(4.1665795894e-2f));
+    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.6666665459e-1f));
+    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(5.0000001201e-1f));
+    p = _mm512_fmadd_ps(p, _mm512_mul_ps(r, r), _mm512_add_ps(r, _mm512_set1_ps(1.0f)));
+    return _mm512_scalef_ps(p, n);
+}
+
+INLINE T512 __m512 act512(__m512 v, nrf_act act) {
+    if (act == NRF_ACT_RELU) return _mm512_max_ps(v, _mm512_setzero_ps());
+    if (act == NRF_ACT_SIGMOID) {
+        __m512 one = _mm512_set1_ps(1.0f);
+        __m512 e = exp512(_mm512_sub_ps(_mm512_setzero_ps(), v));
+        return _mm512_div_ps(one, _mm512_add_ps(one, e));
+    }
+    return v;
+}
+
+/* One tile of the forward product: rows i < mr (rows past mr alias the last one and are not
+ * stored), columns of NV vectors (the last masked by lm):
+ *   y[i][j] = act(sum_k a[i][k] * b[k][j] + bias[j]),  fma chain in ascending k. */
+INLINE T512 void fwd_tile(const int NV, const int MR, int mr, int K, const float *a,
+                          ptrdiff_t lda, const float *b, ptrdiff_t ldb, __mmask16 lm,
+                          const float *bias, nrf_act act, float *y, ptrdiff_t ldy) {
+    /* acc[i * NV + j]; at most 24 accumulators (a fixed-size array the compiler keeps in
+     * registers once the loops over the constant NV and MR are unrolled) */
+    if (K < 1) __builtin_unreachable(); /* (keeps acc in registers) K = 0 is handled by callers */
+    __m512 acc[24];
+    const float *ar[8];
+    #pragma GCC unroll 8
+    for (int i = 0; i < MR; i++) {
+        ar[i] = a + (i < mr ? i : mr - 1) * lda;
+        #pragma GCC unroll 4
+        for (int j = 0; j < NV; j++) acc[i * NV + j] = _mm512_setzero_ps();
+    }
+#pragma GCC unroll 2
+    for (int k = 0; k < K; k++) {
+        const float *bk = b + k * ldb;
+        __m512 bv[4];
+        #pragma GCC unroll 4
+        for (int j = 0; j < NV - 1; j++) bv[j] = _mm512_loadu_ps(bk + 16 * j);
+        bv[NV - 1] = _mm512_maskz_loadu_ps(lm, bk + 16 * (NV - 1));
+        #pragma GCC unroll 8
+        for (int i = 0; i < MR; i++) {
+            __m512 av = _mm512_set1_ps(ar[i][k]);
+            #pragma GCC unroll 4
+            for (int j = 0; j < NV; j++)
+                acc[i * NV + j] = _mm512_fmadd_ps(av, bv[j], acc[i * NV + j]);
+        }
+    }
+    __m512 bb[4];
+    #pragma GCC unroll 4
+    for (int j = 0; j < NV; j++)
+        bb[j] = bias ? _mm512_maskz_loadu_ps(j < NV - 1 ? (__mmask16)0xFFFF : lm, bias + 16 * j)
+                     : _mm512_setzero_ps();
+    #pragma GCC unroll 8
+    for (int i = 0; i < MR; i++) {
+        if (i >= mr) break;
+        float *yr = y + i * ldy;
+        #pragma GCC unroll 4
+        for (int j = 0; j < NV; j++) {
+            __m512 v = act512(_mm512_add_ps(acc[i * NV + j], bb[j]), act);
+            if (j < NV - 1)
+                _mm512_storeu_ps(yr + 16 * j, v);
+            else
+                _mm512_mask_storeu_ps(yr + 16 * (NV - 1), lm, v);
+        }
+    }
+}
+
+/* One tile of a sum over rows: p[i][v] += sum_r bs[r][i] * vs[r][v] for i < mi (tile rows
+ * past mi alias the last one, not stored), v over NV vectors (the last masked by lm); one fma
+ * chain per element, in ascending r. */
+INLINE T512 void dw_tile(const int NV, const int MR, int mi, int rows, const float *bs,
+                         ptrdiff_t ldb, const float *vs, ptrdiff_t ldv, __mmask16 lm, float *p,
+                         ptrdiff_t ldp) {
+    if (rows < 1) __builtin_unreachable();
+    __m512 acc[24]; /* acc[i * NV + j], as in fwd_tile */
+    int off[8];
+    #pragma GCC unroll 8
+    for (int i = 0; i < MR; i++) {
+        off[i] = i < mi ? i : mi - 1;
+        const float *pi = p + off[i] * ldp;
+        #pragma GCC unroll 4
+        for (int j = 0; j < NV - 1; j++) acc[i * NV + j] = _mm512_loadu_ps(pi + 16 * j);
+        acc[i * NV + NV - 1] = _mm512_maskz_loadu_ps(lm, pi + 16 * (NV - 1));
+    }
+#pragma GCC unroll 2
+    for (int r = 0; r < rows; r++) {
+        const float *vr = vs + r * ldv, *br = bs + r * ldb;
+        __m512 vv[4];
+        #pragma GCC unroll 4
+        for (int j = 0; j < NV - 1; j++) vv[j] = _mm512_loadu_ps(vr + 16 * j);
+        vv[NV - 1] = _mm512_maskz_loadu_ps(lm, vr + 16 * (NV - 1));
+        #pragma GCC unroll 8
+        for (int i = 0; i < MR; i++) {
+            __m512 bv = _mm512_set1_ps(br[off[i]]);
+            #pragma GCC unroll 4
+            for (int j = 0; j < NV; j++)
+                acc[i * NV + j] = _mm512_fmadd_ps(bv, vv[j], acc[i * NV + j]);
+        }
+    }
+    #pragma GCC unroll 8
+    for (int i = 0; i < MR; i++) {
+        if (i >= mi) break;
+        float *pi = p + i * ldp;
+        #pragma GCC unroll 4
+        for (int j = 0; j < NV - 1; j++) _mm512_storeu_ps(pi + 16 * j, acc[i * NV + j]);
+        _mm512_mask_storeu_ps(pi + 16 * (NV - 1), lm, acc[i * NV + NV - 1]);
+    }
+}
+
+/* Tile shapes: NV vectors x MR rows (at most 24 accumulators and 8 row pointers), plus a
+ * half-height variant for the tails. */
+#define MR_4 6
+#define MR_3 8
+#define MR_2 8
+#define MR_1 8
+
+#define INST(NV, MR, SFX)                                                                          \
+    static T512 void fwd_k##NV##SFX(int mr, int K, const float *a, ptrdiff_t lda, const float *b, \
+                                     ptrdiff_t ldb, __mmask16 lm, const float *bias, nrf_act act, \
+                                     float *y, ptrdiff_t ldy) {                                    \
+        fwd_tile(NV, MR, mr, K, a, lda, b, ldb, lm, bias, act, y, ldy);                            \
+    }                                                                                              \
+    static T512 void dw_k##NV##SFX(int mi, int rows, const float *bs, ptrdiff_t ldb,               \
+                                    const float *vs, ptrdiff_t ldv, __mmask16 lm, float *p,        \
+                                    ptrdiff_t ldp) {                                               \
+        dw_tile(NV, MR, mi, rows, bs, ldb, vs, ldv, lm, p, ldp);                                   \
+    }
+INST(4, MR_4, )
+INST(4, MR_4 / 2, h)
+INST(3, MR_3, )
+INST(3, MR_3 / 2, h)
+INST(2, MR_2, )
+INST(2, MR_2 / 2, h)
+INST(1, MR_1, )
+INST(1, MR_1 / 2, h)
+#undef INST
+
+/* Lane i of the result = horizontal sum of v[i] (a fixed tree: halves, quarters, pairs). */
+INLINE T512 __m512 reduce16(__m512 v[16]) {
+    __m512 w[8], x[4], y[2];
+    for (int i = 0; i < 8; i++)
+        w[i] = _mm512_add_ps(_mm512_shuffle_f32x4(v[i], v[i + 8], 0x44),
+                             _mm512_shuffle_f32x4(v[i], v[i + 8], 0xEE));
+    for (int i = 0; i < 4; i++)
+        x[i] = _mm512_add_ps(_mm512_shuffle_f32x4(w[i], w[i + 4], 0x88),
+                             _mm512_shuffle_f32x4(w[i], w[i + 4], 0xDD));
+    for (int i = 0; i < 2; i++) {
+        __m512d a = _mm512_castps_pd(x[i]), b = _mm512_castps_pd(x[i + 2]);
+        y[i] = _mm512_add_ps(_mm512_castpd_ps(_mm512_unpacklo_pd(a, b)),
+                             _mm512_castpd_ps(_mm512_unpackhi_pd(a, b)));
+    }
+    __m512 z = _mm512_add_ps(_mm512_shuffle_ps(y[0], y[1], _MM_SHUFFLE(2, 0, 2, 0)),
+                             _mm512_shuffle_ps(y[0], y[1], _MM_SHUFFLE(3, 1, 3, 1)));
+    /* z holds v[0], v[2], v[1], v[3], v[8], v[10], v[9], v[11], v[4], ... : undo that order */
+    const __m512i perm = _mm512_setr_epi32(0, 2, 1, 3, 8, 10, 9, 11, 4, 6, 5, 7, 12, 14, 13, 15);
+    return _mm512_permutexvar_ps(perm, z);
+}
+
+/* Narrow forward (M < 16) on up to 16 rows: y[i][c] = act(a[i] . bt[c] + bias[c]), each row's
+ * dot product accumulated lane-wise along K (lane l: k = l mod 16) then summed by reduce16. */
+static T512 void fwd_narrow16(int rows, int K, int M, const float *a, ptrdiff_t lda,
+                              const float *bt, ptrdiff_t ldbt, const float *bias, nrf_act act,
+                              float *y, ptrdiff_t ldy) {
+    const float *ar[16];
+    for (int i = 0; i < 16; i++) ar[i] = a + (i < rows ? i : rows - 1) * lda;
+    int nfull = K / 16;
+    __mmask16 km = tail_mask(K - 16 * nfull);
+    _Alignas(64) float out[16][16];
+    for (int c = 0; c < M; c++) {
+        const float *w = bt + c * ldbt;
+        __m512 p[16];
+        for (int i = 0; i < 16; i++) p[i] = _mm512_setzero_ps();
+        for (int kv = 0; kv < nfull; kv++) {
+            __m512 wv = _mm512_loadu_ps(w + 16 * kv);
+            for (int i = 0; i < 16; i++)
+                p[i] = _mm512_fmadd_ps(_mm512_loadu_ps(ar[i] + 16 * kv), wv, p[i]);
+        }
+        if (km) {
+            __m512 wv = _mm512_maskz_loadu_ps(km, w + 16 * nfull);
+            for (int i = 0; i < 16; i++)
+                p[i] = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(km, ar[i] + 16 * nfull), wv, p[i]);
+        }
+        __m512 s = _mm512_add_ps(reduce16(p), _mm512_set1_ps(bias ? bias[c] : 0.0f));
+        _mm512_store_ps(out[c], act512(s, act));
+    }
+    for (int i = 0; i < rows; i++)
+        for (int c = 0; c < M; c++) y[i * ldy + c] = out[c][i];
+}
+
+/* fwd_rows_scalar's AVX-512 twin; with bt (= b^T, [M][K], ldbt) the narrow kernel is used. */
+static T512 void fwd_rows_avx512(int rows, int K, int M, const float *a, ptrdiff_t lda,
+                                 const float *b, ptrdiff_t ldb, const float *bt, ptrdiff_t ldbt,
+                                 const float *bias, nrf_act act, float *y, ptrdiff_t ldy) {
+    if (bt) {
+        for (int r = 0; r < rows; r += 16)
+            fwd_narrow16(rows - r < 16 ? rows - r : 16, K, M, a + r * lda, lda, bt, ldbt, bias, act,
+                         y + r * ldy, ldy);
+        return;
+    }
+    for (int j0 = 0; j0 < M; j0 += 64) {
+        int w = M - j0 < 64 ? M - j0 : 64, nv = (w + 15) / 16;
+        __mmask16 lm = tail_mask(w - 16 * (nv - 1));
+        const float *bj = b + j0, *biasj = bias ? bias + j0 : NULL;
+        float *yj = y + j0;
+#define FWD_LOOP(NV, MR)                                                                           \
+    for (int r = 0; r < rows; r += MR) {                                                           \
+        int mr = rows - r < MR ? rows - r : MR;                                                    \
+        if (mr <= MR / 2)                                                                          \
+            fwd_k##NV##h(mr, K, a + r * lda, lda, bj, ldb, lm, biasj, act, yj + r * ldy, ldy);     \
+        else                                                                                       \
+            fwd_k##NV(mr, K, a + r * lda, lda, bj, ldb, lm, biasj, act, yj + r * ldy, ldy);        \
+    }
+        switch (nv) {
+        case 4:
+            FWD_LOOP(4, MR_4)
+            break;
+        case 3:
+            FWD_LOOP(3, MR_3)
+            break;
+        case 2:
+            FWD_LOOP(2, MR_2)
+            break;
+        default:
+            FWD_LOOP(1, MR_1)
+            break;
+        }
+#undef FWD_LOOP
+    }
+}
+
+/* dw_scalar's AVX-512 twin. */
+static T512 void dw_avx512(int rows, int KB, int MV, const float *bs, ptrdiff_t ldb,
+                           const float *vs, ptrdiff_t ldv, float *p, ptrdiff_t ldp) {
+    for (int v0 = 0; v0 < MV; v0 += 64) {
+        int w = MV - v0 < 64 ? MV - v0 : 64, nv = (w + 15) / 16;
+        __mmask16 lm = tail_mask(w - 16 * (nv - 1));
+        const float *vj = vs + v0;
+        float *pj = p + v0;
+#define DW_LOOP(NV, MR)                                                                            \
+    for (int i = 0; i < KB; i += MR) {                                                             \
+        int mi = KB - i < MR ? KB - i : MR;                                                        \
+        if (mi <= MR / 2)                                                                          \
+            dw_k##NV##h(mi, rows, bs + i, ldb, vj, ldv, lm, pj + i * ldp, ldp);                    \
+        else                                                                                       \
+            dw_k##NV(mi, rows, bs + i, ldb, vj, ldv, lm, pj + i * ldp, ldp);                       \
+    }
+        switch (nv) {
+        case 4:
+            DW_LOOP(4, MR_4)
+            break;
+        case 3:
+            DW_LOOP(3, MR_3)
+            break;
+        case 2:
+            DW_LOOP(2, MR_2)
+            break;
+        default:
+            DW_LOOP(1, MR_1)
+            break;
+        }
+#undef DW_LOOP
+    }
+}
+
+/* act_db_scalar's AVX-512 twin (same arithmetic per element; db summed in the same order). */
+static T512 void act_db_avx512(int rows, int M, float *g, ptrdiff_t ldg, const float *y,
+                               ptrdiff_t ldy, nrf_act act, float *db) {
+    const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.0f);
+    for (int j0 = 0; j0 < M; j0 += 16) {
+        __mmask16 m = tail_mask(M - j0);
+        __m512 acc = _mm512_maskz_loadu_ps(m, db + j0);
+        for (int r = 0; r < rows; r++) {
+            float *gr = g + r * ldg + j0;
+            __m512 gv = _mm512_maskz_loadu_ps(m, gr);
+            if (act != NRF_ACT_NONE) {
+                __m512 yv = _mm512_maskz_loadu_ps(m, y + r * ldy + j0);
+                if (act == NRF_ACT_RELU)
+                    gv = _mm512_maskz_mov_ps(_mm512_cmp_ps_mask(yv, zero, _CMP_GT_OQ), gv);
+                else
+                    gv = _mm512_mul_ps(gv, _mm512_mul_ps(yv, _mm512_sub_ps(one, yv)));
+                _mm512_mask_storeu_ps(gr, m, gv);
+            }
+            acc = _mm512_add_ps(acc, gv);
+        }
+        _mm512_mask_storeu_ps(db + j0, m, acc);
+    }
+}
+
+/* ================================================================ small-shape path === */
+
+static int small_path(int k, int m) {
+    return k <= SMALL_MAX && m <= SMALL_MAX && nrf_cpu_simd() != NRF_SIMD_AVX2;
+}
+
+static int want_threads(int units) {
+    return units > 1 && !omp_in_parallel() && omp_get_max_threads() > 1;
+}
+
+void nrf_dense_forward(float *Y, int ldy, const float *X, int ldx, const float *W, const float *b,
+                       int n, int k, int m, nrf_act act) {
+    if (n <= 0 || m <= 0) return;
+    if (k < 0) k = 0;
+    if (!small_path(k, m)) {
+        nrf_dense_forward_gemm(Y, ldy, X, ldx, W, b, n, k, m, act);
+        return;
+    }
+    int avx = nrf_cpu_simd() == NRF_SIMD_AVX512;
+    float *Wt = NULL;
+    if (avx && k > 0 && fwd_narrow_better(k, m)) {
+        Wt = tl_get(TL_WT, (size_t)k * m);
+        if (Wt) transpose(Wt, W, m, k, m); /* else: the tile kernel, which needs no scratch */
+    }
+    int nblk = (n + FWD_BLOCK - 1) / FWD_BLOCK;
+#pragma omp parallel for schedule(static) if (want_threads(nblk))
+    for (int blk = 0; blk < nblk; blk++) {
+        int r0 = blk * FWD_BLOCK, rows = n - r0 < FWD_BLOCK ? n - r0 : FWD_BLOCK;
+        const float *x = X + (size_t)r0 * ldx;
+        float *y = Y + (size_t)r0 * ldy;
+        if (avx)
+            fwd_rows_avx512(rows, k, m, x, ldx, W, m, Wt, k, b, act, y, ldy);
+        else
+            fwd_rows_scalar(rows, k, m, x, ldx, W, m, b, act, y, ldy);
+    }
+}
+
+void nrf_dense_backward(float *dX, int lddx, int k_dx, float *dW, float *db, float *dY, int lddy,
+                        const float *Y, int ldy, const float *X, int ldx, const float *W, int n,
+                        int k, int m, nrf_act act) {
+    if (n <= 0 || m <= 0) return;
+    if (k < 0) k = 0;
+    if (k_dx > k) k_dx = k;
+    if (!dX || k_dx <= 0) dX = NULL, k_dx = 0;
+    if (!small_path(k, m)) {
+        nrf_dense_backward_gemm(dX, lddx, k_dx, dW, db, dY, lddy, Y, ldy, X, ldx, W, n, k, m, act);
+        return;
+    }
+    int avx = nrf_cpu_simd() == NRF_SIMD_AVX512;
+    /* dX = G . W^T: the forward kernels with b = W^T [m][k_dx] (narrow: bt = W itself) */
+    float *Wt = NULL;
+    int dx_narrow = 0;
+    if (dX) {
+        dx_narrow = avx && fwd_narrow_better(m, k_dx);
+        if (!dx_narrow) {
+            Wt = tl_get(TL_WT, (size_t)m * k_dx);
+            if (Wt) transpose(Wt, W, m, k_dx, m);
+        }
+    }
+    /* per chunk: dW partial ([k][m], or [m][k] when transposed) then db partial [m] */
+    int tr = avx && dw_transposed(k, m);
+    size_t db_off = nrf_pad_floats((size_t)k * m), stride = db_off + nrf_pad_floats((size_t)m);
+    int nch = (n + BWD_CHUNK - 1) / BWD_CHUNK;
+    float *part = tl_get(TL_PART, (size_t)nch * stride);
+    if (!part || (dX && !dx_narrow && !Wt)) {
+        nrf_dense_backward_gemm(dX, lddx, k_dx, dW, db, dY, lddy, Y, ldy, X, ldx, W, n, k, m, act);
+        return;
+    }
+#pragma omp parallel if (want_threads(nch))
+    {
+#pragma omp for schedule(static)
+        for (int c = 0; c < nch; c++) {
+            float *pw = part + (size_t)c * stride, *pb = pw + db_off;
+            memset(pw, 0, stride * sizeof(float));
+            int r1 = c * BWD_CHUNK + BWD_CHUNK < n ? c * BWD_CHUNK + BWD_CHUNK : n;
+            for (int r = c * BWD_CHUNK; r < r1; r += BWD_SUB) {
+                int rows = r1 - r < BWD_SUB ? r1 - r : BWD_SUB;
+                float *g = dY + (size_t)r * lddy;
+                const float *y = Y + (size_t)r * ldy, *x = X + (size_t)r * ldx;
+                if (avx) {
+                    act_db_avx512(rows, m, g, lddy, y, ldy, act, pb);
+                    if (dX)
+                        fwd_rows_avx512(rows, m, k_dx, g, lddy, Wt, k_dx, dx_narrow ? W : NULL, m,
+                                        NULL, NRF_ACT_NONE, dX + (size_t)r * lddx, lddx);
+                    if (tr)
+                        dw_avx512(rows, m, k, g, lddy, x, ldx, pw, k);
+                    else
+                        dw_avx512(rows, k, m, x, ldx, g, lddy, pw, m);
+                } else {
+                    act_db_scalar(rows, m, g, lddy, y, ldy, act, pb);
+                    if (dX)
+                        fwd_rows_scalar(rows, m, k_dx, g, lddy, Wt, k_dx, NULL, NRF_ACT_NONE,
+                                        dX + (size_t)r * lddx, lddx);
+                    dw_scalar(rows, k, m, x, ldx, g, lddy, pw, m);
+                }
+            }
+        }
+        /* dW row i (i == k: db) += the chunks' partials, added in chunk order */
+#pragma omp for schedule(static)
+        for (int i = 0; i <= k; i++) {
+            float acc[SMALL_MAX];
+            for (int j = 0; j < m; j++) acc[j] = 0.0f;
+            for (int c = 0; c < nch; c++) {
+                const float *pc = part + (size_t)c * stride;
+                if (i == k)
+                    for (int j = 0; j < m; j++) acc[j] += pc[db_off + j];
+                else if (tr)
+                    for (int j = 0; j < m; j++) acc[j] += pc[(size_t)j * k + i];
+                else
+                    for (int j = 0; j < m; j++) acc[j] += pc[(size_t)i * m + j];
+            }
+            float *out = i == k ? db : dW + (size_t)i * m;
+            for (int j = 0; j < m; j++) out[j] += acc[j];
+        }
+    }
 }
 
 void nrf_dense_init(float *W, float *b, int k, int m, nrf_rng *rng) {

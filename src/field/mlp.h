@@ -17,6 +17,18 @@ void nrf_dense_backward(float *dX, int lddx, int k_dx, float *dW, float *db, flo
                         const float *Y, int ldy, const float *X, int ldx, const float *W, int n,
                         int k, int m, nrf_act act);
 
+/* The GEMM-based implementations (nrf_sgemm + separate bias/activation/column-sum passes).
+ * nrf_dense_forward/backward use them for k > 128 or m > 128 (and at the AVX2 SIMD level) and a
+ * fused small-shape path otherwise; exposed for tests and benchmarks. */
+void nrf_dense_forward_gemm(float *Y, int ldy, const float *X, int ldx, const float *W,
+                            const float *b, int n, int k, int m, nrf_act act);
+void nrf_dense_backward_gemm(float *dX, int lddx, int k_dx, float *dW, float *db, float *dY,
+                             int lddy, const float *Y, int ldy, const float *X, int ldx,
+                             const float *W, int n, int k, int m, nrf_act act);
+
+/* Frees the calling thread's scratch buffers of the small-shape path (optional). */
+void nrf_dense_release_buffers(void);
+
 /* W [k][m], b [m] ~ U(-1/sqrt(k), 1/sqrt(k)) (PyTorch's default for nn.Linear). */
 void nrf_dense_init(float *W, float *b, int k, int m, nrf_rng *rng);
 

@@ -46,6 +46,7 @@ void nrf_config_default(nrf_config *c, const char *arch) {
         c->rays_per_batch = 4096; /* first batch; later batches adapt to target_samples */
         c->lr = 1e-2;
         c->lr_final = 1e-3;
+        c->lr_hold = 0.5;
         c->adam_b2 = 0.99;
         c->adam_eps = 1e-15;
         c->weight_decay = 1e-6;
@@ -66,6 +67,7 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "n_fine", c->n_fine);
     cJSON_AddNumberToObject(o, "lr", c->lr);
     cJSON_AddNumberToObject(o, "lr_final", c->lr_final);
+    cJSON_AddNumberToObject(o, "lr_hold", c->lr_hold);
     cJSON_AddNumberToObject(o, "adam_b1", c->adam_b1);
     cJSON_AddNumberToObject(o, "adam_b2", c->adam_b2);
     cJSON_AddNumberToObject(o, "adam_eps", c->adam_eps);
@@ -115,6 +117,7 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("n_fine", n_fine, int);
     GETN("lr", lr, double);
     GETN("lr_final", lr_final, double);
+    GETN("lr_hold", lr_hold, double);
     GETN("adam_b1", adam_b1, double);
     GETN("adam_b2", adam_b2, double);
     GETN("adam_eps", adam_eps, double);

@@ -18,6 +18,7 @@ typedef struct {
     int rays_per_batch;   /* 1024 */
     int n_coarse, n_fine; /* 64, 128 */
     double lr, lr_final;  /* 5e-4 -> 5e-5, exponential over the run */
+    double lr_hold;       /* fraction of the run at the initial rate before the decay */
     double adam_b1, adam_b2, adam_eps;
     uint64_t seed;
     int threads; /* 0: OpenMP default */

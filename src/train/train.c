@@ -101,7 +101,9 @@ static void pick_pixel(const nrf_dataset *ds, const size_t *cum, nrf_rng *rng, i
 static double lr_at(const nrf_config *c, double progress) {
     if (progress < 0) progress = 0;
     if (progress > 1) progress = 1;
-    return c->lr * pow(c->lr_final / c->lr, progress);
+    double hold = c->lr_hold > 0 && c->lr_hold < 1 ? c->lr_hold : 0;
+    if (progress <= hold) return c->lr;
+    return c->lr * pow(c->lr_final / c->lr, (progress - hold) / (1.0 - hold));
 }
 
 nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job) {
@@ -144,7 +146,9 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         double prog_time = c->time_budget > 0 && budget > 0 ? el / budget : 0;
         double progress = prog_steps > prog_time ? prog_steps : prog_time;
         double lr = lr_at(c, progress);
+        double tg = nrf_now();
         if ((st = nrf_model_update_grid(m, m->step, c->seed)) != NRF_OK) break;
+        job->grid_seconds += nrf_now() - tg;
         if (m->is_ngp) B = m->rays_next;
         nrf_rng rng;
         nrf_rng_init(&rng, c->seed, 0x5eed0000ull + (uint64_t)m->step);
@@ -191,8 +195,10 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         if (done == 1 || m->step % 10 == 0) {
             fprintf(mf,
                     "{\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"lr\":%.6g,\"rays_per_sec\":%.1f,"
-                    "\"elapsed\":%.3f}\n",
-                    (long long)m->step, loss, psnr, lr, rps, el);
+                    "\"elapsed\":%.3f,\"rays\":%d,\"samples\":%d,\"occupied\":%.4f}\n",
+                    (long long)m->step, loss, psnr, lr, rps, el, B,
+                    m->is_ngp ? m->last_samples : B * (c->n_coarse * 2 + c->n_fine),
+                    m->is_ngp ? m->march.grid.occupied_frac : 1.0);
             fflush(mf);
         }
         if (nrf_now() - last_ckpt > 300.0) {

@@ -13,7 +13,7 @@ typedef struct {
     volatile int *stop; /* set asynchronously (SIGINT) to stop early and save */
     /* results */
     int64_t steps_done;
-    double final_loss, final_psnr, rays_per_sec, train_seconds;
+    double final_loss, final_psnr, rays_per_sec, train_seconds, grid_seconds;
 } nrf_train_job;
 
 /* Trains on ds (the train split); writes out_dir/model.nrf and out_dir/metrics.jsonl. */
