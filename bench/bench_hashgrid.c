@@ -28,7 +28,7 @@
 #include <string.h>
 #include <time.h>
 
-static double min_time = 0.12;
+static double min_time = 0.08;
 static int cpu_clock = 0;
 
 /* Wall-clock seconds, or with --cpu-time this process's CPU seconds (for 1-thread A/B runs on

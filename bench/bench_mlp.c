@@ -1,12 +1,15 @@
 /* Dense-layer benchmark: the instant-ngp MLP layers, GEMM path vs the fused small-shape path.
  *
- *   bench_mlp [--n N] [--threads 1,2] [--reps R] [--shapes KxM,...]
+ *   bench_mlp [--n N] [--threads 1,2] [--reps R] [--shapes KxM,...] [--path gemm|small|both]
+ *             [--cpu-time]
  *
  * Default shapes are the ngp field's layers (K x M, activation, dX columns):
  *   d0 32x64 relu (dX 32), d1 64x16 none (dX 64), c0 32x64 relu (dX 16), c1 64x64 relu (dX 64),
  *   c2 64x3 sigmoid (dX 64);  --shapes KxM,... uses relu and dX = K.
  * Per (shape, threads): forward and backward of both paths at n rows (default 262144), best of
- * R calls (default 7; the machine is shared, rerun when numbers look noisy). One JSON line per
+ * R calls (default 7), the two paths' calls interleaved (the machine is shared: rerun when numbers
+ * look noisy; --cpu-time times by process CPU time / threads, which ignores time spent
+ * descheduled). One JSON line per
  * timing on stdout:
  *   {"kernel":"dense_fwd","path":"gemm"|"small","K":..,"M":..,"act":"relu","k_dx":..,
  *    "n":262144,"threads":..,"ms":..,"gflops":..,"frac_peak":..}
@@ -23,6 +26,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 typedef struct {
     int k, m, k_dx;
@@ -46,10 +50,10 @@ __attribute__((target("avx512f,fma"), noinline)) static float fma_loop(long iter
 }
 
 static double peak_gflops(int threads) {
-    long iters = 20 * 1000 * 1000;
+    long iters = 2 * 1000 * 1000;
     double best = 0;
     volatile float sink = 0;
-    for (int round = 0; round < 3; round++) {
+    for (int round = 0; round < 20; round++) {
         double t0 = nrf_now();
         float s = 0;
 #pragma omp parallel num_threads(threads) reduction(+ : s)
@@ -63,6 +67,16 @@ static double peak_gflops(int threads) {
     return best;
 }
 
+/* Seconds: wall clock, or (--cpu-time) the process's CPU time divided by the thread count, which
+ * leaves out time the threads spent descheduled on a busy machine. */
+static int use_cpu_time = 0, cur_threads = 1;
+static double clock_s(void) {
+    if (!use_cpu_time) return nrf_now();
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (ts.tv_sec + ts.tv_nsec * 1e-9) / cur_threads;
+}
+
 static void fill(float *p, size_t n, nrf_rng *r) {
     for (size_t i = 0; i < n; i++) p[i] = 2.0f * nrf_rng_f32(r) - 1.0f;
 }
@@ -73,32 +87,37 @@ typedef struct {
     float *X, *W, *b, *Y, *dY, *dY0, *dW, *db, *dX;
 } bufs;
 
-static double time_fwd(const bufs *B, int gemm, int reps) {
+static void call_fwd(const bufs *B, int gemm) {
     const layer *L = B->L;
-    double best = 1e30;
-    for (int r = 0; r <= reps; r++) {
-        double t0 = nrf_now();
-        (gemm ? nrf_dense_forward_gemm : nrf_dense_forward)(B->Y, L->m, B->X, L->k, B->W, B->b, B->n,
-                                                            L->k, L->m, L->act);
-        double t = nrf_now() - t0;
-        if (r > 0 && t < best) best = t; /* the first call warms up (page faults, buffers) */
-    }
-    return best;
+    (gemm ? nrf_dense_forward_gemm : nrf_dense_forward)(B->Y, L->m, B->X, L->k, B->W, B->b, B->n,
+                                                        L->k, L->m, L->act);
 }
 
-static double time_bwd(const bufs *B, int gemm, int reps) {
+static void call_bwd(const bufs *B, int gemm) {
     const layer *L = B->L;
-    double best = 1e30;
-    for (int r = 0; r <= reps; r++) {
-        memcpy(B->dY, B->dY0, sizeof(float) * (size_t)B->n * L->m); /* dY is overwritten */
-        double t0 = nrf_now();
-        (gemm ? nrf_dense_backward_gemm : nrf_dense_backward)(B->dX, L->k, L->k_dx, B->dW, B->db,
-                                                              B->dY, L->m, B->Y, L->m, B->X, L->k,
-                                                              B->W, B->n, L->k, L->m, L->act);
-        double t = nrf_now() - t0;
-        if (r > 0 && t < best) best = t;
-    }
-    return best;
+    (gemm ? nrf_dense_backward_gemm : nrf_dense_backward)(B->dX, L->k, L->k_dx, B->dW, B->db, B->dY,
+                                                          L->m, B->Y, L->m, B->X, L->k, B->W, B->n,
+                                                          L->k, L->m, L->act);
+}
+
+/* Best-of-reps times of both paths (t[0]: gemm, t[1]: small; a path not in `paths` is skipped),
+ * the two interleaved call by call so that load from other processes hits both alike. The
+ * first call of each warms up (page faults, scratch buffers). */
+static void time_pair(const bufs *B, int bwd, int reps, int paths, double t[2]) {
+    t[0] = t[1] = 1e30;
+    for (int r = 0; r <= reps; r++)
+        for (int p = 0; p < 2; p++) {
+            if (!(paths & (1 << p))) continue;
+            /* dY is overwritten in place: restore it (untimed) */
+            if (bwd) memcpy(B->dY, B->dY0, sizeof(float) * (size_t)B->n * B->L->m);
+            double t0 = clock_s();
+            if (bwd)
+                call_bwd(B, p == 0);
+            else
+                call_fwd(B, p == 0);
+            double dt = clock_s() - t0;
+            if (r > 0 && dt < t[p]) t[p] = dt;
+        }
 }
 
 static void report(const char *kernel, const char *path, const layer *L, int n, int threads,
@@ -110,7 +129,7 @@ static void report(const char *kernel, const char *path, const layer *L, int n, 
 }
 
 int main(int argc, char **argv) {
-    int n = 262144, reps = 7;
+    int n = 262144, reps = 7, paths = 3;
     int threads[8] = {1, 2}, nthreads = 2;
     layer layers[32] = {{32, 64, 32, NRF_ACT_RELU},
                         {64, 16, 64, NRF_ACT_NONE},
@@ -121,7 +140,12 @@ int main(int argc, char **argv) {
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--n") && i + 1 < argc)
             n = atoi(argv[++i]);
-        else if (!strcmp(argv[i], "--reps") && i + 1 < argc)
+        else if (!strcmp(argv[i], "--cpu-time"))
+            use_cpu_time = 1;
+        else if (!strcmp(argv[i], "--path") && i + 1 < argc) {
+            const char *v = argv[++i];
+            paths = !strcmp(v, "gemm") ? 1 : !strcmp(v, "small") ? 2 : 3;
+        } else if (!strcmp(argv[i], "--reps") && i + 1 < argc)
             reps = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--threads") && i + 1 < argc) {
             nthreads = 0;
@@ -138,7 +162,7 @@ int main(int argc, char **argv) {
             }
         } else {
             fprintf(stderr, "usage: bench_mlp [--n N] [--threads 1,2] [--reps R] "
-                            "[--shapes KxM,...]\n");
+                            "[--shapes KxM,...] [--path gemm|small|both] [--cpu-time]\n");
             return 2;
         }
     }
@@ -165,6 +189,7 @@ int main(int argc, char **argv) {
     for (int ti = 0; ti < nthreads; ti++) {
         int T = threads[ti];
         omp_set_num_threads(T);
+        cur_threads = T;
         double peak = peak_gflops(T);
         printf("{\"peak_gflops\":%.1f,\"threads\":%d}\n", peak, T);
         for (int li = 0; li < nlayers; li++) {
@@ -174,17 +199,22 @@ int main(int argc, char **argv) {
             memset(B.dW, 0, (size_t)L->k * L->m * 4);
             memset(B.db, 0, (size_t)L->m * 4);
             double ff = 2.0 * n * L->k * L->m, fb = ff + 2.0 * n * L->k_dx * L->m;
-            double tf_g = time_fwd(&B, 1, reps), tf_s = time_fwd(&B, 0, reps);
-            /* backward reads the forward output Y of the small path */
-            double tb_g = time_bwd(&B, 1, reps), tb_s = time_bwd(&B, 0, reps);
-            report("dense_fwd", "gemm", L, n, T, tf_g, ff, peak);
-            report("dense_fwd", "small", L, n, T, tf_s, ff, peak);
-            report("dense_bwd", "gemm", L, n, T, tb_g, fb, peak);
-            report("dense_bwd", "small", L, n, T, tb_s, fb, peak);
-            printf("{\"kernel\":\"dense_fwd\",\"K\":%d,\"M\":%d,\"threads\":%d,\"speedup\":%.2f}\n",
-                   L->k, L->m, T, tf_g / tf_s);
-            printf("{\"kernel\":\"dense_bwd\",\"K\":%d,\"M\":%d,\"threads\":%d,\"speedup\":%.2f}\n",
-                   L->k, L->m, T, tb_g / tb_s);
+            double tf[2], tb[2];
+            time_pair(&B, 0, reps, paths, tf);
+            time_pair(&B, 1, reps, paths, tb); /* reads the forward output Y */
+            static const char *pname[2] = {"gemm", "small"};
+            for (int p = 0; p < 2; p++)
+                if (paths & (1 << p)) report("dense_fwd", pname[p], L, n, T, tf[p], ff, peak);
+            for (int p = 0; p < 2; p++)
+                if (paths & (1 << p)) report("dense_bwd", pname[p], L, n, T, tb[p], fb, peak);
+            if (paths == 3) {
+                printf("{\"kernel\":\"dense_fwd\",\"K\":%d,\"M\":%d,\"threads\":%d,"
+                       "\"speedup\":%.2f}\n",
+                       L->k, L->m, T, tf[0] / tf[1]);
+                printf("{\"kernel\":\"dense_bwd\",\"K\":%d,\"M\":%d,\"threads\":%d,"
+                       "\"speedup\":%.2f}\n",
+                       L->k, L->m, T, tb[0] / tb[1]);
+            }
             fflush(stdout);
         }
     }

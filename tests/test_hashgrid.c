@@ -395,7 +395,8 @@ static void test_threads(void **state) {
     nrf_rng r;
     nrf_rng_init(&r, 15, 6);
     nrf_hashgrid g;
-    assert_int_equal(nrf_hashgrid_init(&g, 16, 2, 15, 16, 2048), NRF_OK);
+    /* 2^16 entries x 2 floats: the bigger levels take the prefetching kernels */
+    assert_int_equal(nrf_hashgrid_init(&g, 16, 2, 16, 16, 2048), NRF_OK);
     int D = nrf_hashgrid_dim(&g), n = 3 * 4096 + 5;
     float *p = fvec(g.n_params), *x = fvec((size_t)n * 3), *dout = fvec((size_t)n * D);
     float *o[4], *d[4];
@@ -412,7 +413,11 @@ static void test_threads(void **state) {
         if (!use_simd(simd)) continue;
         for (int k = 0; k < 4; k++) {
             nrf_hashgrid_tuning tu = keep;
-            if (k == 2) tu.fwd_chunk = 1000, tu.bwd_chunk = 777, tu.prefetch = 0;
+            if (k == 1) tu.fwd_group_kb = 1, tu.bwd_group_kb = 1; /* level by level */
+            if (k == 2) {
+                tu.fwd_chunk = 1000, tu.bwd_chunk = 777, tu.prefetch = 0;
+                tu.fwd_group_kb = 100, tu.bwd_group_kb = 600;
+            }
             nrf_hashgrid_set_tuning(&tu);
             omp_set_num_threads(k == 0 ? 1 : 2);
             memset(d[k], 0, g.n_params * sizeof(float));

@@ -23,7 +23,7 @@ typedef struct {
     int k, m;
 } shape;
 
-static const shape small_shapes[] = {{32, 64}, {64, 16}, {64, 64}, {64, 3}, {5, 7},
+static const shape small_shapes[] = {{32, 64},   {64, 16},  {64, 64}, {64, 3},  {5, 7},
                                      {128, 128}, {100, 80}, {17, 33}, {128, 3}, {3, 64}};
 static const int ns[] = {1, 37, 4097};
 static const nrf_act acts[] = {NRF_ACT_NONE, NRF_ACT_RELU, NRF_ACT_SIGMOID};
@@ -105,9 +105,9 @@ static void run(const problem *p, result *o, int do_fwd, int do_bwd, int with_dx
             o->dX = fvec((size_t)p->n * p->lddx);
             for (size_t i = 0; i < (size_t)p->n * p->lddx; i++) o->dX[i] = PAD_VAL;
         }
-        (gemm ? nrf_dense_backward_gemm : nrf_dense_backward)(
-            o->dX, p->lddx, p->k_dx, o->dW, o->db, o->dY, p->lddy, p->Y, p->ldy, p->X, p->ldx,
-            p->W, p->n, p->k, p->m, p->act);
+        (gemm ? nrf_dense_backward_gemm
+              : nrf_dense_backward)(o->dX, p->lddx, p->k_dx, o->dW, o->db, o->dY, p->lddy, p->Y,
+                                    p->ldy, p->X, p->ldx, p->W, p->n, p->k, p->m, p->act);
     }
 }
 
@@ -164,7 +164,8 @@ static void check_naive(const problem *p, const result *o) {
         assert_non_null(G), assert_non_null(Gs);
         for (int i = 0; i < n; i++)
             for (int j = 0; j < m; j++) {
-                double g = p->dY0[(size_t)i * p->lddy + j] * dact(p->act, p->Y[(size_t)i * p->ldy + j]);
+                double g =
+                    p->dY0[(size_t)i * p->lddy + j] * dact(p->act, p->Y[(size_t)i * p->ldy + j]);
                 G[(size_t)i * m + j] = g, Gs[(size_t)i * m + j] = fabs(g) + 1e-30;
             }
         check("dY (in place)", o->dY, G, Gs, n, m, p->lddy);
@@ -188,7 +189,8 @@ static void check_naive(const problem *p, const result *o) {
         check("db", o->db, db, dbs, 1, m, m);
         if (o->dX) {
             int kd = p->k_dx;
-            double *dX = calloc((size_t)n * (kd ? kd : 1), 8), *dXs = calloc((size_t)n * (kd ? kd : 1), 8);
+            double *dX = calloc((size_t)n * (kd ? kd : 1), 8),
+                   *dXs = calloc((size_t)n * (kd ? kd : 1), 8);
             assert_non_null(dX), assert_non_null(dXs);
             for (int i = 0; i < n; i++)
                 for (int c = 0; c < kd; c++) {
@@ -409,8 +411,8 @@ static void test_small_vs_gemm(void **state) {
     nrf_cpu_force_simd(-1);
     for (int s = 0; s < 4; s++) {
         problem p;
-        make_problem(&p, 2000, small_shapes[s].k, small_shapes[s].m, small_shapes[s].k,
-                     acts[s % 3], 0, &r);
+        make_problem(&p, 2000, small_shapes[s].k, small_shapes[s].m, small_shapes[s].k, acts[s % 3],
+                     0, &r);
         result o, og;
         run(&p, &o, 1, 1, 1, 0);
         run(&p, &og, 1, 1, 1, 1);
@@ -422,10 +424,10 @@ static void test_small_vs_gemm(void **state) {
 
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_small_vs_naive),   cmocka_unit_test(test_no_dx), cmocka_unit_test(test_sigmoid_extremes),
-        cmocka_unit_test(test_scalar_vs_avx512), cmocka_unit_test(test_threads_bitwise),
-        cmocka_unit_test(test_inside_parallel),  cmocka_unit_test(test_large_uses_gemm),
-        cmocka_unit_test(test_small_vs_gemm),
+        cmocka_unit_test(test_small_vs_naive),   cmocka_unit_test(test_no_dx),
+        cmocka_unit_test(test_sigmoid_extremes), cmocka_unit_test(test_scalar_vs_avx512),
+        cmocka_unit_test(test_threads_bitwise),  cmocka_unit_test(test_inside_parallel),
+        cmocka_unit_test(test_large_uses_gemm),  cmocka_unit_test(test_small_vs_gemm),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -17,7 +17,8 @@ typedef void (*nrf_gemm_kern_fn)(int kc, const float *a, ptrdiff_t lda, const fl
                                  ptrdiff_t ldc, int mr, int nr, float alpha, float beta);
 
 /* Packs rows k0..k0+kc of op(B), columns n0..n0+nc, into ceil(nc/nr) panels of kc x nr
- * (panel p at out + p * kc * nr), zero-padding the last panel. */
+ * (panel p at out + p * kc * nr), zero-padding the last panel. (bf16 packs pairs of k and
+ * fills only the first half of each panel's space.) */
 typedef void (*nrf_gemm_pack_fn)(int transB, const float *B, ptrdiff_t ldb, int k0, int kc, int n0,
                                  int nc, int nr, float *out);
 
@@ -31,8 +32,8 @@ typedef void (*nrf_gemm_packa_fn)(int transA, const float *A, ptrdiff_t lda, int
  * dot: op(A) = A; C[i][j] (i < rows) from dot products of A rows with bt rows (bt = op(B)^T,
  * N rows of ldbt >= K floats, zero past K, 64-byte aligned): each lane accumulates
  * k = lane (mod 16) in ascending order, then the lanes are summed by a fixed tree.
- * mvec: op(A) = A^T stored K x M (lda); vectorised over i, one fma chain per element in
- * ascending k over all of K; columns i0..i0+rows. */
+ * mvec: op(A) = A^T stored K x M (lda), A pointing at column i0; vectorised over i, one fma
+ * chain per element over each fixed block of 256 k, the blocks added in order. */
 #define NRF_GEMM_NARROW_N 4
 typedef void (*nrf_gemm_dot_fn)(int rows, int N, int K, const float *A, ptrdiff_t lda,
                                 const float *bt, ptrdiff_t ldbt, float *C, ptrdiff_t ldc,

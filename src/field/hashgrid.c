@@ -1,13 +1,23 @@
 /* Multiresolution hash encoding: layout, references, portable kernels, threading, dispatch.
  *
- * Loop structure (both directions): the samples are cut into chunks; a chunk runs level by
- * level, and inside a level sample by sample, so one level's table is the working set while
- * its lookups run (the tables of all levels together are usually far larger than the caches).
- * Forward: each thread takes a contiguous range of samples. Backward: each thread owns a fixed
- * set of levels (balanced by an estimated cost) and runs all chunks over its own levels, so
- * every table entry is accumulated by one thread in sample order: deterministic, no atomics,
- * no barriers, results independent of the thread count and of the chunking. */
+ * The kernels (here, and the AVX2 / AVX-512 ones in hashgrid_avx512.c) run one level over a
+ * run of samples, so that one level's table is the working set while its lookups run (the
+ * tables of all levels together are usually far larger than the caches). The schedule
+ * (measured on Zen 5, 2^18 samples, L x F = 16 x 2 and 8 x 4, T = 15..19):
+ *  - forward: each thread takes a contiguous range of samples. The levels whose table fits
+ *    in 1 MB run together over chunks of 8192 samples (the output chunk stays in L2); each
+ *    larger level then runs over the whole range (its table stays in L3; 10-20 % faster than
+ *    chunking it, at T = 19).
+ *  - backward: each thread owns a fixed set of levels (balanced by an estimated cost) and
+ *    runs its levels over chunks of 4096 samples (the d_out chunk stays in L2: 1.4x faster
+ *    than level by level over all samples, which streams d_out once per level). Every table
+ *    entry is accumulated by one thread in sample order: deterministic, no atomics, no
+ *    barriers, results independent of the thread count and of the schedule. */
 #include "field/hashgrid.h"
+
+/* The documented arithmetic has no fused multiply-add: keep it under -ffp-contract=fast
+ * (the GNU-mode default) too, so that every path stays bit-identical. */
+#pragma GCC optimize("fp-contract=off")
 
 #include "core/cpu.h"
 
@@ -24,8 +34,8 @@
 static nrf_hashgrid_tuning tuning = {0, 0, 0, 0, 1};
 
 enum { DEFAULT_FWD_CHUNK = 8192, DEFAULT_BWD_CHUNK = 4096 };
-#define DEFAULT_FWD_GROUP 1e30
-#define DEFAULT_BWD_GROUP 1e30
+#define DEFAULT_FWD_BIG (1024.0 * 1024.0) /* forward: tables above this run level-major */
+#define DEFAULT_BWD_GROUP 1e30            /* backward: one group */
 
 nrf_hashgrid_tuning nrf_hashgrid_get_tuning(void) {
     return tuning;
@@ -137,7 +147,7 @@ static inline void fwd_level_c(const int F, const nrf_hashgrid_level *lv, int n,
     for (int i = 0; i < n; i++) {
         uint32_t off[8];
         float w[8];
-        corners1(lv, x + 3 * i, off, w);
+        corners1(lv, x + 3 * (size_t)i, off, w);
         for (int f = 0; f < F; f++) {
             float p[8];
             for (int k = 0; k < 8; k++) p[k] = t[off[k] + f] * w[k];
@@ -153,7 +163,7 @@ static inline void bwd_level_c(const int F, const nrf_hashgrid_level *lv, int n,
     for (int i = 0; i < n; i++) {
         uint32_t off[8];
         float w[8], d[8];
-        corners1(lv, x + 3 * i, off, w);
+        corners1(lv, x + 3 * (size_t)i, off, w);
         for (int f = 0; f < F; f++) d[f] = g[i * ld + f];
         for (int k = 0; k < 8; k++)
             for (int f = 0; f < F; f++) t[off[k] + f] = t[off[k] + f] + w[k] * d[f];
@@ -224,8 +234,6 @@ void nrf_hashgrid_backward_ref(const nrf_hashgrid *g, float *d_params, int n, co
 typedef void (*fwd_fn)(const nrf_hashgrid_level *, int, const float *, float *, int);
 typedef void (*bwd_fn)(const nrf_hashgrid_level *, int, const float *, const float *, int);
 
-static int use_avx512(void) { return nrf_cpu_simd() >= NRF_SIMD_AVX512; }
-
 /* Threads for n samples: 1 inside a parallel region or for small batches. */
 static int n_threads(int n) {
     if (omp_in_parallel()) return 1;
@@ -242,8 +250,7 @@ static double table_bytes(const nrf_hashgrid *g, int l) {
 /* Cuts the level list lev[0..nl) into consecutive groups whose tables total at most budget
  * bytes (a level larger than the budget is a group of its own); group q is
  * lev[start[q] .. start[q + 1]). Returns the number of groups. */
-static int level_groups(const nrf_hashgrid *g, const int *lev, int nl, double budget,
-                        int *start) {
+static int level_groups(const nrf_hashgrid *g, const int *lev, int nl, double budget, int *start) {
     int ng = 0;
     double acc = 0;
     for (int q = 0; q < nl; q++) {
@@ -261,39 +268,50 @@ static int level_groups(const nrf_hashgrid *g, const int *lev, int nl, double bu
 void nrf_hashgrid_forward(const nrf_hashgrid *g, const float *params, int n, const float *x,
                           float *out, int ld_out) {
     if (n <= 0) return;
-    fwd_fn fn = use_avx512() ? nrf_hashgrid_fwd_level_avx512 : fwd_level_scalar;
+    nrf_simd_level simd = nrf_cpu_simd();
+    fwd_fn fn = simd >= NRF_SIMD_AVX512 ? nrf_hashgrid_fwd_level_avx512
+                : simd >= NRF_SIMD_AVX2 ? nrf_hashgrid_fwd_level_avx2
+                                        : fwd_level_scalar;
     nrf_hashgrid_level lv[NRF_HASHGRID_MAX_LEVELS];
-    int lev[NRF_HASHGRID_MAX_LEVELS], start[NRF_HASHGRID_MAX_LEVELS + 1];
+    /* small tables first, all together chunk by chunk (the output chunk stays in L2); then
+     * each big table level-major over all samples (its table stays in L3) */
+    double big = tuning.fwd_group_kb > 0 ? tuning.fwd_group_kb * 1024.0 : DEFAULT_FWD_BIG;
+    int lev[NRF_HASHGRID_MAX_LEVELS], n_small = 0, nl = 0;
     for (int l = 0; l < g->n_levels; l++) {
         nrf_hashgrid_level_setup(g, l, params + g->offset[l], NULL, tuning.prefetch, &lv[l]);
-        lev[l] = l;
+        if (table_bytes(g, l) <= big) lev[nl++] = l;
     }
+    n_small = nl;
+    for (int l = 0; l < g->n_levels; l++)
+        if (table_bytes(g, l) > big) lev[nl++] = l;
     int chunk = tuning.fwd_chunk > 0 ? tuning.fwd_chunk : DEFAULT_FWD_CHUNK;
-    double budget = tuning.fwd_group_kb > 0 ? tuning.fwd_group_kb * 1024.0 : DEFAULT_FWD_GROUP;
-    int ng = level_groups(g, lev, g->n_levels, budget, start);
     int nt = n_threads(n);
 #pragma omp parallel num_threads(nt) if (nt > 1)
     {
         int t = omp_get_thread_num(), T = omp_get_num_threads();
         /* contiguous sample ranges, multiples of 16 so the SIMD blocks stay whole */
-        int per = ((n + T - 1) / T + 15) & ~15;
-        int i0 = t * per < n ? t * per : n, i1 = i0 + per < n ? i0 + per : n;
-        for (int q = 0; q < ng; q++)
-            for (int c0 = i0; c0 < i1; c0 += chunk) {
-                int m = i1 - c0 < chunk ? i1 - c0 : chunk;
-                for (int k = start[q]; k < start[q + 1]; k++)
-                    fn(&lv[k], m, x + 3 * (size_t)c0, out + (size_t)c0 * ld_out + k * g->n_feat,
-                       ld_out);
-            }
+        long long per = (((long long)n + T - 1) / T + 15) & ~15LL;
+        int i0 = (int)(t * per < n ? t * per : n), i1 = (int)(i0 + per < n ? i0 + per : n);
+        for (int c0 = i0; c0 < i1 && n_small > 0; c0 += chunk) {
+            int m = i1 - c0 < chunk ? i1 - c0 : chunk;
+            for (int k = 0; k < n_small; k++)
+                fn(&lv[lev[k]], m, x + 3 * (size_t)c0,
+                   out + (size_t)c0 * ld_out + lev[k] * g->n_feat, ld_out);
+        }
+        for (int k = n_small; k < nl; k++)
+            if (i1 > i0)
+                fn(&lv[lev[k]], i1 - i0, x + 3 * (size_t)i0,
+                   out + (size_t)i0 * ld_out + lev[k] * g->n_feat, ld_out);
     }
 }
 
-/* Estimated relative cost of a backward level pass: tables that stay in L1/L2 are cheap. */
+/* Estimated relative cost of a backward level pass (measured at 2^18 samples: a table that
+ * stays in L2 ~1, 1 MB ~1.7, 4 MB ~2.7). */
 static double level_cost(const nrf_hashgrid *g, int l) {
     double bytes = table_bytes(g, l);
-    if (bytes <= 64e3) return 1.0;
-    if (bytes <= 1e6) return 1.5;
-    return 2.5;
+    if (bytes <= 256e3) return 1.0;
+    if (bytes <= 1.1e6) return 1.7;
+    return 2.7;
 }
 
 /* Levels of thread t of T, ascending: greedy costliest-first onto the least loaded thread. */
@@ -315,7 +333,10 @@ static int owned_levels(const nrf_hashgrid *g, int t, int T, int *lev) {
 void nrf_hashgrid_backward(const nrf_hashgrid *g, float *d_params, int n, const float *x,
                            const float *d_out, int ld) {
     if (n <= 0) return;
-    bwd_fn fn = use_avx512() ? nrf_hashgrid_bwd_level_avx512 : bwd_level_scalar;
+    nrf_simd_level simd = nrf_cpu_simd();
+    bwd_fn fn = simd >= NRF_SIMD_AVX512 ? nrf_hashgrid_bwd_level_avx512
+                : simd >= NRF_SIMD_AVX2 ? nrf_hashgrid_bwd_level_avx2
+                                        : bwd_level_scalar;
     nrf_hashgrid_level lv[NRF_HASHGRID_MAX_LEVELS];
     for (int l = 0; l < g->n_levels; l++)
         nrf_hashgrid_level_setup(g, l, NULL, d_params + g->offset[l], tuning.prefetch, &lv[l]);
@@ -336,8 +357,7 @@ void nrf_hashgrid_backward(const nrf_hashgrid *g, float *d_params, int n, const 
                 int m = n - c0 < chunk ? n - c0 : chunk;
                 for (int k = start[q]; k < start[q + 1]; k++) {
                     int l = lev[k];
-                    fn(&lv[l], m, x + 3 * (size_t)c0, d_out + (size_t)c0 * ld + l * g->n_feat,
-                       ld);
+                    fn(&lv[l], m, x + 3 * (size_t)c0, d_out + (size_t)c0 * ld + l * g->n_feat, ld);
                 }
             }
     }

@@ -8,17 +8,22 @@
  * ((i * 1) ^ (j * 2654435761u) ^ (k * 805459861u)) & (2^T - 1). Entry e of level l holds its
  * F features at params[offset[l] + e F + f]. The output is level-major: out[i][l F + f].
  *
- * Arithmetic (all float): p = x * res; c = (int)p (p >= 0), min(c, res-1); w = p - c;
- * corner weight ((wx' * wy') * wz') with wx' = 1 - wx or wx; forward sums the 8 corners in
- * order c = i + 2j + 4k starting from the first product, backward adds w * g into each corner
- * in sample order, corners in the same order. The SIMD paths do exactly these operations (no
- * fused multiply-add), so every path and every thread count gives bit-identical results.
+ * Coordinates are clamped to [0,1] (NaN counts as 0). Arithmetic, all float, corner
+ * c = i + 2j + 4k: p = x * res; cell (int)p, at most res - 1; w = p - cell; corner weight
+ * w_c = wx' * (wy' * wz') with wx' = 1 - wx (i = 0) or wx (i = 1); forward
+ * out = ((p0 + p2) + (p4 + p6)) + ((p1 + p3) + (p5 + p7)) with p_c = table_c * w_c; backward
+ * d_c = d_c + w_c * g per corner, corners in order, samples in order. Every path (portable C,
+ * AVX2, AVX-512) does exactly these operations, no fused multiply-add, so all paths and all
+ * thread counts give bit-identical results.
  *
- * Threading: forward splits samples, backward splits levels (a level's table is owned by one
- * thread and accumulated in sample order: deterministic, no atomics). Called inside an OpenMP
- * parallel region both run on the calling thread only. No allocation per call.
- * Kernels are picked at run time from nrf_cpu_simd(): AVX-512 (index and weight computation on
- * 16 samples per vector, table loads per corner with software prefetch) or portable C. */
+ * Threading (OpenMP): forward splits samples; backward splits levels (a level's table is
+ * owned by one thread and accumulated in sample order: deterministic, no atomics). Inside an
+ * OpenMP parallel region, or for n < 4096, both run on the calling thread only. No allocation
+ * per call, nothing kept between calls.
+ * Kernels are picked at run time from nrf_cpu_simd(): AVX-512 (offsets and weights for 16
+ * samples per zmm, then per-sample loads of corner x-pairs with software prefetch), AVX2 (the
+ * same with ymm), or portable C. See hashgrid.c for the schedule and hashgrid_avx512.c for the
+ * kernels. */
 #ifndef NRF_FIELD_HASHGRID_H
 #define NRF_FIELD_HASHGRID_H
 
@@ -69,10 +74,12 @@ void nrf_hashgrid_forward_ref(const nrf_hashgrid *g, const float *params, int n,
 void nrf_hashgrid_backward_ref(const nrf_hashgrid *g, float *d_params, int n, const float *x,
                                const float *d_out, int ld);
 
-/* Schedule knobs, for benchmarks: the levels are cut into consecutive groups whose tables
- * total at most group_kb KB; each group runs over the samples in chunks of chunk samples, a
- * chunk running all of the group's levels. 0 = default. prefetch: software prefetch on/off.
- * Results never depend on them. Not thread-safe; set before use. */
+/* Schedule knobs, for benchmarks (0 = default; results never depend on them; not thread-safe,
+ * set before use). Forward: levels whose table is at most fwd_group_kb KB (default 1024) run
+ * together over chunks of fwd_chunk samples (default 8192), each larger one level-major over
+ * all samples. Backward: each thread's levels are cut into consecutive groups whose tables
+ * total at most bwd_group_kb KB (default: unlimited, one group), a group running over chunks
+ * of bwd_chunk samples (default 4096). prefetch: software prefetch on (default) / off. */
 typedef struct {
     int fwd_chunk, bwd_chunk, fwd_group_kb, bwd_group_kb, prefetch;
 } nrf_hashgrid_tuning;
@@ -94,5 +101,9 @@ void nrf_hashgrid_fwd_level_avx512(const nrf_hashgrid_level *lv, int n, const fl
                                    int ld_out);
 void nrf_hashgrid_bwd_level_avx512(const nrf_hashgrid_level *lv, int n, const float *x,
                                    const float *d_out, int ld);
+void nrf_hashgrid_fwd_level_avx2(const nrf_hashgrid_level *lv, int n, const float *x, float *out,
+                                 int ld_out);
+void nrf_hashgrid_bwd_level_avx2(const nrf_hashgrid_level *lv, int n, const float *x,
+                                 const float *d_out, int ld);
 
 #endif

@@ -1,6 +1,7 @@
-/* AVX-512 hash-grid kernels: one level over a run of samples.
+/* AVX-512 and AVX2 hash-grid kernels: one level over a run of samples.
  *
- * Two stages per block of 16 samples:
+ * Two stages per block of 16 samples (the AVX2 build differs only in the prep, done as two
+ * halves of 8 in ymm; the per-sample stage uses 128/256-bit operations and is shared):
  *  - prep (zmm, 16 samples per vector): deinterleave and clamp x; cell and fractional position
  *    per axis; the table offsets (entry << log2 F) of the four corners (0,j,k) and the x-pair
  *    delta (corner (1,j,k) = corner (0,j,k) ^ ((cx ^ (cx+1)) & mask); dense levels: the base
@@ -23,9 +24,15 @@
  * bit-identical to the portable path. */
 #include "field/hashgrid.h"
 
+/* The documented arithmetic has no fused multiply-add: keep it under -ffp-contract=fast
+ * (the GNU-mode default) too, so that every path stays bit-identical. */
+#pragma GCC optimize("fp-contract=off")
+
 #include <immintrin.h>
 
-#define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,prfchw")))
+#define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,avx2,prfchw")))
+/* AVX2 path: no prfchw (prefetch for write falls back to prefetcht0 there) */
+#define T256 __attribute__((target("avx2")))
 #define INLINE static inline __attribute__((always_inline))
 
 #define P1 2654435761u
@@ -88,8 +95,8 @@ INLINE T512 void axis(__m512 p, __m512 scale, __m512i rm1, __m512i *c, __m512 *w
     *w = _mm512_sub_ps(f, _mm512_cvtepi32_ps(ci));
 }
 
-INLINE T512 void prep(const int DENSE, const nrf_hashgrid_level *lv, const float *x, int m,
-                      blk *b) {
+INLINE T512 void prep512(const int DENSE, const nrf_hashgrid_level *lv, const float *x, int m,
+                         blk *b) {
     __m512 px, py, pz;
     load_xyz(x, m, &px, &py, &pz);
     const __m512 scale = _mm512_set1_ps((float)lv->res);
@@ -151,8 +158,10 @@ INLINE void prefetch_block(const int F, const int DENSE, const int WRITE, const 
         uint32_t o[8];
         offsets(DENSE, k, b, s, o);
         for (int c = 0; c < 8; c += DENSE ? 2 : 1) {
-            if (WRITE) __builtin_prefetch(k->t + o[c], 1, 3);
-            else __builtin_prefetch(k->t + o[c], 0, 3);
+            if (WRITE)
+                __builtin_prefetch(k->t + o[c], 1, 3);
+            else
+                __builtin_prefetch(k->t + o[c], 0, 3);
             if (DENSE && F == 8) __builtin_prefetch(k->t + o[c] + 8, WRITE, 3);
         }
     }
@@ -160,7 +169,7 @@ INLINE void prefetch_block(const int F, const int DENSE, const int WRITE, const 
 
 /* ---------------------------------------------------------------- forward -------------- */
 
-INLINE T512 void fwd_sample(const int F, const int DENSE, const kc *k, const blk *b, int s,
+INLINE T256 void fwd_sample(const int F, const int DENSE, const kc *k, const blk *b, int s,
                             float *out) {
     uint32_t o[8];
     offsets(DENSE, k, b, s, o);
@@ -169,9 +178,9 @@ INLINE T512 void fwd_sample(const int F, const int DENSE, const kc *k, const blk
         __m128 a = _mm_unpacklo_ps(_mm_load_ss(b->wx0 + s), _mm_load_ss(b->wx1 + s));
         __m128 p[4];
         for (int q = 0; q < 4; q++) {
-            __m128 d = DENSE ? _mm_castpd_ps(_mm_load_sd((const double *)(t + o[2 * q])))
-                             : _mm_unpacklo_ps(_mm_load_ss(t + o[2 * q]),
-                                               _mm_load_ss(t + o[2 * q + 1]));
+            __m128 d =
+                DENSE ? _mm_castpd_ps(_mm_load_sd((const double *)(t + o[2 * q])))
+                      : _mm_unpacklo_ps(_mm_load_ss(t + o[2 * q]), _mm_load_ss(t + o[2 * q + 1]));
             p[q] = _mm_mul_ps(d, _mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])));
         }
         __m128 S = _mm_add_ps(_mm_add_ps(p[0], p[1]), _mm_add_ps(p[2], p[3]));
@@ -181,7 +190,8 @@ INLINE T512 void fwd_sample(const int F, const int DENSE, const kc *k, const blk
         __m128 p[4];
         for (int q = 0; q < 4; q++) {
             __m128 d;
-            if (DENSE) d = _mm_loadu_ps(t + o[2 * q]);
+            if (DENSE)
+                d = _mm_loadu_ps(t + o[2 * q]);
             else
                 d = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd((const double *)(t + o[2 * q]))),
                                  (const __m64 *)(t + o[2 * q + 1]));
@@ -194,7 +204,8 @@ INLINE T512 void fwd_sample(const int F, const int DENSE, const kc *k, const blk
         __m256 p[4];
         for (int q = 0; q < 4; q++) {
             __m256 d;
-            if (DENSE) d = _mm256_loadu_ps(t + o[2 * q]);
+            if (DENSE)
+                d = _mm256_loadu_ps(t + o[2 * q]);
             else
                 d = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(t + o[2 * q])),
                                          _mm_loadu_ps(t + o[2 * q + 1]), 1);
@@ -203,26 +214,24 @@ INLINE T512 void fwd_sample(const int F, const int DENSE, const kc *k, const blk
         __m256 S = _mm256_add_ps(_mm256_add_ps(p[0], p[1]), _mm256_add_ps(p[2], p[3]));
         _mm_storeu_ps(out, _mm_add_ps(_mm256_castps256_ps128(S), _mm256_extractf128_ps(S, 1)));
     } else {
-        __m512 a = _mm512_mask_blend_ps((__mmask16)0xFF00, _mm512_set1_ps(b->wx0[s]),
-                                        _mm512_set1_ps(b->wx1[s]));
-        __m512 p[4];
+        /* the pair as two ymm: [c0] and [c1] */
+        __m256 a0 = _mm256_set1_ps(b->wx0[s]), a1 = _mm256_set1_ps(b->wx1[s]);
+        __m256 p0[4], p1[4];
         for (int q = 0; q < 4; q++) {
-            __m512 d;
-            if (DENSE) d = _mm512_loadu_ps(t + o[2 * q]);
-            else
-                d = _mm512_insertf32x8(_mm512_castps256_ps512(_mm256_loadu_ps(t + o[2 * q])),
-                                       _mm256_loadu_ps(t + o[2 * q + 1]), 1);
-            p[q] = _mm512_mul_ps(d, _mm512_mul_ps(a, _mm512_set1_ps(b->wyz[q][s])));
+            const float *d0 = t + o[2 * q], *d1 = DENSE ? d0 + 8 : t + o[2 * q + 1];
+            __m256 wq = _mm256_set1_ps(b->wyz[q][s]);
+            p0[q] = _mm256_mul_ps(_mm256_loadu_ps(d0), _mm256_mul_ps(a0, wq));
+            p1[q] = _mm256_mul_ps(_mm256_loadu_ps(d1), _mm256_mul_ps(a1, wq));
         }
-        __m512 S = _mm512_add_ps(_mm512_add_ps(p[0], p[1]), _mm512_add_ps(p[2], p[3]));
-        _mm256_storeu_ps(out, _mm256_add_ps(_mm512_castps512_ps256(S),
-                                            _mm512_extractf32x8_ps(S, 1)));
+        __m256 S0 = _mm256_add_ps(_mm256_add_ps(p0[0], p0[1]), _mm256_add_ps(p0[2], p0[3]));
+        __m256 S1 = _mm256_add_ps(_mm256_add_ps(p1[0], p1[1]), _mm256_add_ps(p1[2], p1[3]));
+        _mm256_storeu_ps(out, _mm256_add_ps(S0, S1));
     }
 }
 
 /* ---------------------------------------------------------------- backward ------------- */
 
-INLINE T512 void bwd_sample(const int F, const int DENSE, const kc *k, const blk *b, int s,
+INLINE T256 void bwd_sample(const int F, const int DENSE, const kc *k, const blk *b, int s,
                             const float *g) {
     uint32_t o[8];
     offsets(DENSE, k, b, s, o);
@@ -276,24 +285,89 @@ INLINE T512 void bwd_sample(const int F, const int DENSE, const kc *k, const blk
             }
         }
     } else {
-        __m512 a = _mm512_mask_blend_ps((__mmask16)0xFF00, _mm512_set1_ps(b->wx0[s]),
-                                        _mm512_set1_ps(b->wx1[s]));
-        __m512 G = _mm512_broadcast_f32x8(_mm256_loadu_ps(g));
+        __m256 a0 = _mm256_set1_ps(b->wx0[s]), a1 = _mm256_set1_ps(b->wx1[s]);
+        __m256 G = _mm256_loadu_ps(g);
         for (int q = 0; q < 4; q++) {
-            __m512 u = _mm512_mul_ps(_mm512_mul_ps(a, _mm512_set1_ps(b->wyz[q][s])), G);
-            if (DENSE) {
-                float *p = t + o[2 * q];
-                _mm512_storeu_ps(p, _mm512_add_ps(_mm512_loadu_ps(p), u));
-            } else {
-                float *p0 = t + o[2 * q], *p1 = t + o[2 * q + 1];
-                __m512 v = _mm512_insertf32x8(_mm512_castps256_ps512(_mm256_loadu_ps(p0)),
-                                              _mm256_loadu_ps(p1), 1);
-                v = _mm512_add_ps(v, u);
-                _mm256_storeu_ps(p0, _mm512_castps512_ps256(v));
-                _mm256_storeu_ps(p1, _mm512_extractf32x8_ps(v, 1));
-            }
+            __m256 wq = _mm256_set1_ps(b->wyz[q][s]);
+            float *p0 = t + o[2 * q], *p1 = DENSE ? p0 + 8 : t + o[2 * q + 1];
+            __m256 u0 = _mm256_mul_ps(_mm256_mul_ps(a0, wq), G);
+            __m256 u1 = _mm256_mul_ps(_mm256_mul_ps(a1, wq), G);
+            _mm256_storeu_ps(p0, _mm256_add_ps(_mm256_loadu_ps(p0), u0));
+            _mm256_storeu_ps(p1, _mm256_add_ps(_mm256_loadu_ps(p1), u1));
         }
     }
+}
+
+/* ---------------------------------------------------------------- AVX2 prep ------------ */
+
+/* The same block from two halves of 8 samples in ymm registers. */
+INLINE T256 void prep256_half(const int DENSE, const nrf_hashgrid_level *lv, const float *x, int m,
+                              blk *b, int h) {
+    __m256 v0, v1, v2;
+    if (m >= 8) {
+        v0 = _mm256_loadu_ps(x);
+        v1 = _mm256_loadu_ps(x + 8);
+        v2 = _mm256_loadu_ps(x + 16);
+    } else {
+        float tmp[24] __attribute__((aligned(32)));
+        for (int i = 0; i < 24; i++) tmp[i] = i < 3 * m ? x[i] : 0.0f;
+        v0 = _mm256_load_ps(tmp);
+        v1 = _mm256_load_ps(tmp + 8);
+        v2 = _mm256_load_ps(tmp + 16);
+    }
+    /* blend the three registers so each lane holds a wanted element, then permute */
+    __m256 X = _mm256_blend_ps(_mm256_blend_ps(v0, v1, 0x92), v2, 0x24);
+    __m256 Y = _mm256_blend_ps(_mm256_blend_ps(v0, v1, 0x24), v2, 0x49);
+    __m256 Z = _mm256_blend_ps(_mm256_blend_ps(v0, v1, 0x49), v2, 0x92);
+    X = _mm256_permutevar8x32_ps(X, _mm256_setr_epi32(0, 3, 6, 1, 4, 7, 2, 5));
+    Y = _mm256_permutevar8x32_ps(Y, _mm256_setr_epi32(1, 4, 7, 2, 5, 0, 3, 6));
+    Z = _mm256_permutevar8x32_ps(Z, _mm256_setr_epi32(2, 5, 0, 3, 6, 1, 4, 7));
+    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
+    const __m256 scale = _mm256_set1_ps((float)lv->res);
+    const __m256i rm1 = _mm256_set1_epi32(lv->res - 1);
+    __m256 P[3] = {X, Y, Z}, w[3];
+    __m256i c[3];
+    for (int a = 0; a < 3; a++) {
+        __m256 f = _mm256_mul_ps(_mm256_min_ps(_mm256_max_ps(P[a], zero), one), scale);
+        c[a] = _mm256_min_epi32(_mm256_cvttps_epi32(f), rm1);
+        w[a] = _mm256_sub_ps(f, _mm256_cvtepi32_ps(c[a]));
+    }
+    const __m128i sh = _mm_cvtsi32_si128(lv->log2_feat);
+    if (DENSE) {
+        __m256i s1 = _mm256_set1_epi32((int)lv->stride1), s2 = _mm256_set1_epi32((int)lv->stride2);
+        __m256i base = _mm256_add_epi32(
+            c[0], _mm256_add_epi32(_mm256_mullo_epi32(c[1], s1), _mm256_mullo_epi32(c[2], s2)));
+        _mm256_store_si256((__m256i *)(b->hx + 8 * h), _mm256_sll_epi32(base, sh));
+    } else {
+        const __m256i p1 = _mm256_set1_epi32((int)P1), p2 = _mm256_set1_epi32((int)P2);
+        const __m256i mask = _mm256_set1_epi32((int)lv->mask);
+        __m256i hy[2], hz[2];
+        hy[0] = _mm256_mullo_epi32(c[1], p1);
+        hy[1] = _mm256_add_epi32(hy[0], p1);
+        hz[0] = _mm256_mullo_epi32(c[2], p2);
+        hz[1] = _mm256_add_epi32(hz[0], p2);
+        for (int q = 0; q < 4; q++) {
+            __m256i e = _mm256_xor_si256(_mm256_xor_si256(c[0], hy[q & 1]), hz[q >> 1]);
+            _mm256_store_si256((__m256i *)(b->o[q] + 8 * h),
+                               _mm256_sll_epi32(_mm256_and_si256(e, mask), sh));
+        }
+        __m256i x1 = _mm256_add_epi32(c[0], _mm256_set1_epi32(1));
+        __m256i dx = _mm256_and_si256(_mm256_xor_si256(c[0], x1), mask);
+        _mm256_store_si256((__m256i *)(b->hx + 8 * h), _mm256_sll_epi32(dx, sh));
+    }
+    __m256 wy0 = _mm256_sub_ps(one, w[1]), wz0 = _mm256_sub_ps(one, w[2]);
+    _mm256_store_ps(b->wx0 + 8 * h, _mm256_sub_ps(one, w[0]));
+    _mm256_store_ps(b->wx1 + 8 * h, w[0]);
+    _mm256_store_ps(b->wyz[0] + 8 * h, _mm256_mul_ps(wy0, wz0));
+    _mm256_store_ps(b->wyz[1] + 8 * h, _mm256_mul_ps(w[1], wz0));
+    _mm256_store_ps(b->wyz[2] + 8 * h, _mm256_mul_ps(wy0, w[2]));
+    _mm256_store_ps(b->wyz[3] + 8 * h, _mm256_mul_ps(w[1], w[2]));
+}
+
+INLINE T256 void prep256(const int DENSE, const nrf_hashgrid_level *lv, const float *x, int m,
+                         blk *b) {
+    prep256_half(DENSE, lv, x, m, b, 0);
+    prep256_half(DENSE, lv, m > 8 ? x + 24 : x, m - 8, b, 1);
 }
 
 /* ---------------------------------------------------------------- drivers -------------- */
@@ -307,58 +381,89 @@ INLINE void make_kc(const nrf_hashgrid_level *lv, const float *t, kc *k) {
 }
 
 /* BWD = 0: x -> out; BWD = 1: g -> table. io is out or d_out, at the level's first column. */
-INLINE T512 void run(const int F, const int DENSE, const int BWD, const nrf_hashgrid_level *lv,
-                     int n, const float *x, float *io, ptrdiff_t ld) {
-    kc k;
-    make_kc(lv, BWD ? lv->dtable : lv->table, &k);
-    blk ring[RING] __attribute__((aligned(64)));
-    int nb = (n + 15) / 16;
-    for (int b = 0; b < PF_BLOCKS && b < nb; b++) {
-        int m = n - 16 * b < 16 ? n - 16 * b : 16;
-        prep(DENSE, lv, x + (size_t)48 * b, m, &ring[b]);
+#define DEFINE_RUN(NAME, TARGET, PREP)                                                             \
+    INLINE TARGET void NAME(const int F, const int DENSE, const int BWD,                           \
+                            const nrf_hashgrid_level *lv, int n, const float *x, float *io,        \
+                            ptrdiff_t ld) {                                                        \
+        kc k;                                                                                      \
+        make_kc(lv, BWD ? lv->dtable : lv->table, &k);                                             \
+        blk ring[RING] __attribute__((aligned(64)));                                               \
+        int nb = (n + 15) / 16;                                                                    \
+        for (int b = 0; b < PF_BLOCKS && b < nb; b++) {                                            \
+            int m = n - 16 * b < 16 ? n - 16 * b : 16;                                             \
+            PREP(DENSE, lv, x + (size_t)48 * b, m, &ring[b]);                                      \
+        }                                                                                          \
+        for (int b = 0; b < nb; b++) {                                                             \
+            int bn = b + PF_BLOCKS;                                                                \
+            if (bn < nb) {                                                                         \
+                int mn = n - 16 * bn < 16 ? n - 16 * bn : 16;                                      \
+                PREP(DENSE, lv, x + (size_t)48 * bn, mn, &ring[bn % RING]);                        \
+                if (lv->prefetch) prefetch_block(F, DENSE, BWD, &k, &ring[bn % RING]);             \
+            }                                                                                      \
+            const blk *cur = &ring[b % RING];                                                      \
+            int m = n - 16 * b < 16 ? n - 16 * b : 16;                                             \
+            float *row = io + (size_t)16 * b * ld;                                                 \
+            if (BWD)                                                                               \
+                for (int s = 0; s < m; s++) bwd_sample(F, DENSE, &k, cur, s, row + s * ld);        \
+            else                                                                                   \
+                for (int s = 0; s < m; s++) fwd_sample(F, DENSE, &k, cur, s, row + s * ld);        \
+        }                                                                                          \
     }
-    for (int b = 0; b < nb; b++) {
-        int bn = b + PF_BLOCKS;
-        if (bn < nb) {
-            int mn = n - 16 * bn < 16 ? n - 16 * bn : 16;
-            prep(DENSE, lv, x + (size_t)48 * bn, mn, &ring[bn % RING]);
-            if (lv->prefetch) prefetch_block(F, DENSE, BWD, &k, &ring[bn % RING]);
-        }
-        const blk *cur = &ring[b % RING];
-        int m = n - 16 * b < 16 ? n - 16 * b : 16;
-        float *row = io + (size_t)16 * b * ld;
-        if (BWD)
-            for (int s = 0; s < m; s++) bwd_sample(F, DENSE, &k, cur, s, row + s * ld);
-        else
-            for (int s = 0; s < m; s++) fwd_sample(F, DENSE, &k, cur, s, row + s * ld);
-    }
-}
 
-#define DISPATCH(BWD, lv, n, x, io, ld)                                                            \
+DEFINE_RUN(run512, T512, prep512)
+DEFINE_RUN(run256, T256, prep256)
+
+#define DISPATCH(RUN, BWD, lv, n, x, io, ld)                                                       \
     do {                                                                                           \
         if ((lv)->dense) {                                                                         \
             switch ((lv)->log2_feat) {                                                             \
-            case 0: run(1, 1, BWD, lv, n, x, io, ld); break;                                       \
-            case 1: run(2, 1, BWD, lv, n, x, io, ld); break;                                       \
-            case 2: run(4, 1, BWD, lv, n, x, io, ld); break;                                       \
-            default: run(8, 1, BWD, lv, n, x, io, ld); break;                                      \
+            case 0:                                                                                \
+                RUN(1, 1, BWD, lv, n, x, io, ld);                                                  \
+                break;                                                                             \
+            case 1:                                                                                \
+                RUN(2, 1, BWD, lv, n, x, io, ld);                                                  \
+                break;                                                                             \
+            case 2:                                                                                \
+                RUN(4, 1, BWD, lv, n, x, io, ld);                                                  \
+                break;                                                                             \
+            default:                                                                               \
+                RUN(8, 1, BWD, lv, n, x, io, ld);                                                  \
+                break;                                                                             \
             }                                                                                      \
         } else {                                                                                   \
             switch ((lv)->log2_feat) {                                                             \
-            case 0: run(1, 0, BWD, lv, n, x, io, ld); break;                                       \
-            case 1: run(2, 0, BWD, lv, n, x, io, ld); break;                                       \
-            case 2: run(4, 0, BWD, lv, n, x, io, ld); break;                                       \
-            default: run(8, 0, BWD, lv, n, x, io, ld); break;                                      \
+            case 0:                                                                                \
+                RUN(1, 0, BWD, lv, n, x, io, ld);                                                  \
+                break;                                                                             \
+            case 1:                                                                                \
+                RUN(2, 0, BWD, lv, n, x, io, ld);                                                  \
+                break;                                                                             \
+            case 2:                                                                                \
+                RUN(4, 0, BWD, lv, n, x, io, ld);                                                  \
+                break;                                                                             \
+            default:                                                                               \
+                RUN(8, 0, BWD, lv, n, x, io, ld);                                                  \
+                break;                                                                             \
             }                                                                                      \
         }                                                                                          \
     } while (0)
 
 T512 void nrf_hashgrid_fwd_level_avx512(const nrf_hashgrid_level *lv, int n, const float *x,
                                         float *out, int ld_out) {
-    DISPATCH(0, lv, n, x, out, ld_out);
+    DISPATCH(run512, 0, lv, n, x, out, ld_out);
 }
 
 T512 void nrf_hashgrid_bwd_level_avx512(const nrf_hashgrid_level *lv, int n, const float *x,
                                         const float *d_out, int ld) {
-    DISPATCH(1, lv, n, x, (float *)d_out, ld);
+    DISPATCH(run512, 1, lv, n, x, (float *)d_out, ld);
+}
+
+T256 void nrf_hashgrid_fwd_level_avx2(const nrf_hashgrid_level *lv, int n, const float *x,
+                                      float *out, int ld_out) {
+    DISPATCH(run256, 0, lv, n, x, out, ld_out);
+}
+
+T256 void nrf_hashgrid_bwd_level_avx2(const nrf_hashgrid_level *lv, int n, const float *x,
+                                      const float *d_out, int ld) {
+    DISPATCH(run256, 1, lv, n, x, (float *)d_out, ld);
 }

@@ -6,17 +6,21 @@
  *    K > 128 or M > 128 (the vanilla field's 256-wide layers) and at the AVX2 level (whose gemm
  *    kernels beat the portable small-shape code).
  *  - Small-shape path (K <= 128 and M <= 128: the instant-ngp MLPs, run on 2^18..2^19 rows).
- *    Everything is fused per block of rows, W is read in place (row-major, it sits in L1):
+ *    Fused per block of rows, W read in place (row-major; it sits in L1):
  *      forward:  register-tiled micro-kernel (MR rows x NV zmm of outputs, X broadcast), bias
  *                and activation applied on the store. Narrow outputs (the rgb head, M = 3):
  *                per output column, 16 rows' dot products along K, summed by a transpose tree.
- *      backward: per sub-block of rows (L1-resident): activation derivative written back into
- *                dY + db column sums, then dX = dY W^T (the forward kernel on a transposed
- *                copy of W, made once per call), then dW += X^T dY into a per-chunk partial.
- *                Partials (fixed chunks of BWD_CHUNK rows) are added in chunk order, so dW and
- *                db are bit-identical for any thread count.
- *    Each SIMD kernel has a plain-C twin (NRF_SIMD=scalar, non-AVX-512 CPUs without AVX2);
- *    they agree to float rounding, not bit for bit.
+ *      backward: per sub-block of BWD_SUB rows (L2-resident): activation derivative written
+ *                back into dY + db column sums, then dX = dY W^T (the forward kernel on a
+ *                transposed copy of W, made once per call), then dW += X^T dY into a per-chunk
+ *                partial (register tiles along M, or along K for narrow M). The partials (fixed
+ *                chunks of BWD_CHUNK rows) are added in chunk order, so dW and db are
+ *                bit-identical for any thread count.
+ *    The streamed operands (X, dY, Y) are software-prefetched a few dozen rows ahead: these
+ *    layers are as much memory- as compute-bound, and the hardware prefetchers alone leave the
+ *    DRAM reads mostly serialised with the arithmetic.
+ *    Each SIMD kernel has a plain-C twin (NRF_SIMD=scalar, CPUs without AVX2); they agree to
+ *    float rounding, not bit for bit.
  * Both paths run on omp_get_max_threads() threads from serial code and on the calling thread
  * alone inside a parallel region. Scratch (transposed W, partial sums) is per calling thread,
  * grown on demand and kept, so steady-state calls allocate nothing. */
@@ -34,7 +38,12 @@
 #define SMALL_MAX 128  /* small path: K <= SMALL_MAX and M <= SMALL_MAX */
 #define FWD_BLOCK 192  /* forward rows per work unit (a multiple of every row tile) */
 #define BWD_CHUNK 4096 /* backward rows per dW/db partial: fixes the summation order */
-#define BWD_SUB 32     /* backward rows per fused sub-block (dY, X, dX rows stay in L1) */
+#define BWD_SUB 128    /* backward rows per fused sub-block (its dY, X, dX rows stay in L2) */
+/* Software prefetch distances (rows ahead) for the streamed operands (measured on Zen 5: up to
+ * 1.7x on the memory-bound layers, e.g. the 64 -> 16 and 64 -> 3 forwards). */
+#define FWD_PF_TILE 24   /* forward tile kernel, X rows */
+#define FWD_PF_NARROW 32 /* forward narrow kernel, X rows */
+#define BWD_PF 32        /* backward: dY and Y rows (activation pass), X rows (dW pass) */
 
 /* ================================================================ GEMM path ========== */
 
@@ -139,10 +148,14 @@ static int fwd_narrow_better(int K, int M) {
     return 16 * M * (2 * nkv + 2) + 45 * M < 16 * 2 * K;
 }
 
-/* dW layout for the AVX-512 kernel: vectors along M (P[k][j], "a") or along K (P[j][k], "b"),
- * whichever wastes fewer lanes. */
+/* dW layout for the AVX-512 kernel: vectors along M (P[k][j], "a": broadcasts from X rows) or
+ * along K (P[j][k], "b": broadcasts from dY rows, X rows loaded whole), whichever gives the wider
+ * register tile (up to 4 vectors); "a" on a tie. With M = 16 or 3 and K = 64, "b" also reads X
+ * rows front to back, which the hardware prefetchers follow far better than "a"'s strided passes.
+ */
 static int dw_transposed(int K, int M) {
-    return ((M + 15) / 16) * K > ((K + 15) / 16) * M;
+    int nv_a = (M + 15) / 16, nv_b = (K + 15) / 16;
+    return (nv_b < 4 ? nv_b : 4) > (nv_a < 4 ? nv_a : 4);
 }
 
 /* ================================================================ scalar kernels ===== */
@@ -237,45 +250,45 @@ INLINE T512 __m512 act512(__m512 v, nrf_act act) {
 /* One tile of the forward product: rows i < mr (rows past mr alias the last one and are not
  * stored), columns of NV vectors (the last masked by lm):
  *   y[i][j] = act(sum_k a[i][k] * b[k][j] + bias[j]),  fma chain in ascending k. */
-INLINE T512 void fwd_tile(const int NV, const int MR, int mr, int K, const float *a,
-                          ptrdiff_t lda, const float *b, ptrdiff_t ldb, __mmask16 lm,
-                          const float *bias, nrf_act act, float *y, ptrdiff_t ldy) {
+INLINE T512 void fwd_tile(const int NV, const int MR, int mr, int K, const float *a, ptrdiff_t lda,
+                          const float *b, ptrdiff_t ldb, __mmask16 lm, const float *bias,
+                          nrf_act act, float *y, ptrdiff_t ldy) {
     /* acc[i * NV + j]; at most 24 accumulators (a fixed-size array the compiler keeps in
      * registers once the loops over the constant NV and MR are unrolled) */
     if (K < 1) __builtin_unreachable(); /* (keeps acc in registers) K = 0 is handled by callers */
     __m512 acc[24];
     const float *ar[8];
-    #pragma GCC unroll 8
+#pragma GCC unroll 8
     for (int i = 0; i < MR; i++) {
         ar[i] = a + (i < mr ? i : mr - 1) * lda;
-        #pragma GCC unroll 4
+#pragma GCC unroll 4
         for (int j = 0; j < NV; j++) acc[i * NV + j] = _mm512_setzero_ps();
     }
 #pragma GCC unroll 2
     for (int k = 0; k < K; k++) {
         const float *bk = b + k * ldb;
         __m512 bv[4];
-        #pragma GCC unroll 4
+#pragma GCC unroll 4
         for (int j = 0; j < NV - 1; j++) bv[j] = _mm512_loadu_ps(bk + 16 * j);
         bv[NV - 1] = _mm512_maskz_loadu_ps(lm, bk + 16 * (NV - 1));
-        #pragma GCC unroll 8
+#pragma GCC unroll 8
         for (int i = 0; i < MR; i++) {
             __m512 av = _mm512_set1_ps(ar[i][k]);
-            #pragma GCC unroll 4
+#pragma GCC unroll 4
             for (int j = 0; j < NV; j++)
                 acc[i * NV + j] = _mm512_fmadd_ps(av, bv[j], acc[i * NV + j]);
         }
     }
     __m512 bb[4];
-    #pragma GCC unroll 4
+#pragma GCC unroll 4
     for (int j = 0; j < NV; j++)
         bb[j] = bias ? _mm512_maskz_loadu_ps(j < NV - 1 ? (__mmask16)0xFFFF : lm, bias + 16 * j)
                      : _mm512_setzero_ps();
-    #pragma GCC unroll 8
+#pragma GCC unroll 8
     for (int i = 0; i < MR; i++) {
         if (i >= mr) break;
         float *yr = y + i * ldy;
-        #pragma GCC unroll 4
+#pragma GCC unroll 4
         for (int j = 0; j < NV; j++) {
             __m512 v = act512(_mm512_add_ps(acc[i * NV + j], bb[j]), act);
             if (j < NV - 1)
@@ -295,11 +308,11 @@ INLINE T512 void dw_tile(const int NV, const int MR, int mi, int rows, const flo
     if (rows < 1) __builtin_unreachable();
     __m512 acc[24]; /* acc[i * NV + j], as in fwd_tile */
     int off[8];
-    #pragma GCC unroll 8
+#pragma GCC unroll 8
     for (int i = 0; i < MR; i++) {
         off[i] = i < mi ? i : mi - 1;
         const float *pi = p + off[i] * ldp;
-        #pragma GCC unroll 4
+#pragma GCC unroll 4
         for (int j = 0; j < NV - 1; j++) acc[i * NV + j] = _mm512_loadu_ps(pi + 16 * j);
         acc[i * NV + NV - 1] = _mm512_maskz_loadu_ps(lm, pi + 16 * (NV - 1));
     }
@@ -307,22 +320,22 @@ INLINE T512 void dw_tile(const int NV, const int MR, int mi, int rows, const flo
     for (int r = 0; r < rows; r++) {
         const float *vr = vs + r * ldv, *br = bs + r * ldb;
         __m512 vv[4];
-        #pragma GCC unroll 4
+#pragma GCC unroll 4
         for (int j = 0; j < NV - 1; j++) vv[j] = _mm512_loadu_ps(vr + 16 * j);
         vv[NV - 1] = _mm512_maskz_loadu_ps(lm, vr + 16 * (NV - 1));
-        #pragma GCC unroll 8
+#pragma GCC unroll 8
         for (int i = 0; i < MR; i++) {
             __m512 bv = _mm512_set1_ps(br[off[i]]);
-            #pragma GCC unroll 4
+#pragma GCC unroll 4
             for (int j = 0; j < NV; j++)
                 acc[i * NV + j] = _mm512_fmadd_ps(bv, vv[j], acc[i * NV + j]);
         }
     }
-    #pragma GCC unroll 8
+#pragma GCC unroll 8
     for (int i = 0; i < MR; i++) {
         if (i >= mi) break;
         float *pi = p + i * ldp;
-        #pragma GCC unroll 4
+#pragma GCC unroll 4
         for (int j = 0; j < NV - 1; j++) _mm512_storeu_ps(pi + 16 * j, acc[i * NV + j]);
         _mm512_mask_storeu_ps(pi + 16 * (NV - 1), lm, acc[i * NV + NV - 1]);
     }
@@ -336,14 +349,14 @@ INLINE T512 void dw_tile(const int NV, const int MR, int mi, int rows, const flo
 #define MR_1 8
 
 #define INST(NV, MR, SFX)                                                                          \
-    static T512 void fwd_k##NV##SFX(int mr, int K, const float *a, ptrdiff_t lda, const float *b, \
-                                     ptrdiff_t ldb, __mmask16 lm, const float *bias, nrf_act act, \
-                                     float *y, ptrdiff_t ldy) {                                    \
+    static T512 void fwd_k##NV##SFX(int mr, int K, const float *a, ptrdiff_t lda, const float *b,  \
+                                    ptrdiff_t ldb, __mmask16 lm, const float *bias, nrf_act act,   \
+                                    float *y, ptrdiff_t ldy) {                                     \
         fwd_tile(NV, MR, mr, K, a, lda, b, ldb, lm, bias, act, y, ldy);                            \
     }                                                                                              \
     static T512 void dw_k##NV##SFX(int mi, int rows, const float *bs, ptrdiff_t ldb,               \
-                                    const float *vs, ptrdiff_t ldv, __mmask16 lm, float *p,        \
-                                    ptrdiff_t ldp) {                                               \
+                                   const float *vs, ptrdiff_t ldv, __mmask16 lm, float *p,         \
+                                   ptrdiff_t ldp) {                                                \
         dw_tile(NV, MR, mi, rows, bs, ldb, vs, ldv, lm, p, ldp);                                   \
     }
 INST(4, MR_4, )
@@ -408,14 +421,23 @@ static T512 void fwd_narrow16(int rows, int K, int M, const float *a, ptrdiff_t 
         for (int c = 0; c < M; c++) y[i * ldy + c] = out[c][i];
 }
 
-/* fwd_rows_scalar's AVX-512 twin; with bt (= b^T, [M][K], ldbt) the narrow kernel is used. */
+static inline void prefetch_lines(const char *p, ptrdiff_t n) {
+    for (ptrdiff_t l = 0; l < n; l++) _mm_prefetch(p + 64 * l, _MM_HINT_T0);
+}
+
+/* fwd_rows_scalar's AVX-512 twin; with bt (= b^T, [M][K], ldbt) the narrow kernel is used.
+ * pf_rows > 0: prefetches the rows of a that far ahead. */
 static T512 void fwd_rows_avx512(int rows, int K, int M, const float *a, ptrdiff_t lda,
                                  const float *b, ptrdiff_t ldb, const float *bt, ptrdiff_t ldbt,
-                                 const float *bias, nrf_act act, float *y, ptrdiff_t ldy) {
+                                 const float *bias, nrf_act act, float *y, ptrdiff_t ldy,
+                                 int pf_rows) {
     if (bt) {
-        for (int r = 0; r < rows; r += 16)
+        for (int r = 0; r < rows; r += 16) {
+            if (pf_rows)
+                prefetch_lines((const char *)(a + (r + pf_rows) * lda), (16 * lda * 4 + 63) / 64);
             fwd_narrow16(rows - r < 16 ? rows - r : 16, K, M, a + r * lda, lda, bt, ldbt, bias, act,
                          y + r * ldy, ldy);
+        }
         return;
     }
     for (int j0 = 0; j0 < M; j0 += 64) {
@@ -423,9 +445,12 @@ static T512 void fwd_rows_avx512(int rows, int K, int M, const float *a, ptrdiff
         __mmask16 lm = tail_mask(w - 16 * (nv - 1));
         const float *bj = b + j0, *biasj = bias ? bias + j0 : NULL;
         float *yj = y + j0;
+        int npf = pf_rows && j0 == 0; /* the first panel streams the rows in */
 #define FWD_LOOP(NV, MR)                                                                           \
     for (int r = 0; r < rows; r += MR) {                                                           \
         int mr = rows - r < MR ? rows - r : MR;                                                    \
+        if (npf)                                                                                   \
+            prefetch_lines((const char *)(a + (r + pf_rows) * lda), (MR * lda * 4 + 63) / 64);     \
         if (mr <= MR / 2)                                                                          \
             fwd_k##NV##h(mr, K, a + r * lda, lda, bj, ldb, lm, biasj, act, yj + r * ldy, ldy);     \
         else                                                                                       \
@@ -483,28 +508,85 @@ static T512 void dw_avx512(int rows, int KB, int MV, const float *bs, ptrdiff_t 
     }
 }
 
-/* act_db_scalar's AVX-512 twin (same arithmetic per element; db summed in the same order). */
-static T512 void act_db_avx512(int rows, int M, float *g, ptrdiff_t ldg, const float *y,
-                               ptrdiff_t ldy, nrf_act act, float *db) {
+/* act_db_scalar's AVX-512 twin (same arithmetic per element; db summed in the same order), for
+ * rows of NV vectors (the last masked by lm), row by row so dY and Y stream in order; pfd > 0
+ * prefetches their rows that far ahead. */
+INLINE T512 void act_db_body(const int NV, int rows, __mmask16 lm, float *g, ptrdiff_t ldg,
+                             const float *y, ptrdiff_t ldy, nrf_act act, float *db, int pfd,
+                             const float *x, ptrdiff_t ldx, int xlines) {
     const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.0f);
-    for (int j0 = 0; j0 < M; j0 += 16) {
-        __mmask16 m = tail_mask(M - j0);
-        __m512 acc = _mm512_maskz_loadu_ps(m, db + j0);
-        for (int r = 0; r < rows; r++) {
-            float *gr = g + r * ldg + j0;
-            __m512 gv = _mm512_maskz_loadu_ps(m, gr);
+    __m512 acc[8];
+#pragma GCC unroll 8
+    for (int j = 0; j < NV; j++)
+        acc[j] = _mm512_maskz_loadu_ps(j < NV - 1 ? (__mmask16)0xFFFF : lm, db + 16 * j);
+    for (int r = 0; r < rows; r++) {
+        float *gr = g + r * ldg;
+        const float *yr = y + r * ldy;
+        if (pfd) {
+#pragma GCC unroll 8
+            for (int j = 0; j < NV; j++) {
+                _mm_prefetch((const char *)(gr + pfd * ldg + 16 * j), _MM_HINT_T0);
+                if (act != NRF_ACT_NONE)
+                    _mm_prefetch((const char *)(yr + pfd * ldy + 16 * j), _MM_HINT_T0);
+            }
+            const char *xr = (const char *)(x + (r + pfd) * ldx);
+            for (int l = 0; l < xlines; l++) _mm_prefetch(xr + 64 * l, _MM_HINT_T0);
+        }
+#pragma GCC unroll 8
+        for (int j = 0; j < NV; j++) {
+            __mmask16 m = j < NV - 1 ? (__mmask16)0xFFFF : lm;
+            __m512 gv = _mm512_maskz_loadu_ps(m, gr + 16 * j);
             if (act != NRF_ACT_NONE) {
-                __m512 yv = _mm512_maskz_loadu_ps(m, y + r * ldy + j0);
+                __m512 yv = _mm512_maskz_loadu_ps(m, yr + 16 * j);
                 if (act == NRF_ACT_RELU)
                     gv = _mm512_maskz_mov_ps(_mm512_cmp_ps_mask(yv, zero, _CMP_GT_OQ), gv);
                 else
                     gv = _mm512_mul_ps(gv, _mm512_mul_ps(yv, _mm512_sub_ps(one, yv)));
-                _mm512_mask_storeu_ps(gr, m, gv);
+                _mm512_mask_storeu_ps(gr + 16 * j, m, gv);
             }
-            acc = _mm512_add_ps(acc, gv);
+            acc[j] = _mm512_add_ps(acc[j], gv);
         }
-        _mm512_mask_storeu_ps(db + j0, m, acc);
     }
+#pragma GCC unroll 8
+    for (int j = 0; j < NV; j++)
+        _mm512_mask_storeu_ps(db + 16 * j, j < NV - 1 ? (__mmask16)0xFFFF : lm, acc[j]);
+}
+
+#define ACT_DB_INST(NV, ACT, SFX)                                                                  \
+    static T512 void act_db_##NV##SFX(int rows, __mmask16 lm, float *g, ptrdiff_t ldg,             \
+                                      const float *y, ptrdiff_t ldy, float *db, int pfd,           \
+                                      const float *x, ptrdiff_t ldx, int xl) {                     \
+        act_db_body(NV, rows, lm, g, ldg, y, ldy, ACT, db, pfd, x, ldx, xl);                       \
+    }
+#define ACT_DB_INST3(NV)                                                                           \
+    ACT_DB_INST(NV, NRF_ACT_NONE, n)                                                               \
+    ACT_DB_INST(NV, NRF_ACT_RELU, r) ACT_DB_INST(NV, NRF_ACT_SIGMOID, s)
+ACT_DB_INST3(1)
+ACT_DB_INST3(2)
+ACT_DB_INST3(3)
+ACT_DB_INST3(4)
+ACT_DB_INST3(5)
+ACT_DB_INST3(6)
+ACT_DB_INST3(7)
+ACT_DB_INST3(8)
+#undef ACT_DB_INST3
+#undef ACT_DB_INST
+
+typedef void (*act_db_fn)(int, __mmask16, float *, ptrdiff_t, const float *, ptrdiff_t, float *,
+                          int, const float *, ptrdiff_t, int);
+#define ACT_DB_ROW(NV)                                                                             \
+    { act_db_##NV##n, act_db_##NV##r, act_db_##NV##s }
+static const act_db_fn act_db_tab[8][3] = {ACT_DB_ROW(1), ACT_DB_ROW(2), ACT_DB_ROW(3),
+                                           ACT_DB_ROW(4), ACT_DB_ROW(5), ACT_DB_ROW(6),
+                                           ACT_DB_ROW(7), ACT_DB_ROW(8)};
+#undef ACT_DB_ROW
+
+static void act_db_avx512(int rows, int M, float *g, ptrdiff_t ldg, const float *y, ptrdiff_t ldy,
+                          nrf_act act, float *db, int pfd, const float *x, ptrdiff_t ldx, int K) {
+    int nv = (M + 15) / 16, w = M - 16 * (nv - 1);
+    int ai = act == NRF_ACT_RELU ? 1 : act == NRF_ACT_SIGMOID ? 2 : 0;
+    __mmask16 lm = (__mmask16)(w >= 16 ? 0xFFFF : (1u << w) - 1);
+    act_db_tab[nv - 1][ai](rows, lm, g, ldg, y, ldy, db, pfd, x, ldx, pfd ? (K * 4 + 63) / 64 : 0);
 }
 
 /* ================================================================ small-shape path === */
@@ -525,12 +607,15 @@ void nrf_dense_forward(float *Y, int ldy, const float *X, int ldx, const float *
         nrf_dense_forward_gemm(Y, ldy, X, ldx, W, b, n, k, m, act);
         return;
     }
-    int avx = nrf_cpu_simd() == NRF_SIMD_AVX512;
+    int avx = nrf_cpu_simd() == NRF_SIMD_AVX512 && k > 0; /* (K = 0: Y = act(b), portable) */
     float *Wt = NULL;
-    if (avx && k > 0 && fwd_narrow_better(k, m)) {
+    if (avx && fwd_narrow_better(k, m)) {
         Wt = tl_get(TL_WT, (size_t)k * m);
         if (Wt) transpose(Wt, W, m, k, m); /* else: the tile kernel, which needs no scratch */
     }
+    /* software prefetch of X rows ahead: a clear gain where reading X dominates (K >= M), a small
+     * loss where writing Y does */
+    int pf_rows = Wt ? FWD_PF_NARROW : k >= m ? FWD_PF_TILE : 0;
     int nblk = (n + FWD_BLOCK - 1) / FWD_BLOCK;
 #pragma omp parallel for schedule(static) if (want_threads(nblk))
     for (int blk = 0; blk < nblk; blk++) {
@@ -538,7 +623,7 @@ void nrf_dense_forward(float *Y, int ldy, const float *X, int ldx, const float *
         const float *x = X + (size_t)r0 * ldx;
         float *y = Y + (size_t)r0 * ldy;
         if (avx)
-            fwd_rows_avx512(rows, k, m, x, ldx, W, m, Wt, k, b, act, y, ldy);
+            fwd_rows_avx512(rows, k, m, x, ldx, W, m, Wt, k, b, act, y, ldy, pf_rows);
         else
             fwd_rows_scalar(rows, k, m, x, ldx, W, m, b, act, y, ldy);
     }
@@ -587,10 +672,10 @@ void nrf_dense_backward(float *dX, int lddx, int k_dx, float *dW, float *db, flo
                 float *g = dY + (size_t)r * lddy;
                 const float *y = Y + (size_t)r * ldy, *x = X + (size_t)r * ldx;
                 if (avx) {
-                    act_db_avx512(rows, m, g, lddy, y, ldy, act, pb);
+                    act_db_avx512(rows, m, g, lddy, y, ldy, act, pb, BWD_PF, x, ldx, k);
                     if (dX)
                         fwd_rows_avx512(rows, m, k_dx, g, lddy, Wt, k_dx, dx_narrow ? W : NULL, m,
-                                        NULL, NRF_ACT_NONE, dX + (size_t)r * lddx, lddx);
+                                        NULL, NRF_ACT_NONE, dX + (size_t)r * lddx, lddx, 0);
                     if (tr)
                         dw_avx512(rows, m, k, g, lddy, x, ldx, pw, k);
                     else

@@ -1,4 +1,6 @@
-/* Dense layers on row-major batches, built on nrf_sgemm. */
+/* Dense layers on row-major batches: fused AVX-512 kernels for small layers (k, m <= 128, the
+ * instant-ngp MLPs), nrf_sgemm for wider ones. Results are bit-identical for any thread count;
+ * called inside an OpenMP parallel region they run on the calling thread alone. */
 #ifndef NRF_FIELD_MLP_H
 #define NRF_FIELD_MLP_H
 

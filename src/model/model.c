@@ -151,6 +151,8 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
 void nrf_model_free(nrf_model *m) {
     nrf_hier_free(&m->hier);
     nrf_march_free(&m->march);
+    nrf_free(m->ray_scratch);
+    nrf_free(m->ray_ids);
     nrf_field_destroy(m->coarse);
     nrf_field_destroy(m->fine);
     nrf_free(m->block);
@@ -207,7 +209,9 @@ nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, flo
     m->off_coarse = 0;
     m->off_fine = nrf_pad_floats(m->coarse->n_params);
     m->n_params = m->off_fine + (m->fine ? nrf_pad_floats(m->fine->n_params) : 0);
-    if (alloc_params(m, with_optimizer) != NRF_OK) {
+    m->ray_scratch = nrf_alloc(sizeof(float) * 9 * (size_t)max_rays);
+    m->ray_ids = nrf_alloc(sizeof(uint64_t) * (size_t)max_rays);
+    if (alloc_params(m, with_optimizer) != NRF_OK || !m->ray_scratch || !m->ray_ids) {
         nrf_model_free(m);
         return NRF_ERR_NOMEM;
     }
@@ -301,8 +305,7 @@ nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d,
         return NRF_OK;
     }
     int R = m->max_rays;
-    float *bgs = malloc(sizeof(float) * 3 * (size_t)R);
-    NRF_ASSERT(bgs);
+    float *bgs = m->ray_scratch + 6 * (size_t)R;
     for (int i = 0; i < R; i++) memcpy(bgs + 3 * i, bg, sizeof(float) * 3);
     for (int r0 = 0; r0 < n; r0 += R) {
         int cnt = n - r0 < R ? n - r0 : R;
@@ -312,7 +315,6 @@ nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d,
         if (depth) memcpy(depth + r0, m->hier.depth, sizeof(float) * (size_t)cnt);
         if (opacity) memcpy(opacity + r0, m->hier.opacity, sizeof(float) * (size_t)cnt);
     }
-    free(bgs);
     return NRF_OK;
 }
 

@@ -4,6 +4,7 @@
 #include "render/volume.h"
 
 #include <math.h>
+#include <omp.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -11,7 +12,7 @@ void nrf_march_free(nrf_march *m) {
     nrf_occgrid_free(&m->grid);
     void *b[] = {m->ray_off, m->ray_cnt, m->rgb, m->depth, m->opacity, m->bg,    m->d_ray,
                  m->t,       m->xyz,     m->dir, m->sigma, m->col,     m->delta, m->d_sig,
-                 m->d_col,   m->s_t,     m->s_T, m->s_acc, m->alive,   m->s_ray};
+                 m->d_col,   m->s_t,     m->s_T, m->s_acc, m->alive,   m->s_ray, m->scratch};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -47,6 +48,8 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     M_ALLOC(m->d_sig, sizeof(float) * S);
     M_ALLOC(m->d_col, sizeof(float) * 3 * S);
     M_ALLOC(m->s_ray, sizeof(int) * S);
+    m->scratch_threads = omp_get_max_threads();
+    M_ALLOC(m->scratch, sizeof(float) * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
 #undef M_ALLOC
     if (!ok) {
         nrf_march_free(m);
@@ -76,8 +79,10 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     /* pass 1: count */
 #pragma omp parallel
     {
-        float *tmp = malloc(sizeof(float) * (size_t)m->max_per_ray);
-        NRF_ASSERT(tmp);
+        /* counting pass: positions go to this thread's slice of the sample buffer's tail */
+        int tid = omp_get_thread_num();
+        NRF_ASSERT(tid < m->scratch_threads);
+        float *tmp = m->scratch + (size_t)tid * m->max_per_ray;
 #pragma omp for schedule(static)
         for (int r = 0; r < n; r++) {
             float t0, t1, tn;

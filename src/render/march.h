@@ -22,6 +22,8 @@ typedef struct {
     /* inference state */
     float *s_t, *s_T, *s_acc;
     int *alive, *s_ray;
+    float *scratch; /* [threads][max_per_ray] for the counting pass */
+    int scratch_threads;
     int inf_cap;
 } nrf_march;
 

@@ -49,11 +49,9 @@ double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const
     memset(m->grads, 0, sizeof(float) * m->n_params);
     int R = m->max_rays;
     double sse_f = 0;
-    float *dc = malloc(sizeof(float) * 6 * (size_t)R);
-    NRF_ASSERT(dc);
+    float *dc = m->ray_scratch;
     float *df = dc + 3 * (size_t)R;
-    uint64_t *ids = malloc(sizeof(uint64_t) * (size_t)R);
-    NRF_ASSERT(ids);
+    uint64_t *ids = m->ray_ids;
     float scale = 2.0f / (3.0f * (float)n);
     for (int r0 = 0; r0 < n; r0 += R) {
         int cnt = n - r0 < R ? n - r0 : R;
@@ -71,8 +69,6 @@ double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const
         nrf_hier_backward(&m->hier, m->params + m->off_coarse, m->params + m->off_fine,
                           m->grads + m->off_coarse, m->grads + m->off_fine, dc, df);
     }
-    free(dc);
-    free(ids);
     m->step++;
     nrf_adam_update(m->params, m->adam_m, m->adam_v, m->grads, m->n_params, lr, m->cfg.adam_b1,
                     m->cfg.adam_b2, m->cfg.adam_eps, 0.0, m->step);
