@@ -33,6 +33,7 @@
 #include <immintrin.h>
 #include <math.h>
 #include <omp.h>
+#include <stdint.h>
 #include <string.h>
 
 #define SMALL_MAX 128  /* small path: K <= SMALL_MAX and M <= SMALL_MAX */
@@ -216,6 +217,12 @@ static void dw_scalar(int rows, int KB, int MV, const float *bs, ptrdiff_t ldb, 
 #define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,fma")))
 #define INLINE static inline __attribute__((always_inline))
 
+/* The address `floats` floats past p, for prefetching: it may lie past the end of p's array
+ * (prefetches never fault), so it is formed without pointer arithmetic. */
+INLINE const char *ahead(const float *p, ptrdiff_t floats) {
+    return (const char *)((uintptr_t)p + (uintptr_t)(floats * (ptrdiff_t)sizeof(float)));
+}
+
 INLINE T512 __mmask16 tail_mask(int w) {
     return w >= 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << (w > 0 ? w : 0)) - 1);
 }
@@ -249,10 +256,11 @@ INLINE T512 __m512 act512(__m512 v, nrf_act act) {
 
 /* One tile of the forward product: rows i < mr (rows past mr alias the last one and are not
  * stored), columns of NV vectors (the last masked by lm):
- *   y[i][j] = act(sum_k a[i][k] * b[k][j] + bias[j]),  fma chain in ascending k. */
+ *   y[i][j] = act(sum_k a[i][k] * b[k][j] + bias[j]),  fma chain in ascending k.
+ * Meanwhile prefetches npf (<= K) cache lines from pf, one per k step. */
 INLINE T512 void fwd_tile(const int NV, const int MR, int mr, int K, const float *a, ptrdiff_t lda,
                           const float *b, ptrdiff_t ldb, __mmask16 lm, const float *bias,
-                          nrf_act act, float *y, ptrdiff_t ldy) {
+                          nrf_act act, float *y, ptrdiff_t ldy, const char *pf, int npf) {
     /* acc[i * NV + j]; at most 24 accumulators (a fixed-size array the compiler keeps in
      * registers once the loops over the constant NV and MR are unrolled) */
     if (K < 1) __builtin_unreachable(); /* (keeps acc in registers) K = 0 is handled by callers */
@@ -264,21 +272,29 @@ INLINE T512 void fwd_tile(const int NV, const int MR, int mr, int K, const float
 #pragma GCC unroll 4
         for (int j = 0; j < NV; j++) acc[i * NV + j] = _mm512_setzero_ps();
     }
-#pragma GCC unroll 2
-    for (int k = 0; k < K; k++) {
-        const float *bk = b + k * ldb;
-        __m512 bv[4];
-#pragma GCC unroll 4
-        for (int j = 0; j < NV - 1; j++) bv[j] = _mm512_loadu_ps(bk + 16 * j);
-        bv[NV - 1] = _mm512_maskz_loadu_ps(lm, bk + 16 * (NV - 1));
-#pragma GCC unroll 8
-        for (int i = 0; i < MR; i++) {
-            __m512 av = _mm512_set1_ps(ar[i][k]);
-#pragma GCC unroll 4
-            for (int j = 0; j < NV; j++)
-                acc[i * NV + j] = _mm512_fmadd_ps(av, bv[j], acc[i * NV + j]);
-        }
+    /* k steps; the first npf of them also prefetch a line each (two loops, so the common one
+     * carries no prefetch bookkeeping) */
+#define FWD_KSTEP(k)                                                                               \
+    do {                                                                                           \
+        const float *bk = b + (k)*ldb;                                                             \
+        __m512 bv[4];                                                                              \
+        _Pragma("GCC unroll 4") for (int j = 0; j < NV - 1; j++) bv[j] =                           \
+            _mm512_loadu_ps(bk + 16 * j);                                                          \
+        bv[NV - 1] = _mm512_maskz_loadu_ps(lm, bk + 16 * (NV - 1));                                \
+        _Pragma("GCC unroll 8") for (int i = 0; i < MR; i++) {                                     \
+            __m512 av = _mm512_set1_ps(ar[i][k]);                                                  \
+            _Pragma("GCC unroll 4") for (int j = 0; j < NV; j++) acc[i * NV + j] =                 \
+                _mm512_fmadd_ps(av, bv[j], acc[i * NV + j]);                                       \
+        }                                                                                          \
+    } while (0)
+    int kp = npf < K ? npf : K, k = 0;
+    for (; k < kp; k++) {
+        _mm_prefetch(pf + 64 * k, _MM_HINT_T0);
+        FWD_KSTEP(k);
     }
+#pragma GCC unroll 2
+    for (; k < K; k++) FWD_KSTEP(k);
+#undef FWD_KSTEP
     __m512 bb[4];
 #pragma GCC unroll 4
     for (int j = 0; j < NV; j++)
@@ -351,8 +367,8 @@ INLINE T512 void dw_tile(const int NV, const int MR, int mi, int rows, const flo
 #define INST(NV, MR, SFX)                                                                          \
     static T512 void fwd_k##NV##SFX(int mr, int K, const float *a, ptrdiff_t lda, const float *b,  \
                                     ptrdiff_t ldb, __mmask16 lm, const float *bias, nrf_act act,   \
-                                    float *y, ptrdiff_t ldy) {                                     \
-        fwd_tile(NV, MR, mr, K, a, lda, b, ldb, lm, bias, act, y, ldy);                            \
+                                    float *y, ptrdiff_t ldy, const char *pf, int npf) {            \
+        fwd_tile(NV, MR, mr, K, a, lda, b, ldb, lm, bias, act, y, ldy, pf, npf);                   \
     }                                                                                              \
     static T512 void dw_k##NV##SFX(int mi, int rows, const float *bs, ptrdiff_t ldb,               \
                                    const float *vs, ptrdiff_t ldv, __mmask16 lm, float *p,         \
@@ -421,10 +437,6 @@ static T512 void fwd_narrow16(int rows, int K, int M, const float *a, ptrdiff_t 
         for (int c = 0; c < M; c++) y[i * ldy + c] = out[c][i];
 }
 
-static inline void prefetch_lines(const char *p, ptrdiff_t n) {
-    for (ptrdiff_t l = 0; l < n; l++) _mm_prefetch(p + 64 * l, _MM_HINT_T0);
-}
-
 /* fwd_rows_scalar's AVX-512 twin; with bt (= b^T, [M][K], ldbt) the narrow kernel is used.
  * pf_rows > 0: prefetches the rows of a that far ahead. */
 static T512 void fwd_rows_avx512(int rows, int K, int M, const float *a, ptrdiff_t lda,
@@ -433,8 +445,11 @@ static T512 void fwd_rows_avx512(int rows, int K, int M, const float *a, ptrdiff
                                  int pf_rows) {
     if (bt) {
         for (int r = 0; r < rows; r += 16) {
-            if (pf_rows)
-                prefetch_lines((const char *)(a + (r + pf_rows) * lda), (16 * lda * 4 + 63) / 64);
+            if (pf_rows) {
+                const char *pf = ahead(a, (r + pf_rows) * lda);
+                for (int l = 0; l < (int)((16 * lda * 4 + 63) / 64); l++)
+                    _mm_prefetch(pf + 64 * l, _MM_HINT_T0);
+            }
             fwd_narrow16(rows - r < 16 ? rows - r : 16, K, M, a + r * lda, lda, bt, ldbt, bias, act,
                          y + r * ldy, ldy);
         }
@@ -445,16 +460,17 @@ static T512 void fwd_rows_avx512(int rows, int K, int M, const float *a, ptrdiff
         __mmask16 lm = tail_mask(w - 16 * (nv - 1));
         const float *bj = b + j0, *biasj = bias ? bias + j0 : NULL;
         float *yj = y + j0;
-        int npf = pf_rows && j0 == 0; /* the first panel streams the rows in */
 #define FWD_LOOP(NV, MR)                                                                           \
     for (int r = 0; r < rows; r += MR) {                                                           \
         int mr = rows - r < MR ? rows - r : MR;                                                    \
-        if (npf)                                                                                   \
-            prefetch_lines((const char *)(a + (r + pf_rows) * lda), (MR * lda * 4 + 63) / 64);     \
+        int npf = pf_rows && j0 == 0 ? (int)((MR * lda * 4 + 63) / 64) : 0;                        \
+        const char *pf = ahead(a, (r + pf_rows) * lda);                                            \
         if (mr <= MR / 2)                                                                          \
-            fwd_k##NV##h(mr, K, a + r * lda, lda, bj, ldb, lm, biasj, act, yj + r * ldy, ldy);     \
+            fwd_k##NV##h(mr, K, a + r * lda, lda, bj, ldb, lm, biasj, act, yj + r * ldy, ldy, pf,  \
+                         npf);                                                                     \
         else                                                                                       \
-            fwd_k##NV(mr, K, a + r * lda, lda, bj, ldb, lm, biasj, act, yj + r * ldy, ldy);        \
+            fwd_k##NV(mr, K, a + r * lda, lda, bj, ldb, lm, biasj, act, yj + r * ldy, ldy, pf,     \
+                      npf);                                                                        \
     }
         switch (nv) {
         case 4:
@@ -510,7 +526,7 @@ static T512 void dw_avx512(int rows, int KB, int MV, const float *bs, ptrdiff_t 
 
 /* act_db_scalar's AVX-512 twin (same arithmetic per element; db summed in the same order), for
  * rows of NV vectors (the last masked by lm), row by row so dY and Y stream in order; pfd > 0
- * prefetches their rows that far ahead. */
+ * prefetches their rows that far ahead, and xlines lines of the X rows the dW pass reads next. */
 INLINE T512 void act_db_body(const int NV, int rows, __mmask16 lm, float *g, ptrdiff_t ldg,
                              const float *y, ptrdiff_t ldy, nrf_act act, float *db, int pfd,
                              const float *x, ptrdiff_t ldx, int xlines) {
@@ -525,11 +541,10 @@ INLINE T512 void act_db_body(const int NV, int rows, __mmask16 lm, float *g, ptr
         if (pfd) {
 #pragma GCC unroll 8
             for (int j = 0; j < NV; j++) {
-                _mm_prefetch((const char *)(gr + pfd * ldg + 16 * j), _MM_HINT_T0);
-                if (act != NRF_ACT_NONE)
-                    _mm_prefetch((const char *)(yr + pfd * ldy + 16 * j), _MM_HINT_T0);
+                _mm_prefetch(ahead(gr, pfd * ldg + 16 * j), _MM_HINT_T0);
+                if (act != NRF_ACT_NONE) _mm_prefetch(ahead(yr, pfd * ldy + 16 * j), _MM_HINT_T0);
             }
-            const char *xr = (const char *)(x + (r + pfd) * ldx);
+            const char *xr = ahead(x, (r + pfd) * ldx);
             for (int l = 0; l < xlines; l++) _mm_prefetch(xr + 64 * l, _MM_HINT_T0);
         }
 #pragma GCC unroll 8

@@ -79,7 +79,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     /* pass 1: count */
 #pragma omp parallel
     {
-        /* counting pass: positions go to this thread's slice of the sample buffer's tail */
+        /* counting pass: positions go to this thread's scratch slice */
         int tid = omp_get_thread_num();
         NRF_ASSERT(tid < m->scratch_threads);
         float *tmp = m->scratch + (size_t)tid * m->max_per_ray;
@@ -94,7 +94,6 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
             m->ray_cnt[r] = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, start, t1, dt,
                                               m->max_per_ray, tmp, &tn);
         }
-        free(tmp);
     }
     int total = 0;
     for (int r = 0; r < n; r++) {
