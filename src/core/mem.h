@@ -14,4 +14,14 @@ static inline size_t nrf_pad_floats(size_t n) {
     return (n + 15) & ~(size_t)15;
 }
 
+/* A grow-on-demand scratch buffer (e.g. one per thread and purpose): reserve returns at least
+ * n floats (contents undefined), reusing the allocation while it is large enough. */
+typedef struct {
+    float *p;
+    size_t cap; /* floats */
+} nrf_scratch;
+
+float *nrf_scratch_reserve(nrf_scratch *s, size_t n);
+void nrf_scratch_release(nrf_scratch *s);
+
 #endif

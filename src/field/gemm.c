@@ -120,28 +120,15 @@ static const nrf_gemm_arch arch_scalar = {
 /* Slot 0: packed B (shared by the team on the small-B path: the calling thread's), slot 1:
  * packed A (bf16 only), slot 2: the calling thread's partial sums (large-B chunk mode). */
 enum { TL_B = 0, TL_A = 1, TL_P = 2, TL_SLOTS = 3 };
-static _Thread_local float *tl_buf[TL_SLOTS];
-static _Thread_local size_t tl_cap[TL_SLOTS]; /* floats */
+static _Thread_local nrf_scratch tl_buf[TL_SLOTS];
 
-/* The calling thread's packing buffer, at least n floats; NULL if it cannot be had. */
+/* The calling thread's scratch slot, at least n floats (contents undefined); NULL on OOM. */
 static float *tl_get(int slot, size_t n) {
-    if (n <= tl_cap[slot]) return tl_buf[slot];
-    size_t cap = tl_cap[slot] * 2 > n ? tl_cap[slot] * 2 : n;
-    cap = (cap + 4095) & ~(size_t)4095;
-    float *p = nrf_alloc(cap * sizeof(float));
-    if (!p) return NULL;
-    nrf_free(tl_buf[slot]);
-    tl_buf[slot] = p;
-    tl_cap[slot] = cap;
-    return p;
+    return nrf_scratch_reserve(&tl_buf[slot], n);
 }
 
 void nrf_sgemm_release_buffers(void) {
-    for (int i = 0; i < TL_SLOTS; i++) {
-        nrf_free(tl_buf[i]);
-        tl_buf[i] = NULL;
-        tl_cap[i] = 0;
-    }
+    for (int i = 0; i < TL_SLOTS; i++) nrf_scratch_release(&tl_buf[i]);
 }
 
 /* ---------------------------------------------------------------- driver ------------- */

@@ -107,28 +107,15 @@ void nrf_dense_backward_gemm(float *dX, int lddx, int k_dx, float *dW, float *db
 /* ================================================================ scratch ============ */
 
 enum { TL_WT = 0, TL_PART = 1, TL_SLOTS = 2 };
-static _Thread_local float *tl_buf[TL_SLOTS];
-static _Thread_local size_t tl_cap[TL_SLOTS]; /* floats */
+static _Thread_local nrf_scratch tl_buf[TL_SLOTS];
 
 /* The calling thread's scratch slot, at least n floats (contents undefined); NULL on OOM. */
 static float *tl_get(int slot, size_t n) {
-    if (n <= tl_cap[slot]) return tl_buf[slot];
-    size_t cap = tl_cap[slot] * 2 > n ? tl_cap[slot] * 2 : n;
-    cap = (cap + 1023) & ~(size_t)1023;
-    float *p = nrf_alloc(cap * sizeof(float));
-    if (!p) return NULL;
-    nrf_free(tl_buf[slot]);
-    tl_buf[slot] = p;
-    tl_cap[slot] = cap;
-    return p;
+    return nrf_scratch_reserve(&tl_buf[slot], n);
 }
 
 void nrf_dense_release_buffers(void) {
-    for (int i = 0; i < TL_SLOTS; i++) {
-        nrf_free(tl_buf[i]);
-        tl_buf[i] = NULL;
-        tl_cap[i] = 0;
-    }
+    for (int i = 0; i < TL_SLOTS; i++) nrf_scratch_release(&tl_buf[i]);
 }
 
 /* out [cols][rows] = in [rows][cols] (ld ldi) */

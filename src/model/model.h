@@ -59,8 +59,8 @@ typedef struct {
     int rays_next;      /* ngp: rays for the next batch */
     int last_samples;   /* ngp: samples in the last batch */
     int max_rays;
-    float *ray_scratch;    /* vanilla: [max_rays][6] colour gradients, [max_rays][3] backgrounds */
-    uint64_t *ray_ids;     /* vanilla: [max_rays] */
+    float *ray_scratch; /* vanilla: [max_rays][6] colour gradients, [max_rays][3] backgrounds */
+    uint64_t *ray_ids;  /* vanilla: [max_rays] */
     float near, far, aabb[6];
     nrf_view_stats views;
     int64_t step;
