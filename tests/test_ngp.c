@@ -11,6 +11,7 @@
 #include "render/march.h"
 #include "render/occgrid.h"
 #include "render/volume.h"
+#include "scene/space.h"
 
 #include <math.h>
 #include <stdlib.h>
@@ -109,8 +110,8 @@ static void test_march_matches_dense(void **state) {
     float aabb[6] = {-1, -1, -1, 1, 1, 1};
     nrf_march m;
     float dt = 2.0f * 1.7320508f / 1024.0f;
-    assert_int_equal(nrf_march_init(&m, &bf->base, aabb, 64, 0.5f, 5.0f, dt, 4096, 1 << 16),
-                     NRF_OK);
+    assert_int_equal(
+        nrf_march_init(&m, &bf->base, aabb, 64, 0, 0.5f, 5.0f, dt, 0.0f, 4096, 1 << 16), NRF_OK);
     nrf_rng rng;
     nrf_rng_init(&rng, 1, 1);
     /* repeated updates (as in training) let every boundary cell see a point inside the ball */
@@ -170,7 +171,7 @@ static void test_march_skips_empty_space(void **state) {
     (void)state;
     float aabb[6] = {-1, -1, -1, 1, 1, 1};
     nrf_occgrid g;
-    assert_int_equal(nrf_occgrid_init(&g, 32, aabb), NRF_OK);
+    assert_int_equal(nrf_occgrid_init(&g, 32, aabb, 0), NRF_OK);
     memset(g.density, 0, sizeof(float) * 32 * 32 * 32);
     /* one occupied cell at the centre */
     int c = 16 + 32 * (16 + 32 * 16);
@@ -178,7 +179,7 @@ static void test_march_skips_empty_space(void **state) {
     nrf_occgrid_rebuild_bits(&g, 1.0f);
     float o[3] = {-2, 1.0f / 32 + 0.001f, 1.0f / 32 + 0.001f}, d[3] = {1, 0, 0}, t[64], tn;
     float dt = 0.01f;
-    int n = nrf_occgrid_march(&g, o, d, 1.0f, 3.0f, dt, 64, t, &tn);
+    int n = nrf_occgrid_march(&g, o, d, 1.0f, 3.0f, dt, 0.0f, dt, 64, t, NULL, &tn);
     /* the cell spans x in [0, 1/16]: about 6 steps of 0.01, all inside it */
     assert_true(n >= 5 && n <= 7);
     for (int i = 0; i < n; i++) {
@@ -190,9 +191,8 @@ static void test_march_skips_empty_space(void **state) {
 
 /* Whole ngp field: backward against central differences of the float forward (a wiring
  * check across hash grid, both MLPs and the exp/sigmoid heads). */
-static void test_ngp_field_grad(void **state) {
-    (void)state;
-    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}};
+static void ngp_field_grad(int contract) {
+    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract};
     nrf_field *f = nrf_ngp_create(&sh);
     assert_non_null(f);
     enum { N = 6 };
@@ -205,7 +205,9 @@ static void test_ngp_field_grad(void **state) {
     for (size_t i = 0; i < ng; i++) P[i] = 0.5f * (nrf_rng_f32(&rng) - 0.5f); /* live grid */
     float x[3 * N], d[3 * N], sg[N], rgb[3 * N], ws[N], wc[3 * N];
     for (int i = 0; i < N; i++) {
-        for (int k = 0; k < 3; k++) x[3 * i + k] = 1.6f * (nrf_rng_f32(&rng) - 0.5f);
+        /* contracted: half the points lie outside the inner box */
+        float span = contract ? 4.0f : 1.6f;
+        for (int k = 0; k < 3; k++) x[3 * i + k] = span * (nrf_rng_f32(&rng) - 0.5f);
         float v[3] = {nrf_rng_f32(&rng) - 0.5f, nrf_rng_f32(&rng) - 0.5f, 0.5f};
         float n = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
         for (int k = 0; k < 3; k++) d[3 * i + k] = v[k] / n;
@@ -243,11 +245,69 @@ static void test_ngp_field_grad(void **state) {
     nrf_field_destroy(f);
 }
 
+static void test_ngp_field_grad(void **state) {
+    (void)state;
+    ngp_field_grad(0);
+}
+
+static void test_ngp_field_grad_contracted(void **state) {
+    (void)state;
+    ngp_field_grad(1);
+}
+
+/* The contraction maps all of space into the unit cube, is the identity (up to the affine map)
+ * inside the inner box, and nrf_space_from_unit inverts it. */
+static void test_space_contraction(void **state) {
+    (void)state;
+    float aabb[6] = {-1, 0, -2, 1, 2, 2};
+    nrf_rng rng;
+    nrf_rng_init(&rng, 9, 9);
+    for (int i = 0; i < 2000; i++) {
+        float p[3], u[3], q[3];
+        float r = i < 1000 ? 1.0f : 50.0f;
+        for (int k = 0; k < 3; k++)
+            p[k] = 0.5f * (aabb[k] + aabb[k + 3]) +
+                   r * (nrf_rng_f32(&rng) - 0.5f) * (aabb[k + 3] - aabb[k]);
+        nrf_space_to_unit(aabb, 1, p, u);
+        for (int k = 0; k < 3; k++) assert_true(u[k] > 0.0f && u[k] < 1.0f);
+        nrf_space_from_unit(aabb, 1, u, q);
+        for (int k = 0; k < 3; k++) assert_float_equal(q[k], p[k], 1e-3f * (1 + fabsf(p[k])));
+        if (i < 1000) /* inside the inner box: the middle half of the unit cube, linearly */
+            for (int k = 0; k < 3; k++)
+                assert_float_equal(u[k], 0.25f + 0.5f * (p[k] - aabb[k]) / (aabb[k + 3] - aabb[k]),
+                                   1e-5f);
+    }
+}
+
+/* In contracted mode rays run from near to far with steps clamp(t * cone, dt, dt_max). */
+static void test_march_cone_steps(void **state) {
+    (void)state;
+    float aabb[6] = {-1, -1, -1, 1, 1, 1};
+    nrf_occgrid g;
+    assert_int_equal(nrf_occgrid_init(&g, 32, aabb, 1), NRF_OK); /* all occupied */
+    float o[3] = {0, 0, 0}, d[3] = {0, 0, 1}, t[4096], dts[4096], tn;
+    float dt = 0.01f, cone = 1.0f / 64, dt_max = 0.5f;
+    int n = nrf_occgrid_march(&g, o, d, 0.05f, 100.0f, dt, cone, dt_max, 4096, t, dts, &tn);
+    assert_true(n > 100 && n < 4096);
+    for (int i = 0; i < n; i++) {
+        float want = nrf_march_dt(t[i], dt, cone, dt_max);
+        assert_float_equal(dts[i], want, 1e-6f);
+        if (i > 0) assert_float_equal(t[i] - t[i - 1], dts[i - 1], 1e-4f * (1 + t[i]));
+    }
+    assert_true(t[n - 1] < 100.0f && t[n - 1] + dts[n - 1] >= 100.0f - 1e-3f);
+    nrf_occgrid_free(&g);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_sh_orthonormal),      cmocka_unit_test(test_sh_backward),
-        cmocka_unit_test(test_march_matches_dense), cmocka_unit_test(test_march_skips_empty_space),
+        cmocka_unit_test(test_sh_orthonormal),
+        cmocka_unit_test(test_sh_backward),
+        cmocka_unit_test(test_march_matches_dense),
+        cmocka_unit_test(test_march_skips_empty_space),
         cmocka_unit_test(test_ngp_field_grad),
+        cmocka_unit_test(test_ngp_field_grad_contracted),
+        cmocka_unit_test(test_space_contraction),
+        cmocka_unit_test(test_march_cone_steps),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

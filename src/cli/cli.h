@@ -21,11 +21,26 @@ nrf_status nrf_args_double(nrf_args *a, const char *opt, double lo, double hi, d
 int nrf_cli_error(const char *cmd);
 int nrf_cli_unknown(const char *cmd, const char *opt);
 
+/* Scene options shared by train, eval and render (--format, --holdout-every, --center,
+ * --scale, --aabb-scale, --bounded): returns 1 and sets *s when opt is one of them. */
+int nrf_cli_scene_opt(nrf_args *a, const char *opt, nrf_config *cfg, nrf_status *s);
+/* Load options from a config's scene fields. */
+void nrf_cli_load_opts(const nrf_config *cfg, nrf_load_opts *lo);
+#define NRF_SCENE_HELP                                                                             \
+    "  --format F            blender|transforms|colmap|llff (default: detected)\n"                 \
+    "  --holdout-every N     without a split in the data, every Nth view is a test view (8)\n"     \
+    "  --center C            focus|poses|points|none: scene centre (default: sparse points if\n"   \
+    "                        any, else the focus of the optical axes)\n"                           \
+    "  --scale X             scene scale (default: cameras 2.7 units from the centre)\n"           \
+    "  --bounded             no contraction outside [-1,1]^3 (real captures are unbounded)\n"      \
+    "  --aabb-scale X        with --bounded: half-size of the box (default: the data's)\n"
+
 int nrf_cmd_train(int argc, char **argv);
 int nrf_cmd_eval(int argc, char **argv);
 int nrf_cmd_render(int argc, char **argv);
 int nrf_cmd_info(int argc, char **argv);
 int nrf_cmd_demo(int argc, char **argv);
+int nrf_cmd_export(int argc, char **argv);
 
 /* Shared by train and demo. */
 typedef struct {

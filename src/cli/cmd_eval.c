@@ -4,11 +4,29 @@
 #include "core/log.h"
 #include "eval/metrics.h"
 #include "model/view.h"
+#include "scene/load.h"
 
 #include <cjson/cJSON.h>
 #include <omp.h>
 #include <stdlib.h>
 #include <string.h>
+
+static int cmp_double(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* Median of v[0..n). */
+static double median(double *v, int n) {
+    if (n <= 0) return 0;
+    double *t = malloc(sizeof(double) * (size_t)n);
+    if (!t) return 0;
+    memcpy(t, v, sizeof(double) * (size_t)n);
+    qsort(t, (size_t)n, sizeof(double), cmp_double);
+    double m = n % 2 ? t[n / 2] : 0.5 * (t[n / 2 - 1] + t[n / 2]);
+    free(t);
+    return m;
+}
 
 static const char *eval_help =
     "usage: nerfc eval --model FILE --data DIR [options]\n"
@@ -38,8 +56,9 @@ int nrf_run_eval(nrf_eval_args *ea) {
     lo.limit = ea->limit;
     lo.near = m.near;
     lo.far = m.far;
+    nrf_cli_load_opts(&m.cfg, &lo);
     nrf_dataset ds;
-    if (nrf_dataset_load_blender(&ds, ea->data, &lo) != NRF_OK) {
+    if (nrf_dataset_load(&ds, ea->data, &lo) != NRF_OK) {
         nrf_model_free(&m);
         return nrf_cli_error(cmd);
     }
@@ -58,9 +77,10 @@ int nrf_run_eval(nrf_eval_args *ea) {
     float *gt = malloc(sizeof(float) * 3 * maxpix);
     size_t nimg = ds.n > 0 ? (size_t)ds.n : 1;
     double *psnr = calloc(nimg, sizeof(double)), *ssim = calloc(nimg, sizeof(double));
+    double *secs = calloc(nimg, sizeof(double));
     int rc = 0;
     double seconds = 0, sum_p = 0, sum_s = 0;
-    if (!gt || !psnr || !ssim) {
+    if (!gt || !psnr || !ssim || !secs) {
         nrf_fail(NRF_ERR_NOMEM, "out of memory");
         rc = nrf_cli_error(cmd);
     }
@@ -71,7 +91,8 @@ int nrf_run_eval(nrf_eval_args *ea) {
             rc = nrf_cli_error(cmd);
             break;
         }
-        seconds += nrf_now() - t0;
+        secs[k] = nrf_now() - t0;
+        seconds += secs[k];
         for (int y = 0; y < cam->h; y++)
             for (int x = 0; x < cam->w; x++)
                 nrf_dataset_pixel(&ds, k, x, y, bg, gt + 3 * ((size_t)y * cam->w + x));
@@ -102,12 +123,14 @@ int nrf_run_eval(nrf_eval_args *ea) {
             cJSON_AddNumberToObject(o, "ssim", ea->ssim);
             cJSON_AddNumberToObject(o, "n_images", ds.n);
             cJSON_AddNumberToObject(o, "seconds", seconds);
+            cJSON_AddNumberToObject(o, "render_seconds_median", median(secs, ds.n));
             cJSON *arr = cJSON_AddArrayToObject(o, "per_image");
             for (int k = 0; k < ds.n; k++) {
                 cJSON *e = cJSON_CreateObject();
                 cJSON_AddNumberToObject(e, "index", k);
                 cJSON_AddNumberToObject(e, "psnr", psnr[k]);
                 cJSON_AddNumberToObject(e, "ssim", ssim[k]);
+                cJSON_AddNumberToObject(e, "render_seconds", secs[k]);
                 cJSON_AddItemToArray(arr, e);
             }
             char *txt = cJSON_PrintUnformatted(o);
@@ -116,14 +139,16 @@ int nrf_run_eval(nrf_eval_args *ea) {
             cJSON_Delete(o);
         } else {
             nrf_log(
-                "%s split: %d views of %dx%d  PSNR %.2f dB  SSIM %.4f  render %.2fs (%.3f s/view)",
+                "%s split: %d views of %dx%d  PSNR %.2f dB  SSIM %.4f  render %.2fs (median %.3f "
+                "s/view)",
                 ea->split, ds.n, ds.cams[0].w, ds.cams[0].h, ea->psnr, ea->ssim, seconds,
-                seconds / ds.n);
+                median(secs, ds.n));
         }
     }
     free(gt);
     free(psnr);
     free(ssim);
+    free(secs);
     nrf_view_buffers_free(&vb);
     nrf_dataset_free(&ds);
     nrf_model_free(&m);

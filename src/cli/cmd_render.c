@@ -4,6 +4,7 @@
 #include "core/log.h"
 #include "io/nrf.h"
 #include "model/view.h"
+#include "scene/load.h"
 
 #include <omp.h>
 #include <string.h>
@@ -84,7 +85,10 @@ int nrf_cmd_render(int argc, char **argv) {
         lo.split = split;
         lo.downscale = (int)downscale;
         lo.limit = (int)limit;
-        if (nrf_dataset_load_blender(&ds, data, &lo) != NRF_OK) {
+        lo.near = m.near;
+        lo.far = m.far;
+        nrf_cli_load_opts(&m.cfg, &lo);
+        if (nrf_dataset_load(&ds, data, &lo) != NRF_OK) {
             nrf_model_free(&m);
             return nrf_cli_error("render");
         }

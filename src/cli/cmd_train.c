@@ -2,6 +2,7 @@
 
 #include "core/cpu.h"
 #include "core/log.h"
+#include "scene/load.h"
 #include "train/train.h"
 
 #include <math.h>
@@ -12,8 +13,9 @@
 static const char *train_help =
     "usage: nerfc train --data DIR [options]\n"
     "\n"
-    "Trains a radiance field on DIR (Blender/NeRF-synthetic format: transforms_train.json) and\n"
-    "writes OUT/model.nrf and OUT/metrics.jsonl.\n"
+    "Trains a radiance field on the capture in DIR (Blender transforms_train.json, instant-ngp /\n"
+    "nerfstudio transforms.json, a COLMAP sparse model, or LLFF poses_bounds.npy) and writes\n"
+    "OUT/model.nrf and OUT/metrics.jsonl.\n"
     "\n"
     "  --data DIR            dataset folder (required)\n"
     "  --out DIR             run folder (default: runs/latest)\n"
@@ -35,7 +37,7 @@ static const char *train_help =
     "  --near X --far X      ray range (default: from the data; Blender 2 and 6)\n"
     "  --width N --depth N   MLP width and depth (default 256, 8)\n"
     "  --chunk N             rays per forward/backward pass (default 256)\n"
-    "  --quiet               no progress output\n";
+    "  --quiet               no progress output\n" NRF_SCENE_HELP;
 
 static volatile sig_atomic_t g_stop_sig;
 static volatile int g_stop;
@@ -57,9 +59,15 @@ int nrf_run_train(nrf_train_args *ta) {
     lo.downscale = cfg->downscale;
     lo.near = cfg->near;
     lo.far = cfg->far;
+    nrf_cli_load_opts(cfg, &lo);
     nrf_dataset ds;
     double t0 = nrf_now();
-    if (nrf_dataset_load_blender(&ds, ta->data, &lo) != NRF_OK) return nrf_cli_error("train");
+    if (nrf_dataset_load(&ds, ta->data, &lo) != NRF_OK) return nrf_cli_error("train");
+    if (ds.unbounded) {
+        /* real capture: contracted space, cone-proportional steps (instant-ngp: 1/256) */
+        cfg->contract = 1;
+        cfg->cone = 1.0 / 256.0;
+    }
     nrf_log("loaded %d training views of %dx%d from %s in %.1fs (%s kernels, %d threads)", ds.n,
             ds.cams[0].w, ds.cams[0].h, ta->data, nrf_now() - t0, nrf_simd_name(nrf_cpu_simd()),
             omp_get_max_threads());
@@ -204,7 +212,7 @@ int nrf_cmd_train(int argc, char **argv) {
             if ((s = nrf_args_int(&a, opt, 8, 24, &v)) == NRF_OK) ta.cfg.log2_table = (int)v;
         } else if (!strcmp(opt, "--quiet"))
             ta.quiet = 1;
-        else
+        else if (!nrf_cli_scene_opt(&a, opt, &ta.cfg, &s))
             return nrf_cli_unknown("train", opt);
     }
     if (s != NRF_OK) return nrf_cli_error("train") + 1;

@@ -19,6 +19,8 @@ static const char *usage =
     "DIR\n"
     "  render  render dataset views or an orbit        nerfc render --model FILE --orbit 60 --out "
     "DIR\n"
+    "  export  mesh (marching cubes) or point cloud    nerfc export mesh --model FILE --out "
+    "mesh.ply\n"
     "  info    describe a model file                   nerfc info RUN/model.nrf\n"
     "  demo    make a scene, train, evaluate, render   nerfc demo --out demo_out\n";
 
@@ -58,6 +60,51 @@ nrf_status nrf_args_double(nrf_args *a, const char *opt, double lo, double hi, d
     return NRF_OK;
 }
 
+int nrf_cli_scene_opt(nrf_args *a, const char *opt, nrf_config *cfg, nrf_status *s) {
+    long v;
+    double x;
+    const char *str = NULL;
+    if (!strcmp(opt, "--format")) {
+        if ((*s = nrf_args_value(a, opt, &str)) == NRF_OK) {
+            if (strcmp(str, "auto") && strcmp(str, "blender") && strcmp(str, "transforms") &&
+                strcmp(str, "colmap") && strcmp(str, "llff"))
+                *s = nrf_fail(NRF_ERR_ARG,
+                              "--format: '%s' is not blender, transforms, colmap or llff", str);
+            else
+                snprintf(cfg->format, sizeof cfg->format, "%s", str);
+        }
+    } else if (!strcmp(opt, "--holdout-every")) {
+        if ((*s = nrf_args_int(a, opt, 0, 1000000, &v)) == NRF_OK) cfg->holdout_every = (int)v;
+    } else if (!strcmp(opt, "--center")) {
+        if ((*s = nrf_args_value(a, opt, &str)) == NRF_OK) {
+            if (strcmp(str, "auto") && strcmp(str, "focus") && strcmp(str, "poses") &&
+                strcmp(str, "points") && strcmp(str, "none"))
+                *s = nrf_fail(NRF_ERR_ARG, "--center: '%s' is not focus, poses, points or none",
+                              str);
+            else
+                snprintf(cfg->center, sizeof cfg->center, "%s", str);
+        }
+    } else if (!strcmp(opt, "--scale")) {
+        if ((*s = nrf_args_double(a, opt, 1e-6, 1e6, &x)) == NRF_OK) cfg->scene_scale = x;
+    } else if (!strcmp(opt, "--aabb-scale")) {
+        if ((*s = nrf_args_double(a, opt, 1e-3, 1e3, &x)) == NRF_OK) cfg->aabb_scale = x;
+    } else if (!strcmp(opt, "--bounded")) {
+        cfg->bounded = 1;
+        *s = NRF_OK;
+    } else
+        return 0;
+    return 1;
+}
+
+void nrf_cli_load_opts(const nrf_config *cfg, nrf_load_opts *lo) {
+    lo->format = cfg->format;
+    lo->center = cfg->center;
+    lo->scale = cfg->scene_scale;
+    lo->aabb_scale = cfg->aabb_scale;
+    lo->bounded = cfg->bounded;
+    lo->holdout_every = cfg->holdout_every;
+}
+
 int nrf_cli_error(const char *cmd) {
     fprintf(stderr, "nerfc %s: %s\n", cmd, nrf_last_error());
     return 1;
@@ -87,6 +134,7 @@ int main(int argc, char **argv) {
     if (!strcmp(cmd, "render")) return nrf_cmd_render(argc - 2, argv + 2);
     if (!strcmp(cmd, "info")) return nrf_cmd_info(argc - 2, argv + 2);
     if (!strcmp(cmd, "demo")) return nrf_cmd_demo(argc - 2, argv + 2);
+    if (!strcmp(cmd, "export")) return nrf_cmd_export(argc - 2, argv + 2);
     fprintf(stderr, "nerfc: unknown command '%s' (see nerfc --help)\n", cmd);
     return 2;
 }

@@ -56,6 +56,7 @@ typedef struct {
     int n_levels, n_feat, log2_table, base_res, finest_res;
     int hidden;    /* 64 */
     float aabb[6]; /* min xyz, max xyz of the region the grid covers */
+    int contract;  /* 1: aabb is the inner box of a contracted unbounded space (scene/space.h) */
 } nrf_ngp_shape;
 nrf_field *nrf_ngp_create(const nrf_ngp_shape *s);
 /* Parameter ranges for per-group optimiser settings: [0, grid_params) is the hash table. */

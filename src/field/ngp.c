@@ -5,6 +5,7 @@
 #include "field/hashgrid.h"
 #include "field/mlp.h"
 #include "field/sh.h"
+#include "scene/space.h"
 
 #include <math.h>
 #include <stdlib.h>
@@ -88,10 +89,9 @@ static void ngp_init_params(nrf_field *f, float *P, nrf_rng *rng) {
 
 static void to_unit(const ngp_field *v, int n, const float *xyz, float *u) {
     const float *a = v->shape.aabb;
-    float s[3] = {1.0f / (a[3] - a[0]), 1.0f / (a[4] - a[1]), 1.0f / (a[5] - a[2])};
+    int contract = v->shape.contract;
 #pragma omp parallel for schedule(static) if (n >= 16384)
-    for (int i = 0; i < n; i++)
-        for (int c = 0; c < 3; c++) u[3 * i + c] = (xyz[3 * i + c] - a[c]) * s[c];
+    for (int i = 0; i < n; i++) nrf_space_to_unit(a, contract, xyz + 3 * i, u + 3 * i);
 }
 
 static inline float trunc_exp(float x) {

@@ -69,7 +69,7 @@ static void png_warn_fn(png_structp p, png_const_charp msg) {
 
 /* Low-level libpng: keeps the file's encoded values (no gamma conversion), scales 16-bit
  * samples to 8 with rounding, expands palettes, low bit depths and tRNS. */
-static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c) {
+static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c, int info_only) {
     struct png_err perr = {{0}};
     png_structp p = png_create_read_struct(PNG_LIBPNG_VER_STRING, &perr, png_error_fn, png_warn_fn);
     if (!p) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", path);
@@ -101,6 +101,11 @@ static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c
         (unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS) {
         png_destroy_read_struct(&p, &info, NULL);
         return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u exceeds the limit", path, w, h);
+    }
+    if (info_only) {
+        png_destroy_read_struct(&p, &info, NULL);
+        out->w = (int)w, out->h = (int)h, out->c = 0, out->data = NULL;
+        return NRF_OK;
     }
     if (ct == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(p);
     if (ct == PNG_COLOR_TYPE_GRAY && bd < 8) png_set_expand_gray_1_2_4_to_8(p);
@@ -158,7 +163,7 @@ static void jpeg_silent(j_common_ptr cinfo, int level) {
     if (level < 0 && cinfo->err->msg_code == JWRN_JPEG_EOF) (*cinfo->err->error_exit)(cinfo);
 }
 
-static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_c) {
+static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_c, int info_only) {
     struct jpeg_decompress_struct cinfo;
     struct jpeg_err jerr;
     nrf_image tmp = {0};
@@ -181,6 +186,11 @@ static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_
         jpeg_destroy_decompress(&cinfo);
         return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u exceeds the limit", path,
                         cinfo.image_width, cinfo.image_height);
+    }
+    if (info_only) {
+        out->w = (int)cinfo.image_width, out->h = (int)cinfo.image_height;
+        jpeg_destroy_decompress(&cinfo);
+        return NRF_OK;
     }
     jpeg_start_decompress(&cinfo);
     int fc = cinfo.output_components;
@@ -209,7 +219,7 @@ static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_
     return NRF_OK;
 }
 
-nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c) {
+static nrf_status image_read(nrf_image *out, const char *path, int want_c, int info_only) {
     memset(out, 0, sizeof *out);
     if (want_c < 0 || want_c > 4)
         return nrf_fail(NRF_ERR_ARG, "%s: bad channel count %d", path, want_c);
@@ -220,13 +230,24 @@ nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c) {
     rewind(f);
     nrf_status s;
     if (n == 8 && !png_sig_cmp(sig, 0, 8))
-        s = read_png(out, path, f, want_c);
+        s = read_png(out, path, f, want_c, info_only);
     else if (n >= 3 && sig[0] == 0xFF && sig[1] == 0xD8 && sig[2] == 0xFF)
-        s = read_jpeg(out, path, f, want_c);
+        s = read_jpeg(out, path, f, want_c, info_only);
     else
         s = nrf_fail(NRF_ERR_FORMAT, "%s: not a PNG or JPEG file", path);
     fclose(f);
     return s;
+}
+
+nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c) {
+    return image_read(out, path, want_c, 0);
+}
+
+nrf_status nrf_image_size(const char *path, int *w, int *h) {
+    nrf_image img;
+    NRF_TRY(image_read(&img, path, 0, 1));
+    *w = img.w, *h = img.h;
+    return NRF_OK;
 }
 
 nrf_status nrf_image_write_png(const char *path, const nrf_image *img) {

@@ -19,6 +19,8 @@ typedef struct {
  * 16-bit samples are rounded to 8 bits. want_c = 0 keeps the file's channels (palette -> RGB(A));
  * want_c = 3 or 4 converts (grey is replicated, missing alpha is 255). */
 nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c);
+/* Width and height from the file's header only (size limits checked, no pixels decoded). */
+nrf_status nrf_image_size(const char *path, int *w, int *h);
 /* Writes an 8-bit PNG with img->c channels, atomically. */
 nrf_status nrf_image_write_png(const char *path, const nrf_image *img);
 nrf_status nrf_image_alloc(nrf_image *img, int w, int h, int c);

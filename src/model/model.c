@@ -42,6 +42,14 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->target_samples = 1 << 18;
     c->weight_decay = 0;
     c->grid_interval = 16;
+    c->contract = 0;
+    c->cone = 0;
+    snprintf(c->format, sizeof c->format, "auto");
+    snprintf(c->center, sizeof c->center, "auto");
+    c->scene_scale = 0;
+    c->aabb_scale = 0;
+    c->bounded = 0;
+    c->holdout_every = 8;
     if (!strcmp(c->arch, "ngp")) {
         c->rays_per_batch = 4096; /* first batch; later batches adapt to target_samples */
         c->lr = 1e-2;
@@ -78,6 +86,14 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "near", c->near);
     cJSON_AddNumberToObject(o, "far", c->far);
     cJSON_AddNumberToObject(o, "chunk", c->chunk);
+    cJSON_AddNumberToObject(o, "contract", c->contract);
+    cJSON_AddNumberToObject(o, "cone", c->cone);
+    cJSON_AddStringToObject(o, "format", c->format);
+    cJSON_AddStringToObject(o, "center", c->center);
+    cJSON_AddNumberToObject(o, "scene_scale", c->scene_scale);
+    cJSON_AddNumberToObject(o, "aabb_scale", c->aabb_scale);
+    cJSON_AddNumberToObject(o, "bounded", c->bounded);
+    cJSON_AddNumberToObject(o, "holdout_every", c->holdout_every);
     cJSON_AddNumberToObject(o, "width", c->width);
     cJSON_AddNumberToObject(o, "depth", c->depth);
     cJSON_AddNumberToObject(o, "freq_xyz", c->freq_xyz);
@@ -127,6 +143,21 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("near", near, float);
     GETN("far", far, float);
     GETN("chunk", chunk, int);
+    GETN("contract", contract, int);
+    GETN("cone", cone, double);
+    GETN("scene_scale", scene_scale, double);
+    GETN("aabb_scale", aabb_scale, double);
+    GETN("bounded", bounded, int);
+    GETN("holdout_every", holdout_every, int);
+#define GETS(key, field)                                                                           \
+    do {                                                                                           \
+        cJSON *v_ = cJSON_GetObjectItemCaseSensitive(o, key);                                      \
+        if (cJSON_IsString(v_) && strlen(v_->valuestring) < sizeof c->field)                       \
+            snprintf(c->field, sizeof c->field, "%s", v_->valuestring);                            \
+    } while (0)
+    GETS("format", format);
+    GETS("center", center);
+#undef GETS
     GETN("width", width, int);
     GETN("depth", depth, int);
     GETN("freq_xyz", freq_xyz, int);
@@ -230,8 +261,8 @@ nrf_status nrf_model_create_ngp(nrf_model *m, const nrf_config *cfg, float near,
     NRF_TRY(nrf_model_create(m, cfg, near, far, max_rays, with_optimizer));
     if (!m->is_ngp) return nrf_fail(NRF_ERR_ARG, "not an ngp config");
     memcpy(m->aabb, aabb, sizeof m->aabb);
-    nrf_ngp_shape sh = {cfg->levels, cfg->feat, cfg->log2_table, cfg->base_res, cfg->finest_res,
-                        cfg->hidden, {0}};
+    nrf_ngp_shape sh = {cfg->levels, cfg->feat, cfg->log2_table,   cfg->base_res, cfg->finest_res,
+                        cfg->hidden, {0},       cfg->contract != 0};
     memcpy(sh.aabb, aabb, sizeof sh.aabb);
     m->coarse = nrf_ngp_create(&sh);
     if (!m->coarse) {
@@ -244,8 +275,9 @@ nrf_status nrf_model_create_ngp(nrf_model *m, const nrf_config *cfg, float near,
         nrf_model_free(m);
         return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu parameters", m->n_params);
     }
-    nrf_status s = nrf_march_init(&m->march, m->coarse, aabb, cfg->grid_res, near, far,
-                                  march_step(aabb), max_rays, max_samples);
+    nrf_status s =
+        nrf_march_init(&m->march, m->coarse, aabb, cfg->grid_res, cfg->contract != 0, near, far,
+                       march_step(aabb), (float)cfg->cone, max_rays, max_samples);
     if (s != NRF_OK) {
         nrf_model_free(m);
         return s;

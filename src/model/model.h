@@ -32,6 +32,12 @@ typedef struct {
     int target_samples;  /* samples per batch; rays per batch adapt to it */
     double weight_decay; /* L2 on MLP weights */
     int grid_interval;   /* occupancy-grid update period in steps */
+    int contract;        /* 1: unbounded scene, contracted outside the aabb (scene/space.h) */
+    double cone;         /* > 0: march steps grow as t * cone (unbounded scenes) */
+    /* how the training data was loaded (scene/load.h), reused by eval and render */
+    char format[16], center[16];
+    double scene_scale, aabb_scale;
+    int bounded, holdout_every;
 } nrf_config;
 
 void nrf_config_default(nrf_config *c, const char *arch);

@@ -17,10 +17,13 @@ void nrf_march_free(nrf_march *m) {
     memset(m, 0, sizeof *m);
 }
 
-nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int grid_res, float near,
-                          float far, float dt, int max_rays, int max_samples) {
+nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int grid_res,
+                          int contract, float near, float far, float dt, float cone, int max_rays,
+                          int max_samples) {
     memset(m, 0, sizeof *m);
-    NRF_TRY(nrf_occgrid_init(&m->grid, grid_res, aabb));
+    NRF_TRY(nrf_occgrid_init(&m->grid, grid_res, aabb, contract));
+    m->cone = cone;
+    m->dt_max = cone > 0 ? 256.0f * dt : dt;
     m->field = f;
     m->near = near;
     m->far = far;
@@ -62,8 +65,8 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
 
 /* Where the march of a ray starts and ends: [near, far] clipped to the aabb. */
 static int ray_range(const nrf_march *m, const float *o, const float *d, float *t0, float *t1) {
-    float a, b;
-    if (!nrf_ray_aabb(m->grid.aabb, o, d, &a, &b)) return 0;
+    float a = m->near, b = m->far;
+    if (!m->grid.contract && !nrf_ray_aabb(m->grid.aabb, o, d, &a, &b)) return 0;
     if (a < m->near) a = m->near;
     if (b > m->far) b = m->far;
     if (!(b > a)) return 0;
@@ -90,9 +93,9 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
             if (!ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1)) continue;
             nrf_rng rng;
             nrf_rng_init(&rng, seed, (uint64_t)r);
-            float start = t0 + nrf_rng_f32(&rng) * dt;
+            float start = t0 + nrf_rng_f32(&rng) * nrf_march_dt(t0, dt, m->cone, m->dt_max);
             m->ray_cnt[r] = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, start, t1, dt,
-                                              m->max_per_ray, tmp, &tn);
+                                              m->cone, m->dt_max, m->max_per_ray, tmp, NULL, &tn);
         }
     }
     int total = 0;
@@ -109,10 +112,10 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
         ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1);
         nrf_rng rng;
         nrf_rng_init(&rng, seed, (uint64_t)r);
-        float start = t0 + nrf_rng_f32(&rng) * dt;
+        float start = t0 + nrf_rng_f32(&rng) * nrf_march_dt(t0, dt, m->cone, m->dt_max);
         int off = m->ray_off[r];
-        int c = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, start, t1, dt, m->ray_cnt[r],
-                                  m->t + off, &tn);
+        int c = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, start, t1, dt, m->cone, m->dt_max,
+                                  m->ray_cnt[r], m->t + off, m->delta + off, &tn);
         NRF_ASSERT(c == m->ray_cnt[r]);
         for (int j = 0; j < c; j++) {
             size_t s = (size_t)off + j;
@@ -120,7 +123,6 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
                 m->xyz[3 * s + k] = o[3 * r + k] + m->t[s] * d[3 * r + k];
                 m->dir[3 * s + k] = d[3 * r + k];
             }
-            m->delta[s] = dt;
         }
     }
     m->n_rays = n;
@@ -175,7 +177,7 @@ nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o,
         m->s_T[r] = 1.0f;
         if (ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1)) {
             /* half a step in: the same lattice the training jitter averages over */
-            m->s_t[r] = t0 + 0.5f * m->dt;
+            m->s_t[r] = t0 + 0.5f * nrf_march_dt(t0, m->dt, m->cone, m->dt_max);
             t_end[r] = t1;
             m->alive[n_alive++] = r;
         }
@@ -192,8 +194,9 @@ nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o,
         for (int i = 0; i < rays_now; i++) {
             int r = m->alive[i];
             float tn;
-            int c = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, m->s_t[r], t_end[r], m->dt, K,
-                                      m->t + (size_t)i * K, &tn);
+            int c = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, m->s_t[r], t_end[r], m->dt,
+                                      m->cone, m->dt_max, K, m->t + (size_t)i * K,
+                                      m->delta + (size_t)i * K, &tn);
             m->ray_cnt[i] = c;
             m->s_t[r] = tn;
         }
@@ -203,6 +206,7 @@ nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o,
             int r = m->alive[i];
             /* compact in place: the slot of ray i starts at i*K >= total */
             memmove(m->t + total, m->t + (size_t)i * K, sizeof(float) * (size_t)c);
+            memmove(m->delta + total, m->delta + (size_t)i * K, sizeof(float) * (size_t)c);
             m->ray_off[i] = total;
             for (int j = 0; j < c; j++) m->s_ray[total + j] = r;
             total += c;
@@ -222,7 +226,7 @@ nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o,
             float T = m->s_T[r];
             for (int j = 0; j < m->ray_cnt[i]; j++) {
                 int s = m->ray_off[i] + j;
-                float a = 1.0f - expf(-m->sigma[s] * m->dt);
+                float a = 1.0f - expf(-m->sigma[s] * m->delta[s]);
                 float w = T * a;
                 rgb[3 * r] += w * m->col[3 * s];
                 rgb[3 * r + 1] += w * m->col[3 * s + 1];

@@ -12,6 +12,7 @@ typedef struct {
     nrf_field *field;
     nrf_occgrid grid;
     float near, far, dt, t_floor;
+    float cone, dt_max; /* cone > 0: steps grow as clamp(t * cone, dt, dt_max) */
     int max_per_ray, max_rays, max_samples;
     /* per ray (last training forward) */
     int *ray_off, *ray_cnt;
@@ -27,8 +28,11 @@ typedef struct {
     int inf_cap;
 } nrf_march;
 
-nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int grid_res, float near,
-                          float far, float dt, int max_rays, int max_samples);
+/* contract: the grid covers all of space in contracted coordinates around the inner box aabb
+ * (scene/space.h); rays then run from near to far. */
+nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int grid_res,
+                          int contract, float near, float far, float dt, float cone, int max_rays,
+                          int max_samples);
 void nrf_march_free(nrf_march *m);
 
 /* Marches n rays (o, d unit, bg [n][3]) with per-ray jitter from seed, evaluates the field and

@@ -5,13 +5,14 @@
 #include <math.h>
 #include <string.h>
 
-nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6]) {
+nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6], int contract) {
     memset(g, 0, sizeof *g);
     if (res < 8 || res > 512 || res % 8)
         return nrf_fail(NRF_ERR_ARG,
                         "occupancy grid: resolution %d not a multiple of 8 in [8, 512]", res);
     size_t n = (size_t)res * res * res;
     g->res = res;
+    g->contract = contract;
     memcpy(g->aabb, aabb, sizeof g->aabb);
     g->density = nrf_alloc(sizeof(float) * n);
     g->bits = nrf_alloc(n / 8);
@@ -69,8 +70,6 @@ nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int 
 #pragma omp parallel for schedule(static)
     for (size_t i = 0; i < n_cells; i++) g->density[i] *= decay;
     size_t total = all_cells ? n_cells : (size_t)n_uniform + (size_t)n_occupied;
-    float cs[3];
-    for (int k = 0; k < 3; k++) cs[k] = (g->aabb[k + 3] - g->aabb[k]) / (float)R;
     size_t done = 0;
     while (done < total) {
         int cnt = (int)(total - done < (size_t)batch ? total - done : (size_t)batch);
@@ -90,9 +89,10 @@ nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int 
             g->cells[i] = cell;
             int cx = (int)(cell % (uint32_t)R), cy = (int)((cell / (uint32_t)R) % (uint32_t)R),
                 cz = (int)(cell / ((uint32_t)R * R));
-            g->pts[3 * i] = g->aabb[0] + ((float)cx + nrf_rng_f32(rng)) * cs[0];
-            g->pts[3 * i + 1] = g->aabb[1] + ((float)cy + nrf_rng_f32(rng)) * cs[1];
-            g->pts[3 * i + 2] = g->aabb[2] + ((float)cz + nrf_rng_f32(rng)) * cs[2];
+            float u[3] = {((float)cx + nrf_rng_f32(rng)) / (float)R,
+                          ((float)cy + nrf_rng_f32(rng)) / (float)R,
+                          ((float)cz + nrf_rng_f32(rng)) / (float)R};
+            nrf_space_from_unit(g->aabb, g->contract, u, g->pts + 3 * i);
         }
         fn(ctx, cnt, g->pts, g->sig);
         for (int i = 0; i < cnt; i++) {
@@ -130,14 +130,35 @@ int nrf_ray_aabb(const float aabb[6], const float o[3], const float d[3], float 
 }
 
 int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], float t_start,
-                      float far, float dt, int max_out, float *t_out, float *t_next) {
+                      float far, float dt, float cone, float dt_max, int max_out, float *t_out,
+                      float *dt_out, float *t_next) {
     int R = g->res, n = 0;
+    float t = t_start;
+    if (g->contract || cone > 0) {
+        /* contracted cells are not boxes in world space: test the occupancy at every step */
+        while (t < far) {
+            float p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
+            int cell = nrf_occgrid_cell_of(g, p);
+            if (cell < 0) break;
+            float s = nrf_march_dt(t, dt, cone, dt_max);
+            if (nrf_occgrid_test(g, cell)) {
+                if (n == max_out) {
+                    *t_next = t;
+                    return n;
+                }
+                if (dt_out) dt_out[n] = s;
+                t_out[n++] = t;
+            }
+            t += s;
+        }
+        *t_next = INFINITY;
+        return n;
+    }
     float cs[3], inv[3];
     for (int k = 0; k < 3; k++) {
         cs[k] = (g->aabb[k + 3] - g->aabb[k]) / (float)R;
         inv[k] = 1.0f / d[k];
     }
-    float t = t_start;
     while (t < far) {
         float p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
         int cell = nrf_occgrid_cell_of(g, p);
@@ -147,6 +168,7 @@ int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], 
                 *t_next = t;
                 return n;
             }
+            if (dt_out) dt_out[n] = dt;
             t_out[n++] = t;
             t += dt;
             continue;

@@ -6,12 +6,14 @@
 
 #include "core/rng.h"
 #include "core/status.h"
+#include "scene/space.h"
 
 #include <stdint.h>
 
 typedef struct {
     int res;
-    float aabb[6];
+    float aabb[6];   /* bounded: the grid's box; contracted: the inner box (scene/space.h) */
+    int contract;    /* 1: the grid covers all of space in contracted coordinates */
     float *density;  /* [res^3], x fastest */
     uint8_t *bits;   /* [res^3 / 8] */
     float threshold; /* last threshold used */
@@ -22,7 +24,7 @@ typedef struct {
     int scratch_cap;
 } nrf_occgrid;
 
-nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6]);
+nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6], int contract);
 void nrf_occgrid_free(nrf_occgrid *g);
 
 /* The density callback evaluates sigma at n world points (n <= max batch it was told). */
@@ -41,8 +43,10 @@ void nrf_occgrid_rebuild_bits(nrf_occgrid *g, float threshold);
 
 static inline int nrf_occgrid_cell_of(const nrf_occgrid *g, const float p[3]) {
     int c[3];
+    float uu[3];
+    nrf_space_to_unit(g->aabb, g->contract, p, uu);
     for (int k = 0; k < 3; k++) {
-        float u = (p[k] - g->aabb[k]) / (g->aabb[k + 3] - g->aabb[k]);
+        float u = uu[k];
         int i = (int)(u * (float)g->res);
         if (u < 0.0f || i >= g->res) return -1;
         c[k] = i;
@@ -54,11 +58,22 @@ static inline int nrf_occgrid_test(const nrf_occgrid *g, int cell) {
     return (g->bits[cell >> 3] >> (cell & 7)) & 1;
 }
 
-/* Marches a ray (o, unit d) from t_start within [near, far] ∩ aabb with fixed step dt,
- * skipping unoccupied cells; writes up to max_out sample positions t_out and returns their
- * count. *t_next receives where the march stopped (for resuming), or +inf at the end. */
+/* Marches a ray (o, unit d) from t_start to far (inside the grid), skipping unoccupied cells;
+ * writes up to max_out sample positions t_out (and their step lengths dt_out, if not NULL) and
+ * returns their count. *t_next receives where the march stopped (for resuming), or +inf at the
+ * end. The step is dt, or with cone > 0, clamp(t * cone, dt, dt_max) (cone-proportional steps
+ * for unbounded scenes: the samples of a pixel's cone stay about equally spaced in
+ * contracted space). */
 int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], float t_start,
-                      float far, float dt, int max_out, float *t_out, float *t_next);
+                      float far, float dt, float cone, float dt_max, int max_out, float *t_out,
+                      float *dt_out, float *t_next);
+
+/* Step length at distance t (see nrf_occgrid_march). */
+static inline float nrf_march_dt(float t, float dt, float cone, float dt_max) {
+    if (cone <= 0.0f) return dt;
+    float s = t * cone;
+    return s < dt ? dt : s > dt_max ? dt_max : s;
+}
 
 /* Ray-aabb intersection: returns 0 on a miss, else [*t0, *t1]. */
 int nrf_ray_aabb(const float aabb[6], const float o[3], const float d[3], float *t0, float *t1);

@@ -16,9 +16,16 @@ void nrf_load_opts_default(nrf_load_opts *o) {
     o->near = -1;
     o->far = -1;
     o->limit = 0;
+    o->format = NULL;
+    o->holdout_every = 8;
+    o->center = NULL;
+    o->scale = 0;
+    o->aabb_scale = 0;
+    o->bounded = 0;
 }
 
 void nrf_dataset_free(nrf_dataset *ds) {
+    free(ds->mask);
     free(ds->cams);
     free(ds->pixels);
     free(ds->offset);

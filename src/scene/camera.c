@@ -32,10 +32,49 @@ void nrf_camera_look_at(nrf_camera *c, const float eye[3], const float target[3]
     n = sqrtf(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
     for (int i = 0; i < 3; i++) x[i] /= n;
     float y[3] = {z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]};
+    c->model = 0;
+    c->k[0] = c->k[1] = c->k[2] = c->k[3] = c->p[0] = c->p[1] = 0;
     for (int r = 0; r < 3; r++) {
         c->c2w[r * 4 + 0] = x[r];
         c->c2w[r * 4 + 1] = y[r];
         c->c2w[r * 4 + 2] = z[r];
         c->c2w[r * 4 + 3] = eye[r];
     }
+}
+
+void nrf_camera_undistort(const nrf_camera *c, float *px, float *py) {
+    double xd = *px, yd = *py, k1 = c->k[0], k2 = c->k[1], k3 = c->k[2], k4 = c->k[3];
+    if (c->model == 2) {
+        /* equidistant fisheye: theta_d = theta (1 + k1 theta^2 + ... + k4 theta^8) */
+        double rd = sqrt(xd * xd + yd * yd);
+        if (rd < 1e-12) return;
+        double th = rd;
+        for (int it = 0; it < 20; it++) {
+            double t2 = th * th;
+            double f = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - rd;
+            double df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)));
+            double step = df != 0 ? f / df : 0;
+            th -= step;
+            if (fabs(step) < 1e-12) break;
+        }
+        if (!(th > 0) || th >= 1.5707) th = th > 0 ? 1.5707 : 0;
+        double s = tan(th) / rd;
+        *px = (float)(xd * s);
+        *py = (float)(yd * s);
+        return;
+    }
+    double p1 = c->p[0], p2 = c->p[1], x = xd, y = yd;
+    for (int it = 0; it < 20; it++) {
+        double r2 = x * x + y * y;
+        double rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        double dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x);
+        double dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y;
+        if (!(rad > 0)) break;
+        double nx = (xd - dx) / rad, ny = (yd - dy) / rad;
+        double ch = fabs(nx - x) + fabs(ny - y);
+        x = nx, y = ny;
+        if (ch < 1e-10) break;
+    }
+    *px = (float)x;
+    *py = (float)y;
 }

@@ -13,12 +13,20 @@ typedef struct {
                       centre */
     float fx, fy, cx, cy;
     int w, h;
+    int model;        /* 0 pinhole, 1 OpenCV radial-tangential, 2 OpenCV fisheye (scene/desc.h) */
+    float k[4], p[2]; /* distortion: radial k1..k4, tangential p1 p2 (pixels are distorted) */
 } nrf_camera;
+
+/* Undistorts normalised OpenCV image coordinates (x right, y down, z = 1) in place: inverts the
+ * camera's distortion model by fixed-point iteration (OpenCV's undistortPoints scheme). */
+void nrf_camera_undistort(const nrf_camera *c, float *x, float *y);
 
 /* Origin and unit direction of the ray through pixel (px, py) given in continuous pixel
  * coordinates (the centre of pixel (i, j) is (i + 0.5, j + 0.5)). */
 static inline void nrf_camera_ray(const nrf_camera *c, float px, float py, float o[3], float d[3]) {
-    float x = (px - c->cx) / c->fx, y = -(py - c->cy) / c->fy, z = -1.0f;
+    float x = (px - c->cx) / c->fx, y = (py - c->cy) / c->fy, z = -1.0f;
+    if (c->model) nrf_camera_undistort(c, &x, &y);
+    y = -y;
     const float *m = c->c2w;
     float dx = m[0] * x + m[1] * y + m[2] * z;
     float dy = m[4] * x + m[5] * y + m[6] * z;

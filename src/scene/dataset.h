@@ -21,6 +21,10 @@ typedef struct {
     float near, far;  /* ray range in world units */
     float aabb[6];    /* scene bounds min xyz, max xyz */
     int has_alpha;    /* any image carried alpha < 255 */
+    uint8_t *mask;    /* NULL, or one byte per pixel (index offset[k] / 4 + y * w + x): 0 = the
+                         pixel is left out of training */
+    int unbounded;    /* real capture: space beyond the aabb is contracted (scene/space.h) */
+    float xform[12];  /* the normalising similarity applied to the input poses (row-major 3x4) */
     char name[64];    /* split name */
 } nrf_dataset;
 
@@ -29,6 +33,13 @@ typedef struct {
     int downscale;     /* >= 1, integer area averaging */
     float near, far;   /* <= 0: from the data (Blender: 2 and 6) */
     int limit;         /* > 0: first `limit` frames only */
+    /* real captures (scene/load.h) */
+    const char *format; /* NULL/"auto", "blender", "transforms", "colmap", "llff" */
+    int holdout_every;  /* with no split in the data, every Nth frame is a test view (8) */
+    const char *center; /* NULL/"auto", "focus", "poses", "points", "none" */
+    double scale;       /* > 0: overrides the automatic scale */
+    double aabb_scale;  /* --bounded: half-size of the box (default: the data's aabb_scale or 1) */
+    int bounded;        /* 1: no contraction, the field covers only the box */
 } nrf_load_opts;
 
 void nrf_load_opts_default(nrf_load_opts *o);

@@ -29,16 +29,18 @@ typedef enum {
 } nrf_split;
 
 typedef struct {
-    char *image;           /* resolved path of the image file (malloc'ed) */
-    char *mask;            /* resolved path of a mask image, or NULL (malloc'ed) */
-    double c2w[16];        /* camera-to-world, row-major 4x4, OpenGL convention
-                              (docs/conventions.md: looks down -z, +y up); rigid */
-    double fx, fy, cx, cy; /* pixels, for an image of w x h */
-    int w, h;              /* size the intrinsics refer to; 0 = take it from the image file */
-    int model;             /* nrf_cam_model */
-    double k[4], p[2];     /* distortion: radial k1..k4, tangential p1 p2 */
-    int split;             /* nrf_split given by the format, or NRF_SPLIT_ANY */
-    double near, far;      /* per-frame depth bounds (LLFF), <= 0 when unknown */
+    char *image;             /* resolved path of the image file (malloc'ed) */
+    char *mask;              /* resolved path of a mask image, or NULL (malloc'ed) */
+    double c2w[16];          /* camera-to-world, row-major 4x4, OpenGL convention
+                                (docs/conventions.md: looks down -z, +y up); rigid */
+    double fx, fy, cx, cy;   /* pixels, for an image of w x h */
+    int w, h;                /* size the intrinsics refer to; 0 = take it from the image file */
+    int model;               /* nrf_cam_model */
+    double k[4], p[2];       /* distortion: radial k1..k4, tangential p1 p2 */
+    int split;               /* nrf_split given by the format, or NRF_SPLIT_ANY */
+    double near, far;        /* per-frame depth bounds (LLFF), <= 0 when unknown */
+    double angle_x, angle_y; /* field of view (radians) used when fx/fy are 0 (transforms.json
+                                camera_angle_x/y with the size taken from the image) */
 } nrf_frame;
 
 typedef struct {
@@ -50,6 +52,9 @@ typedef struct {
     /* instant-ngp hints (transforms.json); has_ngp_* = 0 when absent */
     int has_aabb_scale;
     double aabb_scale;
+    int has_ngp_box; /* transforms.json gave "scale"/"offset": the instant-ngp unit cube */
+    double ngp_scale, ngp_offset[3];
+    int n_missing;      /* frames skipped because their image file is missing */
     int forward_facing; /* LLFF: cameras all look one way (NDC rays by default) */
 } nrf_scene_desc;
 

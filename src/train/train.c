@@ -75,11 +75,16 @@ double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const
     return sse_f / (3.0 * n);
 }
 
-/* Picks a pixel uniformly over all training pixels. */
+/* Picks a pixel uniformly over all training pixels (those a mask keeps, when there are masks:
+ * up to 32 draws, then the last one is used). */
 static void pick_pixel(const nrf_dataset *ds, const size_t *cum, nrf_rng *rng, int *k, int *x,
                        int *y) {
-    uint64_t r = ((uint64_t)nrf_rng_u32(rng) << 32) | nrf_rng_u32(rng);
-    size_t idx = (size_t)(r % ds->n_pixels);
+    size_t idx = 0;
+    for (int tries = 0; tries < 32; tries++) {
+        uint64_t r = ((uint64_t)nrf_rng_u32(rng) << 32) | nrf_rng_u32(rng);
+        idx = (size_t)(r % ds->n_pixels);
+        if (!ds->mask || ds->mask[idx]) break;
+    }
     int lo = 0, hi = ds->n - 1;
     while (lo < hi) {
         int mid = (lo + hi + 1) / 2;
