@@ -37,7 +37,7 @@ static const char *eval_help =
     "  --model FILE        model file (required)\n"
     "  --data DIR          dataset folder (required)\n"
     "  --split S           test|val|train (default test)\n"
-    "  --downscale N       evaluate at 1/N resolution (default 1)\n"
+    "  --downscale N       evaluate at 1/N resolution (default: the model's training downscale)\n"
     "  --limit N           first N views only\n"
     "  --background B      white|black (default white)\n"
     "  --threads N         OpenMP threads\n"
@@ -52,7 +52,7 @@ int nrf_run_eval(nrf_eval_args *ea) {
     nrf_load_opts lo;
     nrf_load_opts_default(&lo);
     lo.split = ea->split;
-    lo.downscale = ea->downscale;
+    lo.downscale = ea->downscale > 0 ? ea->downscale : m.cfg.downscale > 0 ? m.cfg.downscale : 1;
     lo.limit = ea->limit;
     lo.near = m.near;
     lo.far = m.far;
@@ -159,7 +159,7 @@ int nrf_cmd_eval(int argc, char **argv) {
     nrf_eval_args ea;
     memset(&ea, 0, sizeof ea);
     ea.split = "test";
-    ea.downscale = 1;
+    ea.downscale = 0;
     ea.bg = NRF_BG_WHITE;
     nrf_args a = {argc, argv, 0, "eval"};
     const char *opt, *str;

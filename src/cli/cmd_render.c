@@ -18,7 +18,8 @@ static const char *render_help =
     "  --model FILE        model file (required)\n"
     "  --data DIR          dataset whose cameras to render\n"
     "  --split S           test|val|train (default test)\n"
-    "  --downscale N       render dataset cameras at 1/N resolution\n"
+    "  --downscale N       render dataset cameras at 1/N resolution (default: the model's\n"
+    "                      training downscale)\n"
     "  --limit N           first N cameras only\n"
     "  --orbit N           N views on an orbit instead of dataset cameras\n"
     "  --width W --height H  image size (default: training resolution)\n"
@@ -29,7 +30,7 @@ static const char *render_help =
 
 int nrf_cmd_render(int argc, char **argv) {
     const char *model = NULL, *data = NULL, *split = "test", *out = NULL, *str;
-    long orbit = 0, width = 0, height = 0, downscale = 1, limit = 0;
+    long orbit = 0, width = 0, height = 0, downscale = 0, limit = 0;
     int depth = 0;
     nrf_background bgm = NRF_BG_WHITE;
     nrf_args a = {argc, argv, 0, "render"};
@@ -83,7 +84,7 @@ int nrf_cmd_render(int argc, char **argv) {
         nrf_load_opts lo;
         nrf_load_opts_default(&lo);
         lo.split = split;
-        lo.downscale = (int)downscale;
+        lo.downscale = downscale > 0 ? (int)downscale : m.cfg.downscale > 0 ? m.cfg.downscale : 1;
         lo.limit = (int)limit;
         lo.near = m.near;
         lo.far = m.far;

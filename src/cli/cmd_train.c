@@ -37,7 +37,10 @@ static const char *train_help =
     "  --near X --far X      ray range (default: from the data; Blender 2 and 6)\n"
     "  --width N --depth N   MLP width and depth (default 256, 8)\n"
     "  --chunk N             rays per forward/backward pass (default 256)\n"
-    "  --quiet               no progress output\n" NRF_SCENE_HELP;
+    "  --quiet               no progress output\n"
+    "  --no-compact          ngp: backward over every marched sample, not just those before\n"
+    "                        the ray's transmittance falls below 1e-4 (for "
+    "comparisons)\n" NRF_SCENE_HELP;
 
 static volatile sig_atomic_t g_stop_sig;
 static volatile int g_stop;
@@ -212,6 +215,8 @@ int nrf_cmd_train(int argc, char **argv) {
             if ((s = nrf_args_int(&a, opt, 8, 24, &v)) == NRF_OK) ta.cfg.log2_table = (int)v;
         } else if (!strcmp(opt, "--quiet"))
             ta.quiet = 1;
+        else if (!strcmp(opt, "--no-compact"))
+            ta.cfg.no_compact = 1;
         else if (!nrf_cli_scene_opt(&a, opt, &ta.cfg, &s))
             return nrf_cli_unknown("train", opt);
     }

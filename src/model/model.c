@@ -88,6 +88,7 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "chunk", c->chunk);
     cJSON_AddNumberToObject(o, "contract", c->contract);
     cJSON_AddNumberToObject(o, "cone", c->cone);
+    cJSON_AddNumberToObject(o, "no_compact", c->no_compact);
     cJSON_AddStringToObject(o, "format", c->format);
     cJSON_AddStringToObject(o, "center", c->center);
     cJSON_AddNumberToObject(o, "scene_scale", c->scene_scale);
@@ -145,6 +146,7 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("chunk", chunk, int);
     GETN("contract", contract, int);
     GETN("cone", cone, double);
+    GETN("no_compact", no_compact, int);
     GETN("scene_scale", scene_scale, double);
     GETN("aabb_scale", aabb_scale, double);
     GETN("bounded", bounded, int);
@@ -278,6 +280,7 @@ nrf_status nrf_model_create_ngp(nrf_model *m, const nrf_config *cfg, float near,
     nrf_status s =
         nrf_march_init(&m->march, m->coarse, aabb, cfg->grid_res, cfg->contract != 0, near, far,
                        march_step(aabb), (float)cfg->cone, max_rays, max_samples);
+    if (s == NRF_OK) m->march.compact = !cfg->no_compact;
     if (s != NRF_OK) {
         nrf_model_free(m);
         return s;

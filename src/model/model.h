@@ -34,6 +34,7 @@ typedef struct {
     int grid_interval;   /* occupancy-grid update period in steps */
     int contract;        /* 1: unbounded scene, contracted outside the aabb (scene/space.h) */
     double cone;         /* > 0: march steps grow as t * cone (unbounded scenes) */
+    int no_compact;      /* 1: backward over every marched sample (for comparisons) */
     /* how the training data was loaded (scene/load.h), reused by eval and render */
     char format[16], center[16];
     double scene_scale, aabb_scale;

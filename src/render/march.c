@@ -10,9 +10,10 @@
 
 void nrf_march_free(nrf_march *m) {
     nrf_occgrid_free(&m->grid);
-    void *b[] = {m->ray_off, m->ray_cnt, m->rgb, m->depth, m->opacity, m->bg,    m->d_ray,
-                 m->t,       m->xyz,     m->dir, m->sigma, m->col,     m->delta, m->d_sig,
-                 m->d_col,   m->s_t,     m->s_T, m->s_acc, m->alive,   m->s_ray, m->scratch};
+    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,    m->depth, m->opacity,
+                 m->bg,      m->d_ray,    m->t,       m->xyz,    m->dir,   m->sigma,
+                 m->col,     m->delta,    m->d_sig,   m->d_col,  m->s_t,   m->s_T,
+                 m->s_acc,   m->alive,    m->s_ray,   m->scratch};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -23,6 +24,7 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     memset(m, 0, sizeof *m);
     NRF_TRY(nrf_occgrid_init(&m->grid, grid_res, aabb, contract));
     m->cone = cone;
+    m->compact = 1;
     m->dt_max = cone > 0 ? 256.0f * dt : dt;
     m->field = f;
     m->near = near;
@@ -37,6 +39,7 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
 #define M_ALLOC(p, bytes) ok &= ((p) = nrf_alloc(bytes)) != NULL
     M_ALLOC(m->ray_off, sizeof(int) * R);
     M_ALLOC(m->ray_cnt, sizeof(int) * R);
+    M_ALLOC(m->ray_live, sizeof(int) * R);
     M_ALLOC(m->rgb, sizeof(float) * 3 * R);
     M_ALLOC(m->depth, sizeof(float) * R);
     M_ALLOC(m->opacity, sizeof(float) * R);
@@ -129,6 +132,43 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     m->n_samples = total;
     memcpy(m->bg, bg, sizeof(float) * 3 * (size_t)n);
     if (total > 0) m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
+    m->n_marched = total;
+    if (m->compact && total > 0) {
+        /* Keep each ray's samples up to where its transmittance falls below the floor: the rest
+         * changes the colour by less than the floor, so only the live samples take the second
+         * (training) forward and the backward pass (instant-ngp's compaction). */
+#pragma omp parallel for schedule(static)
+        for (int r = 0; r < n; r++) {
+            const float *sg = m->sigma + m->ray_off[r], *dl = m->delta + m->ray_off[r];
+            float T = 1.0f;
+            int c = m->ray_cnt[r], j = 0;
+            for (; j < c && T >= m->t_floor; j++) T *= expf(-sg[j] * dl[j]);
+            m->ray_live[r] = j;
+        }
+        int live = 0;
+        for (int r = 0; r < n; r++) live += m->ray_live[r];
+        if (live < (int)(0.9 * total)) {
+            int o2 = 0;
+            for (int r = 0; r < n; r++) {
+                int src = m->ray_off[r], c = m->ray_live[r];
+                if (src != o2) {
+                    memmove(m->t + o2, m->t + src, sizeof(float) * (size_t)c);
+                    memmove(m->delta + o2, m->delta + src, sizeof(float) * (size_t)c);
+                    memmove(m->xyz + 3 * (size_t)o2, m->xyz + 3 * (size_t)src,
+                            sizeof(float) * 3 * (size_t)c);
+                    memmove(m->dir + 3 * (size_t)o2, m->dir + 3 * (size_t)src,
+                            sizeof(float) * 3 * (size_t)c);
+                }
+                m->ray_off[r] = o2;
+                m->ray_cnt[r] = c;
+                o2 += c;
+            }
+            total = o2;
+            m->n_samples = total;
+            if (total > 0)
+                m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
+        }
+    }
 #pragma omp parallel for schedule(static)
     for (int r = 0; r < n; r++) {
         size_t off = (size_t)m->ray_off[r];
@@ -136,7 +176,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
                               m->delta + off, bg + 3 * r, m->rgb + 3 * r, m->depth + r,
                               m->opacity + r, NULL);
     }
-    return total;
+    return m->n_marched;
 }
 
 void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb) {

@@ -15,7 +15,9 @@ typedef struct {
     float cone, dt_max; /* cone > 0: steps grow as clamp(t * cone, dt, dt_max) */
     int max_per_ray, max_rays, max_samples;
     /* per ray (last training forward) */
-    int *ray_off, *ray_cnt;
+    int *ray_off, *ray_cnt, *ray_live;
+    int compact;   /* training: drop samples past the transmittance floor before backward */
+    int n_marched; /* samples marched in the last training forward (before compaction) */
     float *rgb, *depth, *opacity, *bg, *d_ray;
     /* per sample */
     float *t, *xyz, *dir, *sigma, *col, *delta, *d_sig, *d_col;
@@ -36,8 +38,9 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
 void nrf_march_free(nrf_march *m);
 
 /* Marches n rays (o, d unit, bg [n][3]) with per-ray jitter from seed, evaluates the field and
- * composites; per-ray colours in m->rgb. Rays beyond the sample capacity get no samples.
- * Returns the number of samples used. */
+ * composites; per-ray colours in m->rgb. Rays beyond the sample capacity get no samples. With
+ * m->compact, samples past the transmittance floor are dropped and the live ones evaluated
+ * again for the backward pass (m->n_samples of them). Returns the number of samples marched. */
 int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o, const float *d,
                             const float *bg, uint64_t seed);
 /* Adds parameter gradients given dL/d(colour) [n][3] for the last training forward. */
