@@ -133,6 +133,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     memcpy(m->bg, bg, sizeof(float) * 3 * (size_t)n);
     if (total > 0) m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
     m->n_marched = total;
+    m->n_live = total;
     if (m->compact && total > 0) {
         /* Keep each ray's samples up to where its transmittance falls below the floor: the rest
          * changes the colour by less than the floor, so only the live samples take the second
@@ -147,7 +148,9 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
         }
         int live = 0;
         for (int r = 0; r < n; r++) live += m->ray_live[r];
-        if (live < (int)(0.9 * total)) {
+        m->n_live = live;
+        /* the second forward costs about a third of forward + backward: worth it below 60% */
+        if (live < (int)(0.6 * total)) {
             int o2 = 0;
             for (int r = 0; r < n; r++) {
                 int src = m->ray_off[r], c = m->ray_live[r];

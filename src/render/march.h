@@ -18,6 +18,7 @@ typedef struct {
     int *ray_off, *ray_cnt, *ray_live;
     int compact;   /* training: drop samples past the transmittance floor before backward */
     int n_marched; /* samples marched in the last training forward (before compaction) */
+    int n_live;    /* of those, samples before their ray's transmittance floor */
     float *rgb, *depth, *opacity, *bg, *d_ray;
     /* per sample */
     float *t, *xyz, *dir, *sigma, *col, *delta, *d_sig, *d_col;

@@ -196,9 +196,10 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         if (done == 1 || m->step % 10 == 0) {
             fprintf(mf,
                     "{\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"lr\":%.6g,\"rays_per_sec\":%.1f,"
-                    "\"elapsed\":%.3f,\"rays\":%d,\"samples\":%d,\"occupied\":%.4f}\n",
+                    "\"elapsed\":%.3f,\"rays\":%d,\"samples\":%d,\"live\":%d,\"occupied\":%.4f}\n",
                     (long long)m->step, loss, psnr, lr, rps, el, B,
                     m->is_ngp ? m->last_samples : B * (c->n_coarse * 2 + c->n_fine),
+                    m->is_ngp ? m->march.n_live : B * (c->n_coarse * 2 + c->n_fine),
                     m->is_ngp ? m->march.grid.occupied_frac : 1.0);
             fflush(mf);
         }
