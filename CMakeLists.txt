@@ -63,7 +63,8 @@ if(BUILD_TESTING)
   add_test(NAME test_golden COMMAND ${NRF_PYTHON} ${CMAKE_SOURCE_DIR}/tests/test_golden.py
     $<TARGET_FILE:golden_dump>)
   set_tests_properties(test_golden PROPERTIES SKIP_RETURN_CODE 77)
-  file(GLOB NRF_PY_TESTS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/test_cli*.py)
+  file(GLOB NRF_PY_TESTS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/test_cli*.py
+    ${CMAKE_SOURCE_DIR}/tests/test_resume.py)
   foreach(src ${NRF_PY_TESTS})
     get_filename_component(name ${src} NAME_WE)
     add_test(NAME ${name} COMMAND ${NRF_PYTHON} ${src} $<TARGET_FILE:nerfc>)

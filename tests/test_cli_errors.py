@@ -320,7 +320,7 @@ def body(tmp):
                   good], "trunc_%d.nrf" % (n // 2))
     expect_error("eval on a junk model", ["eval", "--model", junk, "--data", good], junk)
     expect_error("eval --data /nonexistent", ["eval", "--model", model, "--data", "/nonexistent"],
-                 "/nonexistent/transforms_test.json")
+                 "/nonexistent")
     expect_error("eval on a split that is not there",
                  ["eval", "--model", model, "--data", good, "--split", "val"],
                  "transforms_val.json")
@@ -333,10 +333,27 @@ def body(tmp):
     report(not os.path.exists(os.path.join(tmp, "rr")), "failed render creates no out dir")
     expect_error("render --data /nonexistent",
                  ["render", "--model", model, "--data", "/nonexistent", "--out",
-                  os.path.join(tmp, "rr2")], "/nonexistent/transforms_test.json")
+                  os.path.join(tmp, "rr2")], "/nonexistent")
     expect_error("render --out is a file",
                  ["render", "--model", model, "--orbit", "1", "--width", "4", "--height", "4",
                   "--out", afile], "afile")
+
+    expect_error("train on a folder with no dataset", ["train", "--data", tmp, "--steps", "1",
+                 "--out", os.path.join(tmp, "nd")], "no dataset")
+    # process: clear errors before anything runs
+    expect_error("process without --out", ["process", good], "--out")
+    expect_error("process on a missing folder",
+                 ["process", "/nonexistent_imgs", "--out", os.path.join(tmp, "pp")],
+                 "/nonexistent_imgs" if shutil.which("colmap") else "colmap")
+    saved = os.environ.get("PATH", "")
+    os.environ["PATH"] = "/nonexistent_bin"
+    try:
+        expect_error("process when colmap is not installed",
+                     ["process", good, "--out", os.path.join(tmp, "pp2")], "colmap")
+        expect_error("process --video when ffmpeg is not installed",
+                     ["process", "--video", afile, "--out", os.path.join(tmp, "pp3")], "install")
+    finally:
+        os.environ["PATH"] = saved
 
     print("%d passed, %d failed" % (passed, failed))
     return 1 if failed else 0

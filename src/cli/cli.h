@@ -41,6 +41,7 @@ int nrf_cmd_render(int argc, char **argv);
 int nrf_cmd_info(int argc, char **argv);
 int nrf_cmd_demo(int argc, char **argv);
 int nrf_cmd_export(int argc, char **argv);
+int nrf_cmd_process(int argc, char **argv);
 
 /* Shared by train and demo. */
 typedef struct {
@@ -48,6 +49,10 @@ typedef struct {
     nrf_config cfg;
     int quiet;
     double t_start;
+    const char *resume; /* run folder to continue (its model.nrf and metrics.jsonl) */
+    int out_given;
+    double ckpt_seconds; /* --checkpoint-every N[s] */
+    long ckpt_steps;     /* --checkpoint-every Nsteps */
 } nrf_train_args;
 int nrf_run_train(nrf_train_args *ta);
 /* Shared by eval and demo: prints a report (or JSON) and returns the exit code. */

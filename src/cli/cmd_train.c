@@ -1,6 +1,7 @@
 #include "cli/cli.h"
 
 #include "core/cpu.h"
+#include "core/fs.h"
 #include "core/log.h"
 #include "scene/load.h"
 #include "train/train.h"
@@ -8,6 +9,7 @@
 #include <math.h>
 #include <omp.h>
 #include <signal.h>
+#include <stdlib.h>
 #include <string.h>
 
 static const char *train_help =
@@ -38,6 +40,9 @@ static const char *train_help =
     "  --width N --depth N   MLP width and depth (default 256, 8)\n"
     "  --chunk N             rays per forward/backward pass (default 256)\n"
     "  --quiet               no progress output\n"
+    "  --checkpoint-every X  write OUT/model.nrf every X seconds (300s) or X steps (1000steps)\n"
+    "  --resume RUN          continue the run in folder RUN from its last checkpoint (same\n"
+    "                        configuration; --steps/--time/--threads may be given)\n"
     "  --no-compact          ngp: backward over every marched sample, not just those before\n"
     "                        the ray's transmittance falls below 1e-4 (for "
     "comparisons)\n" NRF_SCENE_HELP;
@@ -46,13 +51,40 @@ static volatile sig_atomic_t g_stop_sig;
 static volatile int g_stop;
 
 static void on_sigint(int sig) {
-    (void)sig;
-    g_stop_sig = 1;
+    g_stop_sig = sig;
     g_stop = 1;
 }
 
 int nrf_run_train(nrf_train_args *ta) {
     nrf_config *cfg = &ta->cfg;
+    nrf_model m;
+    char resume_path[4200];
+    if (ta->resume) {
+        /* continue a run: its configuration, parameters, optimiser moments, step, batch size and
+         * occupancy grid come from the checkpoint; --steps/--time/--threads may be changed */
+        if (nrf_path_join(resume_path, sizeof resume_path, ta->resume, "model.nrf") != NRF_OK ||
+            nrf_model_load(&m, resume_path, 0, 1) != NRF_OK)
+            return nrf_cli_error("train");
+        if (!m.adam_m || !m.grads) {
+            nrf_model_free(&m);
+            nrf_fail(NRF_ERR_FORMAT, "%s: no optimiser state to resume from", resume_path);
+            return nrf_cli_error("train");
+        }
+        nrf_config keep = *cfg;
+        *cfg = m.cfg;
+        if (keep.steps > 0) cfg->steps = keep.steps, cfg->time_budget = 0;
+        if (keep.time_budget > 0) cfg->time_budget = keep.time_budget, cfg->steps = keep.steps;
+        cfg->threads = keep.threads;
+        m.cfg.steps = cfg->steps;
+        m.cfg.time_budget = cfg->time_budget;
+        if (!ta->data) ta->data = m.data_dir[0] ? m.data_dir : NULL;
+        if (!ta->data) {
+            nrf_model_free(&m);
+            nrf_fail(NRF_ERR_ARG, "%s: the dataset is not recorded; pass --data DIR", resume_path);
+            return nrf_cli_error("train");
+        }
+        if (!ta->out_given) ta->out = ta->resume;
+    }
     if (cfg->threads > 0) omp_set_num_threads(cfg->threads);
     if (cfg->steps <= 0 && cfg->time_budget <= 0) cfg->steps = 20000;
     nrf_log_set_quiet(ta->quiet);
@@ -65,7 +97,10 @@ int nrf_run_train(nrf_train_args *ta) {
     nrf_cli_load_opts(cfg, &lo);
     nrf_dataset ds;
     double t0 = nrf_now();
-    if (nrf_dataset_load(&ds, ta->data, &lo) != NRF_OK) return nrf_cli_error("train");
+    if (nrf_dataset_load(&ds, ta->data, &lo) != NRF_OK) {
+        if (ta->resume) nrf_model_free(&m);
+        return nrf_cli_error("train");
+    }
     if (ds.unbounded) {
         /* real capture: contracted space, cone-proportional steps (instant-ngp: 1/256) */
         cfg->contract = 1;
@@ -74,30 +109,38 @@ int nrf_run_train(nrf_train_args *ta) {
     nrf_log("loaded %d training views of %dx%d from %s in %.1fs (%s kernels, %d threads)", ds.n,
             ds.cams[0].w, ds.cams[0].h, ta->data, nrf_now() - t0, nrf_simd_name(nrf_cpu_simd()),
             omp_get_max_threads());
-    nrf_model m;
-    int chunk = cfg->chunk < cfg->rays_per_batch ? cfg->chunk : cfg->rays_per_batch;
-    nrf_status cs = !strcmp(cfg->arch, "ngp")
-                        ? nrf_model_create_ngp(&m, cfg, ds.near, ds.far, ds.aabb, 1 << 16,
-                                               2 * cfg->target_samples, 1)
-                        : nrf_model_create(&m, cfg, ds.near, ds.far, chunk, 1);
-    if (cs != NRF_OK) {
-        nrf_dataset_free(&ds);
-        return nrf_cli_error("train");
+    if (ta->resume) {
+        nrf_log("resuming %s at step %lld (%.0fs trained)", resume_path, (long long)m.step,
+                m.train_elapsed);
+    } else {
+        int chunk = cfg->chunk < cfg->rays_per_batch ? cfg->chunk : cfg->rays_per_batch;
+        nrf_status cs = !strcmp(cfg->arch, "ngp")
+                            ? nrf_model_create_ngp(&m, cfg, ds.near, ds.far, ds.aabb, 1 << 16,
+                                                   2 * cfg->target_samples, 1)
+                            : nrf_model_create(&m, cfg, ds.near, ds.far, chunk, 1);
+        if (cs != NRF_OK) {
+            nrf_dataset_free(&ds);
+            return nrf_cli_error("train");
+        }
+        nrf_model_init_params(&m, cfg->seed);
+        memcpy(m.aabb, ds.aabb, sizeof m.aabb);
+        double rad = 0, elev = 0;
+        for (int k = 0; k < ds.n; k++) {
+            const float *c = ds.cams[k].c2w;
+            double r = sqrt((double)c[3] * c[3] + (double)c[7] * c[7] + (double)c[11] * c[11]);
+            rad += r;
+            elev += r > 0 ? asin(c[11] / r) : 0;
+        }
+        m.views.w = ds.cams[0].w;
+        m.views.h = ds.cams[0].h;
+        m.views.focal = ds.cams[0].fx;
+        m.views.radius = (float)(rad / ds.n);
+        m.views.elevation = (float)(elev / ds.n);
+        char *abs = realpath(ta->data, NULL);
+        snprintf(m.data_dir, sizeof m.data_dir, "%s",
+                 abs && strlen(abs) < sizeof m.data_dir ? abs : "");
+        free(abs);
     }
-    nrf_model_init_params(&m, cfg->seed);
-    memcpy(m.aabb, ds.aabb, sizeof m.aabb);
-    double rad = 0, elev = 0;
-    for (int k = 0; k < ds.n; k++) {
-        const float *c = ds.cams[k].c2w;
-        double r = sqrt((double)c[3] * c[3] + (double)c[7] * c[7] + (double)c[11] * c[11]);
-        rad += r;
-        elev += r > 0 ? asin(c[11] / r) : 0;
-    }
-    m.views.w = ds.cams[0].w;
-    m.views.h = ds.cams[0].h;
-    m.views.focal = ds.cams[0].fx;
-    m.views.radius = (float)(rad / ds.n);
-    m.views.elevation = (float)(elev / ds.n);
     const char *bgname = cfg->background == NRF_BG_WHITE   ? "white"
                          : cfg->background == NRF_BG_BLACK ? "black"
                                                            : "random";
@@ -115,6 +158,9 @@ int nrf_run_train(nrf_train_args *ta) {
     job.data_dir = ta->data;
     job.out_dir = ta->out;
     job.stop = &g_stop;
+    job.resume = ta->resume != NULL;
+    job.ckpt_seconds = ta->ckpt_seconds;
+    job.ckpt_steps = ta->ckpt_steps;
     struct sigaction sa, old_int, old_term;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_sigint;
@@ -130,7 +176,8 @@ int nrf_run_train(nrf_train_args *ta) {
             "train loss %.5f (%.2f dB); model in %s/model.nrf",
             (long long)job.steps_done, job.train_seconds, job.rays_per_sec, job.grid_seconds,
             job.final_loss, job.final_psnr, ta->out);
-    return g_stop_sig ? 130 : 0;
+    if (g_stop_sig) return 128 + (int)g_stop_sig; /* 130 for SIGINT, 143 for SIGTERM */
+    return 0;
 }
 
 int nrf_cmd_train(int argc, char **argv) {
@@ -159,9 +206,26 @@ int nrf_cmd_train(int argc, char **argv) {
             return 0;
         } else if (!strcmp(opt, "--data"))
             s = nrf_args_value(&a, opt, &ta.data);
-        else if (!strcmp(opt, "--out"))
+        else if (!strcmp(opt, "--out")) {
             s = nrf_args_value(&a, opt, &ta.out);
-        else if (!strcmp(opt, "--model"))
+            ta.out_given = 1;
+        } else if (!strcmp(opt, "--resume"))
+            s = nrf_args_value(&a, opt, &ta.resume);
+        else if (!strcmp(opt, "--checkpoint-every")) {
+            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK) {
+                char *end;
+                double x2 = strtod(str, &end);
+                if (end != str && x2 >= 1 && x2 <= 1e9 && !strcmp(end, "steps") && x2 == (long)x2)
+                    ta.ckpt_steps = (long)x2;
+                else if (end != str && x2 >= 1 && x2 <= 1e9 && (!*end || !strcmp(end, "s")))
+                    ta.ckpt_seconds = x2;
+                else
+                    s = nrf_fail(NRF_ERR_ARG,
+                                 "--checkpoint-every: '%s' is not SECONDS (e.g. 300 or 300s) or "
+                                 "STEPS (e.g. 1000steps)",
+                                 str);
+            }
+        } else if (!strcmp(opt, "--model"))
             s = nrf_args_value(&a, opt, &str);
         else if (!strcmp(opt, "--steps")) {
             if ((s = nrf_args_int(&a, opt, 1, 100000000, &v)) == NRF_OK) ta.cfg.steps = v;
@@ -221,7 +285,7 @@ int nrf_cmd_train(int argc, char **argv) {
             return nrf_cli_unknown("train", opt);
     }
     if (s != NRF_OK) return nrf_cli_error("train") + 1;
-    if (!ta.data) {
+    if (!ta.data && !ta.resume) {
         fprintf(stderr, "nerfc train: --data DIR is required (see nerfc train --help)\n");
         return 2;
     }

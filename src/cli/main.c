@@ -22,7 +22,8 @@ static const char *usage =
     "  export  mesh (marching cubes) or point cloud    nerfc export mesh --model FILE --out "
     "mesh.ply\n"
     "  info    describe a model file                   nerfc info RUN/model.nrf\n"
-    "  demo    make a scene, train, evaluate, render   nerfc demo --out demo_out\n";
+    "  demo    make a scene, train, evaluate, render   nerfc demo --out demo_out\n"
+    "  process photos or a video to a posed dataset    nerfc process IMAGES --out DATASET\n";
 
 int nrf_args_next(nrf_args *a, const char **opt) {
     if (a->i >= a->argc) return 0;
@@ -135,6 +136,7 @@ int main(int argc, char **argv) {
     if (!strcmp(cmd, "info")) return nrf_cmd_info(argc - 2, argv + 2);
     if (!strcmp(cmd, "demo")) return nrf_cmd_demo(argc - 2, argv + 2);
     if (!strcmp(cmd, "export")) return nrf_cmd_export(argc - 2, argv + 2);
+    if (!strcmp(cmd, "process")) return nrf_cmd_process(argc - 2, argv + 2);
     fprintf(stderr, "nerfc: unknown command '%s' (see nerfc --help)\n", cmd);
     return 2;
 }

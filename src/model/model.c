@@ -354,6 +354,12 @@ nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d,
 }
 
 nrf_status nrf_model_save(const nrf_model *m, const char *path) {
+    for (size_t i = 0; i < m->n_params; i++)
+        if (!isfinite(m->params[i]))
+            return nrf_fail(NRF_ERR_STATE,
+                            "%s: not written: parameter %zu is not finite (the previous file, if "
+                            "any, is kept)",
+                            path, i);
     nrf_mf_writer *w = nrf_mf_writer_new();
     if (!w) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
     char *cfg = nrf_config_to_json(&m->cfg);
@@ -364,6 +370,9 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     if (s == NRF_OK) s = nrf_mf_set_str(w, "field.arch", m->cfg.arch);
     if (s == NRF_OK) s = nrf_mf_set_str(w, "config.json", cfg ? cfg : "{}");
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "train.step", m->step);
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "train.rays_next", m->rays_next);
+    if (s == NRF_OK) s = nrf_mf_set_f64(w, "train.elapsed", m->train_elapsed);
+    if (s == NRF_OK && m->data_dir[0]) s = nrf_mf_set_str(w, "train.data", m->data_dir);
     if (s == NRF_OK) s = nrf_mf_set_f64(w, "scene.near", m->near);
     if (s == NRF_OK) s = nrf_mf_set_f64(w, "scene.far", m->far);
     if (s == NRF_OK) s = nrf_mf_set_f64s(w, "scene.aabb", aabb, 6);
@@ -424,6 +433,11 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
         nrf_mf_close(r);
         return nrf_fail(NRF_ERR_FORMAT, "%s: model shape out of range", path);
     }
+    if (is_ngp && with_optimizer && (cfg.target_samples < 1024 || cfg.target_samples > (1 << 22))) {
+        nrf_mf_close(r);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: target_samples %d out of range", path,
+                        cfg.target_samples);
+    }
     if (is_ngp) {
         const double *ab;
         int nab;
@@ -434,9 +448,9 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
             for (int i = 0; i < 6; i++) aabb[i] = (float)ab[i];
         /* inference renders whole views at once: rays = pixels of a view, samples in rounds */
         if (s == NRF_OK)
-            s = nrf_model_create_ngp(m, &cfg, (float)near, (float)far, aabb,
-                                     max_rays > (1 << 16) ? max_rays : (1 << 16), 1 << 18,
-                                     with_optimizer);
+            s = nrf_model_create_ngp(
+                m, &cfg, (float)near, (float)far, aabb, max_rays > (1 << 16) ? max_rays : (1 << 16),
+                with_optimizer ? 2 * cfg.target_samples : 1 << 18, with_optimizer);
         if (s == NRF_OK) {
             const void *dd;
             int nd;
@@ -452,7 +466,9 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
             }
         }
     } else {
-        s = nrf_model_create(m, &cfg, (float)near, (float)far, max_rays, with_optimizer);
+        s = nrf_model_create(m, &cfg, (float)near, (float)far,
+                             max_rays > 0 ? max_rays : (cfg.chunk > 0 ? cfg.chunk : 256),
+                             with_optimizer);
     }
     if (s != NRF_OK) {
         nrf_mf_close(r);
@@ -480,6 +496,17 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
     }
     int64_t step = 0;
     if (s == NRF_OK && nrf_mf_get_i64(r, "train.step", &step) == NRF_OK) m->step = step;
+    int64_t rn = 0;
+    if (s == NRF_OK && nrf_mf_get_i64(r, "train.rays_next", &rn) == NRF_OK && rn >= 1 &&
+        rn <= m->max_rays)
+        m->rays_next = (int)rn;
+    double te = 0;
+    if (s == NRF_OK && nrf_mf_get_f64(r, "train.elapsed", &te) == NRF_OK && isfinite(te) && te >= 0)
+        m->train_elapsed = te;
+    const char *dd = NULL;
+    if (s == NRF_OK && nrf_mf_get_str(r, "train.data", &dd) == NRF_OK && dd &&
+        strlen(dd) < sizeof m->data_dir)
+        snprintf(m->data_dir, sizeof m->data_dir, "%s", dd);
     const double *v;
     int nv;
     if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.aabb", &v, &nv) == NRF_OK && nv == 6)

@@ -71,6 +71,8 @@ typedef struct {
     float near, far, aabb[6];
     nrf_view_stats views;
     int64_t step;
+    double train_elapsed; /* training seconds before this process (resumed runs) */
+    char data_dir[1024];  /* dataset the model was trained on (for --resume) */
 } nrf_model;
 
 /* Builds the fields and sampler for cfg; with_optimizer allocates gradients and moments. */

@@ -113,7 +113,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     NRF_TRY(nrf_mkdirs(job->out_dir));
     NRF_TRY(nrf_path_join(model_path, sizeof model_path, job->out_dir, "model.nrf"));
     NRF_TRY(nrf_path_join(metrics_path, sizeof metrics_path, job->out_dir, "metrics.jsonl"));
-    FILE *mf = fopen(metrics_path, "w");
+    FILE *mf = fopen(metrics_path, job->resume ? "a" : "w");
     if (!mf) return nrf_fail(NRF_ERR_IO, "%s: cannot create: %s", metrics_path, strerror(errno));
     int B = m->is_ngp ? nrf_model_max_batch_rays(m) : c->rays_per_batch;
     float *o = nrf_alloc(sizeof(float) * 12 * (size_t)B);
@@ -129,7 +129,9 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     for (int k = 0; k < ds->n; k++) cum[k] = acc, acc += (size_t)ds->cams[k].w * ds->cams[k].h;
 
     double t_train0 = nrf_now();
-    double budget = c->time_budget > 0 ? c->time_budget - (t_train0 - job->t_start) : 0;
+    double base = m->train_elapsed; /* seconds trained before a resume */
+    double budget = c->time_budget > 0 ? c->time_budget - (t_train0 - job->t_start) - base : 0;
+    double ckpt_every = job->ckpt_seconds > 0 ? job->ckpt_seconds : 300.0;
     double save_reserve = 2.0; /* seconds kept for writing the model at the end */
     double step_time = 0, last_ckpt = t_train0, loss = 0, psnr = 0, rays_total = 0;
     int64_t step0 = m->step;
@@ -144,7 +146,8 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             break;
         }
         double prog_steps = c->steps > 0 ? (double)m->step / (double)c->steps : 0;
-        double prog_time = c->time_budget > 0 && budget > 0 ? el / budget : 0;
+        double prog_time =
+            c->time_budget > 0 && budget + base > 0 ? (el + base) / (budget + base) : 0;
         double progress = prog_steps > prog_time ? prog_steps : prog_time;
         double lr = lr_at(c, progress);
         double tg = nrf_now();
@@ -203,7 +206,10 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                     m->is_ngp ? m->march.grid.occupied_frac : 1.0);
             fflush(mf);
         }
-        if (nrf_now() - last_ckpt > 300.0) {
+        int due = job->ckpt_steps > 0 ? m->step % job->ckpt_steps == 0
+                                      : nrf_now() - last_ckpt > ckpt_every;
+        if (due) {
+            m->train_elapsed = base + (nrf_now() - t_train0);
             nrf_status cs = nrf_model_save(m, model_path);
             if (cs != NRF_OK) nrf_log("warning: checkpoint failed: %s", nrf_last_error());
             last_ckpt = nrf_now();
@@ -223,5 +229,6 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     nrf_free(o);
     free(cum);
     if (st != NRF_OK) return st;
+    m->train_elapsed = base + job->train_seconds;
     return nrf_model_save(m, model_path);
 }

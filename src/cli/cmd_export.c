@@ -1,0 +1,238 @@
+#include "cli/cli.h"
+
+#include "core/fs.h"
+#include "core/log.h"
+#include "export/mesh.h"
+#include "export/points.h"
+
+#include <errno.h>
+#include <math.h>
+#include <omp.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+
+static const char *export_help =
+    "usage: nerfc export mesh --model FILE --out mesh.ply|mesh.obj [options]\n"
+    "       nerfc export points --model FILE --out points.ply [options]\n"
+    "\n"
+    "mesh: samples the density on a grid over the scene box and extracts the surface at a\n"
+    "density threshold (marching cubes); vertices carry normals (from the density gradient) and\n"
+    "colours (the field seen from just outside the surface). PLY (binary) or OBJ by extension.\n"
+    "\n"
+    "  --model FILE        model file (required)\n"
+    "  --out FILE          output .ply or .obj (required)\n"
+    "  --resolution N      grid samples per axis, 2..1024 (default 256)\n"
+    "  --threshold T       density iso-level (default: the level whose silhouettes best match\n"
+    "                      the model's own renders in 8 small orbit views)\n"
+    "  --bbox x0,y0,z0,x1,y1,z1  region to mesh (default: the model's scene box)\n"
+    "  --no-color          skip vertex colours\n"
+    "  --threads N         OpenMP threads\n"
+    "\n"
+    "points: renders views, keeps pixels with opacity > 0.9 as points at their depth, with the\n"
+    "rendered colour and the density-gradient normal; binary PLY.\n"
+    "\n"
+    "  --model FILE        model file (required)\n"
+    "  --out FILE          output .ply (required)\n"
+    "  --n N               at most N points, a uniform random subset (default 1000000)\n"
+    "  --data DIR          render the training cameras of this dataset (default: orbit views)\n"
+    "  --views N           use N views (evenly spaced training cameras; orbit default 60)\n"
+    "  --threads N         OpenMP threads\n";
+
+static int has_ext(const char *path, const char *ext) {
+    size_t n = strlen(path), e = strlen(ext);
+    return n > e && !strcasecmp(path + n - e, ext);
+}
+
+static nrf_status parse_bbox(nrf_args *a, const char *opt, float bb[6]) {
+    const char *s;
+    NRF_TRY(nrf_args_value(a, opt, &s));
+    const char *p = s;
+    for (int k = 0; k < 6; k++) {
+        char *end;
+        errno = 0;
+        double v = strtod(p, &end);
+        if (errno || end == p || !isfinite(v) || (k < 5 ? *end != ',' : *end != 0))
+            return nrf_fail(NRF_ERR_ARG, "%s: '%s' is not six numbers x0,y0,z0,x1,y1,z1", opt, s);
+        bb[k] = (float)v;
+        p = end + 1;
+    }
+    for (int k = 0; k < 3; k++)
+        if (!(bb[k + 3] > bb[k]))
+            return nrf_fail(NRF_ERR_ARG, "%s: '%s' needs x0 < x1, y0 < y1 and z0 < z1", opt, s);
+    return NRF_OK;
+}
+
+/* Fails early (before minutes of sampling) when the output cannot be created. */
+static nrf_status probe_output(const char *path) {
+    nrf_atomic_file af;
+    NRF_TRY(nrf_atomic_open(&af, path));
+    nrf_atomic_abort(&af);
+    return NRF_OK;
+}
+
+static int export_mesh(int argc, char **argv) {
+    const char *cmd = "export mesh", *model = NULL, *out = NULL;
+    nrf_mesh_opts mo;
+    nrf_mesh_opts_default(&mo);
+    nrf_args a = {argc, argv, 0, cmd};
+    const char *opt;
+    nrf_status s = NRF_OK;
+    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
+        long v;
+        double d;
+        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
+            fputs(export_help, stdout);
+            return 0;
+        } else if (!strcmp(opt, "--model"))
+            s = nrf_args_value(&a, opt, &model);
+        else if (!strcmp(opt, "--out"))
+            s = nrf_args_value(&a, opt, &out);
+        else if (!strcmp(opt, "--resolution")) {
+            if ((s = nrf_args_int(&a, opt, 2, 1024, &v)) == NRF_OK) mo.resolution = (int)v;
+        } else if (!strcmp(opt, "--threshold")) {
+            if ((s = nrf_args_double(&a, opt, 1e-30, 1e30, &d)) == NRF_OK) mo.threshold = (float)d;
+        } else if (!strcmp(opt, "--bbox")) {
+            if ((s = parse_bbox(&a, opt, mo.bbox)) == NRF_OK) mo.use_bbox = 1;
+        } else if (!strcmp(opt, "--no-color"))
+            mo.colors = 0;
+        else if (!strcmp(opt, "--threads")) {
+            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) omp_set_num_threads((int)v);
+        } else
+            return nrf_cli_unknown(cmd, opt);
+    }
+    if (s != NRF_OK) return nrf_cli_error(cmd) + 1;
+    if (!model || !out) {
+        fprintf(stderr, "nerfc export mesh: needs --model FILE and --out FILE.ply|FILE.obj\n");
+        return 2;
+    }
+    if (!has_ext(out, ".ply") && !has_ext(out, ".obj")) {
+        fprintf(stderr, "nerfc export mesh: --out '%s': unknown mesh format (use .ply or .obj)\n",
+                out);
+        return 2;
+    }
+    if (probe_output(out) != NRF_OK) return nrf_cli_error(cmd);
+    nrf_model m;
+    if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
+    double t0 = nrf_now();
+    nrf_mesh mesh;
+    nrf_mesh_info info;
+    if (nrf_export_mesh(&m, &mo, &mesh, &info) != NRF_OK) {
+        nrf_model_free(&m);
+        nrf_fail_prefix(NRF_ERR_STATE, "%s", model);
+        return nrf_cli_error(cmd);
+    }
+    nrf_model_free(&m);
+    int rc = 0;
+    if (nrf_mesh_write(&mesh, out) != NRF_OK)
+        rc = nrf_cli_error(cmd);
+    else if (info.calibrated)
+        nrf_log("wrote %s: %d vertices, %d triangles (%d^3 grid, density threshold %.3g fitted to "
+                "the model's silhouettes, IoU %.3f) in %.1fs",
+                out, mesh.n_verts, mesh.n_tris, mo.resolution, info.threshold, info.calib_iou,
+                nrf_now() - t0);
+    else
+        nrf_log("wrote %s: %d vertices, %d triangles (%d^3 grid, density threshold %.3g) in %.1fs",
+                out, mesh.n_verts, mesh.n_tris, mo.resolution, info.threshold, nrf_now() - t0);
+    nrf_mesh_free(&mesh);
+    return rc;
+}
+
+static int export_points(int argc, char **argv) {
+    const char *cmd = "export points", *model = NULL, *out = NULL, *data = NULL;
+    long views = 0;
+    nrf_points_opts po;
+    nrf_points_opts_default(&po);
+    nrf_args a = {argc, argv, 0, cmd};
+    const char *opt;
+    nrf_status s = NRF_OK;
+    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
+        long v;
+        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
+            fputs(export_help, stdout);
+            return 0;
+        } else if (!strcmp(opt, "--model"))
+            s = nrf_args_value(&a, opt, &model);
+        else if (!strcmp(opt, "--out"))
+            s = nrf_args_value(&a, opt, &out);
+        else if (!strcmp(opt, "--data"))
+            s = nrf_args_value(&a, opt, &data);
+        else if (!strcmp(opt, "--n")) {
+            if ((s = nrf_args_int(&a, opt, 1, 100000000, &v)) == NRF_OK) po.max_points = (int)v;
+        } else if (!strcmp(opt, "--views"))
+            s = nrf_args_int(&a, opt, 1, 100000, &views);
+        else if (!strcmp(opt, "--threads")) {
+            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) omp_set_num_threads((int)v);
+        } else
+            return nrf_cli_unknown(cmd, opt);
+    }
+    if (s != NRF_OK) return nrf_cli_error(cmd) + 1;
+    if (!model || !out) {
+        fprintf(stderr, "nerfc export points: needs --model FILE and --out FILE.ply\n");
+        return 2;
+    }
+    if (!has_ext(out, ".ply")) {
+        fprintf(stderr, "nerfc export points: --out '%s': points are written as .ply\n", out);
+        return 2;
+    }
+    if (probe_output(out) != NRF_OK) return nrf_cli_error(cmd);
+    nrf_model m;
+    if (nrf_model_load(&m, model, 1024, 0) != NRF_OK) return nrf_cli_error(cmd);
+    nrf_dataset ds = {0};
+    nrf_camera *cams = NULL;
+    int n_cams = 0;
+    if (data) {
+        nrf_load_opts lo;
+        nrf_load_opts_default(&lo);
+        lo.split = "train";
+        if (nrf_dataset_load_blender(&ds, data, &lo) != NRF_OK) {
+            nrf_model_free(&m);
+            return nrf_cli_error(cmd);
+        }
+        n_cams = views > 0 && views < ds.n ? (int)views : ds.n;
+        cams = malloc(sizeof(nrf_camera) * (size_t)n_cams);
+        if (!cams) {
+            nrf_dataset_free(&ds);
+            nrf_model_free(&m);
+            fprintf(stderr, "nerfc export points: out of memory\n");
+            return 1;
+        }
+        for (int k = 0; k < n_cams; k++) cams[k] = ds.cams[(int)((long)k * ds.n / n_cams)];
+        nrf_dataset_free(&ds);
+    } else if (views > 0) {
+        po.orbit_views = (int)views;
+    }
+    double t0 = nrf_now();
+    nrf_mesh pts;
+    s = nrf_export_points(&m, cams, n_cams, &po, &pts);
+    free(cams);
+    nrf_model_free(&m);
+    if (s != NRF_OK) {
+        nrf_fail_prefix(s, "%s", model);
+        return nrf_cli_error(cmd);
+    }
+    int rc = 0;
+    if (nrf_mesh_write_ply(&pts, out) != NRF_OK)
+        rc = nrf_cli_error(cmd);
+    else
+        nrf_log("wrote %s: %d points in %.1fs", out, pts.n_verts, nrf_now() - t0);
+    nrf_mesh_free(&pts);
+    return rc;
+}
+
+int nrf_cmd_export(int argc, char **argv) {
+    if (argc >= 1 && !strcmp(argv[0], "mesh")) return export_mesh(argc - 1, argv + 1);
+    if (argc >= 1 && !strcmp(argv[0], "points")) return export_points(argc - 1, argv + 1);
+    if (argc >= 1 && (!strcmp(argv[0], "--help") || !strcmp(argv[0], "-h"))) {
+        fputs(export_help, stdout);
+        return 0;
+    }
+    if (argc == 0)
+        fprintf(stderr, "nerfc export: needs 'mesh' or 'points' (see nerfc export --help)\n");
+    else
+        fprintf(stderr,
+                "nerfc export: unknown export '%s': use mesh or points (see nerfc export "
+                "--help)\n",
+                argv[0]);
+    return 2;
+}
