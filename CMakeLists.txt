@@ -63,6 +63,10 @@ if(BUILD_TESTING)
   add_test(NAME test_golden COMMAND ${NRF_PYTHON} ${CMAKE_SOURCE_DIR}/tests/test_golden.py
     $<TARGET_FILE:golden_dump>)
   set_tests_properties(test_golden PROPERTIES SKIP_RETURN_CODE 77)
+  # The HTML report in headless Chromium (skipped when chromium is not installed).
+  add_test(NAME test_report_chromium COMMAND ${NRF_PYTHON}
+    ${CMAKE_SOURCE_DIR}/tests/test_report_chromium.py $<TARGET_FILE:test_report>)
+  set_tests_properties(test_report_chromium PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
   file(GLOB NRF_PY_TESTS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/test_cli*.py
     ${CMAKE_SOURCE_DIR}/tests/test_resume.py)
   foreach(src ${NRF_PY_TESTS})

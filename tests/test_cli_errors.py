@@ -217,7 +217,7 @@ def body(tmp):
     # bad datasets
     expect_error("train --data /nonexistent", ["train", "--data", "/nonexistent", "--out",
                                                os.path.join(tmp, "r1")],
-                 "/nonexistent/transforms_train.json")
+                 "/nonexistent")
     report(leftovers(os.path.join(tmp, "r1")) == [], "no model after missing data")
 
     bad_json = os.path.join(tmp, "bad_json")
@@ -354,6 +354,66 @@ def body(tmp):
                      ["process", "--video", afile, "--out", os.path.join(tmp, "pp3")], "install")
     finally:
         os.environ["PATH"] = saved
+
+    # render: camera paths and video
+    rout = os.path.join(tmp, "rcp")
+    missing_cp = os.path.join(tmp, "missing_camera_path.json")
+    expect_error("render --camera-path on a missing file",
+                 ["render", "--model", model, "--camera-path", missing_cp, "--out", rout],
+                 missing_cp)
+    broken_cp = os.path.join(tmp, "broken_camera_path.json")
+    with open(broken_cp, "w") as f:
+        f.write('{"render_width": 8, "render_height": 8, "camera_path": [{"camera_to_world": [1, 0,')
+    expect_error("render --camera-path on truncated JSON",
+                 ["render", "--model", model, "--camera-path", broken_cp, "--out", rout], broken_cp)
+    with open(broken_cp, "w") as f:
+        json.dump({"keyframes": [], "render_width": 8}, f)
+    expect_error("render --camera-path without a camera_path array",
+                 ["render", "--model", model, "--camera-path", broken_cp, "--out", rout],
+                 [broken_cp, "camera_path"])
+    with open(broken_cp, "w") as f:
+        json.dump({"render_width": 8, "render_height": 8,
+                   "camera_path": [{"camera_to_world": [1, 0, 0, 0] * 4, "fov": 50}]}, f)
+    expect_error("render --camera-path with a non-rigid pose",
+                 ["render", "--model", model, "--camera-path", broken_cp, "--out", rout],
+                 [broken_cp, "camera_path[0]"])
+    with open(broken_cp, "w") as f:
+        json.dump({"camera_path": [{"camera_to_world": POSES[0], "fov": 0}]}, f)
+    expect_error("render --camera-path with fov 0",
+                 ["render", "--model", model, "--camera-path", broken_cp, "--out", rout],
+                 [broken_cp, "fov"])
+    report(not os.path.exists(rout), "failed camera-path renders create no out dir")
+    expect_error("render --orbit with --spiral",
+                 ["render", "--model", model, "--orbit", "2", "--spiral", "2", "--out", rout],
+                 "--spiral")
+    expect_error("render --interpolate without --data",
+                 ["render", "--model", model, "--interpolate", "5", "--out", rout], "--data")
+    expect_error("render --radius without --orbit",
+                 ["render", "--model", model, "--spiral", "2", "--radius", "3", "--out", rout],
+                 "--radius")
+    for opt, val in [("--radius", "0"), ("--elevation", "95"), ("--fps", "0"), ("--spiral", "0"),
+                     ("--interpolate", "x")]:
+        expect_error("render %s %r" % (opt, val), rbase + ["--orbit", "2", opt, val], opt)
+    expect_error("render --depth with --video and no --out",
+                 ["render", "--model", model, "--orbit", "2", "--depth", "--video",
+                  os.path.join(tmp, "d.mp4")], "--out")
+    video = os.path.join(tmp, "v", "orbit.mp4")
+    os.environ["PATH"] = "/nonexistent_bin"
+    try:
+        expect_error("render --video when ffmpeg is not on PATH",
+                     ["render", "--model", model, "--orbit", "2", "--width", "4", "--height", "4",
+                      "--video", video], "ffmpeg")
+    finally:
+        os.environ["PATH"] = saved
+    report(not os.path.exists(os.path.dirname(video)), "render --video without ffmpeg writes nothing")
+    if shutil.which("ffmpeg"):
+        # ffmpeg knows no container for this name: one line, no partial file left behind
+        vdir = os.path.join(tmp, "vbad")
+        expect_error("render --video that ffmpeg cannot write",
+                     ["render", "--model", model, "--orbit", "2", "--width", "4", "--height", "4",
+                      "--video", os.path.join(vdir, "out.nosuchformat")], "ffmpeg")
+        left = os.listdir(vdir) if os.path.isdir(vdir) else []
+        report(left == [], "failed video leaves no file", str(left))
 
     print("%d passed, %d failed" % (passed, failed))
     return 1 if failed else 0

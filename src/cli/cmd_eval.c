@@ -3,6 +3,7 @@
 #include "core/fs.h"
 #include "core/log.h"
 #include "eval/metrics.h"
+#include "eval/report.h"
 #include "model/view.h"
 #include "scene/load.h"
 
@@ -10,6 +11,7 @@
 #include <omp.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 static int cmp_double(const void *a, const void *b) {
     double x = *(const double *)a, y = *(const double *)b;
@@ -42,11 +44,29 @@ static const char *eval_help =
     "  --background B      white|black (default white)\n"
     "  --threads N         OpenMP threads\n"
     "  --json              print one JSON object on stdout and nothing else\n"
-    "  --out DIR           also write the rendered views as PNGs\n";
+    "  --out DIR           also write the rendered views as PNGs\n"
+    "  --report FILE       also write a self-contained HTML report: summary, per-view table,\n"
+    "                      worst and best views with error images, training curves from the\n"
+    "                      metrics.jsonl next to the model\n";
 
-int nrf_run_eval(nrf_eval_args *ea) {
+static const char *background_name(nrf_background bg) {
+    return bg == NRF_BG_BLACK ? "black" : bg == NRF_BG_WHITE ? "white" : "random";
+}
+
+/* nrf_run_eval, plus the HTML report when report is non-NULL. */
+static int run_eval(nrf_eval_args *ea, const char *report) {
     const char *cmd = "eval";
     if (ea->json) nrf_log_set_quiet(1);
+    if (report) { /* an unwritable report path fails now, not after rendering everything */
+        struct stat st;
+        if (stat(report, &st) == 0 && S_ISDIR(st.st_mode)) {
+            nrf_fail(NRF_ERR_ARG, "--report %s: is a directory", report);
+            return nrf_cli_error(cmd);
+        }
+        nrf_atomic_file af;
+        if (nrf_atomic_open(&af, report) != NRF_OK) return nrf_cli_error(cmd);
+        nrf_atomic_abort(&af);
+    }
     nrf_model m;
     if (nrf_model_load(&m, ea->model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
     nrf_load_opts lo;
@@ -78,6 +98,8 @@ int nrf_run_eval(nrf_eval_args *ea) {
     size_t nimg = ds.n > 0 ? (size_t)ds.n : 1;
     double *psnr = calloc(nimg, sizeof(double)), *ssim = calloc(nimg, sizeof(double));
     double *secs = calloc(nimg, sizeof(double));
+    nrf_report_shots shots;
+    nrf_report_shots_init(&shots);
     int rc = 0;
     double seconds = 0, sum_p = 0, sum_s = 0;
     if (!gt || !psnr || !ssim || !secs) {
@@ -100,6 +122,11 @@ int nrf_run_eval(nrf_eval_args *ea) {
         ssim[k] = nrf_ssim(vb.rgb, gt, cam->w, cam->h);
         sum_p += psnr[k];
         sum_s += ssim[k];
+        if (report &&
+            nrf_report_shots_offer(&shots, k, psnr[k], vb.rgb, gt, cam->w, cam->h) != NRF_OK) {
+            rc = nrf_cli_error(cmd);
+            break;
+        }
         if (ea->out) {
             char name[64], path[4200];
             snprintf(name, sizeof name, "%s_%03d.png", ea->split, k);
@@ -117,6 +144,35 @@ int nrf_run_eval(nrf_eval_args *ea) {
     if (rc == 0) {
         ea->psnr = sum_p / ds.n;
         ea->ssim = sum_s / ds.n;
+    }
+    if (rc == 0 && report) {
+        nrf_report_view *views = malloc(sizeof(nrf_report_view) * nimg);
+        nrf_status rs = views ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory");
+        if (views) {
+            for (int k = 0; k < ds.n; k++)
+                views[k] = (nrf_report_view){k, psnr[k], ssim[k], secs[k]};
+            nrf_report r = {0};
+            r.model_path = ea->model;
+            r.data_path = ea->data;
+            r.split = ea->split;
+            r.background = background_name(ea->bg);
+            r.width = ds.n > 0 ? ds.cams[0].w : 0;
+            r.height = ds.n > 0 ? ds.cams[0].h : 0;
+            r.psnr = ea->psnr;
+            r.ssim = ea->ssim;
+            r.seconds = seconds;
+            r.n_views = ds.n;
+            r.views = views;
+            r.shots = &shots;
+            rs = nrf_report_write(report, &r);
+            free(views);
+        }
+        if (rs != NRF_OK)
+            rc = nrf_cli_error(cmd);
+        else
+            nrf_log("wrote the report %s", report);
+    }
+    if (rc == 0) {
         if (ea->json) {
             cJSON *o = cJSON_CreateObject();
             cJSON_AddNumberToObject(o, "psnr", ea->psnr);
@@ -145,6 +201,7 @@ int nrf_run_eval(nrf_eval_args *ea) {
                 median(secs, ds.n));
         }
     }
+    nrf_report_shots_free(&shots);
     free(gt);
     free(psnr);
     free(ssim);
@@ -155,7 +212,12 @@ int nrf_run_eval(nrf_eval_args *ea) {
     return rc;
 }
 
+int nrf_run_eval(nrf_eval_args *ea) {
+    return run_eval(ea, NULL);
+}
+
 int nrf_cmd_eval(int argc, char **argv) {
+    const char *report = NULL;
     nrf_eval_args ea;
     memset(&ea, 0, sizeof ea);
     ea.split = "test";
@@ -175,6 +237,8 @@ int nrf_cmd_eval(int argc, char **argv) {
             s = nrf_args_value(&a, opt, &ea.data);
         else if (!strcmp(opt, "--out"))
             s = nrf_args_value(&a, opt, &ea.out);
+        else if (!strcmp(opt, "--report"))
+            s = nrf_args_value(&a, opt, &report);
         else if (!strcmp(opt, "--split")) {
             if ((s = nrf_args_value(&a, opt, &ea.split)) == NRF_OK && strcmp(ea.split, "test") &&
                 strcmp(ea.split, "val") && strcmp(ea.split, "train"))
@@ -199,5 +263,5 @@ int nrf_cmd_eval(int argc, char **argv) {
         fprintf(stderr, "nerfc eval: --model FILE and --data DIR are required\n");
         return 2;
     }
-    return nrf_run_eval(&ea);
+    return run_eval(&ea, report);
 }
