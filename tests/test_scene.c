@@ -12,6 +12,7 @@
 #include "io/image.h"
 #include "scene/camera.h"
 #include "scene/load.h"
+#include "scene/space.h"
 #include "scene/transforms.h"
 
 #include <ftw.h>
@@ -324,6 +325,38 @@ static void test_broken(void **state) {
     assert_non_null(strstr(nrf_last_error(), "no dataset"));
 }
 
+/* NDC rays: the image of every world point on a ray lies on its NDC ray, the near plane maps to
+ * z = -1 and infinity to z = +1 at t_far. */
+static void test_ndc_rays(void **state) {
+    (void)state;
+    float w = 40, h = 30, f = 35, near = 1.0f;
+    for (int i = 0; i < 50; i++) {
+        float o[3] = {0.1f * (i % 5) - 0.2f, 0.05f * (i % 3), 0.1f * (i % 4)};
+        float d[3] = {0.3f * ((i * 7) % 11 - 5) / 5.0f, 0.2f * ((i * 3) % 7 - 3) / 3.0f, -1.0f};
+        float n = sqrtf(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        for (int k = 0; k < 3; k++) d[k] /= n;
+        float on[3] = {o[0], o[1], o[2]}, dn[3] = {d[0], d[1], d[2]}, tf;
+        nrf_ndc_ray(w, h, f, near, on, dn, &tf);
+        assert_float_equal(on[2], -1.0f, 1e-5f);
+        assert_float_equal(on[2] + tf * dn[2], 1.0f, 1e-4f);
+        for (int j = 1; j < 6; j++) {
+            float t = (float)j * 2.0f + 1.5f;
+            float p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
+            float q[3] = {-2 * f / w * p[0] / p[2], -2 * f / h * p[1] / p[2], 1 + 2 * near / p[2]};
+            /* distance of q from the NDC ray */
+            float v[3] = {q[0] - on[0], q[1] - on[1], q[2] - on[2]};
+            float along = v[0] * dn[0] + v[1] * dn[1] + v[2] * dn[2];
+            float dist2 = 0;
+            for (int k = 0; k < 3; k++) {
+                float e = v[k] - along * dn[k];
+                dist2 += e * e;
+            }
+            assert_true(sqrtf(dist2) < 1e-4f);
+            assert_true(along > 0 && along < tf + 1e-4f);
+        }
+    }
+}
+
 /* The fox capture (when present): 67 frames, every 8th held out, distortion from the file. */
 static void test_fox(void **state) {
     (void)state;
@@ -351,6 +384,7 @@ int main(void) {
         cmocka_unit_test(test_undistort),
         cmocka_unit_test(test_masks),
         cmocka_unit_test(test_broken),
+        cmocka_unit_test(test_ndc_rays),
         cmocka_unit_test(test_fox),
     };
     return cmocka_run_group_tests(tests, setup_dir, teardown_dir);

@@ -33,7 +33,8 @@ void nrf_cli_load_opts(const nrf_config *cfg, nrf_load_opts *lo);
     "                        any, else the focus of the optical axes)\n"                           \
     "  --scale X             scene scale (default: cameras 2.7 units from the centre)\n"           \
     "  --bounded             no contraction outside [-1,1]^3 (real captures are unbounded)\n"      \
-    "  --aabb-scale X        with --bounded: half-size of the box (default: the data's)\n"
+    "  --aabb-scale X        with --bounded: half-size of the box (default: the data's)\n"         \
+    "  --ndc, --no-ndc       forward-facing (LLFF) captures: rays in NDC (default on for LLFF)\n"
 
 int nrf_cmd_train(int argc, char **argv);
 int nrf_cmd_eval(int argc, char **argv);

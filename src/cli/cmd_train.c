@@ -106,6 +106,10 @@ int nrf_run_train(nrf_train_args *ta) {
         cfg->contract = 1;
         cfg->cone = 1.0 / 256.0;
     }
+    if (ds.ndc) {
+        cfg->ndc = 1;
+        cfg->ndc_w = ds.ndc_whf[0], cfg->ndc_h = ds.ndc_whf[1], cfg->ndc_f = ds.ndc_whf[2];
+    }
     nrf_log("loaded %d training views of %dx%d from %s in %.1fs (%s kernels, %d threads)", ds.n,
             ds.cams[0].w, ds.cams[0].h, ta->data, nrf_now() - t0, nrf_simd_name(nrf_cpu_simd()),
             omp_get_max_threads());

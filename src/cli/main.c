@@ -89,6 +89,9 @@ int nrf_cli_scene_opt(nrf_args *a, const char *opt, nrf_config *cfg, nrf_status 
         if ((*s = nrf_args_double(a, opt, 1e-6, 1e6, &x)) == NRF_OK) cfg->scene_scale = x;
     } else if (!strcmp(opt, "--aabb-scale")) {
         if ((*s = nrf_args_double(a, opt, 1e-3, 1e3, &x)) == NRF_OK) cfg->aabb_scale = x;
+    } else if (!strcmp(opt, "--ndc") || !strcmp(opt, "--no-ndc")) {
+        cfg->ndc_opt = !strcmp(opt, "--ndc");
+        *s = NRF_OK;
     } else if (!strcmp(opt, "--bounded")) {
         cfg->bounded = 1;
         *s = NRF_OK;
@@ -104,6 +107,7 @@ void nrf_cli_load_opts(const nrf_config *cfg, nrf_load_opts *lo) {
     lo->aabb_scale = cfg->aabb_scale;
     lo->bounded = cfg->bounded;
     lo->holdout_every = cfg->holdout_every;
+    lo->ndc = cfg->ndc_opt;
 }
 
 int nrf_cli_error(const char *cmd) {

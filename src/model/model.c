@@ -2,6 +2,7 @@
 
 #include "core/mem.h"
 #include "io/nrf.h"
+#include "scene/space.h"
 
 #include <cjson/cJSON.h>
 #include <math.h>
@@ -50,6 +51,7 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->aabb_scale = 0;
     c->bounded = 0;
     c->holdout_every = 8;
+    c->ndc_opt = -1;
     if (!strcmp(c->arch, "ngp")) {
         c->rays_per_batch = 4096; /* first batch; later batches adapt to target_samples */
         c->lr = 1e-2;
@@ -89,6 +91,11 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "contract", c->contract);
     cJSON_AddNumberToObject(o, "cone", c->cone);
     cJSON_AddNumberToObject(o, "no_compact", c->no_compact);
+    cJSON_AddNumberToObject(o, "ndc", c->ndc);
+    cJSON_AddNumberToObject(o, "ndc_w", c->ndc_w);
+    cJSON_AddNumberToObject(o, "ndc_h", c->ndc_h);
+    cJSON_AddNumberToObject(o, "ndc_f", c->ndc_f);
+    cJSON_AddNumberToObject(o, "ndc_opt", c->ndc_opt);
     cJSON_AddStringToObject(o, "format", c->format);
     cJSON_AddStringToObject(o, "center", c->center);
     cJSON_AddNumberToObject(o, "scene_scale", c->scene_scale);
@@ -147,6 +154,11 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("contract", contract, int);
     GETN("cone", cone, double);
     GETN("no_compact", no_compact, int);
+    GETN("ndc", ndc, int);
+    GETN("ndc_w", ndc_w, double);
+    GETN("ndc_h", ndc_h, double);
+    GETN("ndc_f", ndc_f, double);
+    GETN("ndc_opt", ndc_opt, int);
     GETN("scene_scale", scene_scale, double);
     GETN("aabb_scale", aabb_scale, double);
     GETN("bounded", bounded, int);
@@ -186,6 +198,7 @@ void nrf_model_free(nrf_model *m) {
     nrf_march_free(&m->march);
     nrf_free(m->ray_scratch);
     nrf_free(m->ray_ids);
+    nrf_free(m->ray_map);
     nrf_field_destroy(m->coarse);
     nrf_field_destroy(m->fine);
     nrf_free(m->block);
@@ -326,9 +339,31 @@ void nrf_model_init_params(nrf_model *m, uint64_t seed) {
     if (m->fine) m->fine->ops->init_params(m->fine, m->params + m->off_fine, &rng);
 }
 
+void nrf_model_map_rays(const nrf_model *m, int n, float *o, float *d) {
+    if (!m->cfg.ndc) return;
+    float w = (float)m->cfg.ndc_w, h = (float)m->cfg.ndc_h, f = (float)m->cfg.ndc_f, tf;
+#pragma omp parallel for schedule(static) private(tf) if (n > 4096)
+    for (int i = 0; i < n; i++)
+        nrf_ndc_ray(w, h, f, 1.0f, o + 3 * (size_t)i, d + 3 * (size_t)i, &tf);
+}
+
 nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
                             float *rgb, float *depth, float *opacity) {
     /* n rays -> rgb [n][3], depth [n], opacity [n], in chunks of max_rays */
+    if (m->cfg.ndc) {
+        size_t need = 6 * (size_t)n;
+        if (m->ray_map_cap < need) {
+            nrf_free(m->ray_map);
+            m->ray_map = nrf_alloc(sizeof(float) * need);
+            m->ray_map_cap = m->ray_map ? need : 0;
+            if (!m->ray_map) return nrf_fail(NRF_ERR_NOMEM, "out of memory for %d rays", n);
+        }
+        float *o2 = m->ray_map, *d2 = m->ray_map + 3 * (size_t)n;
+        memcpy(o2, o, sizeof(float) * 3 * (size_t)n);
+        memcpy(d2, d, sizeof(float) * 3 * (size_t)n);
+        nrf_model_map_rays(m, n, o2, d2);
+        o = o2, d = d2;
+    }
     if (m->is_ngp) {
         for (int r0 = 0; r0 < n; r0 += m->max_rays) {
             int cnt = n - r0 < m->max_rays ? n - r0 : m->max_rays;

@@ -35,10 +35,12 @@ typedef struct {
     int contract;        /* 1: unbounded scene, contracted outside the aabb (scene/space.h) */
     double cone;         /* > 0: march steps grow as t * cone (unbounded scenes) */
     int no_compact;      /* 1: backward over every marched sample (for comparisons) */
+    int ndc;             /* rays are mapped to NDC (forward-facing scenes), with: */
+    double ndc_w, ndc_h, ndc_f; /* the training images' width, height and focal */
     /* how the training data was loaded (scene/load.h), reused by eval and render */
     char format[16], center[16];
     double scene_scale, aabb_scale;
-    int bounded, holdout_every;
+    int bounded, holdout_every, ndc_opt; /* ndc_opt: --ndc 1, --no-ndc 0, default -1 */
 } nrf_config;
 
 void nrf_config_default(nrf_config *c, const char *arch);
@@ -72,7 +74,9 @@ typedef struct {
     nrf_view_stats views;
     int64_t step;
     double train_elapsed; /* training seconds before this process (resumed runs) */
-    char data_dir[1024];  /* dataset the model was trained on (for --resume) */
+    float *ray_map;       /* [2][max view rays][3] NDC copies of rendered rays, grown on demand */
+    size_t ray_map_cap;
+    char data_dir[1024]; /* dataset the model was trained on (for --resume) */
 } nrf_model;
 
 /* Builds the fields and sampler for cfg; with_optimizer allocates gradients and moments. */
@@ -93,6 +97,10 @@ int nrf_model_max_batch_rays(const nrf_model *m);
 
 /* Occupancy-grid maintenance between training steps (ngp; no-op for vanilla). */
 nrf_status nrf_model_update_grid(nrf_model *m, int64_t step, uint64_t seed);
+
+/* Maps rays in place to the space the field lives in (NDC for forward-facing models; a no-op
+ * otherwise). Training and rendering both call it. */
+void nrf_model_map_rays(const nrf_model *m, int n, float *o, float *d);
 
 /* Inference: n rays (o, d unit [n][3]) on a constant background -> rgb [n][3], depth [n],
  * opacity [n] (either may be NULL). Processes max_rays at a time. */

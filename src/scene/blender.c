@@ -22,6 +22,7 @@ void nrf_load_opts_default(nrf_load_opts *o) {
     o->scale = 0;
     o->aabb_scale = 0;
     o->bounded = 0;
+    o->ndc = -1;
 }
 
 void nrf_dataset_free(nrf_dataset *ds) {

@@ -25,6 +25,8 @@ typedef struct {
                          pixel is left out of training */
     int unbounded;    /* real capture: space beyond the aabb is contracted (scene/space.h) */
     float xform[12];  /* the normalising similarity applied to the input poses (row-major 3x4) */
+    int ndc;          /* forward-facing capture rendered in NDC (scene/space.h) */
+    float ndc_whf[3]; /* width, height and focal that define the NDC space */
     char name[64];    /* split name */
 } nrf_dataset;
 
@@ -40,6 +42,7 @@ typedef struct {
     double scale;       /* > 0: overrides the automatic scale */
     double aabb_scale;  /* --bounded: half-size of the box (default: the data's aabb_scale or 1) */
     int bounded;        /* 1: no contraction, the field covers only the box */
+    int ndc;            /* forward-facing captures: 1 NDC rays, 0 not, -1 default (on for LLFF) */
 } nrf_load_opts;
 
 void nrf_load_opts_default(nrf_load_opts *o);

@@ -352,7 +352,21 @@ static int in_split(const nrf_frame *fr, int idx, const char *split, int every) 
 }
 
 static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_opts *o) {
-    NRF_TRY(normalise(d, o, ds));
+    int ndc = d->forward_facing && o->ndc != 0;
+    if (ndc) {
+        /* LLFF already recentred the poses (mean camera looks down -z) and scaled the scene so
+         * the nearest bound is at 1/0.75: NDC with the near plane at 1 covers it */
+        for (int i = 0; i < 12; i++) ds->xform[i] = (i % 5 == 0) ? 1.0f : 0.0f;
+        ds->ndc = 1;
+        ds->unbounded = 0;
+        for (int k = 0; k < 3; k++) ds->aabb[k] = -1.0f, ds->aabb[k + 3] = 1.0f;
+        ds->aabb[0] = ds->aabb[1] = -1.5f, ds->aabb[3] = ds->aabb[4] = 1.5f;
+        ds->near = 1e-4f;
+        ds->far = 8.0f;
+        nrf_log("scene: forward-facing, NDC rays (near plane 1; --no-ndc to turn off)");
+    } else {
+        NRF_TRY(normalise(d, o, ds));
+    }
     const char *split = o->split ? o->split : "train";
     if (strcmp(split, "train") && strcmp(split, "val") && strcmp(split, "test") &&
         strcmp(split, "all"))
@@ -458,6 +472,11 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
     if (st != NRF_OK) return nrf_fail(st, "%s", err);
     ds->n_pixels = total;
     ds->has_alpha = any_alpha;
+    if (ds->ndc) {
+        ds->ndc_whf[0] = (float)ds->cams[0].w;
+        ds->ndc_whf[1] = (float)ds->cams[0].h;
+        ds->ndc_whf[2] = ds->cams[0].fx;
+    }
     double el = nrf_now() - t0;
     nrf_log("%s: %d %s views of %dx%d in %.1fs (%.0f images/s)%s", d->format, n, split,
             ds->cams[0].w, ds->cams[0].h, el, el > 0 ? n / el : 0.0,

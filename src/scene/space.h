@@ -53,4 +53,23 @@ static inline void nrf_space_from_unit(const float aabb[6], int contract, const 
     }
 }
 
+/* Normalised device coordinates for forward-facing captures (NeRF's ndc_rays): the frustum of
+ * a camera of w x h pixels and focal f looking down -z, from the plane z = -near to infinity,
+ * becomes [-1,1]^3 with straight rays. o, d (unit) are replaced by the NDC origin on the near
+ * plane and the unit NDC direction; the ray reaches z = +1 (infinity) after *t_far. */
+static inline void nrf_ndc_ray(float w, float h, float f, float near, float o[3], float d[3],
+                               float *t_far) {
+    float dz = d[2];
+    if (dz > -1e-6f) dz = -1e-6f; /* rays must head into the scene (-z) */
+    float t = -(near + o[2]) / dz;
+    float ox = o[0] + t * d[0], oy = o[1] + t * d[1], oz = o[2] + t * dz;
+    float ax = -2.0f * f / w, ay = -2.0f * f / h;
+    float o0 = ax * ox / oz, o1 = ay * oy / oz, o2 = 1.0f + 2.0f * near / oz;
+    float d0 = ax * (d[0] / dz - ox / oz), d1 = ay * (d[1] / dz - oy / oz), d2 = -2.0f * near / oz;
+    float n = sqrtf(d0 * d0 + d1 * d1 + d2 * d2);
+    o[0] = o0, o[1] = o1, o[2] = o2;
+    d[0] = d0 / n, d[1] = d1 / n, d[2] = d2 / n;
+    *t_far = n; /* the NDC segment from t' = 0 to 1 has length |d_ndc| */
+}
+
 #endif

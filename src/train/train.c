@@ -168,6 +168,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             memcpy(bg + 3 * i, b, sizeof b);
             nrf_dataset_pixel(ds, k, x, y, b, tgt + 3 * i);
         }
+        nrf_model_map_rays(m, B, o, d);
         double ts = nrf_now();
         double mse =
             nrf_train_step(m, B, o, d, tgt, bg, c->seed * 1000003ull + (uint64_t)m->step, lr);
