@@ -100,6 +100,53 @@ static float *run_steps(int threads, int steps, size_t *np) {
     return p;
 }
 
+/* The numerical guard: a batch whose loss is not finite leaves parameters and moments as they
+ * were (both fields). */
+static void test_nonfinite_step_skipped(void **state) {
+    (void)state;
+    nrf_dataset ds;
+    load_split(&ds, "train");
+    for (int arch = 0; arch < 2; arch++) {
+        nrf_config c;
+        if (arch == 0)
+            small_config(&c);
+        else {
+            nrf_config_default(&c, "ngp");
+            c.levels = 4, c.log2_table = 12, c.target_samples = 8192, c.grid_res = 32;
+        }
+        nrf_model m;
+        if (arch == 0)
+            assert_int_equal(nrf_model_create(&m, &c, ds.near, ds.far, c.chunk, 1), NRF_OK);
+        else
+            assert_int_equal(nrf_model_create_ngp(&m, &c, ds.near, ds.far, ds.aabb, 1024,
+                                                  2 * c.target_samples, 1),
+                             NRF_OK);
+        nrf_model_init_params(&m, 3);
+        enum { B = 64 };
+        static float o[3 * B], d[3 * B], tg[3 * B], bg[3 * B];
+        for (int i = 0; i < B; i++) {
+            nrf_camera_ray(&ds.cams[0], (float)(i % 32) + 0.5f, 16.5f, o + 3 * i, d + 3 * i);
+            for (int k = 0; k < 3; k++) tg[3 * i + k] = 0.5f, bg[3 * i + k] = 1.0f;
+        }
+        tg[7] = NAN;
+        float *before = malloc(sizeof(float) * m.n_params * 2);
+        assert_non_null(before);
+        memcpy(before, m.params, sizeof(float) * m.n_params);
+        memcpy(before + m.n_params, m.adam_m, sizeof(float) * m.n_params);
+        double mse = nrf_train_step(&m, B, o, d, tg, bg, 1, 1e-2);
+        assert_false(isfinite(mse));
+        assert_memory_equal(before, m.params, sizeof(float) * m.n_params);
+        assert_memory_equal(before + m.n_params, m.adam_m, sizeof(float) * m.n_params);
+        tg[7] = 0.5f; /* a finite batch does move them */
+        mse = nrf_train_step(&m, B, o, d, tg, bg, 2, 1e-2);
+        assert_true(isfinite(mse));
+        assert_true(memcmp(before, m.params, sizeof(float) * m.n_params) != 0);
+        free(before);
+        nrf_model_free(&m);
+    }
+    nrf_dataset_free(&ds);
+}
+
 static void test_threads_agree(void **state) {
     (void)state;
     size_t n1, n2;
@@ -228,6 +275,7 @@ static void test_ngp_demo_scene_psnr_floor(void **state) {
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_threads_agree),
+        cmocka_unit_test(test_nonfinite_step_skipped),
         cmocka_unit_test(test_demo_scene_psnr_floor),
         cmocka_unit_test(test_ngp_demo_scene_psnr_floor),
     };

@@ -11,6 +11,15 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* Whether every value is finite (the numerical guard: no step with a NaN or Inf reaches the
+ * parameters). */
+static int all_finite(const float *v, size_t n) {
+    int ok = 1;
+#pragma omp parallel for schedule(static) reduction(& : ok) if (n > 65536)
+    for (size_t i = 0; i < n; i++) ok &= isfinite(v[i]) != 0;
+    return ok;
+}
+
 static double ngp_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
                        const float *bg, uint64_t seed, double lr) {
     /* n rays -> one Adam step; returns the MSE over the batch */
@@ -24,9 +33,11 @@ static double ngp_step(nrf_model *m, int n, const float *o, const float *d, cons
         g[i] = scale * e;
         sse += (double)e * e;
     }
-    nrf_march_backward(&m->march, m->params, m->grads, g);
     m->step++;
+    if (!isfinite(sse)) return NAN; /* skipped: the parameters stay as they are */
+    nrf_march_backward(&m->march, m->params, m->grads, g);
     size_t ng = m->grid_params;
+    if (!all_finite(m->grads + ng, m->n_params - ng)) return NAN;
     nrf_adam_update(m->params, m->adam_m, m->adam_v, m->grads, ng, lr, m->cfg.adam_b1,
                     m->cfg.adam_b2, m->cfg.adam_eps, 0.0, m->step);
     nrf_adam_update(m->params + ng, m->adam_m + ng, m->adam_v + ng, m->grads + ng, m->n_params - ng,
@@ -70,9 +81,33 @@ double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const
                           m->grads + m->off_coarse, m->grads + m->off_fine, dc, df);
     }
     m->step++;
+    if (!isfinite(sse_f) || !all_finite(m->grads, m->n_params)) return NAN;
     nrf_adam_update(m->params, m->adam_m, m->adam_v, m->grads, m->n_params, lr, m->cfg.adam_b1,
                     m->cfg.adam_b2, m->cfg.adam_eps, 0.0, m->step);
     return sse_f / (3.0 * n);
+}
+
+/* Restores parameters, moments, step and occupancy grid from the checkpoint at path. */
+static nrf_status rollback(nrf_model *m, const char *path) {
+    nrf_model t;
+    NRF_TRY(nrf_model_load(&t, path, 0, 1));
+    nrf_status s = NRF_OK;
+    if (t.n_params != m->n_params || !t.adam_m || t.is_ngp != m->is_ngp)
+        s = nrf_fail(NRF_ERR_STATE, "%s: checkpoint does not match the model", path);
+    if (s == NRF_OK) {
+        memcpy(m->params, t.params, sizeof(float) * m->n_params);
+        memcpy(m->adam_m, t.adam_m, sizeof(float) * m->n_params);
+        memcpy(m->adam_v, t.adam_v, sizeof(float) * m->n_params);
+        m->step = t.step;
+        if (m->is_ngp) {
+            size_t nc = (size_t)m->march.grid.res * m->march.grid.res * m->march.grid.res;
+            memcpy(m->march.grid.density, t.march.grid.density, sizeof(float) * nc);
+            nrf_occgrid_rebuild_bits(&m->march.grid, t.march.grid.threshold);
+            m->rays_next = t.rays_next;
+        }
+    }
+    nrf_model_free(&t);
+    return s;
 }
 
 /* Picks a pixel uniformly over all training pixels (those a mask keeps, when there are masks:
@@ -136,6 +171,8 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     double step_time = 0, last_ckpt = t_train0, loss = 0, psnr = 0, rays_total = 0;
     int64_t step0 = m->step;
     nrf_status st = NRF_OK;
+    int consec_bad = 0, rollbacks = 0;
+    double lr_scale = 1.0;
     for (;;) {
         int64_t done = m->step - step0;
         double now = nrf_now(), el = now - t_train0;
@@ -149,7 +186,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         double prog_time =
             c->time_budget > 0 && budget + base > 0 ? (el + base) / (budget + base) : 0;
         double progress = prog_steps > prog_time ? prog_steps : prog_time;
-        double lr = lr_at(c, progress);
+        double lr = lr_at(c, progress) * lr_scale;
         double tg = nrf_now();
         if ((st = nrf_model_update_grid(m, m->step, c->seed)) != NRF_OK) break;
         job->grid_seconds += nrf_now() - tg;
@@ -177,10 +214,28 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         loss = mse;
         psnr = mse > 0 ? -10.0 * log10(mse) : 100.0;
         if (!isfinite(mse)) {
-            st = nrf_fail(NRF_ERR_STATE, "training diverged at step %lld (loss is not finite)",
-                          (long long)m->step);
-            break;
+            /* numerical guard: the step was skipped; repeated failures roll back to the last
+             * checkpoint with half the learning rate, three rollbacks end the run */
+            job->skipped_steps++;
+            if (++consec_bad >= 8) {
+                if (rollbacks >= 3 || !nrf_file_exists(model_path) ||
+                    rollback(m, model_path) != NRF_OK) {
+                    st = nrf_fail(NRF_ERR_STATE,
+                                  "training diverged at step %lld: %d steps in a row had a "
+                                  "non-finite loss or gradient (%lld skipped in all); the last "
+                                  "checkpoint is kept",
+                                  (long long)m->step, consec_bad, (long long)job->skipped_steps);
+                    break;
+                }
+                rollbacks++;
+                lr_scale *= 0.5;
+                consec_bad = 0;
+                nrf_log("warning: non-finite steps: rolled back to step %lld, learning rate x%g",
+                        (long long)m->step, lr_scale);
+            }
+            continue;
         }
+        consec_bad = 0;
         done = m->step - step0;
         el = nrf_now() - t_train0;
         rays_total += B;

@@ -10,12 +10,13 @@ typedef struct {
     const char *data_dir;
     const char *out_dir;
     int quiet;
-    volatile int *stop; /* set asynchronously (SIGINT) to stop early and save */
+    volatile int *stop;  /* set asynchronously (SIGINT) to stop early and save */
     double ckpt_seconds; /* checkpoint period in seconds (0: 300 s) */
     int64_t ckpt_steps;  /* > 0: checkpoint every this many steps instead */
     int resume;          /* append to metrics.jsonl instead of starting it */
     /* results */
     int64_t steps_done;
+    int64_t skipped_steps; /* steps left out by the numerical guard */
     double final_loss, final_psnr, rays_per_sec, train_seconds, grid_seconds;
 } nrf_train_job;
 
