@@ -363,7 +363,8 @@ def body(tmp):
                  missing_cp)
     broken_cp = os.path.join(tmp, "broken_camera_path.json")
     with open(broken_cp, "w") as f:
-        f.write('{"render_width": 8, "render_height": 8, "camera_path": [{"camera_to_world": [1, 0,')
+        f.write('{"render_width": 8, "render_height": 8, "camera_path": '
+                '[{"camera_to_world": [1, 0,')
     expect_error("render --camera-path on truncated JSON",
                  ["render", "--model", model, "--camera-path", broken_cp, "--out", rout], broken_cp)
     with open(broken_cp, "w") as f:
@@ -405,13 +406,18 @@ def body(tmp):
                       "--video", video], "ffmpeg")
     finally:
         os.environ["PATH"] = saved
-    report(not os.path.exists(os.path.dirname(video)), "render --video without ffmpeg writes nothing")
+    report(not os.path.exists(os.path.dirname(video)),
+           "render --video without ffmpeg writes nothing")
     if shutil.which("ffmpeg"):
-        # ffmpeg knows no container for this name: one line, no partial file left behind
+        # ffmpeg knows no container for this name and fails once frames arrive (after the
+        # progress lines): the last line says so and no partial file is left behind
         vdir = os.path.join(tmp, "vbad")
-        expect_error("render --video that ffmpeg cannot write",
-                     ["render", "--model", model, "--orbit", "2", "--width", "4", "--height", "4",
-                      "--video", os.path.join(vdir, "out.nosuchformat")], "ffmpeg")
+        rc, out, err = run(["render", "--model", model, "--orbit", "2", "--width", "4",
+                            "--height", "4", "--video", os.path.join(vdir, "out.nosuchformat")])
+        last = err.splitlines()[-1] if err.splitlines() else ""
+        report(rc > 0 and not crashed(rc) and not out and last.startswith("nerfc render") and
+               "ffmpeg" in last, "render --video that ffmpeg cannot write",
+               "rc %d stderr %r" % (rc, err[-400:]))
         left = os.listdir(vdir) if os.path.isdir(vdir) else []
         report(left == [], "failed video leaves no file", str(left))
 

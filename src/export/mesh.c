@@ -754,7 +754,8 @@ static int cmp_peak_desc(const void *a, const void *b) {
 static int calibrate_iso(nrf_model *m, const float *val, int R, const float org[3],
                          const float sp[3], const float bb[6], float *iso, float *iou,
                          int *n_opaque, nrf_status *st) {
-    enum { NV = 8, W = 48 };
+    enum { NV = 8 };
+    int W = m->is_ngp ? 48 : 32; /* vanilla renders cost ~100x more per ray */
     int w = W, h = W;
     if (m->views.w > 0 && m->views.h > 0)
         h = W * m->views.h / m->views.w > 0 ? W * m->views.h / m->views.w : 1;

@@ -89,10 +89,10 @@ typedef struct {
  * vanilla fields in density. An empty surface is NRF_ERR_STATE, with the density range found.
  *
  * Default threshold (o->threshold <= 0): the level at which the mesh reproduces the model's own
- * silhouettes. Eight 48-pixel orbit views are rendered; a ray meets the surface {sigma >= T} when
- * the grid's peak along it (trilinear) reaches T, and T is chosen to maximise the IoU between
- * those rays and the rays the renderer makes more than half opaque (exact, over the sorted
- * peaks; no extra field evaluations beyond the render). With fewer than 16 opaque rays the
+ * silhouettes. Eight 48-pixel (vanilla: 32) orbit views are rendered; a ray meets the surface
+ * {sigma >= T} when the grid's peak along it (trilinear) reaches T, and T is chosen to maximise the
+ * IoU between those rays and the rays the renderer makes more than half opaque (exact, over the
+ * sorted peaks; no extra field evaluations beyond the render). With fewer than 16 opaque rays the
  * fixed level nrf_mesh_default_threshold is used. Why not a fixed level: the density scale of a
  * model grows with training. Measured silhouette IoU (mesh vs dataset alpha masks) per fixed
  * level: lego_400 ngp at 31.4 dB (256^3): >= 0.99 for 5..25, best 0.995 at 15, 0.934 at 137

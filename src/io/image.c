@@ -269,3 +269,52 @@ nrf_status nrf_image_write_png(const char *path, const nrf_image *img) {
     }
     return nrf_atomic_commit(&af);
 }
+
+nrf_status nrf_image_write_png16(const char *path, const uint16_t *data, int w, int h, int c) {
+    if (!data || w <= 0 || h <= 0 || w > NRF_IMAGE_MAX_SIDE || h > NRF_IMAGE_MAX_SIDE ||
+        (unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS || c < 1 || c > 4)
+        return nrf_fail(NRF_ERR_ARG, "%s: invalid image to write", path);
+    static const int types[5] = {0, PNG_COLOR_TYPE_GRAY, PNG_COLOR_TYPE_GRAY_ALPHA,
+                                 PNG_COLOR_TYPE_RGB, PNG_COLOR_TYPE_RGB_ALPHA};
+    size_t row_n = (size_t)w * c;
+    png_bytep row = malloc(row_n * 2);
+    if (!row) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", path);
+    nrf_atomic_file af;
+    nrf_status s = nrf_atomic_open(&af, path);
+    if (s != NRF_OK) {
+        free(row);
+        return s;
+    }
+    struct png_err perr = {{0}};
+    png_structp p =
+        png_create_write_struct(PNG_LIBPNG_VER_STRING, &perr, png_error_fn, png_warn_fn);
+    png_infop info = p ? png_create_info_struct(p) : NULL;
+    if (!p || !info) {
+        png_destroy_write_struct(&p, NULL);
+        free(row);
+        nrf_atomic_abort(&af);
+        return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", path);
+    }
+    if (setjmp(png_jmpbuf(p))) {
+        png_destroy_write_struct(&p, &info);
+        free(row);
+        nrf_atomic_abort(&af);
+        return nrf_fail(NRF_ERR_IO, "%s: PNG write failed: %s", path, perr.msg);
+    }
+    png_init_io(p, af.f);
+    png_set_IHDR(p, info, (png_uint_32)w, (png_uint_32)h, 16, types[c], PNG_INTERLACE_NONE,
+                 PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+    png_write_info(p, info);
+    for (int y = 0; y < h; y++) {
+        const uint16_t *src = data + (size_t)y * row_n;
+        for (size_t i = 0; i < row_n; i++) { /* PNG samples are big-endian */
+            row[2 * i] = (png_byte)(src[i] >> 8);
+            row[2 * i + 1] = (png_byte)(src[i] & 0xFF);
+        }
+        png_write_row(p, row);
+    }
+    png_write_end(p, NULL);
+    png_destroy_write_struct(&p, &info);
+    free(row);
+    return nrf_atomic_commit(&af);
+}

@@ -23,6 +23,9 @@ nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c);
 nrf_status nrf_image_size(const char *path, int *w, int *h);
 /* Writes an 8-bit PNG with img->c channels, atomically. */
 nrf_status nrf_image_write_png(const char *path, const nrf_image *img);
+/* Writes a 16-bit PNG (c = 1 grey, 2 grey+alpha, 3 RGB, 4 RGBA) from interleaved host-order
+ * samples [w*h*c], row-major, top row first, atomically. Values are stored exactly (no gAMA). */
+nrf_status nrf_image_write_png16(const char *path, const uint16_t *data, int w, int h, int c);
 nrf_status nrf_image_alloc(nrf_image *img, int w, int h, int c);
 void nrf_image_free(nrf_image *img);
 
