@@ -29,8 +29,29 @@
 #pragma GCC optimize("fp-contract=off")
 
 #include <immintrin.h>
+#include <string.h>
 
 #define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,avx2,prfchw")))
+
+/* Two adjacent floats as one 8-byte lane, without an aligned-double access (table rows are only
+ * 4-byte aligned): memcpy compiles to the same movsd/movq. */
+static inline __m128 ld2(const float *p) {
+    double d;
+    memcpy(&d, p, sizeof d);
+    return _mm_castpd_ps(_mm_set_sd(d));
+}
+static inline __m128 ld2dup(const float *p) {
+    double d;
+    memcpy(&d, p, sizeof d);
+    return _mm_castpd_ps(_mm_set1_pd(d));
+}
+static inline void st2lo(float *p, __m128 v) {
+    double d = _mm_cvtsd_f64(_mm_castps_pd(v));
+    memcpy(p, &d, sizeof d);
+}
+static inline void st2hi(float *p, __m128 v) {
+    st2lo(p, _mm_movehl_ps(v, v));
+}
 /* AVX2 path: no prfchw (prefetch for write falls back to prefetcht0 there) */
 #define T256 __attribute__((target("avx2")))
 #define INLINE static inline __attribute__((always_inline))
@@ -179,7 +200,7 @@ INLINE T256 void fwd_sample(const int F, const int DENSE, const kc *k, const blk
         __m128 p[4];
         for (int q = 0; q < 4; q++) {
             __m128 d =
-                DENSE ? _mm_castpd_ps(_mm_load_sd((const double *)(t + o[2 * q])))
+                DENSE ? ld2(t + o[2 * q])
                       : _mm_unpacklo_ps(_mm_load_ss(t + o[2 * q]), _mm_load_ss(t + o[2 * q + 1]));
             p[q] = _mm_mul_ps(d, _mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])));
         }
@@ -193,12 +214,11 @@ INLINE T256 void fwd_sample(const int F, const int DENSE, const kc *k, const blk
             if (DENSE)
                 d = _mm_loadu_ps(t + o[2 * q]);
             else
-                d = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd((const double *)(t + o[2 * q]))),
-                                 (const __m64 *)(t + o[2 * q + 1]));
+                d = _mm_loadh_pi(ld2(t + o[2 * q]), (const __m64 *)(t + o[2 * q + 1]));
             p[q] = _mm_mul_ps(d, _mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])));
         }
         __m128 S = _mm_add_ps(_mm_add_ps(p[0], p[1]), _mm_add_ps(p[2], p[3]));
-        _mm_store_sd((double *)out, _mm_castps_pd(_mm_add_ps(S, _mm_movehl_ps(S, S))));
+        st2lo(out, _mm_add_ps(S, _mm_movehl_ps(S, S)));
     } else if (F == 4) {
         __m256 a = _mm256_blend_ps(_mm256_set1_ps(b->wx0[s]), _mm256_set1_ps(b->wx1[s]), 0xF0);
         __m256 p[4];
@@ -242,8 +262,8 @@ INLINE T256 void bwd_sample(const int F, const int DENSE, const kc *k, const blk
         for (int q = 0; q < 4; q++) {
             __m128 u = _mm_mul_ps(_mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])), G);
             if (DENSE) {
-                double *p = (double *)(t + o[2 * q]);
-                _mm_store_sd(p, _mm_castps_pd(_mm_add_ps(_mm_castpd_ps(_mm_load_sd(p)), u)));
+                float *p = t + o[2 * q];
+                st2lo(p, _mm_add_ps(ld2(p), u));
             } else {
                 float *p0 = t + o[2 * q], *p1 = t + o[2 * q + 1];
                 __m128 v = _mm_add_ps(_mm_unpacklo_ps(_mm_load_ss(p0), _mm_load_ss(p1)), u);
@@ -253,18 +273,18 @@ INLINE T256 void bwd_sample(const int F, const int DENSE, const kc *k, const blk
         }
     } else if (F == 2) {
         __m128 a = _mm_blend_ps(_mm_set1_ps(b->wx0[s]), _mm_set1_ps(b->wx1[s]), 0xC);
-        __m128 G = _mm_castpd_ps(_mm_loaddup_pd((const double *)g));
+        __m128 G = ld2dup(g);
         for (int q = 0; q < 4; q++) {
             __m128 u = _mm_mul_ps(_mm_mul_ps(a, _mm_set1_ps(b->wyz[q][s])), G);
             if (DENSE) {
                 float *p = t + o[2 * q];
                 _mm_storeu_ps(p, _mm_add_ps(_mm_loadu_ps(p), u));
             } else {
-                double *p0 = (double *)(t + o[2 * q]), *p1 = (double *)(t + o[2 * q + 1]);
-                __m128 v = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(p0)), (const __m64 *)p1);
+                float *p0 = t + o[2 * q], *p1 = t + o[2 * q + 1];
+                __m128 v = _mm_loadh_pi(ld2(p0), (const __m64 *)p1);
                 v = _mm_add_ps(v, u);
-                _mm_store_sd(p0, _mm_castps_pd(v));
-                _mm_storeh_pd(p1, _mm_castps_pd(v));
+                st2lo(p0, v);
+                st2hi(p1, v);
             }
         }
     } else if (F == 4) {
