@@ -50,9 +50,7 @@ void nrf_background_rgb(nrf_background b, float rgb[3]) {
     rgb[0] = rgb[1] = rgb[2] = v;
 }
 
-/* Premultiplies straight RGBA in place and area-averages by an integer factor into dst. */
-static void premultiply_downscale(uint8_t *dst, const nrf_image *src, int f) {
-    int w = src->w / f, h = src->h / f;
+void nrf_premultiply_area(uint8_t *dst, const nrf_image *src, int f, int w, int h) {
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
             unsigned acc[4] = {0, 0, 0, 0};
@@ -248,7 +246,7 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
                 any_alpha = 1;
                 break;
             }
-        premultiply_downscale(ds->pixels + per * i, &img, f);
+        nrf_premultiply_area(ds->pixels + per * i, &img, f, w, h);
         nrf_image_free(&img);
         nrf_camera *c = &ds->cams[i];
         for (int r = 0; r < 3; r++)

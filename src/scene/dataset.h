@@ -2,6 +2,7 @@
 #ifndef NRF_SCENE_DATASET_H
 #define NRF_SCENE_DATASET_H
 
+#include "io/image.h"
 #include "scene/camera.h"
 
 #include <stddef.h>
@@ -58,6 +59,10 @@ static inline void nrf_dataset_pixel(const nrf_dataset *ds, int k, int x, int y,
     float a = p[3] * (1.0f / 255.0f);
     for (int c = 0; c < 3; c++) out[c] = p[c] * (1.0f / 255.0f) + (1.0f - a) * bg[c];
 }
+
+/* Premultiplies straight RGBA src and area-averages it by the integer factor f into the
+ * w x h premultiplied image dst (w <= src->w / f, h <= src->h / f). Shared by the loaders. */
+void nrf_premultiply_area(uint8_t *dst, const nrf_image *src, int f, int w, int h);
 
 nrf_status nrf_parse_background(const char *s, nrf_background *bg);
 void nrf_background_rgb(nrf_background b, float rgb[3]);

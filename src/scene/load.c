@@ -251,23 +251,6 @@ static int downscaled_path(const char *path, int f, char *out, size_t cap) {
     return nrf_file_exists(out);
 }
 
-static void premultiply_area(uint8_t *dst, const nrf_image *src, int f, int w, int h) {
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++) {
-            unsigned acc[4] = {0, 0, 0, 0};
-            for (int dy = 0; dy < f; dy++)
-                for (int dx = 0; dx < f; dx++) {
-                    const uint8_t *p = src->data + ((size_t)(y * f + dy) * src->w + x * f + dx) * 4;
-                    unsigned a = p[3];
-                    for (int c = 0; c < 3; c++) acc[c] += (p[c] * a * 2 + 255) / 510;
-                    acc[3] += a;
-                }
-            unsigned n = (unsigned)(f * f);
-            uint8_t *q = dst + ((size_t)y * w + x) * 4;
-            for (int c = 0; c < 4; c++) q[c] = (uint8_t)((acc[c] + n / 2) / n);
-        }
-}
-
 static void mask_area(uint8_t *dst, const nrf_image *src, int f, int w, int h) {
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
@@ -444,7 +427,7 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
                         any_alpha = 1;
                         break;
                     }
-                premultiply_area(ds->pixels + ds->offset[j], &img, p->f, p->w, p->h);
+                nrf_premultiply_area(ds->pixels + ds->offset[j], &img, p->f, p->w, p->h);
                 nrf_image_free(&img);
             }
             if (s == NRF_OK) s = frame_camera(fr, p, &ds->cams[j]);
