@@ -29,6 +29,7 @@ static const char *train_help =
     "  --batch-samples N     ngp: samples per batch; rays per batch adapt (default 262144)\n"
     "  --samples C,F         vanilla: coarse and fine samples per ray (default 64,128)\n"
     "  --levels L --feat F --log2-table T   ngp hash grid shape (default 16, 2, 19)\n"
+    "  --grid-res N          ngp occupancy grid cells per side, a multiple of 8 (default 128)\n"
     "  --lr X                initial learning rate (vanilla 5e-4, ngp 1e-2; decays 10x over the "
     "run)\n"
     "  --threads N           OpenMP threads (default: all cores)\n"
@@ -281,6 +282,14 @@ int nrf_cmd_train(int argc, char **argv) {
             if ((s = nrf_args_int(&a, opt, 1, 8, &v)) == NRF_OK) ta.cfg.feat = (int)v;
         } else if (!strcmp(opt, "--log2-table")) {
             if ((s = nrf_args_int(&a, opt, 8, 24, &v)) == NRF_OK) ta.cfg.log2_table = (int)v;
+        } else if (!strcmp(opt, "--grid-res")) {
+            if ((s = nrf_args_int(&a, opt, 8, 512, &v)) == NRF_OK) {
+                if (v % 8)
+                    s = nrf_fail(NRF_ERR_ARG, "--grid-res %lld is not a multiple of 8",
+                                 (long long)v);
+                else
+                    ta.cfg.grid_res = (int)v;
+            }
         } else if (!strcmp(opt, "--quiet"))
             ta.quiet = 1;
         else if (!strcmp(opt, "--no-compact"))

@@ -17,7 +17,11 @@
 
 /* The documented arithmetic has no fused multiply-add: keep it under -ffp-contract=fast
  * (the GNU-mode default) too, so that every path stays bit-identical. */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#else
 #pragma GCC optimize("fp-contract=off")
+#endif
 
 #include "core/cpu.h"
 

@@ -26,7 +26,11 @@
 
 /* The documented arithmetic has no fused multiply-add: keep it under -ffp-contract=fast
  * (the GNU-mode default) too, so that every path stays bit-identical. */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#else
 #pragma GCC optimize("fp-contract=off")
+#endif
 
 #include <immintrin.h>
 #include <string.h>
@@ -183,7 +187,12 @@ INLINE void prefetch_block(const int F, const int DENSE, const int WRITE, const 
                 __builtin_prefetch(k->t + o[c], 1, 3);
             else
                 __builtin_prefetch(k->t + o[c], 0, 3);
-            if (DENSE && F == 8) __builtin_prefetch(k->t + o[c] + 8, WRITE, 3);
+            if (DENSE && F == 8) {
+                if (WRITE)
+                    __builtin_prefetch(k->t + o[c] + 8, 1, 3);
+                else
+                    __builtin_prefetch(k->t + o[c] + 8, 0, 3);
+            }
         }
     }
 }

@@ -8,6 +8,7 @@
 #include <jerror.h>
 #include <png.h>
 #include <setjmp.h>
+#include <sys/stat.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -101,6 +102,16 @@ static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c
         (unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS) {
         png_destroy_read_struct(&p, &info, NULL);
         return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u exceeds the limit", path, w, h);
+    }
+    /* Deflate expands at most 1032:1, so the header's size must fit the bytes in the file. */
+    struct stat st;
+    unsigned long long raw = (unsigned long long)h *
+                             (1 + ((unsigned long long)w * png_get_channels(p, info) * bd + 7) / 8);
+    if (fstat(fileno(f), &st) == 0 && raw / 1032 > (unsigned long long)st.st_size + 4096) {
+        png_destroy_read_struct(&p, &info, NULL);
+        return nrf_fail(NRF_ERR_FORMAT,
+                        "%s: header claims %ux%u pixels, more than the file's %lld bytes can hold",
+                        path, w, h, (long long)st.st_size);
     }
     if (info_only) {
         png_destroy_read_struct(&p, &info, NULL);
@@ -225,6 +236,12 @@ static nrf_status image_read(nrf_image *out, const char *path, int want_c, int i
         return nrf_fail(NRF_ERR_ARG, "%s: bad channel count %d", path, want_c);
     FILE *f = fopen(path, "rb");
     if (!f) return nrf_fail(NRF_ERR_IO, "%s: cannot open: %s", path, strerror(errno));
+    /* A FIFO or a device (a dataset entry pointing at /dev/stdin) would block or never end. */
+    struct stat st;
+    if (fstat(fileno(f), &st) != 0 || !S_ISREG(st.st_mode)) {
+        fclose(f);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: not a regular file", path);
+    }
     unsigned char sig[8] = {0};
     size_t n = fread(sig, 1, 8, f);
     rewind(f);

@@ -441,6 +441,56 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     return s;
 }
 
+/* Element count of a tensor in the file, or -1 when absent. */
+static int64_t tensor_count(const nrf_mf *r, const char *name) {
+    for (int i = 0, n = nrf_mf_tensor_count(r); i < n; i++) {
+        const char *tn;
+        nrf_dtype dt;
+        int nd;
+        int64_t sh[4];
+        nrf_mf_tensor_at(r, i, &tn, &dt, &nd, sh);
+        if (strcmp(tn, name) != 0) continue;
+        int64_t c = 1;
+        for (int k = 0; k < nd; k++) c *= sh[k];
+        return c;
+    }
+    return -1;
+}
+
+static nrf_status expect_count(const nrf_mf *r, const char *name, size_t want) {
+    int64_t have = tensor_count(r, name);
+    if (have < 0) return nrf_fail(NRF_ERR_FORMAT, "tensor '%s' missing", name);
+    if ((uint64_t)have != (uint64_t)want)
+        return nrf_fail(NRF_ERR_FORMAT,
+                        "tensor '%s' has %lld values, the model shape in config.json needs %zu",
+                        name, (long long)have, want);
+    return NRF_OK;
+}
+
+static nrf_status check_tensor_sizes(const nrf_mf *r, const nrf_config *cfg, int is_ngp) {
+    nrf_field *probe;
+    if (is_ngp) {
+        nrf_ngp_shape sh = {cfg->levels,     cfg->feat,   cfg->log2_table,       cfg->base_res,
+                            cfg->finest_res, cfg->hidden, {-1, -1, -1, 1, 1, 1}, 0};
+        probe = nrf_ngp_create(&sh);
+    } else {
+        probe = nrf_vanilla_create(cfg->width, cfg->depth, cfg->freq_xyz, cfg->freq_dir);
+    }
+    if (!probe) return NRF_ERR_FORMAT;
+    size_t n = probe->n_params;
+    nrf_field_destroy(probe);
+    NRF_TRY(expect_count(r, "coarse.params", n));
+    if (!is_ngp && cfg->n_fine > 0) NRF_TRY(expect_count(r, "fine.params", n));
+    if (is_ngp) {
+        if (cfg->grid_res < 8 || cfg->grid_res > 512 || cfg->grid_res % 8)
+            return nrf_fail(NRF_ERR_FORMAT, "grid_res %d not a multiple of 8 in [8, 512]",
+                            cfg->grid_res);
+        size_t g = (size_t)cfg->grid_res * cfg->grid_res * cfg->grid_res;
+        NRF_TRY(expect_count(r, "occ.density", g));
+    }
+    return NRF_OK;
+}
+
 nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with_optimizer) {
     memset(m, 0, sizeof *m);
     nrf_mf *r = NULL;
@@ -472,6 +522,14 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
         nrf_mf_close(r);
         return nrf_fail(NRF_ERR_FORMAT, "%s: target_samples %d out of range", path,
                         cfg.target_samples);
+    }
+    /* The shape in config.json decides how much is allocated: the parameter and grid tensors
+     * the file holds must match it before anything large is (a hostile 400-byte file could
+     * otherwise ask for a 2^26-entry, 32-level table). */
+    s = check_tensor_sizes(r, &cfg, is_ngp);
+    if (s != NRF_OK) {
+        nrf_mf_close(r);
+        return nrf_fail_prefix(s, "%s", path);
     }
     if (is_ngp) {
         const double *ab;
