@@ -82,7 +82,7 @@ if(BUILD_TESTING)
       ${CMAKE_SOURCE_DIR}/fuzz/regress/${t})
   endforeach()
   file(GLOB NRF_PY_TESTS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/test_cli*.py
-    ${CMAKE_SOURCE_DIR}/tests/test_resume.py)
+    ${CMAKE_SOURCE_DIR}/tests/test_resume.py ${CMAKE_SOURCE_DIR}/tests/test_hostile.py)
   foreach(src ${NRF_PY_TESTS})
     get_filename_component(name ${src} NAME_WE)
     add_test(NAME ${name} COMMAND ${NRF_PYTHON} ${src} $<TARGET_FILE:nerfc>)

@@ -551,9 +551,9 @@ static void test_newer_major(void **state) {
     unsigned char *b = sample_bytes("major.nrf", &len);
     wr16(b + 8, 2);
     wr16(b + 10, 3);
-    expect_bad(b, len, "written by a newer nerfc (format 2.x); this build reads 1.x");
+    expect_bad(b, len, "written by a newer nerfc (format version 2.x); this build reads 1.x");
     /* Structure unknown: the version is checked before anything else, even on a short file. */
-    expect_bad(b, 16, "written by a newer nerfc (format 2.x); this build reads 1.x");
+    expect_bad(b, 16, "written by a newer nerfc (format version 2.x); this build reads 1.x");
     wr16(b + 8, 0);
     expect_bad(b, len, "unsupported format version 0.3");
 
@@ -567,7 +567,7 @@ static void test_newer_major(void **state) {
     nrf_mf *r = NULL;
     assert_int_equal(nrf_mf_open(&r, p), NRF_ERR_FORMAT);
     char want[512];
-    snprintf(want, sizeof want, "%s: written by a newer nerfc (format 7.x); this build reads 1.x",
+    snprintf(want, sizeof want, "%s: written by a newer nerfc (format version 7.x); this build reads 1.x",
              p);
     assert_string_equal(nrf_last_error(), want);
     free(b);

@@ -564,8 +564,8 @@ static nrf_status parse(nrf_mf *r) {
     r->minor = rd16(b + 10);
     if (r->major > NRF_MF_MAJOR)
         return bad(NRF_ERR_FORMAT, path,
-                   "written by a newer nerfc (format %d.x); this build reads %d.x", r->major,
-                   NRF_MF_MAJOR);
+                   "written by a newer nerfc (format version %d.x); this build reads %d.x",
+                   r->major, NRF_MF_MAJOR);
     if (r->major < 1)
         return bad(NRF_ERR_FORMAT, path, "unsupported format version %d.%d; this build reads %d.x",
                    r->major, r->minor, NRF_MF_MAJOR);
@@ -578,8 +578,10 @@ static nrf_status parse(nrf_mf *r) {
     uint32_t nkv = rd32(b + 40);
     uint32_t nt = rd32(b + 44);
     if (file_size > len)
-        return bad(NRF_ERR_FORMAT, path, "truncated (%llu of %llu bytes)", (unsigned long long)len,
-                   (unsigned long long)file_size);
+        return bad(NRF_ERR_FORMAT, path,
+                   "truncated or corrupt: the preamble (byte 16) records %llu bytes, the file has "
+                   "%llu",
+                   (unsigned long long)file_size, (unsigned long long)len);
     if (file_size < len)
         return bad(NRF_ERR_FORMAT, path, "%llu unexpected trailing bytes after the model data",
                    (unsigned long long)(len - file_size));

@@ -12,6 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/stat.h>
 
 #define TF_MAX_BYTES (256u << 20)
 
@@ -109,7 +110,11 @@ static char *with_extension(char *path) {
     return path;
 }
 
-static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int *top_done) {
+#define MISSING_CAP 1024
+
+/* first_missing[MISSING_CAP]: set to the first missing image's path. */
+static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int *top_done,
+                             char *first_missing) {
     char *text = NULL;
     size_t len = 0;
     NRF_TRY(nrf_read_file(path, TF_MAX_BYTES, &text, &len));
@@ -171,10 +176,16 @@ static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int
     }
     cJSON *frames = cJSON_GetObjectItemCaseSensitive(root, "frames");
     if (!cJSON_IsArray(frames)) {
-        s = nrf_fail(NRF_ERR_FORMAT, "%s: missing \"frames\" array", path);
+        s = nrf_fail(NRF_ERR_FORMAT,
+                     frames ? "%s: \"frames\" is not an array" : "%s: missing \"frames\" array",
+                     path);
         goto out;
     }
     int n = cJSON_GetArraySize(frames);
+    if (n == 0) {
+        s = nrf_fail(NRF_ERR_FORMAT, "%s: \"frames\" is empty", path);
+        goto out;
+    }
     if (n > NRF_DESC_MAX_FRAMES) {
         s = nrf_fail(NRF_ERR_LIMIT, "%s: %d frames, limit is %d", path, n, NRF_DESC_MAX_FRAMES);
         goto out;
@@ -231,6 +242,14 @@ static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int
         }
         img = with_extension(img);
         if (!nrf_file_exists(img)) {
+            struct stat st;
+            if (stat(img, &st) == 0) { /* there, but a folder, a FIFO or a device */
+                s = nrf_fail(NRF_ERR_FORMAT, "%s: %s: image \"%s\" is not a regular file", path,
+                             where, img);
+                free(img);
+                goto out;
+            }
+            if (!d->n_missing) snprintf(first_missing, MISSING_CAP, "%s", img);
             d->n_missing++;
             free(img);
             continue;
@@ -269,15 +288,20 @@ static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int
         memcpy(f->k, in.k, sizeof f->k);
         memcpy(f->p, in.p, sizeof f->p);
         f->split = split;
-        if (!(f->fx > 0) && !(f->angle_x > 0 && f->angle_x < M_PI)) {
-            s = nrf_fail(NRF_ERR_FORMAT,
-                         "%s: %s: no focal length (\"fl_x\" or \"camera_angle_x\" expected)", path,
-                         where);
+        if (f->fx < 0 || f->fy < 0) {
+            s = nrf_fail(NRF_ERR_FORMAT, "%s: %s: \"%s\" is %g, a positive focal length expected",
+                         path, where, f->fx < 0 ? "fl_x" : "fl_y", f->fx < 0 ? f->fx : f->fy);
             goto out;
         }
-        if ((f->fx < 0) || (f->fy < 0) || (f->angle_x < 0) || f->angle_x >= M_PI ||
-            f->angle_y < 0 || f->angle_y >= M_PI) {
-            s = nrf_fail(NRF_ERR_FORMAT, "%s: %s: negative focal length or field of view", path,
+        if (f->angle_x < 0 || f->angle_x >= M_PI || f->angle_y < 0 || f->angle_y >= M_PI) {
+            s = nrf_fail(NRF_ERR_FORMAT,
+                         "%s: %s: \"camera_angle_x\"/\"camera_angle_y\" must be in (0, pi) radians",
+                         path, where);
+            goto out;
+        }
+        if (!(f->fx > 0) && !(f->angle_x > 0)) {
+            s = nrf_fail(NRF_ERR_FORMAT,
+                         "%s: %s: no focal length (\"fl_x\" or \"camera_angle_x\" expected)", path,
                          where);
             goto out;
         }
@@ -292,10 +316,11 @@ nrf_status nrf_transforms_load(nrf_scene_desc *d, const char *dir) {
     snprintf(d->format, sizeof d->format, "transforms");
     char path[4200];
     int top = 0;
+    char first_missing[MISSING_CAP] = "";
     nrf_status s = NRF_OK;
     if (nrf_path_join(path, sizeof path, dir, "transforms.json") == NRF_OK &&
         nrf_file_exists(path)) {
-        s = parse_file(d, path, NRF_SPLIT_ANY, &top);
+        s = parse_file(d, path, NRF_SPLIT_ANY, &top, first_missing);
     } else {
         static const char *names[] = {"transforms_train.json", "transforms_val.json",
                                       "transforms_test.json"};
@@ -304,14 +329,14 @@ nrf_status nrf_transforms_load(nrf_scene_desc *d, const char *dir) {
             if (nrf_path_join(path, sizeof path, dir, names[k]) != NRF_OK || !nrf_file_exists(path))
                 continue;
             found = 1;
-            s = parse_file(d, path, k, &top);
+            s = parse_file(d, path, k, &top, first_missing);
         }
         if (!found && s == NRF_OK)
             s = nrf_fail(NRF_ERR_IO, "%s: no transforms.json or transforms_train.json", dir);
     }
     if (s == NRF_OK && d->n == 0)
-        s = nrf_fail(NRF_ERR_FORMAT, "%s: no frame has an existing image (%d missing)", path,
-                     d->n_missing);
+        s = nrf_fail(NRF_ERR_FORMAT, "%s: no frame has an existing image (%d missing, first %s)",
+                     path, d->n_missing, first_missing);
     if (s != NRF_OK) nrf_scene_desc_free(d);
     return s;
 }

@@ -1,0 +1,423 @@
+#!/usr/bin/env python3
+"""A corpus of broken datasets and model files, each given to nerfc: every one must be refused
+with exit status 1-125 (no signal), exactly one line on stderr that names the offending file
+(and the field where there is one), nothing on stdout, within a time limit, and no output file
+left behind. Unusual but valid inputs (16-bit, grey, palette and RGB-only PNGs, JPEG, image paths
+with and without extensions, non-ASCII and space-containing folder names) must be accepted.
+Usage: python3 test_hostile.py PATH_TO_NERFC (standard library only)."""
+import json
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import zlib
+
+NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
+passed = failed = 0
+# a vanilla field keeps every run well under a second
+TINY = ["--model", "vanilla", "--steps", "1", "--width", "8", "--depth", "2", "--samples", "4,4",
+        "--rays", "16", "--quiet", "--threads", "1"]
+
+
+def run(args, timeout=60):
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    try:
+        p = subprocess.run([NERFC] + args, capture_output=True, text=True, errors="replace",
+                           timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return None, "", ""
+    return p.returncode, p.stdout, p.stderr
+
+
+def report(ok, name, detail=""):
+    global passed, failed
+    if ok:
+        passed += 1
+    else:
+        failed += 1
+        print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
+
+
+def refused(name, args, needles, out_path=None):
+    """args must fail cleanly; needles must all appear in the one stderr line; out_path (a file
+    or folder the command would write) must not exist afterwards."""
+    rc, out, err = run(args)
+    problems = []
+    lines = err.splitlines()
+    if rc is None:
+        problems.append("hung (timed out)")
+    elif rc < 0 or rc > 125:
+        problems.append("killed by a signal (rc %d)" % rc)
+    elif rc == 0:
+        problems.append("accepted (exit 0)")
+    if out:
+        problems.append("stdout not empty: %r" % out[:200])
+    if rc is not None and len(lines) != 1:
+        problems.append("%d stderr lines: %r" % (len(lines), err[:400]))
+    elif lines and not lines[0].startswith("nerfc"):
+        problems.append("stderr does not start with 'nerfc': %r" % lines[0])
+    for n in needles:
+        if n not in err:
+            problems.append("stderr does not name %r: %r" % (n, err[:400]))
+    if out_path and os.path.exists(out_path):
+        if os.path.isdir(out_path) and os.listdir(out_path):
+            problems.append("left %s: %s" % (out_path, os.listdir(out_path)))
+        elif not os.path.isdir(out_path):
+            problems.append("left %s" % out_path)
+    if os.environ.get("NRF_TEST_VERBOSE"):
+        print("%-60s %s" % (name[:60], err.strip()[:300]))
+    report(not problems, name, "; ".join(problems))
+
+
+def accepted(name, args, check=None):
+    rc, out, err = run(args)
+    ok = rc == 0 and (check is None or check())
+    report(ok, name, "rc %s stderr %r" % (rc, err[-400:]))
+
+
+# ---------------------------------------------------------------- PNG / JPEG writers
+def chunk(tag, data):
+    c = struct.pack(">I", len(data)) + tag + data
+    return c + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+
+def png_bytes(w, h, bit_depth=8, colour_type=6, rows=None, extra=b""):
+    ch = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}[colour_type]
+    bpp = ch * bit_depth // 8
+    if rows is None:
+        rows = [bytes((x * 37 + y * 11 + k * 5) % 256 for x in range(w) for k in range(bpp))
+                for y in range(h)]
+    raw = b"".join(b"\x00" + r for r in rows)
+    return (b"\x89PNG\r\n\x1a\n" +
+            chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, bit_depth, colour_type, 0, 0, 0)) +
+            extra + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+def write(path, data):
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "wb") as f:
+        f.write(data if isinstance(data, bytes) else data.encode())
+
+
+# ---------------------------------------------------------------- datasets
+W = H = 8
+# three cameras 4 units from the origin, looking at it (OpenGL convention)
+POSES = [
+    [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]],
+    [[0, 0, 1, 4], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1]],
+    [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, -4], [0, 0, 0, 1]],
+]
+
+
+def ngp_dataset(d, frames=None, top=None, images=None):
+    """instant-ngp style: d/transforms.json + d/images/i.png; frames/top override the JSON."""
+    imgs = images or {}
+    for i in range(len(POSES)):
+        name = "images/%d.png" % i
+        write(os.path.join(d, name), imgs.get(i, png_bytes(W, H, 8, 2)))
+    fr = [{"file_path": "images/%d.png" % i, "transform_matrix": p} for i, p in enumerate(POSES)]
+    doc = {"fl_x": 10.0, "fl_y": 10.0, "cx": 4.0, "cy": 4.0, "w": W, "h": H,
+           "frames": fr if frames is None else frames}
+    if top is not None:
+        doc = top
+    write(os.path.join(d, "transforms.json"),
+          doc if isinstance(doc, (bytes, str)) else json.dumps(doc))
+    return os.path.join(d, "transforms.json")
+
+
+def blender_dataset(d, images=None):
+    """Blender style: d/transforms_{train,test}.json + d/{train,test}/r_i.png (RGBA)."""
+    imgs = images or {}
+    for split in ("train", "test"):
+        fr = []
+        for i, p in enumerate(POSES):
+            write(os.path.join(d, split, "r_%d.png" % i),
+                  imgs.get((split, i), png_bytes(W, H, 8, 6)))
+            fr.append({"file_path": "./%s/r_%d" % (split, i), "transform_matrix": p})
+        write(os.path.join(d, "transforms_%s.json" % split),
+              json.dumps({"camera_angle_x": 0.69, "frames": fr}))
+
+
+def main():
+    if not os.access(NERFC, os.X_OK):
+        print("nerfc not found at %s" % NERFC)
+        return 1
+    tmp = tempfile.mkdtemp(prefix="nrf_hostile_")
+    try:
+        body(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print("%d passed, %d failed" % (passed, failed))
+    return 1 if failed else 0
+
+
+def body(tmp):
+    n = [0]
+
+    def fresh():
+        n[0] += 1
+        return os.path.join(tmp, "case%03d" % n[0])
+
+    def train_refused(name, d, needles):
+        out = os.path.join(tmp, "out%03d" % n[0])
+        refused(name, ["train", "--data", d, "--out", out] + TINY, needles, out)
+
+    # ------------------------------------------------ transforms.json: the file itself
+    good_json = json.dumps({"fl_x": 10.0, "w": W, "h": H, "frames": [
+        {"file_path": "images/%d.png" % i, "transform_matrix": p} for i, p in enumerate(POSES)]})
+    for label, content, needle in [
+            ("truncated JSON", good_json[: len(good_json) // 2], "byte"),
+            ("non-JSON bytes", bytes(range(256)) * 4, "JSON"),
+            ("empty file", b"", "JSON"),
+            ("JSON array at the top", "[1, 2, 3]", "object"),
+            ("a JSON string", '"frames"', "object"),
+            ("NUL in the middle", good_json[:40] + "\0" + good_json[40:], "JSON")]:
+        d = fresh()
+        path = ngp_dataset(d, top=content)
+        train_refused("transforms.json: " + label, d, [path, needle])
+
+    # ------------------------------------------------ transforms.json: keys and types
+    P = POSES
+    f0 = lambda **kw: dict({"file_path": "images/0.png", "transform_matrix": P[0]}, **kw)  # noqa
+    cases = [
+        ("missing frames", {"fl_x": 10.0, "w": W, "h": H}, ["frames"]),
+        ("frames is a number", {"fl_x": 10.0, "w": W, "h": H, "frames": 3}, ["frames"]),
+        ("frames is empty", {"fl_x": 10.0, "w": W, "h": H, "frames": []}, ["frame"]),
+        ("a frame is a string", None, ["frame 1"], [f0(), "frame"]),
+        ("no file_path", None, ["frame 0", "file_path"], [{"transform_matrix": P[0]}]),
+        ("file_path is a number", None, ["frame 0", "file_path"],
+         [{"file_path": 7, "transform_matrix": P[0]}]),
+        ("no transform_matrix", None, ["frame 0", "transform_matrix"],
+         [{"file_path": "images/0.png"}]),
+        ("transform_matrix is a string", None, ["transform_matrix"],
+         [f0(transform_matrix="identity")]),
+        ("3x3 transform_matrix", None, ["transform_matrix"],
+         [f0(transform_matrix=[[1, 0, 0], [0, 1, 0], [0, 0, 1]])]),
+        ("3x4 transform_matrix", None, ["transform_matrix"],
+         [f0(transform_matrix=P[0][:3])]),
+        ("ragged transform_matrix", None, ["transform_matrix"],
+         [f0(transform_matrix=[[1, 0, 0, 0], [0, 1, 0], [0, 0, 1, 4], [0, 0, 0, 1]])]),
+        ("string in transform_matrix", None, ["transform_matrix"],
+         [f0(transform_matrix=[[1, 0, 0, "0"], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]])]),
+        ("null in transform_matrix", None, ["transform_matrix"],
+         [f0(transform_matrix=[[1, 0, 0, None], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]])]),
+        ("singular transform_matrix", None, ["frame 0"],
+         [f0(transform_matrix=[[0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 4], [0, 0, 0, 1]])]),
+        ("scaled transform_matrix", None, ["frame 0"],
+         [f0(transform_matrix=[[3, 0, 0, 0], [0, 3, 0, 0], [0, 0, 3, 4], [0, 0, 0, 1]])]),
+        ("projective bottom row", None, ["frame 0"],
+         [f0(transform_matrix=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 1, 1]])]),
+        ("fl_x negative", {"fl_x": -10.0, "w": W, "h": H, "frames": [f0()]}, ["fl_x"]),
+        ("fl_x is a string", {"fl_x": "10", "w": W, "h": H, "frames": [f0()]}, ["fl_x"]),
+        ("w is zero", {"fl_x": 10.0, "w": 0, "h": H, "frames": [f0()]}, ["\"w\""]),
+        ("w is huge", {"fl_x": 10.0, "w": 1e12, "h": H, "frames": [f0()]}, ["\"w\""]),
+        ("no intrinsics at all", {"frames": [f0()]}, ["fl_x"]),
+        ("unknown camera_model", {"fl_x": 10.0, "w": W, "h": H, "camera_model": "EQUIRECT",
+                                  "frames": [f0()]}, ["camera_model"]),
+        ("k1 is a string", {"fl_x": 10.0, "w": W, "h": H, "k1": "x", "frames": [f0()]}, ["k1"]),
+        ("aabb_scale negative", {"fl_x": 10.0, "w": W, "h": H, "aabb_scale": -4,
+                                 "frames": [f0()]}, ["aabb_scale"]),
+        ("offset has two values", {"fl_x": 10.0, "w": W, "h": H, "offset": [0, 0],
+                                   "frames": [f0()]}, ["offset"]),
+        ("mask_path is missing", None, ["mask"], [f0(mask_path="masks/none.png")]),
+        ("every image is missing", None, ["no frame has an existing image"],
+         [f0(file_path="images/gone.png")]),
+    ]
+    for label, top, needles, *frames in cases:
+        d = fresh()
+        path = ngp_dataset(d, frames=frames[0] if frames else None, top=top)
+        train_refused("transforms.json: " + label, d, [path] + needles)
+    # non-finite numbers: JSON has none, but 1e999 overflows to infinity
+    for label, text, needle in [
+            ("infinite value in transform_matrix",
+             good_json.replace('[[1, 0, 0, 0]', '[[1e999, 0, 0, 0]', 1), "frame 0"),
+            ("infinite fl_x", good_json.replace('"fl_x": 10.0', '"fl_x": 1e999'), "fl_x"),
+            ("NaN token", good_json.replace('"fl_x": 10.0', '"fl_x": NaN'), "JSON")]:
+        assert text != good_json, label
+        d = fresh()
+        path = ngp_dataset(d, top=text)
+        train_refused("transforms.json: " + label, d, [path, needle])
+
+    # ------------------------------------------------ images
+    good_png = png_bytes(W, H, 8, 2)
+    bad_images = [
+        ("empty image file", b""),
+        ("truncated PNG", good_png[: len(good_png) // 2]),
+        ("PNG with a bad CRC", good_png[:30] + bytes([good_png[30] ^ 0xFF]) + good_png[31:]),
+        ("text file named .png", b"this is not an image\n" * 20),
+        ("image of the wrong size", png_bytes(W * 2, H, 8, 2)),
+        ("PNG header claiming 200000x200000", png_bytes(200000, 200000, 8, 6, rows=[b""])),
+        ("PNG header claiming 16384x16384 in 100 bytes",
+         png_bytes(16384, 16384, 8, 2, rows=[b""])),
+        ("PNG header of width 0", png_bytes(0, 8, 8, 2, rows=[b""] * 8)),
+        ("PNG with bit depth 7", png_bytes(W, H, 7, 2, rows=[b""] * H)),
+        ("truncated JPEG", b"\xff\xd8\xff\xe0\x00\x10JFIF\x00\x01\x01\x00\x00\x01\x00\x01\x00\x00"),
+    ]
+    for label, data in bad_images:
+        d = fresh()
+        ngp_dataset(d, images={1: data})
+        train_refused("transforms.json dataset: " + label, d, [os.path.join("images", "1.png")])
+        d = fresh()
+        blender_dataset(d, images={("train", 1): data})
+        train_refused("Blender dataset: " + label, d, [os.path.join("train", "r_1.png")])
+    d = fresh()
+    blender_dataset(d)
+    os.remove(os.path.join(d, "train", "r_2.png"))
+    train_refused("Blender dataset: missing image", d, ["train/r_2"])
+    d = fresh()
+    blender_dataset(d)
+    os.remove(os.path.join(d, "train", "r_2.png"))
+    os.makedirs(os.path.join(d, "train", "r_2.png"))
+    train_refused("Blender dataset: image path is a folder", d, ["train/r_2"])
+    if os.path.exists("/dev/zero"):
+        d = fresh()
+        ngp_dataset(d, frames=[f0(file_path="/dev/zero")])
+        train_refused("transforms.json: image path is a device", d, ["/dev/zero"])
+    fifo_d = fresh()
+    ngp_dataset(fifo_d)
+    os.remove(os.path.join(fifo_d, "images", "2.png"))
+    os.mkfifo(os.path.join(fifo_d, "images", "2.png"))
+    train_refused("transforms.json: image is a FIFO (would block)", fifo_d, ["images/2.png"])
+
+    # ------------------------------------------------ COLMAP and LLFF
+    d = fresh()
+    ngp_dataset(d)
+    os.remove(os.path.join(d, "transforms.json"))
+    write(os.path.join(d, "sparse", "0", "cameras.txt"), "1 PINHOLE 8 8 10 10 4 4\n")
+    write(os.path.join(d, "sparse", "0", "images.txt"),
+          "1 1 0 0 0 0 0 4 7 0.png\n\n")  # camera 7 does not exist
+    train_refused("COLMAP: image refers to a missing camera", d, ["images.txt", "camera"])
+    d = fresh()
+    ngp_dataset(d)
+    os.remove(os.path.join(d, "transforms.json"))
+    write(os.path.join(d, "sparse", "0", "cameras.bin"), struct.pack("<Q", 1 << 40))
+    write(os.path.join(d, "sparse", "0", "images.bin"), struct.pack("<Q", 0))
+    train_refused("COLMAP: cameras.bin claims 2^40 cameras", d, ["cameras.bin"])
+    d = fresh()
+    ngp_dataset(d)
+    os.remove(os.path.join(d, "transforms.json"))
+    write(os.path.join(d, "sparse", "0", "cameras.txt"), "1 EQUIRECTANGULAR 8 8 10 10 4 4\n")
+    write(os.path.join(d, "sparse", "0", "images.txt"), "1 1 0 0 0 0 0 4 1 0.png\n\n")
+    train_refused("COLMAP: unsupported camera model", d, ["cameras.txt", "EQUIRECTANGULAR"])
+
+    def npy(shape, payload, descr="<f8"):
+        hdr = "{'descr': '%s', 'fortran_order': False, 'shape': (%s), }" % (
+            descr, ", ".join(map(str, shape)) + ("," if len(shape) == 1 else ""))
+        hdr += " " * ((64 - (10 + len(hdr) + 1) % 64) % 64) + "\n"
+        return b"\x93NUMPY\x01\x00" + struct.pack("<H", len(hdr)) + hdr.encode() + payload
+    for label, data, needle in [
+            ("poses_bounds.npy of shape (3, 15)", npy((3, 15), b"\0" * 8 * 45), "17"),
+            ("truncated poses_bounds.npy", npy((3, 17), b"\0" * 100), "poses_bounds.npy"),
+            ("poses_bounds.npy with a bad magic", b"\x93NUMPZ" + npy((3, 17), b"\0" * 408)[6:],
+             "poses_bounds.npy"),
+            ("poses_bounds.npy of strings", npy((3, 17), b"a" * 3 * 17 * 8, "<U8"), "dtype")]:
+        d = fresh()
+        for i in range(3):
+            write(os.path.join(d, "images", "%d.png" % i), good_png)
+        write(os.path.join(d, "poses_bounds.npy"), data)
+        train_refused("LLFF: " + label, d, ["poses_bounds.npy", needle])
+
+    # ------------------------------------------------ model files
+    good = fresh()
+    blender_dataset(good)
+    run_dir = os.path.join(tmp, "goodrun")
+    rc, out, err = run(["train", "--data", good, "--out", run_dir] + TINY)
+    model = os.path.join(run_dir, "model.nrf")
+    report(rc == 0 and os.path.isfile(model), "train on the good dataset", err[-300:])
+    if not os.path.isfile(model):
+        return
+    with open(model, "rb") as f:
+        mb = f.read()
+    size = len(mb)
+    hostile = [("empty", b""), ("wrong magic", b"GGUF" + mb[4:]),
+               ("text file", b"hello\n" * 100), ("newer major version",
+                                                  mb[:8] + bytes([mb[8] + 1]) + mb[9:])]
+    for cut in (1, 7, 8, 16, 40, size // 3, size // 2, size - 8, size - 1):
+        hostile.append(("truncated to %d of %d bytes" % (cut, size), mb[:cut]))
+    for pos in (5, 9, 12, 20, 33, 64, 100, size // 4, size // 2, size - 20, size - 2):
+        b = bytearray(mb)
+        b[pos] ^= 0x5A
+        hostile.append(("byte %d flipped" % pos, bytes(b)))
+    hostile.append(("twice the file", mb + mb))
+    hostile.append(("trailing garbage", mb + b"\0garbage"))
+    for label, data in hostile:
+        p = os.path.join(tmp, "hostile_model.nrf")
+        write(p, data)
+        refused("info on a model file: " + label, ["info", p], [p])
+        out = os.path.join(tmp, "render_out")
+        refused("render on a model file: " + label,
+                ["render", "--model", p, "--orbit", "1", "--width", "4", "--height", "4", "--out",
+                 out], [p], out)
+        refused("eval on a model file: " + label, ["eval", "--model", p, "--data", good], [p])
+    # a version this build does not know is named as such
+    p = os.path.join(tmp, "newer.nrf")
+    write(p, mb[:8] + bytes([mb[8] + 1]) + mb[9:])
+    refused("model of a newer format version names the version", ["info", p], [p, "version"])
+    newer_run = os.path.join(tmp, "newer_run")
+    write(os.path.join(newer_run, "model.nrf"), mb[:8] + bytes([mb[8] + 1]) + mb[9:])
+    refused("resume from a newer-version model", ["train", "--resume", newer_run],
+            [os.path.join(newer_run, "model.nrf"), "version"])
+
+    # ------------------------------------------------ unusual but valid
+    for label, data in [("16-bit RGB PNG", png_bytes(W, H, 16, 2)),
+                        ("8-bit grey PNG", png_bytes(W, H, 8, 0)),
+                        ("16-bit grey PNG", png_bytes(W, H, 16, 0)),
+                        ("grey+alpha PNG", png_bytes(W, H, 8, 4)),
+                        ("RGB-only PNG in a Blender dataset", png_bytes(W, H, 8, 2)),
+                        ("palette PNG", png_bytes(W, H, 8, 3, extra=chunk(
+                            b"PLTE", bytes(range(256)) * 3)))]:
+        d = fresh()
+        blender_dataset(d, images={("train", i): data for i in range(3)})
+        out = os.path.join(tmp, "ok%03d" % n[0])
+        accepted("accepts " + label, ["train", "--data", d, "--out", out] + TINY,
+                 lambda: os.path.isfile(os.path.join(out, "model.nrf")))
+    if shutil.which("ffmpeg"):
+        d = fresh()
+        ngp_dataset(d)
+        for i in range(3):
+            jp = os.path.join(d, "images", "%d.jpg" % i)
+            subprocess.run(["ffmpeg", "-loglevel", "error", "-y", "-f", "lavfi", "-i",
+                            "testsrc=size=8x8", "-frames:v", "1", jp], check=True)
+        doc = json.load(open(os.path.join(d, "transforms.json")))
+        for i, fr in enumerate(doc["frames"]):
+            fr["file_path"] = "images/%d" % i  # no extension: .png then .jpg are tried
+        write(os.path.join(d, "transforms.json"), json.dumps(doc))
+        for i in range(3):
+            os.remove(os.path.join(d, "images", "%d.png" % i))
+        out = os.path.join(tmp, "okjpg")
+        accepted("accepts JPEG images named without an extension",
+                 ["train", "--data", d, "--out", out] + TINY,
+                 lambda: os.path.isfile(os.path.join(out, "model.nrf")))
+    d = fresh()
+    ngp_dataset(d)
+    doc = json.load(open(os.path.join(d, "transforms.json")))
+    doc["frames"][0]["file_path"] = "./images/0.png"
+    doc["frames"][1]["file_path"] = "images/1"
+    write(os.path.join(d, "transforms.json"), json.dumps(doc))
+    out = os.path.join(tmp, "okext")
+    accepted("accepts image paths with and without extensions and ./",
+             ["train", "--data", d, "--out", out] + TINY,
+             lambda: os.path.isfile(os.path.join(out, "model.nrf")))
+    uni = os.path.join(tmp, "données 東京 ✓", "scène")
+    blender_dataset(uni)
+    out = os.path.join(tmp, "sortie ✓")
+    accepted("accepts non-ASCII and spaces in dataset and output folders",
+             ["train", "--data", uni, "--out", out] + TINY,
+             lambda: os.path.isfile(os.path.join(out, "model.nrf")))
+    accepted("eval on a non-ASCII path",
+             ["eval", "--model", os.path.join(out, "model.nrf"), "--data", uni, "--json"])
+    d = fresh()
+    ngp_dataset(d)
+    doc = json.load(open(os.path.join(d, "transforms.json")))
+    doc["frames"].append(f0(file_path="images/missing.png"))
+    write(os.path.join(d, "transforms.json"), json.dumps(doc))
+    out = os.path.join(tmp, "okmissing")
+    accepted("transforms.json: a frame whose image is missing is skipped",
+             ["train", "--data", d, "--out", out] + TINY,
+             lambda: os.path.isfile(os.path.join(out, "model.nrf")))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
