@@ -505,7 +505,9 @@ static void test_flipped_tensor_byte(void **state) {
         uint64_t at[] = {0, L.t_bytes[k] / 2, L.t_bytes[k] - 1};
         for (int j = 0; j < 3; j++) {
             char want[300];
-            snprintf(want, sizeof want, "tensor '%s': checksum mismatch", L.t_name[k]);
+            snprintf(want, sizeof want, "tensor '%s' (bytes %llu to %llu): checksum mismatch",
+                     L.t_name[k], (unsigned long long)L.t_off[k],
+                     (unsigned long long)(L.t_off[k] + L.t_bytes[k]));
             b[L.t_off[k] + at[j]] ^= 0x10;
             expect_bad(b, len, want);
             b[L.t_off[k] + at[j]] ^= 0x10;
@@ -567,8 +569,8 @@ static void test_newer_major(void **state) {
     nrf_mf *r = NULL;
     assert_int_equal(nrf_mf_open(&r, p), NRF_ERR_FORMAT);
     char want[512];
-    snprintf(want, sizeof want, "%s: written by a newer nerfc (format version 7.x); this build reads 1.x",
-             p);
+    snprintf(want, sizeof want,
+             "%s: written by a newer nerfc (format version 7.x); this build reads 1.x", p);
     assert_string_equal(nrf_last_error(), want);
     free(b);
 }

@@ -53,6 +53,11 @@ static void convert_channels(uint8_t *dst, int dc, const uint8_t *src, int sc, s
     }
 }
 
+static long file_size(FILE *f) {
+    struct stat st;
+    return fstat(fileno(f), &st) == 0 ? (long)st.st_size : -1;
+}
+
 struct png_err {
     char msg[256];
 };
@@ -90,10 +95,14 @@ static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c
         nrf_image_free(&ctx->tmp);
         png_destroy_read_struct(&p, &info, NULL);
         if (ctx->st != NRF_OK) return ctx->st;
-        return nrf_fail(NRF_ERR_FORMAT, "%s: corrupt PNG: %s", path, perr.msg);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: corrupt PNG (reading stopped at byte %ld of %ld): %s",
+                        path, ftell(f), file_size(f), perr.msg);
     }
     /* Our limits are checked below (libpng's own check would call the file corrupt). */
     png_set_user_limits(p, PNG_UINT_31_MAX, PNG_UINT_31_MAX);
+#ifdef FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION
+    png_set_crc_action(p, PNG_CRC_QUIET_USE, PNG_CRC_QUIET_USE); /* reach past the checksums */
+#endif
     png_init_io(p, f);
     png_read_info(p, info);
     png_uint_32 w = png_get_image_width(p, info), h = png_get_image_height(p, info);
@@ -185,7 +194,8 @@ static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_
     if (setjmp(jerr.jb)) {
         jpeg_destroy_decompress(&cinfo);
         nrf_image_free(&tmp);
-        return nrf_fail(NRF_ERR_FORMAT, "%s: corrupt JPEG: %s", path, jerr.msg);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: corrupt JPEG (reading stopped by byte %ld of %ld): %s",
+                        path, ftell(f), file_size(f), jerr.msg);
     }
     jpeg_create_decompress(&cinfo);
     jpeg_stdio_src(&cinfo, f);

@@ -64,6 +64,14 @@ static uint32_t crc_update(uint32_t crc, const void *data, uint64_t n) {
     }
     return (uint32_t)c;
 }
+/* Fuzzing builds (fuzz/, the libFuzzer convention) accept any checksum so that mutated files
+ * reach the parser behind it; every other build verifies them. */
+#ifdef FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION
+#define CHECKSUMS_IGNORED 1
+#else
+#define CHECKSUMS_IGNORED 0
+#endif
+
 static uint32_t crc_of(const void *data, uint64_t n) {
     return crc_update((uint32_t)crc32(0L, Z_NULL, 0), data, n);
 }
@@ -592,7 +600,7 @@ static nrf_status parse(nrf_mf *r) {
     uint32_t crc = crc_of(b, PRE_CRC_OFF);
     crc = crc_update(crc, b + PRE_SIZE, data_off - PRE_SIZE);
     uint32_t stored = rd32(b + PRE_CRC_OFF);
-    if (crc != stored)
+    if (crc != stored && !CHECKSUMS_IGNORED)
         return bad(NRF_ERR_FORMAT, path,
                    "header checksum mismatch (stored %08x, computed %08x): file is corrupt", stored,
                    crc);
@@ -717,11 +725,12 @@ static nrf_status parse(nrf_mf *r) {
     for (uint32_t i = 0; i < nt; i++) {
         const r_tensor *t = &r->t[i];
         uint32_t c = crc_of(b + t->off, t->nbytes);
-        if (c != t->crc)
+        if (c != t->crc && !CHECKSUMS_IGNORED)
             return bad(NRF_ERR_FORMAT, path,
-                       "tensor '%s': checksum mismatch (stored %08x, computed %08x): file is "
-                       "corrupt",
-                       t->name, t->crc, c);
+                       "tensor '%s' (bytes %llu to %llu): checksum mismatch (stored %08x, "
+                       "computed %08x): file is corrupt",
+                       t->name, (unsigned long long)t->off,
+                       (unsigned long long)(t->off + t->nbytes), t->crc, c);
     }
     return NRF_OK;
 }
