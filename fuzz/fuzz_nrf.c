@@ -15,6 +15,6 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t n) {
     }
     nrf_mf_close(r);
     nrf_model m;
-    if (fuzz_verdict("model", nrf_model_load(&m, p, 4096, 1)) == NRF_OK) nrf_model_free(&m);
+    if (fuzz_verdict("model", nrf_model_load(&m, p, 64, 1)) == NRF_OK) nrf_model_free(&m);
     return 0;
 }
