@@ -7,6 +7,8 @@ with and without extensions, non-ASCII and space-containing folder names) must b
 Usage: python3 test_hostile.py PATH_TO_NERFC (standard library only)."""
 import json
 import os
+import resource
+import signal
 import shutil
 import struct
 import subprocess
@@ -21,11 +23,17 @@ TINY = ["--model", "vanilla", "--steps", "1", "--width", "8", "--depth", "2", "-
         "--rays", "16", "--quiet", "--threads", "1"]
 
 
-def run(args, timeout=60):
+def run(args, timeout=60, max_file_bytes=None):
+    """max_file_bytes: a file-size limit (RLIMIT_FSIZE, with SIGXFSZ ignored) that makes every
+    write past it fail as on a full disk."""
     env = dict(os.environ, OMP_NUM_THREADS="1")
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (max_file_bytes, max_file_bytes))
     try:
         p = subprocess.run([NERFC] + args, capture_output=True, text=True, errors="replace",
-                           timeout=timeout, env=env)
+                           timeout=timeout, env=env, preexec_fn=limit if max_file_bytes else None)
     except subprocess.TimeoutExpired:
         return None, "", ""
     return p.returncode, p.stdout, p.stderr
@@ -40,10 +48,10 @@ def report(ok, name, detail=""):
         print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
 
 
-def refused(name, args, needles, out_path=None):
+def refused(name, args, needles, out_path=None, max_file_bytes=None):
     """args must fail cleanly; needles must all appear in the one stderr line; out_path (a file
     or folder the command would write) must not exist afterwards."""
-    rc, out, err = run(args)
+    rc, out, err = run(args, max_file_bytes=max_file_bytes)
     problems = []
     lines = err.splitlines()
     if rc is None:
@@ -359,6 +367,43 @@ def body(tmp):
     write(os.path.join(newer_run, "model.nrf"), mb[:8] + bytes([mb[8] + 1]) + mb[9:])
     refused("resume from a newer-version model", ["train", "--resume", newer_run],
             [os.path.join(newer_run, "model.nrf"), "version"])
+
+    # ------------------------------------------------ a full disk
+    # every output write fails past 4 KiB: the command says so, the earlier file is intact and
+    # no temporary file is left
+    def intact(path, before, name):
+        with open(path, "rb") as f:
+            report(f.read() == before, name + ": earlier file intact")
+        left = [x for x in os.listdir(os.path.dirname(path)) if ".tmp" in x]
+        report(left == [], name + ": no temporary files", str(left))
+    refused("train when the disk is full", ["train", "--data", good, "--out", run_dir] + TINY,
+            [model], max_file_bytes=4096)
+    intact(model, mb, "train when the disk is full")
+    ply = os.path.join(tmp, "exports", "mesh.ply")
+    rc, out, err = run(["export", "mesh", "--model", model, "--out", ply, "--resolution", "16",
+                        "--threshold", "1e-6"])
+    report(rc == 0 and os.path.isfile(ply), "export mesh to a fresh folder", err[-300:])
+    if rc == 0 and os.path.isfile(ply):
+        with open(ply, "rb") as f:
+            ply_before = f.read()
+        if len(ply_before) > 4096:
+            refused("export mesh when the disk is full",
+                    ["export", "mesh", "--model", model, "--out", ply, "--resolution", "16",
+                     "--threshold", "1e-6"], [ply], max_file_bytes=4096)
+            intact(ply, ply_before, "export mesh when the disk is full")
+    rdir = os.path.join(tmp, "renders_full")
+    rc, out, err = run(["render", "--model", model, "--orbit", "1", "--width", "64", "--height",
+                        "64", "--out", rdir])
+    frames = sorted(os.listdir(rdir)) if os.path.isdir(rdir) else []
+    report(rc == 0 and frames, "render to a fresh folder", err[-300:])
+    if frames:
+        frame = os.path.join(rdir, frames[0])
+        with open(frame, "rb") as f:
+            frame_before = f.read()
+        refused("render when the disk is full",
+                ["render", "--model", model, "--orbit", "1", "--width", "64", "--height", "64",
+                 "--out", rdir], [frame], max_file_bytes=len(frame_before) // 2)
+        intact(frame, frame_before, "render when the disk is full")
 
     # ------------------------------------------------ unusual but valid
     for label, data in [("16-bit RGB PNG", png_bytes(W, H, 16, 2)),

@@ -63,8 +63,10 @@ static nrf_status parse_bbox(nrf_args *a, const char *opt, float bb[6]) {
     return NRF_OK;
 }
 
-/* Fails early (before minutes of sampling) when the output cannot be created. */
+/* Makes the output's folder and fails early (before minutes of sampling) when the output cannot
+ * be created. */
 static nrf_status probe_output(const char *path) {
+    NRF_TRY(nrf_mkdirs_parent(path));
     nrf_atomic_file af;
     NRF_TRY(nrf_atomic_open(&af, path));
     nrf_atomic_abort(&af);

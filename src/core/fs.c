@@ -107,6 +107,16 @@ nrf_status nrf_mkdirs(const char *path) {
     return NRF_OK;
 }
 
+nrf_status nrf_mkdirs_parent(const char *path) {
+    const char *slash = strrchr(path, '/');
+    if (!slash || slash == path) return NRF_OK;
+    char dir[4096];
+    if ((size_t)(slash - path) >= sizeof dir)
+        return nrf_fail(NRF_ERR_ARG, "%s: path too long", path);
+    snprintf(dir, sizeof dir, "%.*s", (int)(slash - path), path);
+    return nrf_mkdirs(dir);
+}
+
 int nrf_file_exists(const char *path) {
     struct stat st;
     return stat(path, &st) == 0 && S_ISREG(st.st_mode);

@@ -29,6 +29,8 @@ nrf_status nrf_read_file(const char *path, size_t max_bytes, char **out, size_t 
 
 /* mkdir -p. */
 nrf_status nrf_mkdirs(const char *path);
+/* mkdir -p of the folder that will hold the file at path (nothing when path has no folder). */
+nrf_status nrf_mkdirs_parent(const char *path);
 int nrf_file_exists(const char *path);
 /* out = dir + "/" + name (name used as is when absolute). */
 nrf_status nrf_path_join(char *out, size_t cap, const char *dir, const char *name);

@@ -290,9 +290,11 @@ nrf_status nrf_image_write_png(const char *path, const nrf_image *img) {
     im.format = fmts[img->c];
     nrf_atomic_file af;
     NRF_TRY(nrf_atomic_open(&af, path));
+    errno = 0;
     if (!png_image_write_to_stdio(&im, af.f, 0, img->data, 0, NULL)) {
+        int e = ferror(af.f) ? errno : 0;
         nrf_atomic_abort(&af);
-        return nrf_fail(NRF_ERR_IO, "%s: PNG write failed: %s", path, im.message);
+        return nrf_fail(NRF_ERR_IO, "%s: PNG write failed: %s", path, e ? strerror(e) : im.message);
     }
     return nrf_atomic_commit(&af);
 }
