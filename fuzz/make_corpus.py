@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Writes the seed corpus of the fuzz targets into fuzz/corpus/<target>/ (standard library only;
 the model seed needs a built nerfc, the JPEG seeds ffmpeg, each skipped when absent).
-Usage: python3 fuzz/make_corpus.py [PATH_TO_NERFC]"""
+Usage: python3 fuzz/make_corpus.py [PATH_TO_NERFC] [TARGET...]"""
 import json
 import os
 import shutil
@@ -127,6 +127,18 @@ def transforms():
                    {"file_path": "img.png", "transform_matrix": pose2, "camera_angle_x": 1.0}]}))
 
 
+# ---------------------------------------------------------------- Blender transforms_train.json
+def blender():
+    pose = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]]
+    pose2 = [[0, 0, 1, 4], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1]]
+    put("blender", "two_frames.json", json.dumps({
+        "camera_angle_x": 0.6911112070083618, "frames": [
+            {"file_path": "./r_0", "rotation": 0.012566370614359171, "transform_matrix": pose},
+            {"file_path": "r_1.png", "transform_matrix": pose2}]}, indent=4))
+    put("blender", "one_frame.json", json.dumps({
+        "camera_angle_x": 1.2, "frames": [{"file_path": "./r_0", "transform_matrix": pose2}]}))
+
+
 # ---------------------------------------------------------------- COLMAP
 def colmap():
     cams_txt = ("# Camera list\n1 PINHOLE 8 6 10 10 4 3\n2 SIMPLE_RADIAL 8 6 9 4 3 0.01\n"
@@ -203,12 +215,20 @@ def models(nerfc):
 
 
 if __name__ == "__main__":
-    if os.path.isdir(OUT):
-        shutil.rmtree(OUT)
-    images()
-    npys()
-    transforms()
-    colmap()
-    models(sys.argv[1] if len(sys.argv) > 1 else None)
+    # python3 fuzz/make_corpus.py [NERFC] [TARGET...]: only the named targets' seeds are
+    # rewritten when targets are given (the model seeds record training times, so they differ
+    # from run to run)
+    args = sys.argv[1:]
+    nerfc = args.pop(0) if args and os.sep in args[0] else None
+    makers = {"image": images, "npy": npys, "transforms": transforms, "blender": blender,
+              "colmap_text": colmap, "colmap_bin": colmap, "nrf": lambda: models(nerfc)}
+    for t in args or list(makers):
+        if os.path.isdir(os.path.join(OUT, t)):
+            shutil.rmtree(os.path.join(OUT, t))
+    done = set()
+    for t in args or list(makers):
+        if makers[t] not in done:
+            makers[t]()
+            done.add(makers[t])
     for t in sorted(os.listdir(OUT)):
         print("%-12s %d seeds" % (t, len(os.listdir(os.path.join(OUT, t)))))

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 sh scripts/install-deps.sh fuzz
 secs=${1:-600}
 [ $# -gt 0 ] && shift
-targets=${*:-"image npy nrf transforms colmap_text colmap_bin"}
+targets=${*:-"image npy nrf transforms blender colmap_text colmap_bin"}
 CC=clang cmake -B build-fuzz -DCMAKE_BUILD_TYPE=Release -DNRF_FUZZ=ON -DBUILD_TESTING=OFF \
     -DCMAKE_C_FLAGS="-fsanitize=address,undefined,fuzzer-no-link -fno-sanitize-recover=all -fno-omit-frame-pointer -g -DFUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION" \
     -DCMAKE_C_FLAGS_RELEASE="-O1 -DNDEBUG" >/dev/null
@@ -20,6 +20,7 @@ run_one() {
     mkdir -p build-fuzz/corpus/$t
     dict=""
     [ -f fuzz/$t.dict ] && dict="-dict=fuzz/$t.dict"
+    [ $t = blender ] && dict="-dict=fuzz/transforms.dict" # the same JSON keys
     OMP_NUM_THREADS=1 ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/fuzz_$t -max_total_time=$secs \
         -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=2048 -print_final_stats=1 \
         -artifact_prefix=build-fuzz/artifacts/$t- $dict build-fuzz/corpus/$t fuzz/corpus/$t \

@@ -248,6 +248,45 @@ def body(tmp):
         path = ngp_dataset(d, top=text)
         train_refused("transforms.json: " + label, d, [path, needle])
 
+    # ------------------------------------------------ Blender transforms_train.json
+    def blender_json(d, doc):
+        blender_dataset(d)
+        path = os.path.join(d, "transforms_train.json")
+        write(path, doc if isinstance(doc, (bytes, str)) else json.dumps(doc))
+        return path
+    bf = lambda **kw: dict({"file_path": "./train/r_0", "transform_matrix": P[0]}, **kw)  # noqa
+    good_bl = json.dumps({"camera_angle_x": 0.69, "frames": [bf()]})
+    for label, doc, needles in [
+            ("truncated", good_bl[:30], ["byte"]),
+            ("empty", "", ["JSON"]),
+            ("binary", bytes(range(256)), ["JSON"]),
+            ("top-level array", "[]", ["object"]),
+            ("no camera_angle_x", {"frames": [bf()]}, ["camera_angle_x"]),
+            ("camera_angle_x is a string", {"camera_angle_x": "0.69", "frames": [bf()]},
+             ["camera_angle_x"]),
+            ("camera_angle_x is 4", {"camera_angle_x": 4, "frames": [bf()]}, ["camera_angle_x"]),
+            ("camera_angle_x is infinite", good_bl.replace("0.69", "1e999"), ["camera_angle_x"]),
+            ("no frames", {"camera_angle_x": 0.69}, ["frames"]),
+            ("frames is an object", {"camera_angle_x": 0.69, "frames": {}}, ["frames"]),
+            ("frames is empty", {"camera_angle_x": 0.69, "frames": []}, ["frames"]),
+            ("a frame is a number", {"camera_angle_x": 0.69, "frames": [bf(), 5]}, ["frame 1"]),
+            ("no file_path", {"camera_angle_x": 0.69, "frames": [{"transform_matrix": P[0]}]},
+             ["frame 0", "file_path"]),
+            ("3x3 transform_matrix", {"camera_angle_x": 0.69, "frames": [
+                bf(transform_matrix=[[1, 0, 0], [0, 1, 0], [0, 0, 1]])]}, ["transform_matrix"]),
+            ("transform_matrix of strings", {"camera_angle_x": 0.69, "frames": [
+                bf(transform_matrix=[["1"] * 4] * 4)]}, ["transform_matrix"]),
+            ("singular transform_matrix", {"camera_angle_x": 0.69, "frames": [
+                bf(transform_matrix=[[0] * 4] * 3 + [[0, 0, 0, 1]])]}, ["frame 0"]),
+            ("infinite transform_matrix", good_bl.replace("[[1, 0, 0, 0]", "[[1e999, 0, 0, 0]"),
+             ["frame 0"]),
+            ("missing image", {"camera_angle_x": 0.69, "frames": [
+                bf(file_path="./train/nothing_here")]}, ["train/nothing_here"])]:
+        d = fresh()
+        path = blender_json(d, doc)
+        train_refused("Blender transforms_train.json: " + label, d,
+                      [path if "image" not in label else ""] + needles)
+
     # ------------------------------------------------ images
     good_png = png_bytes(W, H, 8, 2)
     bad_images = [

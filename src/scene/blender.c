@@ -74,14 +74,22 @@ typedef struct {
 
 static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **out, int *n_out,
                                double *angle_x, int limit) {
+    if (!cJSON_IsObject(root))
+        return nrf_fail(NRF_ERR_FORMAT, "%s: top level is not a JSON object", json_path);
     cJSON *ang = cJSON_GetObjectItemCaseSensitive(root, "camera_angle_x");
+    if (!ang)
+        return nrf_fail(NRF_ERR_FORMAT, "%s: missing \"camera_angle_x\" (horizontal field of view)",
+                        json_path);
     if (!cJSON_IsNumber(ang) || !isfinite(ang->valuedouble) || ang->valuedouble <= 0 ||
         ang->valuedouble >= M_PI)
-        return nrf_fail(NRF_ERR_FORMAT, "%s: missing or invalid \"camera_angle_x\"", json_path);
+        return nrf_fail(NRF_ERR_FORMAT,
+                        "%s: \"camera_angle_x\" must be a number in (0, pi) radians", json_path);
     *angle_x = ang->valuedouble;
     cJSON *frames = cJSON_GetObjectItemCaseSensitive(root, "frames");
     if (!cJSON_IsArray(frames))
-        return nrf_fail(NRF_ERR_FORMAT, "%s: missing \"frames\" array", json_path);
+        return nrf_fail(NRF_ERR_FORMAT,
+                        frames ? "%s: \"frames\" is not an array" : "%s: missing \"frames\" array",
+                        json_path);
     int n = cJSON_GetArraySize(frames);
     if (n <= 0) return nrf_fail(NRF_ERR_FORMAT, "%s: \"frames\" is empty", json_path);
     if (n > NRF_DATASET_MAX_FRAMES)
@@ -101,9 +109,14 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
         cJSON *fr = cJSON_GetArrayItem(frames, i);
         cJSON *fp = cJSON_GetObjectItemCaseSensitive(fr, "file_path");
         cJSON *tm = cJSON_GetObjectItemCaseSensitive(fr, "transform_matrix");
+        if (!cJSON_IsObject(fr)) {
+            free(fi);
+            return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d is not an object", json_path, i);
+        }
         if (!cJSON_IsString(fp) || !fp->valuestring[0]) {
             free(fi);
-            return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d has no \"file_path\"", json_path, i);
+            return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d has no \"file_path\" string", json_path,
+                            i);
         }
         if (!cJSON_IsArray(tm) || cJSON_GetArraySize(tm) != 4) {
             free(fi);
