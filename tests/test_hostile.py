@@ -23,10 +23,10 @@ TINY = ["--model", "vanilla", "--steps", "1", "--width", "8", "--depth", "2", "-
         "--rays", "16", "--quiet", "--threads", "1"]
 
 
-def run(args, timeout=60, max_file_bytes=None):
+def run(args, timeout=60, max_file_bytes=None, env_extra=None):
     """max_file_bytes: a file-size limit (RLIMIT_FSIZE, with SIGXFSZ ignored) that makes every
     write past it fail as on a full disk."""
-    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env = dict(os.environ, OMP_NUM_THREADS="1", **(env_extra or {}))
 
     def limit():
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -48,10 +48,10 @@ def report(ok, name, detail=""):
         print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
 
 
-def refused(name, args, needles, out_path=None, max_file_bytes=None):
+def refused(name, args, needles, out_path=None, max_file_bytes=None, env_extra=None):
     """args must fail cleanly; needles must all appear in the one stderr line; out_path (a file
     or folder the command would write) must not exist afterwards."""
-    rc, out, err = run(args, max_file_bytes=max_file_bytes)
+    rc, out, err = run(args, max_file_bytes=max_file_bytes, env_extra=env_extra)
     problems = []
     lines = err.splitlines()
     if rc is None:
@@ -296,8 +296,9 @@ def body(tmp):
         ("text file named .png", b"this is not an image\n" * 20),
         ("image of the wrong size", png_bytes(W * 2, H, 8, 2)),
         ("PNG header claiming 200000x200000", png_bytes(200000, 200000, 8, 6, rows=[b""])),
-        ("PNG header claiming 16384x16384 in 100 bytes",
-         png_bytes(16384, 16384, 8, 2, rows=[b""])),
+        ("PNG header claiming 16384x16384", png_bytes(16384, 16384, 8, 2, rows=[b""])),
+        ("PNG header claiming 8000x8000 (within the limits) in 70 bytes",
+         png_bytes(8000, 8000, 8, 2, rows=[b""])),
         ("PNG header of width 0", png_bytes(0, 8, 8, 2, rows=[b""] * 8)),
         ("PNG with bit depth 7", png_bytes(W, H, 7, 2, rows=[b""] * H)),
         ("truncated JPEG", b"\xff\xd8\xff\xe0\x00\x10JFIF\x00\x01\x01\x00\x00\x01\x00\x01\x00\x00"),
@@ -406,6 +407,32 @@ def body(tmp):
     write(os.path.join(newer_run, "model.nrf"), mb[:8] + bytes([mb[8] + 1]) + mb[9:])
     refused("resume from a newer-version model", ["train", "--resume", newer_run],
             [os.path.join(newer_run, "model.nrf"), "version"])
+
+    # ------------------------------------------------ configurable limits
+    out = os.path.join(tmp, "limits_out")
+    refused("NERFC_MAX_IMAGE_SIDE=4 refuses 8x8 images",
+            ["train", "--data", good, "--out", out] + TINY,
+            ["train/r_0.png", "8x8", "NERFC_MAX_IMAGE_SIDE"], out,
+            env_extra={"NERFC_MAX_IMAGE_SIDE": "4"})
+    refused("NERFC_MAX_IMAGE_PIXELS=63 refuses 8x8 images",
+            ["train", "--data", good, "--out", out] + TINY, ["train/r_0.png", "NERFC_MAX_IMAGE"],
+            out, env_extra={"NERFC_MAX_IMAGE_PIXELS": "63"})
+    refused("NERFC_MAX_FRAMES=2 refuses three frames",
+            ["train", "--data", good, "--out", out] + TINY,
+            ["transforms_train.json", "NERFC_MAX_FRAMES"], out, env_extra={"NERFC_MAX_FRAMES": "2"})
+    d = fresh()
+    ngp_dataset(d)
+    refused("NERFC_MAX_FRAMES=2 refuses three frames (transforms.json)",
+            ["train", "--data", d, "--out", out] + TINY, ["transforms.json", "NERFC_MAX_FRAMES"],
+            out, env_extra={"NERFC_MAX_FRAMES": "2"})
+    for bad in ("abc", "0", "-5", "", "99999999999999999999"):
+        refused("NERFC_MAX_FRAMES=%r is refused" % bad, ["info", model], ["NERFC_MAX_FRAMES"],
+                env_extra={"NERFC_MAX_FRAMES": bad})
+    rc, _, err = run(["train", "--data", good, "--out", out] + TINY,
+                     env_extra={"NERFC_MAX_IMAGE_SIDE": "8", "NERFC_MAX_FRAMES": "3"})
+    report(rc == 0 and os.path.isfile(os.path.join(out, "model.nrf")),
+           "limits equal to the data accept it", err[-300:])
+    shutil.rmtree(out, ignore_errors=True)
 
     # ------------------------------------------------ a full disk
     # every output write fails past 4 KiB: the command says so, the earlier file is intact and

@@ -1,4 +1,5 @@
 #include "cli/cli.h"
+#include "core/limits.h"
 
 #include "core/cpu.h"
 
@@ -126,6 +127,10 @@ int main(int argc, char **argv) {
         return 2;
     }
     const char *cmd = argv[1];
+    if (nrf_limits_from_env() != NRF_OK) {
+        fprintf(stderr, "nerfc: %s\n", nrf_last_error());
+        return 2;
+    }
     if (!strcmp(cmd, "--help") || !strcmp(cmd, "-h") || !strcmp(cmd, "help")) {
         fputs(usage, stdout);
         return 0;

@@ -1,4 +1,5 @@
 #include "io/image.h"
+#include "core/limits.h"
 
 #include "core/fs.h"
 #include "core/mem.h"
@@ -15,8 +16,8 @@
 
 nrf_status nrf_image_alloc(nrf_image *img, int w, int h, int c) {
     memset(img, 0, sizeof *img);
-    if (w <= 0 || h <= 0 || w > NRF_IMAGE_MAX_SIDE || h > NRF_IMAGE_MAX_SIDE ||
-        (unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS || c < 1 || c > 4)
+    if (w <= 0 || h <= 0 || w > nrf_limit.image_side || h > nrf_limit.image_side ||
+        (long long)w * h > nrf_limit.image_pixels || c < 1 || c > 4)
         return nrf_fail(NRF_ERR_LIMIT, "image size %dx%dx%d outside the supported range", w, h, c);
     img->data = malloc((size_t)w * h * c);
     if (!img->data) return nrf_fail(NRF_ERR_NOMEM, "out of memory for a %dx%d image", w, h);
@@ -52,6 +53,17 @@ static void convert_channels(uint8_t *dst, int dc, const uint8_t *src, int sc, s
         }
     }
 }
+
+static int too_big(unsigned long long w, unsigned long long h) {
+    return w > (unsigned long long)nrf_limit.image_side ||
+           h > (unsigned long long)nrf_limit.image_side ||
+           w * h > (unsigned long long)nrf_limit.image_pixels;
+}
+
+/* "exceeds the limit" message tail: the limits and how to change them. */
+#define LIMIT_FMT                                                                                  \
+    "exceeds the limit (%lld per side, %lld pixels; NERFC_MAX_IMAGE_SIDE, NERFC_MAX_IMAGE_PIXELS)"
+#define LIMIT_ARGS nrf_limit.image_side, nrf_limit.image_pixels
 
 static long file_size(FILE *f) {
     struct stat st;
@@ -107,10 +119,9 @@ static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c
     png_read_info(p, info);
     png_uint_32 w = png_get_image_width(p, info), h = png_get_image_height(p, info);
     int ct = png_get_color_type(p, info), bd = png_get_bit_depth(p, info);
-    if (w > NRF_IMAGE_MAX_SIDE || h > NRF_IMAGE_MAX_SIDE ||
-        (unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS) {
+    if (too_big(w, h)) {
         png_destroy_read_struct(&p, &info, NULL);
-        return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u exceeds the limit", path, w, h);
+        return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u " LIMIT_FMT, path, w, h, LIMIT_ARGS);
     }
     /* Deflate expands at most 1032:1, so the header's size must fit the bytes in the file. */
     struct stat st;
@@ -202,11 +213,10 @@ static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_
     jpeg_read_header(&cinfo, TRUE);
     int gray = cinfo.jpeg_color_space == JCS_GRAYSCALE;
     cinfo.out_color_space = gray ? JCS_GRAYSCALE : JCS_RGB;
-    if (cinfo.image_width > NRF_IMAGE_MAX_SIDE || cinfo.image_height > NRF_IMAGE_MAX_SIDE ||
-        (unsigned long long)cinfo.image_width * cinfo.image_height > NRF_IMAGE_MAX_PIXELS) {
+    if (too_big(cinfo.image_width, cinfo.image_height)) {
         jpeg_destroy_decompress(&cinfo);
-        return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u exceeds the limit", path,
-                        cinfo.image_width, cinfo.image_height);
+        return nrf_fail(NRF_ERR_LIMIT, "%s: image size %ux%u " LIMIT_FMT, path, cinfo.image_width,
+                        cinfo.image_height, LIMIT_ARGS);
     }
     if (info_only) {
         out->w = (int)cinfo.image_width, out->h = (int)cinfo.image_height;
@@ -300,8 +310,7 @@ nrf_status nrf_image_write_png(const char *path, const nrf_image *img) {
 }
 
 nrf_status nrf_image_write_png16(const char *path, const uint16_t *data, int w, int h, int c) {
-    if (!data || w <= 0 || h <= 0 || w > NRF_IMAGE_MAX_SIDE || h > NRF_IMAGE_MAX_SIDE ||
-        (unsigned long long)w * h > NRF_IMAGE_MAX_PIXELS || c < 1 || c > 4)
+    if (!data || w <= 0 || h <= 0 || too_big((unsigned)w, (unsigned)h) || c < 1 || c > 4)
         return nrf_fail(NRF_ERR_ARG, "%s: invalid image to write", path);
     static const int types[5] = {0, PNG_COLOR_TYPE_GRAY, PNG_COLOR_TYPE_GRAY_ALPHA,
                                  PNG_COLOR_TYPE_RGB, PNG_COLOR_TYPE_RGB_ALPHA};

@@ -2,13 +2,15 @@
 #ifndef NRF_IO_IMAGE_H
 #define NRF_IO_IMAGE_H
 
+#include "core/limits.h"
 #include "core/status.h"
 
 #include <stdint.h>
 
-/* Largest accepted side and pixel count: checked before any pixel memory is allocated. */
-#define NRF_IMAGE_MAX_SIDE 16384
-#define NRF_IMAGE_MAX_PIXELS (64ull * 1024 * 1024)
+/* Default largest side and pixel count (core/limits.h: NERFC_MAX_IMAGE_SIDE and
+ * NERFC_MAX_IMAGE_PIXELS change them), checked before any pixel memory is allocated. */
+#define NRF_IMAGE_MAX_SIDE NRF_DEFAULT_MAX_IMAGE_SIDE
+#define NRF_IMAGE_MAX_PIXELS ((unsigned long long)NRF_DEFAULT_MAX_IMAGE_PIXELS)
 
 typedef struct {
     int w, h, c; /* c = channels: 1 grey, 2 grey+alpha, 3 RGB, 4 RGBA */

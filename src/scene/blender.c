@@ -2,6 +2,7 @@
  * {file_path, transform_matrix}. Images are composited later (premultiplied storage). */
 #include "scene/dataset.h"
 
+#include "core/limits.h"
 #include "core/fs.h"
 #include "io/image.h"
 
@@ -92,9 +93,9 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
                         json_path);
     int n = cJSON_GetArraySize(frames);
     if (n <= 0) return nrf_fail(NRF_ERR_FORMAT, "%s: \"frames\" is empty", json_path);
-    if (n > NRF_DATASET_MAX_FRAMES)
-        return nrf_fail(NRF_ERR_LIMIT, "%s: %d frames, limit is %d", json_path, n,
-                        NRF_DATASET_MAX_FRAMES);
+    if (n > nrf_limit.frames)
+        return nrf_fail(NRF_ERR_LIMIT, "%s: %d frames, the limit is %lld (NERFC_MAX_FRAMES)",
+                        json_path, n, nrf_limit.frames);
     if (limit > 0 && n > limit) n = limit;
     frame_info *fi = calloc((size_t)n, sizeof *fi);
     if (!fi) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", json_path);

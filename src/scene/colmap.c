@@ -14,6 +14,7 @@
  * "ID X Y Z R G B ERROR IMAGE_ID POINT2D_IDX ...". */
 #include "scene/colmap.h"
 
+#include "core/limits.h"
 #include "core/fs.h"
 
 #include <errno.h>
@@ -224,9 +225,9 @@ static nrf_status add_image(ctx *c, const char *path, const char *loc, uint32_t 
     if (!cam)
         return nrf_fail(NRF_ERR_FORMAT, "%s: %s: camera id %u is not in the cameras file", path,
                         loc, (unsigned)cam_id);
-    if (c->d->n >= NRF_DESC_MAX_FRAMES)
-        return nrf_fail(NRF_ERR_LIMIT, "%s: %s: more than %d images", path, loc,
-                        NRF_DESC_MAX_FRAMES);
+    if (c->d->n >= nrf_limit.frames)
+        return nrf_fail(NRF_ERR_LIMIT, "%s: %s: more than %lld images (NERFC_MAX_FRAMES)", path,
+                        loc, nrf_limit.frames);
     if (c->n_ids == c->cap_ids) {
         size_t ncap = c->cap_ids ? 2 * c->cap_ids : 64;
         uint32_t *ids = realloc(c->ids, ncap * sizeof *ids);
@@ -429,7 +430,7 @@ static nrf_status cameras_bin(ctx *c, const char *path, const unsigned char *buf
 static nrf_status images_bin(ctx *c, const char *path, const unsigned char *buf, size_t len) {
     brd r = {buf, len, 0, path, NULL, 0, 0};
     uint64_t n;
-    NRF_TRY(b_count(&r, "images", MIN_IMAGE_BYTES, NRF_DESC_MAX_FRAMES, &n));
+    NRF_TRY(b_count(&r, "images", MIN_IMAGE_BYTES, (uint64_t)nrf_limit.frames, &n));
     if (n == 0) return nrf_fail(NRF_ERR_FORMAT, "%s: the model has no registered images", path);
     r.kind = "image";
     r.count = n;
@@ -477,7 +478,7 @@ static nrf_status points_bin(ctx *c, const char *path, const unsigned char *buf,
     nrf_scene_desc *d = c->d;
     brd r = {buf, len, 0, path, NULL, 0, 0};
     uint64_t n;
-    NRF_TRY(b_count(&r, "points", MIN_POINT_BYTES, NRF_DESC_MAX_POINTS, &n));
+    NRF_TRY(b_count(&r, "points", MIN_POINT_BYTES, (uint64_t)nrf_limit.points, &n));
     if (n) {
         d->points = malloc((size_t)n * 3 * sizeof *d->points);
         if (!d->points)
@@ -736,9 +737,9 @@ static nrf_status points_txt(ctx *c, const char *path, const char *buf, size_t l
     size_t n = 0;
     t_init(&t, path, buf, len);
     while (t_next(&t)) /* count first: allocate once, within the limit */
-        if (++n > NRF_DESC_MAX_POINTS)
-            return nrf_fail(NRF_ERR_LIMIT, "%s:%ld: more than %d points", path, t.line,
-                            NRF_DESC_MAX_POINTS);
+        if (++n > (size_t)nrf_limit.points)
+            return nrf_fail(NRF_ERR_LIMIT, "%s:%ld: more than %lld points (NERFC_MAX_POINTS)", path,
+                            t.line, nrf_limit.points);
     if (n == 0) return NRF_OK;
     d->points = malloc(n * 3 * sizeof *d->points);
     if (!d->points) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory for %zu points", path, n);

@@ -8,7 +8,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define NRF_DATASET_MAX_FRAMES 100000
+#define NRF_DATASET_MAX_FRAMES NRF_DEFAULT_MAX_FRAMES /* default of NERFC_MAX_FRAMES */
 #define NRF_JSON_MAX_BYTES (64u << 20)
 
 typedef enum { NRF_BG_WHITE = 0, NRF_BG_BLACK = 1, NRF_BG_RANDOM = 2 } nrf_background;

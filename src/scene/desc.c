@@ -1,5 +1,7 @@
 #include "scene/desc.h"
 
+#include "core/limits.h"
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -19,8 +21,8 @@ void nrf_scene_desc_free(nrf_scene_desc *d) {
 }
 
 nrf_frame *nrf_scene_desc_add(nrf_scene_desc *d) {
-    if (d->n >= NRF_DESC_MAX_FRAMES) {
-        nrf_fail(NRF_ERR_LIMIT, "more than %d frames", NRF_DESC_MAX_FRAMES);
+    if (d->n >= nrf_limit.frames) {
+        nrf_fail(NRF_ERR_LIMIT, "more than %lld frames (NERFC_MAX_FRAMES)", nrf_limit.frames);
         return NULL;
     }
     if (d->n == d->cap) {

@@ -7,12 +7,13 @@
 #ifndef NRF_SCENE_DESC_H
 #define NRF_SCENE_DESC_H
 
+#include "core/limits.h"
 #include "core/status.h"
 
 #include <stddef.h>
 
-#define NRF_DESC_MAX_FRAMES 100000
-#define NRF_DESC_MAX_POINTS 50000000
+#define NRF_DESC_MAX_FRAMES NRF_DEFAULT_MAX_FRAMES /* default of NERFC_MAX_FRAMES */
+#define NRF_DESC_MAX_POINTS NRF_DEFAULT_MAX_POINTS /* default of NERFC_MAX_POINTS */
 #define NRF_DESC_MAX_CAMERAS 100000
 
 typedef enum {

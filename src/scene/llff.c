@@ -2,6 +2,7 @@
  * poses_avg, recenter_poses and render_path_spiral of load_llff.py (NeRF, Mildenhall et al.). */
 #include "scene/llff.h"
 
+#include "core/limits.h"
 #include "core/fs.h"
 #include "io/image.h"
 #include "io/npy.h"
@@ -136,8 +137,9 @@ static nrf_status list_images(const char *folder, str_list *out) {
         s = nrf_path_join(path, sizeof path, folder, e->d_name);
         if (s != NRF_OK) break;
         if (!nrf_file_exists(path)) continue; /* regular files (or links to them) only */
-        if (out->n >= NRF_DESC_MAX_FRAMES) {
-            s = nrf_fail(NRF_ERR_LIMIT, "%s: more than %d images", folder, NRF_DESC_MAX_FRAMES);
+        if (out->n >= nrf_limit.frames) {
+            s = nrf_fail(NRF_ERR_LIMIT, "%s: more than %lld images (NERFC_MAX_FRAMES)", folder,
+                         nrf_limit.frames);
             break;
         }
         if (out->n == out->cap) {
@@ -177,9 +179,9 @@ static nrf_status check_rows(const char *path, const nrf_npy *a) {
         return nrf_fail(NRF_ERR_FORMAT, "%s: expected an N x 17 array, got shape %s", path, sh);
     }
     if (a->shape[0] == 0) return nrf_fail(NRF_ERR_FORMAT, "%s: no poses (shape (0, 17))", path);
-    if (a->shape[0] > NRF_DESC_MAX_FRAMES)
-        return nrf_fail(NRF_ERR_LIMIT, "%s: %zu poses, limit is %d", path, a->shape[0],
-                        NRF_DESC_MAX_FRAMES);
+    if (a->shape[0] > (size_t)nrf_limit.frames)
+        return nrf_fail(NRF_ERR_LIMIT, "%s: %zu poses, the limit is %lld (NERFC_MAX_FRAMES)", path,
+                        a->shape[0], nrf_limit.frames);
     for (size_t i = 0; i < a->shape[0]; i++) {
         const double *row = a->data + i * 17;
         for (int k = 0; k < 17; k++)

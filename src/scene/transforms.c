@@ -4,6 +4,7 @@
  * Frames whose image is missing are skipped and counted. */
 #include "scene/transforms.h"
 
+#include "core/limits.h"
 #include "core/fs.h"
 #include "scene/camera.h"
 
@@ -186,8 +187,9 @@ static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int
         s = nrf_fail(NRF_ERR_FORMAT, "%s: \"frames\" is empty", path);
         goto out;
     }
-    if (n > NRF_DESC_MAX_FRAMES) {
-        s = nrf_fail(NRF_ERR_LIMIT, "%s: %d frames, limit is %d", path, n, NRF_DESC_MAX_FRAMES);
+    if (n > nrf_limit.frames) {
+        s = nrf_fail(NRF_ERR_LIMIT, "%s: %d frames, the limit is %lld (NERFC_MAX_FRAMES)", path, n,
+                     nrf_limit.frames);
         goto out;
     }
     char dir[4096];
