@@ -511,6 +511,18 @@ def body(tmp):
     accepted("accepts image paths with and without extensions and ./",
              ["train", "--data", d, "--out", out] + TINY,
              lambda: os.path.isfile(os.path.join(out, "model.nrf")))
+    # --data may name the dataset's own file, as instant-ngp takes it
+    for label, ddir, fname in [("transforms.json", d, "transforms.json"),
+                               ("transforms_train.json", good, "transforms_train.json")]:
+        out = os.path.join(tmp, "okfile_" + fname)
+        accepted("--data DIR/%s is the folder DIR" % label,
+                 ["train", "--data", os.path.join(ddir, fname), "--out", out] + TINY,
+                 lambda: os.path.isfile(os.path.join(out, "model.nrf")))
+    other = os.path.join(good, "notes.json")
+    write(other, "{}")
+    out = os.path.join(tmp, "badfile")
+    refused("--data naming some other file", ["train", "--data", other, "--out", out] + TINY,
+            [other, "not a folder"], out)
     uni = os.path.join(tmp, "données 東京 ✓", "scène")
     blender_dataset(uni)
     out = os.path.join(tmp, "sortie ✓")

@@ -16,6 +16,8 @@ typedef struct {
 
 int nrf_args_next(nrf_args *a, const char **opt);
 nrf_status nrf_args_value(nrf_args *a, const char *opt, const char **val);
+/* --data: a dataset folder, or its transforms*.json / poses_bounds.npy (then its folder). */
+nrf_status nrf_args_data(nrf_args *a, const char *opt, const char **val);
 nrf_status nrf_args_int(nrf_args *a, const char *opt, long lo, long hi, long *v);
 nrf_status nrf_args_double(nrf_args *a, const char *opt, double lo, double hi, double *v);
 int nrf_cli_error(const char *cmd);

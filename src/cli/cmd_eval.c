@@ -234,7 +234,7 @@ int nrf_cmd_eval(int argc, char **argv) {
         } else if (!strcmp(opt, "--model"))
             s = nrf_args_value(&a, opt, &ea.model);
         else if (!strcmp(opt, "--data"))
-            s = nrf_args_value(&a, opt, &ea.data);
+            s = nrf_args_data(&a, opt, &ea.data);
         else if (!strcmp(opt, "--out"))
             s = nrf_args_value(&a, opt, &ea.out);
         else if (!strcmp(opt, "--report"))

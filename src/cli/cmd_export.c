@@ -158,7 +158,7 @@ static int export_points(int argc, char **argv) {
         else if (!strcmp(opt, "--out"))
             s = nrf_args_value(&a, opt, &out);
         else if (!strcmp(opt, "--data"))
-            s = nrf_args_value(&a, opt, &data);
+            s = nrf_args_data(&a, opt, &data);
         else if (!strcmp(opt, "--n")) {
             if ((s = nrf_args_int(&a, opt, 1, 100000000, &v)) == NRF_OK) po.max_points = (int)v;
         } else if (!strcmp(opt, "--views"))

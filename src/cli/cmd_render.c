@@ -317,7 +317,7 @@ int nrf_cmd_render(int argc, char **argv) {
         } else if (!strcmp(opt, "--model"))
             s = nrf_args_value(&a, opt, &model);
         else if (!strcmp(opt, "--data"))
-            s = nrf_args_value(&a, opt, &data);
+            s = nrf_args_data(&a, opt, &data);
         else if (!strcmp(opt, "--split"))
             s = nrf_args_value(&a, opt, &split);
         else if (!strcmp(opt, "--out"))

@@ -19,7 +19,7 @@ static const char *train_help =
     "nerfstudio transforms.json, a COLMAP sparse model, or LLFF poses_bounds.npy) and writes\n"
     "OUT/model.nrf and OUT/metrics.jsonl.\n"
     "\n"
-    "  --data DIR            dataset folder (required)\n"
+    "  --data DIR            dataset folder, or its transforms.json (required)\n"
     "  --out DIR             run folder (default: runs/latest)\n"
     "  --model ngp|vanilla   field architecture (default ngp: hash grid + occupancy marching;\n"
     "                        vanilla: the 2020 paper's MLP with hierarchical sampling)\n"
@@ -210,7 +210,7 @@ int nrf_cmd_train(int argc, char **argv) {
             fputs(train_help, stdout);
             return 0;
         } else if (!strcmp(opt, "--data"))
-            s = nrf_args_value(&a, opt, &ta.data);
+            s = nrf_args_data(&a, opt, &ta.data);
         else if (!strcmp(opt, "--out")) {
             s = nrf_args_value(&a, opt, &ta.out);
             ta.out_given = 1;

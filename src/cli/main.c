@@ -1,4 +1,5 @@
 #include "cli/cli.h"
+#include "core/fs.h"
 #include "core/limits.h"
 
 #include "core/cpu.h"
@@ -35,6 +36,28 @@ int nrf_args_next(nrf_args *a, const char **opt) {
 nrf_status nrf_args_value(nrf_args *a, const char *opt, const char **val) {
     if (a->i >= a->argc) return nrf_fail(NRF_ERR_ARG, "%s needs a value", opt);
     *val = a->argv[a->i++];
+    return NRF_OK;
+}
+
+/* --data DIR, or the dataset's own file as instant-ngp takes it (DIR/transforms.json,
+ * DIR/transforms_train.json, DIR/poses_bounds.npy): the folder is what the loaders want. */
+nrf_status nrf_args_data(nrf_args *a, const char *opt, const char **val) {
+    NRF_TRY(nrf_args_value(a, opt, val));
+    static char dir[4096];
+    const char *slash = strrchr(*val, '/');
+    const char *base = slash ? slash + 1 : *val;
+    static const char *names[] = {"transforms.json", "transforms_train.json", "transforms_val.json",
+                                  "transforms_test.json", "poses_bounds.npy"};
+    int known = 0;
+    for (size_t i = 0; i < sizeof names / sizeof *names; i++) known |= !strcmp(base, names[i]);
+    if (!known || !nrf_file_exists(*val)) return NRF_OK;
+    if (!slash)
+        snprintf(dir, sizeof dir, ".");
+    else if ((size_t)(slash - *val) < sizeof dir)
+        snprintf(dir, sizeof dir, "%.*s", slash == *val ? 1 : (int)(slash - *val), *val);
+    else
+        return nrf_fail(NRF_ERR_ARG, "%s: path too long", *val);
+    *val = dir;
     return NRF_OK;
 }
 
