@@ -310,6 +310,16 @@ def body(tmp):
         d = fresh()
         blender_dataset(d, images={("train", 1): data})
         train_refused("Blender dataset: " + label, d, [os.path.join("train", "r_1.png")])
+    for label, data, needle in [("mask of the wrong size", png_bytes(W * 2, H, 8, 0), "16x8"),
+                                ("mask that is not an image", b"not a mask", "PNG"),
+                                ("empty mask", b"", "PNG")]:
+        d = fresh()
+        fr = [{"file_path": "images/%d.png" % i, "transform_matrix": p,
+               "mask_path": "masks/%d.png" % i} for i, p in enumerate(POSES)]
+        ngp_dataset(d, frames=fr)
+        for i in range(len(POSES)):  # frame 0 is held out; frames 1 and 2 train
+            write(os.path.join(d, "masks", "%d.png" % i), data if i == 1 else png_bytes(W, H, 8, 0))
+        train_refused("transforms.json dataset: " + label, d, ["masks/1.png", needle])
     d = fresh()
     blender_dataset(d)
     os.remove(os.path.join(d, "train", "r_2.png"))
