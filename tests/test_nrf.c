@@ -7,6 +7,8 @@
 #include "core/fs.h"
 #include "core/rng.h"
 #include "io/nrf.h"
+#include "field/field.h"
+#include "model/model.h"
 
 #include <dirent.h>
 #include <math.h>
@@ -763,6 +765,62 @@ static void test_hostile_fields(void **state) {
     free(orig);
 }
 
+/* A well-formed container whose config.json asks for a 32-level, 8-feature, 2^26-entry hash
+ * grid (64 GiB of parameters) and a 512^3 occupancy grid, next to tiny tensors: the load must be
+ * refused from the sizes alone, before any of it is allocated (under ASan an allocation that
+ * large aborts the test). Regression for a load that created the model before checking. */
+static void write_shape_lie(const char *path, int levels, int feat, int log2_table, int grid_res,
+                            size_t n_params) {
+    nrf_config cfg;
+    nrf_config_default(&cfg, "ngp");
+    cfg.levels = levels, cfg.feat = feat, cfg.log2_table = log2_table;
+    cfg.finest_res = 1 << 19, cfg.grid_res = grid_res;
+    char *json = nrf_config_to_json(&cfg);
+    assert_non_null(json);
+    nrf_mf_writer *w = nrf_mf_writer_new();
+    assert_int_equal(nrf_mf_set_str(w, "field.arch", "ngp"), NRF_OK);
+    assert_int_equal(nrf_mf_set_str(w, "config.json", json), NRF_OK);
+    free(json);
+    assert_int_equal(nrf_mf_set_f64(w, "scene.near", 0.1), NRF_OK);
+    assert_int_equal(nrf_mf_set_f64(w, "scene.far", 6), NRF_OK);
+    const double aabb[6] = {-1, -1, -1, 1, 1, 1};
+    assert_int_equal(nrf_mf_set_f64s(w, "scene.aabb", aabb, 6), NRF_OK);
+    /* n_params 0: 16 values; otherwise the true count for the shape */
+    int64_t np = 16, n8 = 8;
+    if (n_params) np = (int64_t)n_params;
+    float *params = calloc((size_t)np, sizeof(float));
+    assert_non_null(params);
+    assert_int_equal(nrf_mf_add_tensor(w, "coarse.params", NRF_DTYPE_F32, 1, &np, params), NRF_OK);
+    assert_int_equal(nrf_mf_add_tensor(w, "occ.density", NRF_DTYPE_F32, 1, &n8, params), NRF_OK);
+    free(params);
+    assert_int_equal(nrf_mf_set_f64(w, "occ.threshold", 0.01), NRF_OK);
+    assert_int_equal(nrf_mf_write(w, path), NRF_OK);
+    nrf_mf_writer_free(w);
+}
+
+static void test_model_shape_checked_before_allocation(void **state) {
+    (void)state;
+    char p[256];
+    path_in(p, sizeof p, "shape_lie.nrf");
+    nrf_model m;
+    write_shape_lie(p, 32, 8, 26, 128, 0);
+    assert_int_equal(nrf_model_load(&m, p, 4096, 1), NRF_ERR_FORMAT);
+    assert_non_null(strstr(nrf_last_error(), "tensor 'coarse.params' has 16 values"));
+    assert_non_null(strstr(nrf_last_error(), p));
+    /* the parameters match a small grid, the occupancy grid (512^3 asked, 8 stored) does not */
+    nrf_config cfg;
+    nrf_config_default(&cfg, "ngp");
+    nrf_ngp_shape sh = {1, 1, 8, cfg.base_res, 1 << 19, cfg.hidden, {-1, -1, -1, 1, 1, 1}, 0};
+    nrf_field *f = nrf_ngp_create(&sh);
+    assert_non_null(f);
+    size_t n = f->n_params;
+    nrf_field_destroy(f);
+    write_shape_lie(p, 1, 1, 8, 512, n);
+    assert_int_equal(nrf_model_load(&m, p, 4096, 1), NRF_ERR_FORMAT);
+    assert_non_null(strstr(nrf_last_error(), "tensor 'occ.density' has 8 values"));
+    unlink(p);
+}
+
 static void test_write_to_missing_dir(void **state) {
     (void)state;
     char p[256];
@@ -844,6 +902,7 @@ int main(void) {
         cmocka_unit_test(test_newer_major),
         cmocka_unit_test(test_future_minor),
         cmocka_unit_test(test_hostile_fields),
+        cmocka_unit_test(test_model_shape_checked_before_allocation),
         cmocka_unit_test(test_write_to_missing_dir),
         cmocka_unit_test(test_failed_write_keeps_old_file),
     };
