@@ -409,6 +409,15 @@ def body(tmp):
                 ["render", "--model", p, "--orbit", "1", "--width", "4", "--height", "4", "--out",
                  out], [p], out)
         refused("eval on a model file: " + label, ["eval", "--model", p, "--data", good], [p])
+        mesh = os.path.join(tmp, "hostile_mesh.ply")
+        refused("export mesh on a model file: " + label,
+                ["export", "mesh", "--model", p, "--out", mesh, "--resolution", "8"], [p], mesh)
+        rdir = os.path.join(tmp, "hostile_run")
+        write(os.path.join(rdir, "model.nrf"), data)
+        refused("train --resume from a model file: " + label, ["train", "--resume", rdir],
+                [os.path.join(rdir, "model.nrf")])
+        with open(os.path.join(rdir, "model.nrf"), "rb") as f:
+            report(f.read() == data, "failed resume leaves the checkpoint as it was: " + label)
     # a version this build does not know is named as such
     p = os.path.join(tmp, "newer.nrf")
     write(p, mb[:8] + bytes([mb[8] + 1]) + mb[9:])
