@@ -453,6 +453,25 @@ def body(tmp):
            "limits equal to the data accept it", err[-300:])
     shutil.rmtree(out, ignore_errors=True)
 
+    # images whose pixels cannot fit in memory: refused before the allocation (2000 frames
+    # naming one highly compressible 8000x6000 PNG: 384 GB of pixels; the capture loader stops
+    # at 2^33 pixels first)
+    big = png_bytes(8000, 6000, 8, 0, rows=[bytes(8000)] * 6000)
+    d = fresh()
+    write(os.path.join(d, "train", "big.png"), big)
+    fr = [{"file_path": "./train/big", "transform_matrix": POSES[i % 3]} for i in range(2000)]
+    write(os.path.join(d, "transforms_train.json"), json.dumps({"camera_angle_x": 0.69,
+                                                                "frames": fr}))
+    train_refused("Blender dataset bigger than the memory", d,
+                  ["transforms_train.json", "GiB", "--downscale"])
+    d = fresh()
+    write(os.path.join(d, "images", "big.png"), big)
+    fr = [{"file_path": "images/big.png", "transform_matrix": POSES[i % 3]} for i in range(600)]
+    write(os.path.join(d, "transforms.json"), json.dumps({"camera_angle_x": 0.69, "frames": fr}))
+    train_refused("transforms.json dataset bigger than the memory", d,
+                  ["images/big.png", "--downscale"])
+
+
     # ------------------------------------------------ a full disk
     # every output write fails past 4 KiB: the command says so, the earlier file is intact and
     # no temporary file is left

@@ -821,6 +821,36 @@ static void test_model_shape_checked_before_allocation(void **state) {
     unlink(p);
 }
 
+/* field.arch that is not config.json's arch (found by fuzz_nrf): the message named the arch
+ * from the file's buffer after closing it (a use after free under ASan). */
+static void test_unknown_arch_message(void **state) {
+    (void)state;
+    char p[256];
+    path_in(p, sizeof p, "arch.nrf");
+    nrf_config cfg;
+    nrf_config_default(&cfg, "vanilla");
+    char *json = nrf_config_to_json(&cfg);
+    assert_non_null(json);
+    const char *archs[] = {"van", "nerfacto", "ngp"};
+    for (int k = 0; k < 3; k++) {
+        nrf_mf_writer *w = nrf_mf_writer_new();
+        assert_int_equal(nrf_mf_set_str(w, "field.arch", archs[k]), NRF_OK);
+        assert_int_equal(nrf_mf_set_str(w, "config.json", json), NRF_OK);
+        assert_int_equal(nrf_mf_set_f64(w, "scene.near", 2), NRF_OK);
+        assert_int_equal(nrf_mf_set_f64(w, "scene.far", 6), NRF_OK);
+        assert_int_equal(nrf_mf_write(w, p), NRF_OK);
+        nrf_mf_writer_free(w);
+        nrf_model m;
+        assert_int_equal(nrf_model_load(&m, p, 64, 1), NRF_ERR_FORMAT);
+        char want[64];
+        snprintf(want, sizeof want, "unknown model architecture '%s'", archs[k]);
+        assert_non_null(strstr(nrf_last_error(), want));
+        assert_non_null(strstr(nrf_last_error(), p));
+    }
+    free(json);
+    unlink(p);
+}
+
 static void test_write_to_missing_dir(void **state) {
     (void)state;
     char p[256];
@@ -903,6 +933,7 @@ int main(void) {
         cmocka_unit_test(test_future_minor),
         cmocka_unit_test(test_hostile_fields),
         cmocka_unit_test(test_model_shape_checked_before_allocation),
+        cmocka_unit_test(test_unknown_arch_message),
         cmocka_unit_test(test_write_to_missing_dir),
         cmocka_unit_test(test_failed_write_keeps_old_file),
     };

@@ -3,6 +3,7 @@
 #include "core/status.h"
 
 #include <stdlib.h>
+#include <unistd.h>
 #include <string.h>
 
 void *nrf_alloc(size_t bytes) {
@@ -37,4 +38,15 @@ void nrf_scratch_release(nrf_scratch *s) {
     nrf_free(s->p);
     s->p = NULL;
     s->cap = 0;
+}
+
+nrf_status nrf_check_ram(size_t bytes, const char *what) {
+    long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGESIZE);
+    if (pages <= 0 || page <= 0) return NRF_OK;
+    double have = (double)pages * (double)page;
+    if ((double)bytes <= have) return NRF_OK;
+    return nrf_fail(NRF_ERR_LIMIT,
+                    "%s needs %.1f GiB, more than this machine's %.1f GiB of memory (try "
+                    "--downscale)",
+                    what, (double)bytes / (1 << 30), have / (1 << 30));
 }

@@ -1,7 +1,7 @@
 #include "io/image.h"
-#include "core/limits.h"
 
 #include "core/fs.h"
+#include "core/limits.h"
 #include "core/mem.h"
 
 #include <errno.h>

@@ -509,8 +509,10 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
     }
     int is_ngp = !strcmp(arch, "ngp");
     if (strcmp(arch, cfg.arch) != 0 || (strcmp(arch, "vanilla") != 0 && !is_ngp)) {
+        /* arch lives in the file's buffer: the message is made before it is closed */
+        nrf_fail(NRF_ERR_FORMAT, "%s: unknown model architecture '%.64s'", path, arch);
         nrf_mf_close(r);
-        return nrf_fail(NRF_ERR_FORMAT, "%s: unknown model architecture '%s'", path, arch);
+        return NRF_ERR_FORMAT;
     }
     if (!is_ngp &&
         (cfg.n_coarse < 2 || cfg.n_coarse > 4096 || cfg.n_fine < 0 || cfg.n_fine > 4096 ||

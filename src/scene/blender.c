@@ -2,8 +2,9 @@
  * {file_path, transform_matrix}. Images are composited later (premultiplied storage). */
 #include "scene/dataset.h"
 
-#include "core/limits.h"
 #include "core/fs.h"
+#include "core/limits.h"
+#include "core/mem.h"
 #include "io/image.h"
 
 #include <cjson/cJSON.h>
@@ -222,6 +223,12 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     }
     int w = W / f, h = H / f;
     size_t per = (size_t)w * h * 4;
+    char what[4300];
+    snprintf(what, sizeof what, "%s: %d images of %dx%d", json_path, n, w, h);
+    if (nrf_check_ram(per * n, what) != NRF_OK) {
+        free(fi);
+        return NRF_ERR_LIMIT;
+    }
     ds->n = n;
     ds->cams = calloc((size_t)n, sizeof *ds->cams);
     ds->offset = calloc((size_t)n, sizeof *ds->offset);

@@ -14,8 +14,8 @@
  * "ID X Y Z R G B ERROR IMAGE_ID POINT2D_IDX ...". */
 #include "scene/colmap.h"
 
-#include "core/limits.h"
 #include "core/fs.h"
+#include "core/limits.h"
 
 #include <errno.h>
 #include <float.h>

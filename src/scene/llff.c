@@ -2,8 +2,8 @@
  * poses_avg, recenter_poses and render_path_spiral of load_llff.py (NeRF, Mildenhall et al.). */
 #include "scene/llff.h"
 
-#include "core/limits.h"
 #include "core/fs.h"
+#include "core/limits.h"
 #include "io/image.h"
 #include "io/npy.h"
 #include "scene/camera.h"

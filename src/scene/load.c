@@ -5,6 +5,7 @@
 
 #include "core/fs.h"
 #include "core/log.h"
+#include "core/mem.h"
 #include "io/image.h"
 #include "scene/transforms.h"
 
@@ -396,18 +397,27 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
         ds->offset[j] = total * 4;
         size_t px = (size_t)plan[j].w * plan[j].h;
         if (total + px > ((size_t)1 << 33)) {
-            st = nrf_fail(NRF_ERR_LIMIT, "%s: more than 2^33 pixels in all", plan[j].path);
+            st = nrf_fail(NRF_ERR_LIMIT,
+                          "%s: the images hold more than 2^33 pixels in all (try --downscale)",
+                          plan[j].path);
             break;
         }
         total += px;
         any_mask |= d->frames[pick[j]].mask != NULL;
     }
+    char what[4300];
+    snprintf(what, sizeof what, "%s: the %d images (%zu pixels)", n ? plan[0].path : "dataset", n,
+             total);
+    if (st == NRF_OK) st = nrf_check_ram(total * (any_mask ? 5 : 4), what);
     if (st == NRF_OK) {
         ds->pixels = malloc(total * 4);
         if (any_mask) ds->mask = malloc(total);
         if (!ds->pixels || (any_mask && !ds->mask))
             st = nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu pixels", total);
     }
+    /* errors of this serial part are in this thread's message; the parallel passes keep the
+     * first frame's in err */
+    if (st != NRF_OK && !err[0]) snprintf(err, sizeof err, "%s", nrf_last_error());
     int any_alpha = 0;
     if (st == NRF_OK) {
         if (ds->mask) memset(ds->mask, 1, total);

@@ -4,8 +4,8 @@
  * Frames whose image is missing are skipped and counted. */
 #include "scene/transforms.h"
 
-#include "core/limits.h"
 #include "core/fs.h"
+#include "core/limits.h"
 #include "scene/camera.h"
 
 #include <cjson/cJSON.h>
