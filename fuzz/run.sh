@@ -24,12 +24,12 @@ run_one() {
     OMP_NUM_THREADS=1 ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/fuzz_$t -max_total_time=$secs \
         -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=2048 -print_final_stats=1 \
         -artifact_prefix=build-fuzz/artifacts/$t- $dict build-fuzz/corpus/$t fuzz/corpus/$t \
-        >build-fuzz/logs/$t.log 2>&1
-    rc=$?
+        >build-fuzz/logs/$t.log 2>&1 && rc=0 || rc=$?
     execs=$(grep -o 'stat::number_of_executed_units: [0-9]*' build-fuzz/logs/$t.log | grep -o '[0-9]*$')
     cov=$(grep -o 'cov: [0-9]*' build-fuzz/logs/$t.log | tail -1 | grep -o '[0-9]*$')
     n=$(ls build-fuzz/corpus/$t | wc -l)
-    echo "$t: exit $rc, ${secs} s, ${execs:-?} inputs, ${cov:-?} edges covered, corpus $n files"
+    found=$(ls build-fuzz/artifacts | grep -c "^$t-" || true)
+    echo "$t: exit $rc, ${secs} s, ${execs:-?} inputs, ${cov:-?} edges covered, corpus $n files, $found findings"
     return $rc
 }
 set -- $targets
