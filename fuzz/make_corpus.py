@@ -139,6 +139,21 @@ def blender():
         "camera_angle_x": 1.2, "frames": [{"file_path": "./r_0", "transform_matrix": pose2}]}))
 
 
+# ---------------------------------------------------------------- nerfstudio camera paths
+def camera_paths():
+    flat = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 4, 0, 0, 0, 1]
+    nested = [[0, 0, 1, 4], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1]]
+    put("camera_path", "nerfstudio.json", json.dumps({
+        "keyframes": [], "camera_type": "perspective", "render_height": 48, "render_width": 64,
+        "fps": 24, "seconds": 2, "smoothness_value": 0.5, "is_cycle": False,
+        "camera_path": [{"camera_to_world": flat, "fov": 50, "aspect": 1.333},
+                        {"camera_to_world": nested, "fov": 60, "aspect": 1.333},
+                        {"camera_to_world": flat[:12], "fov": 40}]}, indent=2))
+    put("camera_path", "size_from_aspect.json", json.dumps({
+        "render_height": 30, "camera_path": [{"camera_to_world": nested[:3], "fov": 45,
+                                              "aspect": 2.0}]}))
+
+
 # ---------------------------------------------------------------- COLMAP
 def colmap():
     cams_txt = ("# Camera list\n1 PINHOLE 8 6 10 10 4 3\n2 SIMPLE_RADIAL 8 6 9 4 3 0.01\n"
@@ -220,7 +235,7 @@ if __name__ == "__main__":
     # from run to run)
     args = sys.argv[1:]
     nerfc = args.pop(0) if args and os.sep in args[0] else None
-    makers = {"image": images, "npy": npys, "transforms": transforms, "blender": blender,
+    makers = {"image": images, "npy": npys, "transforms": transforms, "blender": blender, "camera_path": camera_paths,
               "colmap_text": colmap, "colmap_bin": colmap, "nrf": lambda: models(nerfc)}
     for t in args or list(makers):
         if os.path.isdir(os.path.join(OUT, t)):

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 sh scripts/install-deps.sh fuzz
 secs=${1:-600}
 [ $# -gt 0 ] && shift
-targets=${*:-"image npy nrf transforms blender colmap_text colmap_bin"}
+targets=${*:-"image npy nrf transforms blender camera_path colmap_text colmap_bin"}
 CC=clang cmake -B build-fuzz -DCMAKE_BUILD_TYPE=Release -DNRF_FUZZ=ON -DBUILD_TESTING=OFF \
     -DCMAKE_C_FLAGS="-fsanitize=address,undefined,fuzzer-no-link -fno-sanitize-recover=all -fno-omit-frame-pointer -g -DFUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION" \
     -DCMAKE_C_FLAGS_RELEASE="-O1 -DNDEBUG" >/dev/null
