@@ -851,6 +851,63 @@ static void test_unknown_arch_message(void **state) {
     unlink(p);
 }
 
+/* Numbers a C conversion cannot hold (found by fuzz_nrf under UBSan: a double of 8.8e199 in
+ * scene.views converted to int): refused by name, never converted. */
+static void write_vanilla(const char *path, const char *cfg_json, const double views[5]) {
+    nrf_config cfg;
+    nrf_config_default(&cfg, "vanilla");
+    cfg.width = 8, cfg.depth = 2, cfg.n_fine = 0;
+    char *json = nrf_config_to_json(&cfg);
+    assert_non_null(json);
+    nrf_field *f = nrf_vanilla_create(cfg.width, cfg.depth, cfg.freq_xyz, cfg.freq_dir);
+    assert_non_null(f);
+    int64_t np = (int64_t)f->n_params;
+    nrf_field_destroy(f);
+    float *params = calloc((size_t)np, sizeof(float));
+    assert_non_null(params);
+    nrf_mf_writer *w = nrf_mf_writer_new();
+    assert_int_equal(nrf_mf_set_str(w, "field.arch", "vanilla"), NRF_OK);
+    assert_int_equal(nrf_mf_set_str(w, "config.json", cfg_json ? cfg_json : json), NRF_OK);
+    assert_int_equal(nrf_mf_set_f64(w, "scene.near", 2), NRF_OK);
+    assert_int_equal(nrf_mf_set_f64(w, "scene.far", 6), NRF_OK);
+    assert_int_equal(nrf_mf_set_f64s(w, "scene.views", views, 5), NRF_OK);
+    assert_int_equal(nrf_mf_add_tensor(w, "coarse.params", NRF_DTYPE_F32, 1, &np, params), NRF_OK);
+    assert_int_equal(nrf_mf_write(w, path), NRF_OK);
+    nrf_mf_writer_free(w);
+    free(params);
+    free(json);
+}
+
+static void test_out_of_range_numbers(void **state) {
+    (void)state;
+    char p[256];
+    path_in(p, sizeof p, "range.nrf");
+    nrf_model m;
+    const double ok[5] = {8, 8, 10, 4, 0}, huge[5] = {8.8e199, 8, 10, 4, 0},
+                 neg[5] = {8, -3, 10, 4, 0};
+    write_vanilla(p, NULL, ok);
+    assert_int_equal(nrf_model_load(&m, p, 64, 0), NRF_OK);
+    assert_int_equal(m.views.w, 8);
+    nrf_model_free(&m);
+    write_vanilla(p, NULL, huge);
+    assert_int_equal(nrf_model_load(&m, p, 64, 0), NRF_ERR_FORMAT);
+    assert_non_null(strstr(nrf_last_error(), "scene.views"));
+    write_vanilla(p, NULL, neg);
+    assert_int_equal(nrf_model_load(&m, p, 64, 0), NRF_ERR_FORMAT);
+    assert_non_null(strstr(nrf_last_error(), "scene.views"));
+    const char *bad_cfg[] = {
+        "{\"arch\": \"vanilla\", \"width\": 1e300}", "{\"arch\": \"vanilla\", \"steps\": -1e300}",
+        "{\"arch\": \"vanilla\", \"seed\": -1}", "{\"arch\": \"vanilla\", \"near\": 1e999}"};
+    const char *key[] = {"\"width\"", "\"steps\"", "\"seed\"", "\"near\""};
+    for (int k = 0; k < 4; k++) {
+        write_vanilla(p, bad_cfg[k], ok);
+        assert_int_equal(nrf_model_load(&m, p, 64, 0), NRF_ERR_FORMAT);
+        assert_non_null(strstr(nrf_last_error(), key[k]));
+        assert_non_null(strstr(nrf_last_error(), "out of range"));
+    }
+    unlink(p);
+}
+
 static void test_write_to_missing_dir(void **state) {
     (void)state;
     char p[256];
@@ -934,6 +991,7 @@ int main(void) {
         cmocka_unit_test(test_hostile_fields),
         cmocka_unit_test(test_model_shape_checked_before_allocation),
         cmocka_unit_test(test_unknown_arch_message),
+        cmocka_unit_test(test_out_of_range_numbers),
         cmocka_unit_test(test_write_to_missing_dir),
         cmocka_unit_test(test_failed_write_keeps_old_file),
     };

@@ -1,10 +1,13 @@
 #include "model/model.h"
 
+#include "core/limits.h"
 #include "core/mem.h"
 #include "io/nrf.h"
 #include "scene/space.h"
 
 #include <cjson/cJSON.h>
+#include <float.h>
+#include <limits.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -129,10 +132,25 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     }
     cJSON *a = cJSON_GetObjectItemCaseSensitive(o, "arch");
     nrf_config_default(c, cJSON_IsString(a) ? a->valuestring : "vanilla");
+/* A number outside the field's type (1e300 for an int, 1e999 = inf for anything) is an error,
+ * not an undefined conversion. */
+// clang-format off
+#define NUM_MAX(x) _Generic((x), int: (double)INT_MAX, int64_t: 9.2e18, uint64_t: 1.8e19, \
+                                 float: (double)FLT_MAX, double: DBL_MAX)
+#define NUM_MIN(x) _Generic((x), uint64_t: 0.0, default: -NUM_MAX(x))
+// clang-format on
 #define GETN(key, field, type)                                                                     \
     do {                                                                                           \
         cJSON *v_ = cJSON_GetObjectItemCaseSensitive(o, key);                                      \
-        if (cJSON_IsNumber(v_)) c->field = (type)v_->valuedouble;                                  \
+        if (cJSON_IsNumber(v_)) {                                                                  \
+            double d_ = v_->valuedouble;                                                           \
+            if (!(d_ >= NUM_MIN(c->field) && d_ <= NUM_MAX(c->field))) {                           \
+                cJSON_Delete(o);                                                                   \
+                return nrf_fail(NRF_ERR_FORMAT, "config.json: \"%s\" = %g is out of range", key,   \
+                                d_);                                                               \
+            }                                                                                      \
+            c->field = (type)d_;                                                                   \
+        }                                                                                          \
     } while (0)
     GETN("steps", steps, int64_t);
     GETN("time", time_budget, double);
@@ -604,8 +622,18 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
         snprintf(m->data_dir, sizeof m->data_dir, "%s", dd);
     const double *v;
     int nv;
-    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.aabb", &v, &nv) == NRF_OK && nv == 6)
-        for (int i = 0; i < 6; i++) m->aabb[i] = (float)v[i];
+    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.aabb", &v, &nv) == NRF_OK && nv == 6) {
+        for (int i = 0; i < 3; i++)
+            if (!(fabs(v[i]) < 1e30 && fabs(v[i + 3]) < 1e30 && v[i] <= v[i + 3]))
+                s = nrf_fail(NRF_ERR_FORMAT, "%s: \"scene.aabb\" is not a box (min <= max, finite)",
+                             path);
+        for (int i = 0; s == NRF_OK && i < 6; i++) m->aabb[i] = (float)v[i];
+    }
+    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.views", &v, &nv) == NRF_OK && nv == 5 &&
+        !(v[0] >= 1 && v[0] <= nrf_limit.image_side && v[1] >= 1 && v[1] <= nrf_limit.image_side &&
+          fabs(v[2]) < 1e30 && fabs(v[3]) < 1e30 && fabs(v[4]) < 1e30))
+        s = nrf_fail(NRF_ERR_FORMAT, "%s: \"scene.views\" out of range (size %g x %g)", path, v[0],
+                     v[1]);
     if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.views", &v, &nv) == NRF_OK && nv == 5) {
         m->views.w = (int)v[0];
         m->views.h = (int)v[1];
