@@ -2,23 +2,21 @@
  * size checks, premultiplied downscale). The scratch folder holds r_0.png (8x6 RGBA) and
  * r_1.png (8x6 RGB) for the input to name. */
 #include "fuzz_common.h"
-#include "io/image.h"
 #include "scene/dataset.h"
+
+static uint8_t ramp0(int i) {
+    return (uint8_t)(i * 37);
+}
+static uint8_t ramp1(int i) {
+    return (uint8_t)(i * 37 + 1);
+}
 
 static void write_images(void) {
     static int done;
     if (done) return;
     done = 1;
-    for (int k = 0; k < 2; k++) {
-        nrf_image img;
-        char p[4200];
-        int c = k ? 3 : 4;
-        if (nrf_image_alloc(&img, 8, 6, c) != NRF_OK) abort();
-        for (int i = 0; i < 8 * 6 * c; i++) img.data[i] = (uint8_t)(i * 37 + k);
-        snprintf(p, sizeof p, "%s/r_%d.png", fuzz_scratch(), k);
-        if (nrf_image_write_png(p, &img) != NRF_OK) abort();
-        nrf_image_free(&img);
-    }
+    fuzz_write_png("r_0.png", 8, 6, 4, ramp0);
+    fuzz_write_png("r_1.png", 8, 6, 3, ramp1);
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t n) {

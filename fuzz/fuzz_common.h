@@ -7,6 +7,7 @@
 
 #include "core/log.h"
 #include "core/status.h"
+#include "io/image.h"
 
 #include <ftw.h>
 #include <stddef.h>
@@ -78,6 +79,17 @@ static inline int fuzz_split(const uint8_t *data, size_t n, int max, const uint8
         }
     parts[k] = data + start, lens[k] = n - start, k++;
     return k;
+}
+
+/* Writes a w x h PNG with c channels, byte i = px(i), to scratch/name (setup, once). */
+static inline void fuzz_write_png(const char *name, int w, int h, int c, uint8_t (*px)(int)) {
+    nrf_image img;
+    char p[4200];
+    if (nrf_image_alloc(&img, w, h, c) != NRF_OK) abort();
+    for (int i = 0; i < w * h * c; i++) img.data[i] = px(i);
+    snprintf(p, sizeof p, "%s/%s", fuzz_scratch(), name);
+    if (nrf_image_write_png(p, &img) != NRF_OK) abort();
+    nrf_image_free(&img);
 }
 
 /* NRF_FUZZ_VERBOSE=1: prints each loader's verdict (to check that seeds load). */

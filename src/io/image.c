@@ -14,10 +14,15 @@
 #include <stdlib.h>
 #include <string.h>
 
+static int too_big(unsigned long long w, unsigned long long h) {
+    return w > (unsigned long long)nrf_limit.image_side ||
+           h > (unsigned long long)nrf_limit.image_side ||
+           w * h > (unsigned long long)nrf_limit.image_pixels;
+}
+
 nrf_status nrf_image_alloc(nrf_image *img, int w, int h, int c) {
     memset(img, 0, sizeof *img);
-    if (w <= 0 || h <= 0 || w > nrf_limit.image_side || h > nrf_limit.image_side ||
-        (long long)w * h > nrf_limit.image_pixels || c < 1 || c > 4)
+    if (w <= 0 || h <= 0 || too_big((unsigned)w, (unsigned)h) || c < 1 || c > 4)
         return nrf_fail(NRF_ERR_LIMIT, "image size %dx%dx%d outside the supported range", w, h, c);
     img->data = malloc((size_t)w * h * c);
     if (!img->data) return nrf_fail(NRF_ERR_NOMEM, "out of memory for a %dx%d image", w, h);
@@ -52,12 +57,6 @@ static void convert_channels(uint8_t *dst, int dc, const uint8_t *src, int sc, s
             if (dc == 4) d[3] = a;
         }
     }
-}
-
-static int too_big(unsigned long long w, unsigned long long h) {
-    return w > (unsigned long long)nrf_limit.image_side ||
-           h > (unsigned long long)nrf_limit.image_side ||
-           w * h > (unsigned long long)nrf_limit.image_pixels;
 }
 
 /* "exceeds the limit" message tail: the limits and how to change them. */

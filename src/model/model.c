@@ -629,17 +629,19 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
                              path);
         for (int i = 0; s == NRF_OK && i < 6; i++) m->aabb[i] = (float)v[i];
     }
-    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.views", &v, &nv) == NRF_OK && nv == 5 &&
-        !(v[0] >= 0 && v[0] <= nrf_limit.image_side && v[1] >= 0 && v[1] <= nrf_limit.image_side &&
-          fabs(v[2]) < 1e30 && fabs(v[3]) < 1e30 && fabs(v[4]) < 1e30))
-        s = nrf_fail(NRF_ERR_FORMAT, "%s: \"scene.views\" out of range (size %g x %g)", path, v[0],
-                     v[1]);
     if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.views", &v, &nv) == NRF_OK && nv == 5) {
-        m->views.w = (int)v[0];
-        m->views.h = (int)v[1];
-        m->views.focal = (float)v[2];
-        m->views.radius = (float)v[3];
-        m->views.elevation = (float)v[4];
+        if (!(v[0] >= 0 && v[0] <= nrf_limit.image_side && v[1] >= 0 &&
+              v[1] <= nrf_limit.image_side && fabs(v[2]) < 1e30 && fabs(v[3]) < 1e30 &&
+              fabs(v[4]) < 1e30)) {
+            s = nrf_fail(NRF_ERR_FORMAT, "%s: \"scene.views\" out of range (size %g x %g)", path,
+                         v[0], v[1]);
+        } else {
+            m->views.w = (int)v[0];
+            m->views.h = (int)v[1];
+            m->views.focal = (float)v[2];
+            m->views.radius = (float)v[3];
+            m->views.elevation = (float)v[4];
+        }
     }
     nrf_mf_close(r);
     if (s != NRF_OK) {
