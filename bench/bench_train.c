@@ -64,7 +64,8 @@ int main(int argc, char **argv) {
         nrf_config c;
         nrf_config_default(&c, "vanilla");
         nrf_model m;
-        if (nrf_model_create(&m, &c, ds.near, ds.far, c.chunk, 1) != NRF_OK) return 1;
+        if (nrf_model_create(&m, &c, NRF_GEOM(ds.near, ds.far, NULL, c.chunk, 0), 1) != NRF_OK)
+            return 1;
         nrf_model_init_params(&m, 0);
         int B = c.rays_per_batch;
         float *buf = malloc(sizeof(float) * 12 * B);
@@ -93,8 +94,9 @@ int main(int argc, char **argv) {
         nrf_config c;
         nrf_config_default(&c, "ngp");
         nrf_model m;
-        if (nrf_model_create_ngp(&m, &c, ds.near, ds.far, ds.aabb, 1 << 16, 2 * c.target_samples,
-                                 1) != NRF_OK) {
+        if (nrf_model_create(&m, &c,
+                             NRF_GEOM(ds.near, ds.far, ds.aabb, 1 << 16, 2 * c.target_samples),
+                             1) != NRF_OK) {
             fprintf(stderr, "bench_train: %s\n", nrf_last_error());
             return 1;
         }
@@ -104,24 +106,28 @@ int main(int argc, char **argv) {
         float *o = buf, *d = buf + 3 * Bmax, *tg = buf + 6 * Bmax, *bg = buf + 9 * Bmax;
         double rays = 0, samples = 0, t_steps = 0, t0 = nrf_now();
         for (int s = 0; s < nsteps; s++) {
-            nrf_model_update_grid(&m, m.step, 0);
-            int B = m.rays_next;
+            nrf_model_update(&m, m.step, 0);
+            int B = nrf_model_batch_rays(&m);
             make_batch(&ds, B, &rng, o, d, tg, bg);
             double ts = nrf_now();
             nrf_train_step(&m, B, o, d, tg, bg, (uint64_t)s, 1e-2);
             if (s >= nsteps / 2) { /* after the grid has carved empty space */
                 t_steps += nrf_now() - ts;
                 rays += B;
-                samples += m.last_samples;
+                nrf_model_stats ms;
+                nrf_model_stats_get(&m, &ms);
+                samples += ms.samples;
             }
         }
         double total = nrf_now() - t0;
+        nrf_model_stats ms;
+        nrf_model_stats_get(&m, &ms);
         printf("{\"bench\":\"ngp_train_step\",\"cpu\":\"%s\",\"threads\":%d,\"steps\":%d,"
                "\"rays_per_sec\":%.0f,\"samples_per_sec\":%.0f,\"samples_per_step\":%.0f,"
                "\"steps_per_sec\":%.2f,\"occupied\":%.3f,\"wall\":%.1f}\n",
                cpu, threads, nsteps, rays / t_steps, samples / t_steps,
-               samples / (nsteps - nsteps / 2), (nsteps - nsteps / 2) / t_steps,
-               m.march.grid.occupied_frac, total);
+               samples / (nsteps - nsteps / 2), (nsteps - nsteps / 2) / t_steps, ms.occupied,
+               total);
         fflush(stdout);
         /* render the first training view */
         float bgw[3] = {1, 1, 1};

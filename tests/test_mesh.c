@@ -546,7 +546,8 @@ static void test_demo_export(void **state) {
     c.seed = 3;
     nrf_model tm;
     assert_int_equal(
-        nrf_model_create_ngp(&tm, &c, tr.near, tr.far, tr.aabb, 1 << 14, 2 * c.target_samples, 1),
+        nrf_model_create(&tm, &c, NRF_GEOM(tr.near, tr.far, tr.aabb, 1 << 14, 2 * c.target_samples),
+                         1),
         NRF_OK);
     nrf_model_init_params(&tm, c.seed);
     nrf_train_job job;

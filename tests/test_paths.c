@@ -495,7 +495,8 @@ static const char *tiny_model(void) {
     c.steps = 20;
     c.seed = 1;
     nrf_model m;
-    assert_int_equal(nrf_model_create(&m, &c, ds.near, ds.far, c.chunk, 1), NRF_OK);
+    assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(ds.near, ds.far, NULL, c.chunk, 0), 1),
+                     NRF_OK);
     nrf_model_init_params(&m, c.seed);
     m.views.w = 32, m.views.h = 32, m.views.focal = ds.cams[0].fx;
     m.views.radius = 4.0f, m.views.elevation = 0.6f;

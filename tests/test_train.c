@@ -74,7 +74,8 @@ static float *run_steps(int threads, int steps, size_t *np) {
     nrf_config c;
     small_config(&c);
     nrf_model m;
-    assert_int_equal(nrf_model_create(&m, &c, ds.near, ds.far, c.chunk, 1), NRF_OK);
+    assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(ds.near, ds.far, NULL, c.chunk, 0), 1),
+                     NRF_OK);
     nrf_model_init_params(&m, 5);
     enum { B = 300 };
     static float o[3 * B], d[3 * B], tg[3 * B], bg[3 * B];
@@ -116,11 +117,13 @@ static void test_nonfinite_step_skipped(void **state) {
         }
         nrf_model m;
         if (arch == 0)
-            assert_int_equal(nrf_model_create(&m, &c, ds.near, ds.far, c.chunk, 1), NRF_OK);
+            assert_int_equal(
+                nrf_model_create(&m, &c, NRF_GEOM(ds.near, ds.far, NULL, c.chunk, 0), 1), NRF_OK);
         else
-            assert_int_equal(nrf_model_create_ngp(&m, &c, ds.near, ds.far, ds.aabb, 1024,
-                                                  2 * c.target_samples, 1),
-                             NRF_OK);
+            assert_int_equal(
+                nrf_model_create(&m, &c,
+                                 NRF_GEOM(ds.near, ds.far, ds.aabb, 1024, 2 * c.target_samples), 1),
+                NRF_OK);
         nrf_model_init_params(&m, 3);
         enum { B = 64 };
         static float o[3 * B], d[3 * B], tg[3 * B], bg[3 * B];
@@ -179,7 +182,8 @@ static void test_demo_scene_psnr_floor(void **state) {
     c.steps = 300;
     c.seed = 1;
     nrf_model m;
-    assert_int_equal(nrf_model_create(&m, &c, tr.near, tr.far, c.chunk, 1), NRF_OK);
+    assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(tr.near, tr.far, NULL, c.chunk, 0), 1),
+                     NRF_OK);
     nrf_model_init_params(&m, c.seed);
     nrf_train_job job;
     memset(&job, 0, sizeof job);
@@ -233,7 +237,8 @@ static void test_ngp_demo_scene_psnr_floor(void **state) {
     c.seed = 3;
     nrf_model m;
     assert_int_equal(
-        nrf_model_create_ngp(&m, &c, tr.near, tr.far, tr.aabb, 1 << 14, 2 * c.target_samples, 1),
+        nrf_model_create(&m, &c, NRF_GEOM(tr.near, tr.far, tr.aabb, 1 << 14, 2 * c.target_samples),
+                         1),
         NRF_OK);
     nrf_model_init_params(&m, c.seed);
     nrf_train_job job;
@@ -247,9 +252,11 @@ static void test_ngp_demo_scene_psnr_floor(void **state) {
     char path[600];
     snprintf(path, sizeof path, "%s/model.nrf", run);
     assert_int_equal(nrf_model_load(&m2, path, 128, 0), NRF_OK);
-    assert_true(m2.is_ngp);
+    assert_string_equal(m2.ops->name, "ngp");
     /* the grid must have carved away most of the empty box */
-    assert_true(m2.march.grid.occupied_frac < 0.6);
+    nrf_model_stats ms;
+    nrf_model_stats_get(&m2, &ms);
+    assert_true(ms.occupied < 0.6);
     float bg[3] = {1, 1, 1};
     nrf_view_buffers vb = {0};
     float *gt = malloc(sizeof(float) * 3 * 32 * 32);
@@ -262,7 +269,7 @@ static void test_ngp_demo_scene_psnr_floor(void **state) {
     }
     double psnr = sum / te.n;
     fprintf(stderr, "ngp on the demo scene, 300 steps: held-out PSNR %.2f dB (occupied %.3f)\n",
-            psnr, m2.march.grid.occupied_frac);
+            psnr, ms.occupied);
     assert_true(psnr > 20.0);
     free(gt);
     nrf_view_buffers_free(&vb);

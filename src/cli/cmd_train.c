@@ -118,17 +118,13 @@ int nrf_run_train(nrf_train_args *ta) {
         nrf_log("resuming %s at step %lld (%.0fs trained)", resume_path, (long long)m.step,
                 m.train_elapsed);
     } else {
-        int chunk = cfg->chunk < cfg->rays_per_batch ? cfg->chunk : cfg->rays_per_batch;
-        nrf_status cs = !strcmp(cfg->arch, "ngp")
-                            ? nrf_model_create_ngp(&m, cfg, ds.near, ds.far, ds.aabb, 1 << 16,
-                                                   2 * cfg->target_samples, 1)
-                            : nrf_model_create(&m, cfg, ds.near, ds.far, chunk, 1);
+        nrf_model_geom g = nrf_model_geom_make(ds.near, ds.far, ds.aabb, 0, 0);
+        nrf_status cs = nrf_model_create(&m, cfg, &g, 1);
         if (cs != NRF_OK) {
             nrf_dataset_free(&ds);
             return nrf_cli_error("train");
         }
         nrf_model_init_params(&m, cfg->seed);
-        memcpy(m.aabb, ds.aabb, sizeof m.aabb);
         double rad = 0, elev = 0;
         for (int k = 0; k < ds.n; k++) {
             const float *c = ds.cams[k].c2w;
@@ -149,14 +145,9 @@ int nrf_run_train(nrf_train_args *ta) {
     const char *bgname = cfg->background == NRF_BG_WHITE   ? "white"
                          : cfg->background == NRF_BG_BLACK ? "black"
                                                            : "random";
-    if (m.is_ngp)
-        nrf_log("model ngp: %zu parameters (hash grid %d levels x %d features, 2^%d entries), "
-                "%d samples/batch, occupancy grid %d^3, %s background",
-                m.n_params, cfg->levels, cfg->feat, cfg->log2_table, cfg->target_samples,
-                cfg->grid_res, bgname);
-    else
-        nrf_log("model vanilla: %zu parameters, %d rays/batch, %d+%d samples/ray, %s background",
-                m.n_params, cfg->rays_per_batch, cfg->n_coarse, cfg->n_fine, bgname);
+    char desc[256];
+    m.ops->describe(&m, desc, sizeof desc);
+    nrf_log("model %s: %zu parameters (%s), %s background", m.ops->name, m.n_params, desc, bgname);
     nrf_train_job job;
     memset(&job, 0, sizeof job);
     job.t_start = ta->t_start;

@@ -615,74 +615,6 @@ nrf_status nrf_mesh_write(const nrf_mesh *m, const char *path) {
     return nrf_fail(NRF_ERR_ARG, "%s: unknown mesh format (use .ply or .obj)", path);
 }
 
-/* ---- the model's fields ---- */
-
-nrf_field *nrf_model_geometry_field(const nrf_model *m, const float **params) {
-    if (!m->is_ngp && m->fine) {
-        *params = m->params + m->off_fine;
-        return m->fine;
-    }
-    *params = m->params + m->off_coarse;
-    return m->coarse;
-}
-
-static float clean_sigma(float s) {
-    if (!(s >= 0.0f)) return 0.0f; /* NaN, negative */
-    return s < 1e30f ? s : 1e30f;
-}
-
-/* Points per field call: the hash-grid field is light per sample, the vanilla one keeps 256-wide
- * activations for every sample of a batch. */
-static int default_batch(const nrf_model *m) {
-    return m->is_ngp ? 1 << 16 : 1 << 13;
-}
-
-nrf_status nrf_model_density(const nrf_model *m, int n, const float *xyz, float *sigma, int batch) {
-    const float *P;
-    nrf_field *f = nrf_model_geometry_field(m, &P);
-    if (batch <= 0) batch = default_batch(m);
-    NRF_TRY(f->ops->reserve(f, batch));
-    float *dir = NULL, *rgb = NULL;
-    if (!f->ops->density) {
-        dir = nrf_alloc(sizeof(float) * 3 * (size_t)batch);
-        rgb = nrf_alloc(sizeof(float) * 3 * (size_t)batch);
-        if (!dir || !rgb) {
-            nrf_free(dir);
-            nrf_free(rgb);
-            return nrf_fail(NRF_ERR_NOMEM, "out of memory for a batch of %d samples", batch);
-        }
-        for (int i = 0; i < batch; i++) dir[3 * i] = dir[3 * i + 1] = 0, dir[3 * i + 2] = 1;
-    }
-    for (int i0 = 0; i0 < n; i0 += batch) {
-        int cnt = n - i0 < batch ? n - i0 : batch;
-        if (f->ops->density)
-            f->ops->density(f, P, cnt, xyz + 3 * (size_t)i0, sigma + i0);
-        else
-            f->ops->forward(f, P, cnt, xyz + 3 * (size_t)i0, dir, sigma + i0, rgb);
-        for (int i = i0; i < i0 + cnt; i++) sigma[i] = clean_sigma(sigma[i]);
-    }
-    nrf_free(dir);
-    nrf_free(rgb);
-    return NRF_OK;
-}
-
-nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const float *dir,
-                           float *rgb, int batch) {
-    const float *P;
-    nrf_field *f = nrf_model_geometry_field(m, &P);
-    if (batch <= 0) batch = default_batch(m);
-    NRF_TRY(f->ops->reserve(f, batch));
-    float *sig = nrf_alloc(sizeof(float) * (size_t)batch);
-    if (!sig) return nrf_fail(NRF_ERR_NOMEM, "out of memory for a batch of %d samples", batch);
-    for (int i0 = 0; i0 < n; i0 += batch) {
-        int cnt = n - i0 < batch ? n - i0 : batch;
-        f->ops->forward(f, P, cnt, xyz + 3 * (size_t)i0, dir + 3 * (size_t)i0, sig,
-                        rgb + 3 * (size_t)i0);
-    }
-    nrf_free(sig);
-    return NRF_OK;
-}
-
 float nrf_mesh_default_threshold(const nrf_model *m) {
     float side = 0;
     for (int a = 0; a < 3; a++) side = fmaxf(side, m->aabb[a + 3] - m->aabb[a]);
@@ -755,7 +687,7 @@ static int calibrate_iso(nrf_model *m, const float *val, int R, const float org[
                          const float sp[3], const float bb[6], float *iso, float *iou,
                          int *n_opaque, nrf_status *st) {
     enum { NV = 8 };
-    int W = m->is_ngp ? 48 : 32; /* vanilla renders cost ~100x more per ray */
+    int W = m->ops->preview_side > 0 ? m->ops->preview_side : 32;
     int w = W, h = W;
     if (m->views.w > 0 && m->views.h > 0)
         h = W * m->views.h / m->views.w > 0 ? W * m->views.h / m->views.w : 1;
@@ -856,7 +788,7 @@ nrf_status nrf_export_mesh(nrf_model *m, const nrf_mesh_opts *o, nrf_mesh *out,
         if (!(bb[a + 3] > bb[a]) || !isfinite(bb[a]) || !isfinite(bb[a + 3]))
             return nrf_fail(NRF_ERR_ARG, "bbox [%g %g %g, %g %g %g] is empty or not finite", bb[0],
                             bb[1], bb[2], bb[3], bb[4], bb[5]);
-    int batch = o->batch > 0 ? o->batch : default_batch(m);
+    int batch = o->batch > 0 ? o->batch : m->ops->query_batch;
     size_t N = (size_t)R * R * R;
     float *val = malloc(sizeof(float) * N);
     float *xyz = nrf_alloc(sizeof(float) * 3 * (size_t)batch);
@@ -871,7 +803,7 @@ nrf_status nrf_export_mesh(nrf_model *m, const nrf_mesh_opts *o, nrf_mesh *out,
         sp[a] = (bb[a + 3] - bb[a]) / (float)(R - 1);
     }
     /* ngp: marching cubes on log density (the network's output, near linear across a cell) */
-    int use_log = m->is_ngp;
+    int use_log = m->ops->log_density;
     const float floor_log = -50.0f;
     float smin = INFINITY, smax = 0;
     double t0 = nrf_now();

@@ -41,17 +41,6 @@ nrf_status nrf_mesh_write_obj(const nrf_mesh *m, const char *path);
 /* By extension: .ply or .obj (any case); anything else is NRF_ERR_ARG. */
 nrf_status nrf_mesh_write(const nrf_mesh *m, const char *path);
 
-/* The field that carries a model's geometry (ngp: its one field; vanilla: the fine field when
- * there is one) and its parameters. */
-nrf_field *nrf_model_geometry_field(const nrf_model *m, const float **params);
-/* Density sigma [n] at world points xyz [n][3], any n (batches of up to `batch`; 0: 65536 for
- * ngp, 8192 for vanilla).
- * Non-finite or negative outputs read as 0. */
-nrf_status nrf_model_density(const nrf_model *m, int n, const float *xyz, float *sigma, int batch);
-/* Colour rgb [n][3] at xyz [n][3] seen along unit directions dir [n][3]. */
-nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const float *dir,
-                           float *rgb, int batch);
-
 /* Orbit view k of n for exports: nrf_orbit_camera in three rings, at the training cameras'
  * elevation and 0.35 rad below and above it. */
 void nrf_export_orbit_camera(const nrf_model *m, int k, int n, int w, int h, nrf_camera *cam);

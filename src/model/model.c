@@ -55,17 +55,8 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->bounded = 0;
     c->holdout_every = 8;
     c->ndc_opt = -1;
-    if (!strcmp(c->arch, "ngp")) {
-        c->rays_per_batch = 4096; /* first batch; later batches adapt to target_samples */
-        c->lr = 1e-2;
-        c->lr_final = 1e-3;
-        c->lr_hold = 0.5;
-        c->adam_b2 = 0.99;
-        c->adam_eps = 1e-15;
-        c->weight_decay = 1e-6;
-        c->background = NRF_BG_RANDOM;
-        c->chunk = 65536;
-    }
+    const nrf_model_ops *ops = nrf_model_arch(c->arch);
+    if (ops) ops->config_default(c);
 }
 
 static const char *bg_names[] = {"white", "black", "random"};
@@ -212,13 +203,8 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
 }
 
 void nrf_model_free(nrf_model *m) {
-    nrf_hier_free(&m->hier);
-    nrf_march_free(&m->march);
-    nrf_free(m->ray_scratch);
-    nrf_free(m->ray_ids);
+    if (m->ops && m->ops->destroy) m->ops->destroy(m);
     nrf_free(m->ray_map);
-    nrf_field_destroy(m->coarse);
-    nrf_field_destroy(m->fine);
     nrf_free(m->block);
     memset(m, 0, sizeof *m);
 }
@@ -226,7 +212,7 @@ void nrf_model_free(nrf_model *m) {
 static nrf_status alloc_params(nrf_model *m, int with_optimizer) {
     size_t copies = with_optimizer ? 4 : 1;
     m->block = nrf_alloc(sizeof(float) * m->n_params * copies);
-    if (!m->block) return NRF_ERR_NOMEM;
+    if (!m->block) return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu parameters", m->n_params);
     m->params = m->block;
     if (with_optimizer) {
         m->grads = m->block + m->n_params;
@@ -236,125 +222,63 @@ static nrf_status alloc_params(nrf_model *m, int with_optimizer) {
     return NRF_OK;
 }
 
-/* Step of the occupancy-grid march: sqrt(3)/1024 of the aabb's largest side. */
-static float march_step(const float aabb[6]) {
-    float s = 0;
-    for (int k = 0; k < 3; k++)
-        if (aabb[k + 3] - aabb[k] > s) s = aabb[k + 3] - aabb[k];
-    return s * 1.7320508f / 1024.0f;
+nrf_model_geom nrf_model_geom_make(float near, float far, const float *aabb, int max_rays,
+                                   int max_samples) {
+    nrf_model_geom g;
+    memset(&g, 0, sizeof g);
+    g.near = near;
+    g.far = far;
+    if (aabb) memcpy(g.aabb, aabb, sizeof g.aabb);
+    g.max_rays = max_rays;
+    g.max_samples = max_samples;
+    return g;
 }
 
-nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, float far,
-                            int max_rays, int with_optimizer) {
+static nrf_status unknown_arch(const char *name) {
+    return nrf_fail(NRF_ERR_ARG, "unknown model architecture '%.64s'", name);
+}
+
+nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, const nrf_model_geom *g,
+                            int with_optimizer) {
     memset(m, 0, sizeof *m);
+    const nrf_model_ops *ops = nrf_model_arch(cfg->arch);
+    if (!ops) return unknown_arch(cfg->arch);
+    if (!(g->near > 0) || !(g->far > g->near))
+        return nrf_fail(NRF_ERR_ARG, "bad ray range near %g far %g", g->near, g->far);
     m->cfg = *cfg;
-    if (!(near > 0) || !(far > near))
-        return nrf_fail(NRF_ERR_ARG, "bad ray range near %g far %g", near, far);
-    m->near = near;
-    m->far = far;
-    m->max_rays = max_rays;
-    if (!strcmp(cfg->arch, "ngp")) {
-        m->is_ngp = 1;
-        /* the aabb must be known (set by the caller into cfg-independent m->aabb later);
-         * Blender scenes: [-1.5, 1.5]^3 */
-        return NRF_OK;
-    }
-    if (strcmp(cfg->arch, "vanilla") != 0)
-        return nrf_fail(NRF_ERR_ARG, "unknown model architecture '%s'", cfg->arch);
-    m->coarse = nrf_vanilla_create(cfg->width, cfg->depth, cfg->freq_xyz, cfg->freq_dir);
-    if (!m->coarse) return NRF_ERR_ARG;
-    if (cfg->n_fine > 0) {
-        m->fine = nrf_vanilla_create(cfg->width, cfg->depth, cfg->freq_xyz, cfg->freq_dir);
-        if (!m->fine) {
-            nrf_model_free(m);
-            return NRF_ERR_ARG;
-        }
-    }
-    m->off_coarse = 0;
-    m->off_fine = nrf_pad_floats(m->coarse->n_params);
-    m->n_params = m->off_fine + (m->fine ? nrf_pad_floats(m->fine->n_params) : 0);
-    m->ray_scratch = nrf_alloc(sizeof(float) * 9 * (size_t)max_rays);
-    m->ray_ids = nrf_alloc(sizeof(uint64_t) * (size_t)max_rays);
-    if (alloc_params(m, with_optimizer) != NRF_OK || !m->ray_scratch || !m->ray_ids) {
-        nrf_model_free(m);
-        return NRF_ERR_NOMEM;
-    }
-    nrf_status s = nrf_hier_init(&m->hier, m->coarse, m->fine, cfg->n_coarse, cfg->n_fine, max_rays,
-                                 near, far);
-    if (s != NRF_OK) {
-        nrf_model_free(m);
-        return s;
-    }
-    return NRF_OK;
+    m->ops = ops;
+    m->training = with_optimizer;
+    m->near = g->near;
+    m->far = g->far;
+    memcpy(m->aabb, g->aabb, sizeof m->aabb);
+    nrf_status s = ops->create(m, g);
+    if (s == NRF_OK) s = alloc_params(m, with_optimizer);
+    if (s != NRF_OK) nrf_model_free(m);
+    return s;
 }
 
-nrf_status nrf_model_create_ngp(nrf_model *m, const nrf_config *cfg, float near, float far,
-                                const float aabb[6], int max_rays, int max_samples,
-                                int with_optimizer) {
-    NRF_TRY(nrf_model_create(m, cfg, near, far, max_rays, with_optimizer));
-    if (!m->is_ngp) return nrf_fail(NRF_ERR_ARG, "not an ngp config");
-    memcpy(m->aabb, aabb, sizeof m->aabb);
-    nrf_ngp_shape sh = {cfg->levels, cfg->feat, cfg->log2_table,   cfg->base_res, cfg->finest_res,
-                        cfg->hidden, {0},       cfg->contract != 0};
-    memcpy(sh.aabb, aabb, sizeof sh.aabb);
-    m->coarse = nrf_ngp_create(&sh);
-    if (!m->coarse) {
-        nrf_model_free(m);
-        return NRF_ERR_ARG;
-    }
-    m->grid_params = nrf_ngp_grid_params(m->coarse);
-    m->n_params = m->coarse->n_params;
-    if (alloc_params(m, with_optimizer) != NRF_OK) {
-        nrf_model_free(m);
-        return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu parameters", m->n_params);
-    }
-    nrf_status s =
-        nrf_march_init(&m->march, m->coarse, aabb, cfg->grid_res, cfg->contract != 0, near, far,
-                       march_step(aabb), (float)cfg->cone, max_rays, max_samples);
-    if (s == NRF_OK) m->march.compact = !cfg->no_compact;
-    if (s != NRF_OK) {
-        nrf_model_free(m);
-        return s;
-    }
-    m->rays_next = cfg->rays_per_batch < max_rays ? cfg->rays_per_batch : max_rays;
-    return NRF_OK;
+int nrf_model_batch_rays(const nrf_model *m) {
+    return m->ops->batch_rays(m);
 }
 
 int nrf_model_max_batch_rays(const nrf_model *m) {
-    return m->max_rays;
+    return m->ops->max_batch_rays(m);
 }
 
-typedef struct {
-    nrf_model *m;
-} density_ctx;
-
-static void density_cb(void *ctx, int n, const float *xyz, float *sigma) {
-    nrf_model *m = ((density_ctx *)ctx)->m;
-    nrf_field *f = m->coarse;
-    if (f->ops->density) f->ops->density(f, m->params, n, xyz, sigma);
+void nrf_model_stats_get(const nrf_model *m, nrf_model_stats *s) {
+    memset(s, 0, sizeof *s);
+    s->occupied = 1.0;
+    if (m->ops->stats) m->ops->stats(m, s);
 }
 
-nrf_status nrf_model_update_grid(nrf_model *m, int64_t step, uint64_t seed) {
-    if (!m->is_ngp) return NRF_OK;
-    int every = m->cfg.grid_interval > 0 ? m->cfg.grid_interval : 16;
-    if (step % every) return NRF_OK;
-    nrf_rng rng;
-    nrf_rng_init(&rng, seed, 0x6a1dull + (uint64_t)step);
-    density_ctx ctx = {m};
-    size_t cells = (size_t)m->march.grid.res * m->march.grid.res * m->march.grid.res;
-    int all = step < 256;
-    int batch = m->march.max_samples < (1 << 18) ? m->march.max_samples : (1 << 18);
-    float max_thr = 0.01f / m->march.dt;
-    return nrf_occgrid_update(&m->march.grid, density_cb, &ctx, all, (int)(cells / 4),
-                              (int)(cells / 4), 0.95f, max_thr, batch, &rng);
+nrf_status nrf_model_update(nrf_model *m, int64_t step, uint64_t seed) {
+    return m->ops->update ? m->ops->update(m, step, seed) : NRF_OK;
 }
 
 void nrf_model_init_params(nrf_model *m, uint64_t seed) {
     nrf_rng rng;
     nrf_rng_init(&rng, seed, 1);
-    m->coarse->ops->init_params(m->coarse, m->params + m->off_coarse, &rng);
-    if (m->is_ngp) return;
-    if (m->fine) m->fine->ops->init_params(m->fine, m->params + m->off_fine, &rng);
+    m->ops->init_params(m, &rng);
 }
 
 void nrf_model_map_rays(const nrf_model *m, int n, float *o, float *d) {
@@ -367,7 +291,6 @@ void nrf_model_map_rays(const nrf_model *m, int n, float *o, float *d) {
 
 nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
                             float *rgb, float *depth, float *opacity) {
-    /* n rays -> rgb [n][3], depth [n], opacity [n], in chunks of max_rays */
     if (m->cfg.ndc) {
         size_t need = 6 * (size_t)n;
         if (m->ray_map_cap < need) {
@@ -382,29 +305,67 @@ nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d,
         nrf_model_map_rays(m, n, o2, d2);
         o = o2, d = d2;
     }
-    if (m->is_ngp) {
-        for (int r0 = 0; r0 < n; r0 += m->max_rays) {
-            int cnt = n - r0 < m->max_rays ? n - r0 : m->max_rays;
-            NRF_TRY(nrf_march_render(&m->march, m->params, cnt, o + 3 * (size_t)r0,
-                                     d + 3 * (size_t)r0, bg, rgb + 3 * (size_t)r0,
-                                     depth ? depth + r0 : m->march.depth,
-                                     opacity ? opacity + r0 : NULL));
+    return m->ops->render(m, n, o, d, bg, rgb, depth, opacity);
+}
+
+/* ---- queries at points (mesh and point-cloud export) ---- */
+
+nrf_field *nrf_model_geometry_field(const nrf_model *m, const float **params) {
+    return m->ops->geometry(m, params);
+}
+
+static float clean_sigma(float s) {
+    if (!(s >= 0.0f)) return 0.0f; /* NaN, negative */
+    return s < 1e30f ? s : 1e30f;
+}
+
+nrf_status nrf_model_density(const nrf_model *m, int n, const float *xyz, float *sigma, int batch) {
+    const float *P;
+    nrf_field *f = nrf_model_geometry_field(m, &P);
+    if (batch <= 0) batch = m->ops->query_batch;
+    NRF_TRY(f->ops->reserve(f, batch));
+    float *dir = NULL, *rgb = NULL;
+    if (!f->ops->density) {
+        dir = nrf_alloc(sizeof(float) * 3 * (size_t)batch);
+        rgb = nrf_alloc(sizeof(float) * 3 * (size_t)batch);
+        if (!dir || !rgb) {
+            nrf_free(dir);
+            nrf_free(rgb);
+            return nrf_fail(NRF_ERR_NOMEM, "out of memory for a batch of %d samples", batch);
         }
-        return NRF_OK;
+        for (int i = 0; i < batch; i++) dir[3 * i] = dir[3 * i + 1] = 0, dir[3 * i + 2] = 1;
     }
-    int R = m->max_rays;
-    float *bgs = m->ray_scratch + 6 * (size_t)R;
-    for (int i = 0; i < R; i++) memcpy(bgs + 3 * i, bg, sizeof(float) * 3);
-    for (int r0 = 0; r0 < n; r0 += R) {
-        int cnt = n - r0 < R ? n - r0 : R;
-        nrf_hier_forward(&m->hier, m->params + m->off_coarse, m->params + m->off_fine, cnt,
-                         o + 3 * (size_t)r0, d + 3 * (size_t)r0, bgs, 0, 0, NULL);
-        memcpy(rgb + 3 * (size_t)r0, m->hier.rgb_f, sizeof(float) * 3 * (size_t)cnt);
-        if (depth) memcpy(depth + r0, m->hier.depth, sizeof(float) * (size_t)cnt);
-        if (opacity) memcpy(opacity + r0, m->hier.opacity, sizeof(float) * (size_t)cnt);
+    for (int i0 = 0; i0 < n; i0 += batch) {
+        int cnt = n - i0 < batch ? n - i0 : batch;
+        if (f->ops->density)
+            f->ops->density(f, P, cnt, xyz + 3 * (size_t)i0, sigma + i0);
+        else
+            f->ops->forward(f, P, cnt, xyz + 3 * (size_t)i0, dir, sigma + i0, rgb);
+        for (int i = i0; i < i0 + cnt; i++) sigma[i] = clean_sigma(sigma[i]);
     }
+    nrf_free(dir);
+    nrf_free(rgb);
     return NRF_OK;
 }
+
+nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const float *dir,
+                           float *rgb, int batch) {
+    const float *P;
+    nrf_field *f = nrf_model_geometry_field(m, &P);
+    if (batch <= 0) batch = m->ops->query_batch;
+    NRF_TRY(f->ops->reserve(f, batch));
+    float *sig = nrf_alloc(sizeof(float) * (size_t)batch);
+    if (!sig) return nrf_fail(NRF_ERR_NOMEM, "out of memory for a batch of %d samples", batch);
+    for (int i0 = 0; i0 < n; i0 += batch) {
+        int cnt = n - i0 < batch ? n - i0 : batch;
+        f->ops->forward(f, P, cnt, xyz + 3 * (size_t)i0, dir + 3 * (size_t)i0, sig,
+                        rgb + 3 * (size_t)i0);
+    }
+    nrf_free(sig);
+    return NRF_OK;
+}
+
+/* ---- model files ---- */
 
 nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     for (size_t i = 0; i < m->n_params; i++)
@@ -435,20 +396,7 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.freq_xyz", m->cfg.freq_xyz);
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.freq_dir", m->cfg.freq_dir);
     free(cfg);
-    int64_t nc = (int64_t)m->coarse->n_params;
-    if (s == NRF_OK && m->is_ngp) {
-        int64_t gr = m->march.grid.res, shape[3] = {gr, gr, gr};
-        s = nrf_mf_set_i64(w, "field.grid_params", (int64_t)m->grid_params);
-        if (s == NRF_OK) s = nrf_mf_set_f64(w, "occ.threshold", m->march.grid.threshold);
-        if (s == NRF_OK)
-            s = nrf_mf_add_tensor(w, "occ.density", NRF_DTYPE_F32, 3, shape, m->march.grid.density);
-    }
-    if (s == NRF_OK)
-        s = nrf_mf_add_tensor(w, "coarse.params", NRF_DTYPE_F32, 1, &nc, m->params + m->off_coarse);
-    if (s == NRF_OK && m->fine) {
-        int64_t nf = (int64_t)m->fine->n_params;
-        s = nrf_mf_add_tensor(w, "fine.params", NRF_DTYPE_F32, 1, &nf, m->params + m->off_fine);
-    }
+    if (s == NRF_OK) s = m->ops->save(m, w);
     if (s == NRF_OK && m->adam_m) {
         int64_t n = (int64_t)m->n_params;
         s = nrf_mf_add_tensor(w, "optim.adam_m", NRF_DTYPE_F32, 1, &n, m->adam_m);
@@ -475,7 +423,7 @@ static int64_t tensor_count(const nrf_mf *r, const char *name) {
     return -1;
 }
 
-static nrf_status expect_count(const nrf_mf *r, const char *name, size_t want) {
+nrf_status nrf_model_expect_tensor(const nrf_mf *r, const char *name, size_t want) {
     int64_t have = tensor_count(r, name);
     if (have < 0) return nrf_fail(NRF_ERR_FORMAT, "tensor '%s' missing", name);
     if ((uint64_t)have != (uint64_t)want)
@@ -485,27 +433,66 @@ static nrf_status expect_count(const nrf_mf *r, const char *name, size_t want) {
     return NRF_OK;
 }
 
-static nrf_status check_tensor_sizes(const nrf_mf *r, const nrf_config *cfg, int is_ngp) {
-    nrf_field *probe;
-    if (is_ngp) {
-        nrf_ngp_shape sh = {cfg->levels,     cfg->feat,   cfg->log2_table,       cfg->base_res,
-                            cfg->finest_res, cfg->hidden, {-1, -1, -1, 1, 1, 1}, 0};
-        probe = nrf_ngp_create(&sh);
-    } else {
-        probe = nrf_vanilla_create(cfg->width, cfg->depth, cfg->freq_xyz, cfg->freq_dir);
+/* Reads what the file says of the scene and the run into m (after the architecture's tensors). */
+static nrf_status load_common(nrf_model *m, const nrf_mf *r, const char *path, int with_optimizer) {
+    const void *data;
+    int ndim;
+    int64_t shape[4];
+    nrf_status s = NRF_OK;
+    if (with_optimizer && nrf_mf_has_tensor(r, "optim.adam_m")) {
+        s = nrf_mf_tensor(r, "optim.adam_m", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &ndim,
+                          shape);
+        if (s == NRF_OK) memcpy(m->adam_m, data, sizeof(float) * m->n_params);
+        if (s == NRF_OK)
+            s = nrf_mf_tensor(r, "optim.adam_v", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &ndim,
+                              shape);
+        if (s == NRF_OK) memcpy(m->adam_v, data, sizeof(float) * m->n_params);
     }
-    if (!probe) return NRF_ERR_FORMAT;
-    size_t n = probe->n_params;
-    nrf_field_destroy(probe);
-    NRF_TRY(expect_count(r, "coarse.params", n));
-    if (!is_ngp && cfg->n_fine > 0) NRF_TRY(expect_count(r, "fine.params", n));
-    if (is_ngp) {
-        if (cfg->grid_res < 8 || cfg->grid_res > 512 || cfg->grid_res % 8)
-            return nrf_fail(NRF_ERR_FORMAT, "grid_res %d not a multiple of 8 in [8, 512]",
-                            cfg->grid_res);
-        size_t g = (size_t)cfg->grid_res * cfg->grid_res * cfg->grid_res;
-        NRF_TRY(expect_count(r, "occ.density", g));
+    int64_t step = 0;
+    if (s == NRF_OK && nrf_mf_get_i64(r, "train.step", &step) == NRF_OK) m->step = step;
+    int64_t rn = 0;
+    if (s == NRF_OK && nrf_mf_get_i64(r, "train.rays_next", &rn) == NRF_OK && rn >= 1 &&
+        rn <= nrf_model_max_batch_rays(m))
+        m->rays_next = (int)rn;
+    double te = 0;
+    if (s == NRF_OK && nrf_mf_get_f64(r, "train.elapsed", &te) == NRF_OK && isfinite(te) && te >= 0)
+        m->train_elapsed = te;
+    const char *dd = NULL;
+    if (s == NRF_OK && nrf_mf_get_str(r, "train.data", &dd) == NRF_OK && dd &&
+        strlen(dd) < sizeof m->data_dir)
+        snprintf(m->data_dir, sizeof m->data_dir, "%s", dd);
+    const double *v;
+    int nv;
+    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.views", &v, &nv) == NRF_OK && nv == 5) {
+        if (!(v[0] >= 0 && v[0] <= nrf_limit.image_side && v[1] >= 0 &&
+              v[1] <= nrf_limit.image_side && fabs(v[2]) < 1e30 && fabs(v[3]) < 1e30 &&
+              fabs(v[4]) < 1e30)) {
+            s = nrf_fail(NRF_ERR_FORMAT, "%s: \"scene.views\" out of range (size %g x %g)", path,
+                         v[0], v[1]);
+        } else {
+            m->views.w = (int)v[0];
+            m->views.h = (int)v[1];
+            m->views.focal = (float)v[2];
+            m->views.radius = (float)v[3];
+            m->views.elevation = (float)v[4];
+        }
     }
+    return s;
+}
+
+/* The box of scene.aabb (absent: all zero; architectures that need it say so). */
+static nrf_status read_aabb(const nrf_mf *r, const char *path, float aabb[6]) {
+    memset(aabb, 0, sizeof(float) * 6);
+    const double *v;
+    int nv;
+    if (!nrf_mf_has(r, "scene.aabb")) return NRF_OK;
+    NRF_TRY(nrf_mf_get_f64s(r, "scene.aabb", &v, &nv));
+    if (nv != 6) return nrf_fail(NRF_ERR_FORMAT, "%s: scene.aabb has %d values", path, nv);
+    for (int i = 0; i < 3; i++)
+        if (!(fabs(v[i]) < 1e30 && fabs(v[i + 3]) < 1e30 && v[i] <= v[i + 3]))
+            return nrf_fail(NRF_ERR_FORMAT, "%s: \"scene.aabb\" is not a box (min <= max, finite)",
+                            path);
+    for (int i = 0; i < 6; i++) aabb[i] = (float)v[i];
     return NRF_OK;
 }
 
@@ -525,128 +512,27 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
         nrf_mf_close(r);
         return nrf_fail_prefix(s, "%s", path);
     }
-    int is_ngp = !strcmp(arch, "ngp");
-    if (strcmp(arch, cfg.arch) != 0 || (strcmp(arch, "vanilla") != 0 && !is_ngp)) {
+    const nrf_model_ops *ops = nrf_model_arch(arch);
+    if (!ops || strcmp(arch, cfg.arch) != 0) {
         /* arch lives in the file's buffer: the message is made before it is closed */
         nrf_fail(NRF_ERR_FORMAT, "%s: unknown model architecture '%.64s'", path, arch);
         nrf_mf_close(r);
         return NRF_ERR_FORMAT;
     }
-    if (!is_ngp &&
-        (cfg.n_coarse < 2 || cfg.n_coarse > 4096 || cfg.n_fine < 0 || cfg.n_fine > 4096 ||
-         cfg.width < 2 || cfg.width > 4096 || cfg.depth < 1 || cfg.depth > 16)) {
-        nrf_mf_close(r);
-        return nrf_fail(NRF_ERR_FORMAT, "%s: model shape out of range", path);
-    }
-    if (is_ngp && with_optimizer && (cfg.target_samples < 1024 || cfg.target_samples > (1 << 22))) {
-        nrf_mf_close(r);
-        return nrf_fail(NRF_ERR_FORMAT, "%s: target_samples %d out of range", path,
-                        cfg.target_samples);
-    }
     /* The shape in config.json decides how much is allocated: the parameter and grid tensors
      * the file holds must match it before anything large is (a hostile 400-byte file could
      * otherwise ask for a 2^26-entry, 32-level table). */
-    s = check_tensor_sizes(r, &cfg, is_ngp);
-    if (s != NRF_OK) {
-        nrf_mf_close(r);
-        return nrf_fail_prefix(s, "%s", path);
-    }
-    if (is_ngp) {
-        const double *ab;
-        int nab;
-        float aabb[6];
-        s = nrf_mf_get_f64s(r, "scene.aabb", &ab, &nab);
-        if (s == NRF_OK && nab != 6) s = nrf_fail(NRF_ERR_FORMAT, "scene.aabb has %d values", nab);
-        if (s == NRF_OK)
-            for (int i = 0; i < 6; i++) aabb[i] = (float)ab[i];
-        /* inference renders whole views at once: rays = pixels of a view, samples in rounds */
-        if (s == NRF_OK)
-            s = nrf_model_create_ngp(
-                m, &cfg, (float)near, (float)far, aabb, max_rays > (1 << 16) ? max_rays : (1 << 16),
-                with_optimizer ? 2 * cfg.target_samples : 1 << 18, with_optimizer);
-        if (s == NRF_OK) {
-            const void *dd;
-            int nd;
-            int64_t sh[4], gr = m->march.grid.res;
-            s = nrf_mf_tensor(r, "occ.density", NRF_DTYPE_F32, gr * gr * gr, &dd, &nd, sh);
-            double thr = 0;
-            if (s == NRF_OK) s = nrf_mf_get_f64(r, "occ.threshold", &thr);
-            if (s == NRF_OK) {
-                memcpy(m->march.grid.density, dd, sizeof(float) * (size_t)(gr * gr * gr));
-                nrf_occgrid_rebuild_bits(&m->march.grid, (float)thr);
-            } else {
-                nrf_model_free(m);
-            }
-        }
-    } else {
-        s = nrf_model_create(m, &cfg, (float)near, (float)far,
-                             max_rays > 0 ? max_rays : (cfg.chunk > 0 ? cfg.chunk : 256),
-                             with_optimizer);
-    }
-    if (s != NRF_OK) {
-        nrf_mf_close(r);
-        return nrf_fail_prefix(s, "%s", path);
-    }
-    const void *data;
-    int ndim;
-    int64_t shape[4];
-    s = nrf_mf_tensor(r, "coarse.params", NRF_DTYPE_F32, (int64_t)m->coarse->n_params, &data, &ndim,
-                      shape);
-    if (s == NRF_OK) memcpy(m->params + m->off_coarse, data, sizeof(float) * m->coarse->n_params);
-    if (s == NRF_OK && m->fine) {
-        s = nrf_mf_tensor(r, "fine.params", NRF_DTYPE_F32, (int64_t)m->fine->n_params, &data, &ndim,
-                          shape);
-        if (s == NRF_OK) memcpy(m->params + m->off_fine, data, sizeof(float) * m->fine->n_params);
-    }
-    if (s == NRF_OK && with_optimizer && nrf_mf_has_tensor(r, "optim.adam_m")) {
-        s = nrf_mf_tensor(r, "optim.adam_m", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &ndim,
-                          shape);
-        if (s == NRF_OK) memcpy(m->adam_m, data, sizeof(float) * m->n_params);
-        if (s == NRF_OK)
-            s = nrf_mf_tensor(r, "optim.adam_v", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &ndim,
-                              shape);
-        if (s == NRF_OK) memcpy(m->adam_v, data, sizeof(float) * m->n_params);
-    }
-    int64_t step = 0;
-    if (s == NRF_OK && nrf_mf_get_i64(r, "train.step", &step) == NRF_OK) m->step = step;
-    int64_t rn = 0;
-    if (s == NRF_OK && nrf_mf_get_i64(r, "train.rays_next", &rn) == NRF_OK && rn >= 1 &&
-        rn <= m->max_rays)
-        m->rays_next = (int)rn;
-    double te = 0;
-    if (s == NRF_OK && nrf_mf_get_f64(r, "train.elapsed", &te) == NRF_OK && isfinite(te) && te >= 0)
-        m->train_elapsed = te;
-    const char *dd = NULL;
-    if (s == NRF_OK && nrf_mf_get_str(r, "train.data", &dd) == NRF_OK && dd &&
-        strlen(dd) < sizeof m->data_dir)
-        snprintf(m->data_dir, sizeof m->data_dir, "%s", dd);
-    const double *v;
-    int nv;
-    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.aabb", &v, &nv) == NRF_OK && nv == 6) {
-        for (int i = 0; i < 3; i++)
-            if (!(fabs(v[i]) < 1e30 && fabs(v[i + 3]) < 1e30 && v[i] <= v[i + 3]))
-                s = nrf_fail(NRF_ERR_FORMAT, "%s: \"scene.aabb\" is not a box (min <= max, finite)",
-                             path);
-        for (int i = 0; s == NRF_OK && i < 6; i++) m->aabb[i] = (float)v[i];
-    }
-    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.views", &v, &nv) == NRF_OK && nv == 5) {
-        if (!(v[0] >= 0 && v[0] <= nrf_limit.image_side && v[1] >= 0 &&
-              v[1] <= nrf_limit.image_side && fabs(v[2]) < 1e30 && fabs(v[3]) < 1e30 &&
-              fabs(v[4]) < 1e30)) {
-            s = nrf_fail(NRF_ERR_FORMAT, "%s: \"scene.views\" out of range (size %g x %g)", path,
-                         v[0], v[1]);
-        } else {
-            m->views.w = (int)v[0];
-            m->views.h = (int)v[1];
-            m->views.focal = (float)v[2];
-            m->views.radius = (float)v[3];
-            m->views.elevation = (float)v[4];
-        }
-    }
+    s = ops->check_config(&cfg, with_optimizer);
+    if (s == NRF_OK) s = ops->check_file(r, &cfg);
+    nrf_model_geom g = {(float)near, (float)far, {0}, max_rays, 0};
+    if (s == NRF_OK) s = read_aabb(r, path, g.aabb);
+    if (s == NRF_OK) s = nrf_model_create(m, &cfg, &g, with_optimizer);
+    if (s == NRF_OK) s = ops->load(m, r);
+    if (s == NRF_OK) s = load_common(m, r, path, with_optimizer);
     nrf_mf_close(r);
     if (s != NRF_OK) {
         nrf_model_free(m);
-        return s;
+        return nrf_fail_prefix(s, "%s", path);
     }
     for (size_t i = 0; i < m->n_params; i++)
         if (!isfinite(m->params[i])) {

@@ -5,14 +5,12 @@
 #define NRF_MODEL_MODEL_H
 
 #include "field/field.h"
-#include "render/hier.h"
-#include "render/march.h"
 #include "scene/dataset.h"
 
 #include <stdint.h>
 
 typedef struct {
-    char arch[16];        /* "vanilla" */
+    char arch[16];        /* architecture: a name of the registry (model/registry.c) */
     int64_t steps;        /* 0: unbounded (time only) */
     double time_budget;   /* seconds for the whole command, 0: none */
     int rays_per_batch;   /* 1024 */
@@ -55,21 +53,98 @@ typedef struct {
     float focal, radius, elevation; /* mean camera distance from the origin and elevation (rad) */
 } nrf_view_stats;
 
+/* Where a model lives and how much one pass may hold. */
 typedef struct {
+    float near, far; /* ray range */
+    float aabb[6];   /* region the field covers (min xyz, max xyz) */
+    int max_rays;    /* rays per forward/backward pass; 0: the field's default */
+    int max_samples; /* samples per training batch; 0: the field's default */
+} nrf_model_geom;
+
+/* A range of parameters with its own optimiser setting. */
+typedef struct {
+    size_t offset, count;
+    double weight_decay;
+} nrf_param_group;
+#define NRF_MAX_PARAM_GROUPS 4
+
+/* What the last training batch cost. */
+typedef struct {
+    int samples;     /* samples evaluated by the field */
+    int live;        /* of those, before their ray's transmittance floor */
+    double occupied; /* occupied fraction of the sampler's acceleration structure (1: none) */
+} nrf_model_stats;
+
+typedef struct nrf_model nrf_model;
+typedef struct nrf_mf nrf_mf;
+typedef struct nrf_mf_writer nrf_mf_writer;
+
+/* An architecture: a field (or fields) with its sampler. model.c and train.c reach every
+ * architecture through this table only; a new one is a file of its own (model/arch_*.c) and a
+ * line in model/registry.c. */
+typedef struct {
+    const char *name;    /* config "arch" and `train --field` */
+    const char *summary; /* one line for --help */
+    /* Sets the defaults of this architecture over the common ones. */
+    void (*config_default)(nrf_config *c);
+    /* Checks the shape in c (a model file's, or the command line's) before anything is
+     * allocated; training: also the sizes only training needs. */
+    nrf_status (*check_config)(const nrf_config *c, int training);
+    /* Checks that the file's tensors have the sizes the shape in c needs. */
+    nrf_status (*check_file)(const nrf_mf *r, const nrf_config *c);
+    /* Builds fields, sampler and scratch for m->cfg; sets m->n_params and m->impl. Parameters
+     * are allocated afterwards by the caller. */
+    nrf_status (*create)(nrf_model *m, const nrf_model_geom *g);
+    void (*destroy)(nrf_model *m);
+    void (*init_params)(nrf_model *m, nrf_rng *rng);
+    /* Fills g with the parameter ranges and their settings; returns how many. */
+    int (*param_groups)(const nrf_model *m, nrf_param_group *g);
+    /* Rays in the next training batch, and the most any batch may have. */
+    int (*batch_rays)(const nrf_model *m);
+    int (*max_batch_rays)(const nrf_model *m);
+    /* State maintenance before step `step` (occupancy grids); NULL: none. */
+    nrf_status (*update)(nrf_model *m, int64_t step, uint64_t seed);
+    /* One batch: forward, loss and backward; adds dL/dparams to m->grads (zeroed by the
+     * caller). Returns the MSE of the batch (NaN when not finite: nothing is added then). */
+    double (*train_batch)(nrf_model *m, int n, const float *o, const float *d, const float *target,
+                          const float *bg, uint64_t seed);
+    /* After a step that reached the parameters (batch-size adaptation); NULL: none. */
+    void (*after_step)(nrf_model *m, int n);
+    void (*stats)(const nrf_model *m, nrf_model_stats *s);
+    /* Inference over up to any n rays in the field's space. */
+    nrf_status (*render)(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
+                         float *rgb, float *depth, float *opacity);
+    /* The field that carries the geometry, and its parameters. */
+    nrf_field *(*geometry)(const nrf_model *m, const float **params);
+    /* Its tensors and state into a model file, and back (sizes already checked). */
+    nrf_status (*save)(const nrf_model *m, nrf_mf_writer *w);
+    nrf_status (*load)(nrf_model *m, const nrf_mf *r);
+    /* Copies the sampler state of src (same shape) into dst (checkpoint rollback). */
+    void (*copy_state)(nrf_model *dst, const nrf_model *src);
+    /* Its shape and sampling in a few words, for the log. */
+    void (*describe)(const nrf_model *m, char *buf, size_t cap);
+    int query_batch;  /* points per field call for density and colour queries */
+    int preview_side; /* side of the small views export renders to calibrate (cost per ray) */
+    int log_density;  /* density is exp of the network output: iso-surfaces in log space */
+} nrf_model_ops;
+
+/* For architectures: NRF_OK when the file's tensor `name` holds exactly `want` values. */
+nrf_status nrf_model_expect_tensor(const nrf_mf *r, const char *name, size_t want);
+
+/* The registered architectures (model/registry.c); NULL for an unknown name. */
+const nrf_model_ops *nrf_model_arch(const char *name);
+int nrf_model_arch_count(void);
+const nrf_model_ops *nrf_model_arch_at(int i);
+
+struct nrf_model {
     nrf_config cfg;
-    nrf_field *coarse, *fine;
-    size_t n_params, off_coarse, off_fine;
+    const nrf_model_ops *ops;
+    void *impl; /* the architecture's own state */
+    size_t n_params;
     float *params, *grads, *adam_m, *adam_v; /* grads/moments NULL when not training */
     float *block;                            /* the one allocation */
-    nrf_hier hier;                           /* vanilla */
-    nrf_march march;                         /* ngp */
-    int is_ngp;
-    size_t grid_params; /* ngp: parameters [0, grid_params) of the field are hash tables */
-    int rays_next;      /* ngp: rays for the next batch */
-    int last_samples;   /* ngp: samples in the last batch */
-    int max_rays;
-    float *ray_scratch; /* vanilla: [max_rays][6] colour gradients, [max_rays][3] backgrounds */
-    uint64_t *ray_ids;  /* vanilla: [max_rays] */
+    int training;                            /* created with the optimiser */
+    int rays_next;                           /* rays for the next training batch */
     float near, far, aabb[6];
     nrf_view_stats views;
     int64_t step;
@@ -77,34 +152,51 @@ typedef struct {
     float *ray_map;       /* [2][max view rays][3] NDC copies of rendered rays, grown on demand */
     size_t ray_map_cap;
     char data_dir[1024]; /* dataset the model was trained on (for --resume) */
-} nrf_model;
+};
 
-/* Builds the fields and sampler for cfg; with_optimizer allocates gradients and moments. */
-nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, float near, float far,
-                            int max_rays, int with_optimizer);
-/* The ngp architecture also needs the region its grids cover and the sample capacity. */
-nrf_status nrf_model_create_ngp(nrf_model *m, const nrf_config *cfg, float near, float far,
-                                const float aabb[6], int max_rays, int max_samples,
-                                int with_optimizer);
+/* Builds the architecture cfg->arch for the region g; with_optimizer allocates gradients and
+ * moments. */
+nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, const nrf_model_geom *g,
+                            int with_optimizer);
+/* g for a ray range and box (NULL: all zero) with pass sizes (0: the field's defaults). */
+nrf_model_geom nrf_model_geom_make(float near, float far, const float *aabb, int max_rays,
+                                   int max_samples);
+/* nrf_model_create(m, cfg, NRF_GEOM(near, far, aabb, max_rays, max_samples), ...) */
+#define NRF_GEOM(near, far, aabb, max_rays, max_samples)                                           \
+    (&(nrf_model_geom[1]){nrf_model_geom_make(near, far, aabb, max_rays, max_samples)}[0])
 void nrf_model_init_params(nrf_model *m, uint64_t seed);
 void nrf_model_free(nrf_model *m);
 nrf_status nrf_model_save(const nrf_model *m, const char *path);
-/* Loads a model for inference (and with_optimizer for resuming). */
+/* Loads a model for inference (and with_optimizer for resuming). max_rays: rays per pass
+ * (0: the field's default). */
 nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with_optimizer);
 
-/* Maximum rays one training batch may use. */
+/* Rays in the next training batch, and the most a batch may have. */
+int nrf_model_batch_rays(const nrf_model *m);
 int nrf_model_max_batch_rays(const nrf_model *m);
+void nrf_model_stats_get(const nrf_model *m, nrf_model_stats *s);
 
-/* Occupancy-grid maintenance between training steps (ngp; no-op for vanilla). */
-nrf_status nrf_model_update_grid(nrf_model *m, int64_t step, uint64_t seed);
+/* Sampler-state maintenance between training steps (occupancy grids; a no-op for fields
+ * without). */
+nrf_status nrf_model_update(nrf_model *m, int64_t step, uint64_t seed);
 
 /* Maps rays in place to the space the field lives in (NDC for forward-facing models; a no-op
  * otherwise). Training and rendering both call it. */
 void nrf_model_map_rays(const nrf_model *m, int n, float *o, float *d);
 
 /* Inference: n rays (o, d unit [n][3]) on a constant background -> rgb [n][3], depth [n],
- * opacity [n] (either may be NULL). Processes max_rays at a time. */
+ * opacity [n] (either may be NULL). */
 nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
                             float *rgb, float *depth, float *opacity);
+
+/* The field that carries a model's geometry (ngp: its one field; vanilla: the fine field when
+ * there is one) and its parameters. */
+nrf_field *nrf_model_geometry_field(const nrf_model *m, const float **params);
+/* Density sigma [n] at points xyz [n][3] of the model's space, any n (batches of up to
+ * `batch`; 0: the architecture's query_batch). Non-finite or negative outputs read as 0. */
+nrf_status nrf_model_density(const nrf_model *m, int n, const float *xyz, float *sigma, int batch);
+/* Colour rgb [n][3] at xyz [n][3] seen along unit directions dir [n][3]. */
+nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const float *dir,
+                           float *rgb, int batch);
 
 #endif

@@ -6,129 +6,119 @@
 #include "train/adam.h"
 
 #include <errno.h>
+#include <stdint.h>
 #include <math.h>
 #include <omp.h>
 #include <stdlib.h>
 #include <string.h>
 
 /* Whether every value is finite (the numerical guard: no step with a NaN or Inf reaches the
- * parameters). */
+ * parameters). x * 0 is 0 for every finite x and NaN otherwise, so one vectorised sum tells. */
 static int all_finite(const float *v, size_t n) {
-    int ok = 1;
-#pragma omp parallel for schedule(static) reduction(& : ok) if (n > 65536)
-    for (size_t i = 0; i < n; i++) ok &= isfinite(v[i]) != 0;
-    return ok;
-}
-
-static double ngp_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
-                       const float *bg, uint64_t seed, double lr) {
-    /* n rays -> one Adam step; returns the MSE over the batch */
-    memset(m->grads, 0, sizeof(float) * m->n_params);
-    int samples = nrf_march_forward_train(&m->march, m->params, n, o, d, bg, seed);
-    float *g = m->march.d_ray;
-    double sse = 0;
-    float scale = 2.0f / (3.0f * (float)n);
-    for (int i = 0; i < 3 * n; i++) {
-        float e = m->march.rgb[i] - target[i];
-        g[i] = scale * e;
-        sse += (double)e * e;
-    }
-    m->step++;
-    if (!isfinite(sse)) return NAN; /* skipped: the parameters stay as they are */
-    nrf_march_backward(&m->march, m->params, m->grads, g);
-    size_t ng = m->grid_params;
-    if (!all_finite(m->grads + ng, m->n_params - ng)) return NAN;
-    nrf_adam_update(m->params, m->adam_m, m->adam_v, m->grads, ng, lr, m->cfg.adam_b1,
-                    m->cfg.adam_b2, m->cfg.adam_eps, 0.0, m->step);
-    nrf_adam_update(m->params + ng, m->adam_m + ng, m->adam_v + ng, m->grads + ng, m->n_params - ng,
-                    lr, m->cfg.adam_b1, m->cfg.adam_b2, m->cfg.adam_eps, m->cfg.weight_decay,
-                    m->step);
-    /* rays per batch follow the sample budget */
-    double want = (double)n * m->cfg.target_samples / (samples > 0 ? samples : 1);
-    int next = (int)(0.8 * m->rays_next + 0.2 * want);
-    if (next < 256) next = 256;
-    if (next > m->max_rays) next = m->max_rays;
-    m->rays_next = next;
-    m->last_samples = samples;
-    return sse / (3.0 * n);
+    float acc = 0.0f;
+#pragma omp parallel for simd schedule(static) reduction(+ : acc) if (n > 65536)
+    for (size_t i = 0; i < n; i++) acc += v[i] * 0.0f;
+    return acc == 0.0f;
 }
 
 double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
                       const float *bg, uint64_t seed, double lr) {
-    /* n rays -> one Adam step; returns the fine MSE over the batch */
-    if (m->is_ngp) return ngp_step(m, n, o, d, target, bg, seed, lr);
+    /* n rays -> one Adam step; returns the MSE over the batch (NaN: skipped) */
     memset(m->grads, 0, sizeof(float) * m->n_params);
-    int R = m->max_rays;
-    double sse_f = 0;
-    float *dc = m->ray_scratch;
-    float *df = dc + 3 * (size_t)R;
-    uint64_t *ids = m->ray_ids;
-    float scale = 2.0f / (3.0f * (float)n);
-    for (int r0 = 0; r0 < n; r0 += R) {
-        int cnt = n - r0 < R ? n - r0 : R;
-        for (int i = 0; i < cnt; i++) ids[i] = (uint64_t)(r0 + i);
-        nrf_hier_forward(&m->hier, m->params + m->off_coarse, m->params + m->off_fine, cnt,
-                         o + 3 * (size_t)r0, d + 3 * (size_t)r0, bg + 3 * (size_t)r0, 1, seed, ids);
-        const float *tg = target + 3 * (size_t)r0;
-        for (int i = 0; i < 3 * cnt; i++) {
-            float ec = m->hier.rgb_c[i] - tg[i];
-            float ef = m->hier.rgb_f[i] - tg[i];
-            dc[i] = scale * ec;
-            df[i] = scale * ef;
-            sse_f += (double)ef * ef;
-        }
-        nrf_hier_backward(&m->hier, m->params + m->off_coarse, m->params + m->off_fine,
-                          m->grads + m->off_coarse, m->grads + m->off_fine, dc, df);
-    }
+    double mse = m->ops->train_batch(m, n, o, d, target, bg, seed);
     m->step++;
-    if (!isfinite(sse_f) || !all_finite(m->grads, m->n_params)) return NAN;
-    nrf_adam_update(m->params, m->adam_m, m->adam_v, m->grads, m->n_params, lr, m->cfg.adam_b1,
-                    m->cfg.adam_b2, m->cfg.adam_eps, 0.0, m->step);
-    return sse_f / (3.0 * n);
+    /* the guard covers every parameter, the hash tables included */
+    if (!isfinite(mse) || !all_finite(m->grads, m->n_params)) return NAN;
+    nrf_param_group g[NRF_MAX_PARAM_GROUPS];
+    int ng = m->ops->param_groups(m, g);
+    for (int i = 0; i < ng; i++)
+        nrf_adam_update(m->params + g[i].offset, m->adam_m + g[i].offset, m->adam_v + g[i].offset,
+                        m->grads + g[i].offset, g[i].count, lr, m->cfg.adam_b1, m->cfg.adam_b2,
+                        m->cfg.adam_eps, g[i].weight_decay, m->step);
+    if (m->ops->after_step) m->ops->after_step(m, n);
+    return mse;
 }
 
-/* Restores parameters, moments, step and occupancy grid from the checkpoint at path. */
+/* Restores parameters, moments, step and sampler state from the checkpoint at path. */
 static nrf_status rollback(nrf_model *m, const char *path) {
     nrf_model t;
     NRF_TRY(nrf_model_load(&t, path, 0, 1));
     nrf_status s = NRF_OK;
-    if (t.n_params != m->n_params || !t.adam_m || t.is_ngp != m->is_ngp)
+    if (t.n_params != m->n_params || !t.adam_m || strcmp(t.ops->name, m->ops->name) != 0)
         s = nrf_fail(NRF_ERR_STATE, "%s: checkpoint does not match the model", path);
     if (s == NRF_OK) {
         memcpy(m->params, t.params, sizeof(float) * m->n_params);
         memcpy(m->adam_m, t.adam_m, sizeof(float) * m->n_params);
         memcpy(m->adam_v, t.adam_v, sizeof(float) * m->n_params);
         m->step = t.step;
-        if (m->is_ngp) {
-            size_t nc = (size_t)m->march.grid.res * m->march.grid.res * m->march.grid.res;
-            memcpy(m->march.grid.density, t.march.grid.density, sizeof(float) * nc);
-            nrf_occgrid_rebuild_bits(&m->march.grid, t.march.grid.threshold);
-            m->rays_next = t.rays_next;
-        }
+        m->rays_next = t.rays_next;
+        if (m->ops->copy_state) m->ops->copy_state(m, &t);
     }
     nrf_model_free(&t);
     return s;
 }
 
-/* Picks a pixel uniformly over all training pixels (those a mask keeps, when there are masks:
- * up to 32 draws, then the last one is used). */
-static void pick_pixel(const nrf_dataset *ds, const size_t *cum, nrf_rng *rng, int *k, int *x,
-                       int *y) {
-    size_t idx = 0;
-    for (int tries = 0; tries < 32; tries++) {
-        uint64_t r = ((uint64_t)nrf_rng_u32(rng) << 32) | nrf_rng_u32(rng);
-        idx = (size_t)(r % ds->n_pixels);
-        if (!ds->mask || ds->mask[idx]) break;
+/* ---- training pixels ---- */
+
+void nrf_pixel_sampler_free(nrf_pixel_sampler *ps) {
+    free(ps->cum);
+    free(ps->kept);
+    memset(ps, 0, sizeof *ps);
+}
+
+nrf_status nrf_pixel_sampler_init(nrf_pixel_sampler *ps, const nrf_dataset *ds) {
+    memset(ps, 0, sizeof *ps);
+    ps->ds = ds;
+    ps->cum = malloc(sizeof(size_t) * (size_t)(ds->n > 0 ? ds->n : 1));
+    if (!ps->cum) return nrf_fail(NRF_ERR_NOMEM, "out of memory for the pixel table");
+    size_t acc = 0;
+    if (!ds->mask) {
+        for (int k = 0; k < ds->n; k++)
+            ps->cum[k] = acc, acc += (size_t)ds->cams[k].w * ds->cams[k].h;
+        ps->n = acc;
+    } else {
+        size_t kept = 0;
+        for (size_t i = 0; i < ds->n_pixels; i++) kept += ds->mask[i] != 0;
+        if (kept > UINT32_MAX || kept == 0) {
+            nrf_pixel_sampler_free(ps);
+            return nrf_fail(NRF_ERR_ARG,
+                            kept ? "%zu kept pixels: more than 2^32"
+                                 : "every training pixel is masked out (%zu kept)",
+                            kept);
+        }
+        ps->kept = malloc(sizeof(uint32_t) * kept);
+        if (!ps->kept) {
+            nrf_pixel_sampler_free(ps);
+            return nrf_fail(NRF_ERR_NOMEM, "out of memory for the table of %zu kept pixels", kept);
+        }
+        for (int k = 0; k < ds->n; k++) {
+            ps->cum[k] = acc;
+            const uint8_t *mk = ds->mask + ds->offset[k] / 4;
+            size_t np = (size_t)ds->cams[k].w * ds->cams[k].h;
+            for (size_t i = 0; i < np; i++)
+                if (mk[i]) ps->kept[acc++] = (uint32_t)i;
+        }
+        ps->n = acc;
     }
+    return NRF_OK;
+}
+
+/* Uniform over the kept pixels of every view: a draw in [0, n), the view by binary search of
+ * the cumulative counts, then the pixel (through the table of kept pixels when there is a
+ * mask). The same cost with or without masks; a masked pixel is never drawn. */
+void nrf_pixel_sampler_draw(const nrf_pixel_sampler *ps, nrf_rng *rng, int *k, int *x, int *y) {
+    const nrf_dataset *ds = ps->ds;
+    uint64_t r = ((uint64_t)nrf_rng_u32(rng) << 32) | nrf_rng_u32(rng);
+    size_t idx = (size_t)(r % ps->n);
     int lo = 0, hi = ds->n - 1;
     while (lo < hi) {
         int mid = (lo + hi + 1) / 2;
-        if (cum[mid] <= idx)
+        if (ps->cum[mid] <= idx)
             lo = mid;
         else
             hi = mid - 1;
     }
-    size_t local = idx - cum[lo];
+    size_t local = ps->kept ? ps->kept[idx] : idx - ps->cum[lo];
     *k = lo;
     *x = (int)(local % (size_t)ds->cams[lo].w);
     *y = (int)(local / (size_t)ds->cams[lo].w);
@@ -150,18 +140,20 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     NRF_TRY(nrf_path_join(metrics_path, sizeof metrics_path, job->out_dir, "metrics.jsonl"));
     FILE *mf = fopen(metrics_path, job->resume ? "a" : "w");
     if (!mf) return nrf_fail(NRF_ERR_IO, "%s: cannot create: %s", metrics_path, strerror(errno));
-    int B = m->is_ngp ? nrf_model_max_batch_rays(m) : c->rays_per_batch;
-    float *o = nrf_alloc(sizeof(float) * 12 * (size_t)B);
-    size_t *cum = malloc(sizeof(size_t) * (size_t)ds->n);
-    if (!o || !cum) {
+    int B = nrf_model_max_batch_rays(m);
+    nrf_pixel_sampler ps;
+    nrf_status pst = nrf_pixel_sampler_init(&ps, ds);
+    if (pst != NRF_OK) {
         fclose(mf);
-        nrf_free(o);
-        free(cum);
+        return pst;
+    }
+    float *o = nrf_alloc(sizeof(float) * 12 * (size_t)B);
+    if (!o) {
+        fclose(mf);
+        nrf_pixel_sampler_free(&ps);
         return nrf_fail(NRF_ERR_NOMEM, "out of memory for the ray batch");
     }
     float *d = o + 3 * (size_t)B, *tgt = o + 6 * (size_t)B, *bg = o + 9 * (size_t)B;
-    size_t acc = 0;
-    for (int k = 0; k < ds->n; k++) cum[k] = acc, acc += (size_t)ds->cams[k].w * ds->cams[k].h;
 
     double t_train0 = nrf_now();
     double base = m->train_elapsed; /* seconds trained before a resume */
@@ -188,14 +180,14 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         double progress = prog_steps > prog_time ? prog_steps : prog_time;
         double lr = lr_at(c, progress) * lr_scale;
         double tg = nrf_now();
-        if ((st = nrf_model_update_grid(m, m->step, c->seed)) != NRF_OK) break;
+        if ((st = nrf_model_update(m, m->step, c->seed)) != NRF_OK) break;
         job->grid_seconds += nrf_now() - tg;
-        if (m->is_ngp) B = m->rays_next;
+        B = nrf_model_batch_rays(m);
         nrf_rng rng;
         nrf_rng_init(&rng, c->seed, 0x5eed0000ull + (uint64_t)m->step);
         for (int i = 0; i < B; i++) {
             int k, x, y;
-            pick_pixel(ds, cum, &rng, &k, &x, &y);
+            nrf_pixel_sampler_draw(&ps, &rng, &k, &x, &y);
             nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, o + 3 * i, d + 3 * i);
             float b[3];
             if (c->background == NRF_BG_RANDOM)
@@ -253,13 +245,13 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                      "eta %.0fs",
                      (long long)m->step, total, loss, psnr, rps, lr, el, eta > 0 ? eta : 0);
         if (done == 1 || m->step % 10 == 0) {
+            nrf_model_stats ms;
+            nrf_model_stats_get(m, &ms);
             fprintf(mf,
                     "{\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"lr\":%.6g,\"rays_per_sec\":%.1f,"
                     "\"elapsed\":%.3f,\"rays\":%d,\"samples\":%d,\"live\":%d,\"occupied\":%.4f}\n",
-                    (long long)m->step, loss, psnr, lr, rps, el, B,
-                    m->is_ngp ? m->last_samples : B * (c->n_coarse * 2 + c->n_fine),
-                    m->is_ngp ? m->march.n_live : B * (c->n_coarse * 2 + c->n_fine),
-                    m->is_ngp ? m->march.grid.occupied_frac : 1.0);
+                    (long long)m->step, loss, psnr, lr, rps, el, B, ms.samples, ms.live,
+                    ms.occupied);
             fflush(mf);
         }
         int due = job->ckpt_steps > 0 ? m->step % job->ckpt_steps == 0
@@ -283,7 +275,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             (long long)m->step, loss, psnr, job->rays_per_sec, job->train_seconds);
     fclose(mf);
     nrf_free(o);
-    free(cum);
+    nrf_pixel_sampler_free(&ps);
     if (st != NRF_OK) return st;
     m->train_elapsed = base + job->train_seconds;
     return nrf_model_save(m, model_path);

@@ -5,6 +5,8 @@
 
 #include "model/model.h"
 
+#include <stdint.h>
+
 typedef struct {
     double t_start; /* nrf_now() at command start: --time covers the whole command */
     const char *data_dir;
@@ -19,6 +21,18 @@ typedef struct {
     int64_t skipped_steps; /* steps left out by the numerical guard */
     double final_loss, final_psnr, rays_per_sec, train_seconds, grid_seconds;
 } nrf_train_job;
+
+/* Draws training pixels uniformly over the pixels a mask keeps (all of them without masks). */
+typedef struct {
+    const nrf_dataset *ds;
+    size_t *cum;    /* [n views]: draws before view k */
+    uint32_t *kept; /* with a mask: the kept pixels' indices within their view, view by view */
+    size_t n;       /* pixels to draw from */
+} nrf_pixel_sampler;
+/* Fails when every pixel is masked out. */
+nrf_status nrf_pixel_sampler_init(nrf_pixel_sampler *ps, const nrf_dataset *ds);
+void nrf_pixel_sampler_draw(const nrf_pixel_sampler *ps, nrf_rng *rng, int *k, int *x, int *y);
+void nrf_pixel_sampler_free(nrf_pixel_sampler *ps);
 
 /* Trains on ds (the train split); writes out_dir/model.nrf and out_dir/metrics.jsonl. */
 nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job);

@@ -1,0 +1,268 @@
+/* The hash-grid architecture (instant-ngp): one field, marched through an occupancy grid with a
+ * fixed (or cone-proportional) step; batches are sized in samples and their ray count adapts. */
+#include "core/mem.h"
+#include "io/nrf.h"
+#include "model/model.h"
+#include "render/march.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+    nrf_field *field;
+    nrf_march march;
+    size_t grid_params; /* [0, grid_params) of the parameters are hash tables */
+    int last_samples;   /* samples in the last batch */
+    int max_rays;
+} ngp_impl;
+
+static ngp_impl *impl(const nrf_model *m) {
+    return (ngp_impl *)m->impl;
+}
+
+static void ngp_config_default(nrf_config *c) {
+    c->rays_per_batch = 4096; /* first batch; later batches adapt to target_samples */
+    c->lr = 1e-2;
+    c->lr_final = 1e-3;
+    c->lr_hold = 0.5;
+    c->adam_b2 = 0.99;
+    c->adam_eps = 1e-15;
+    c->weight_decay = 1e-6;
+    c->background = NRF_BG_RANDOM;
+    c->chunk = 65536;
+}
+
+static nrf_ngp_shape shape_of(const nrf_config *c, const float aabb[6]) {
+    nrf_ngp_shape sh = {c->levels,     c->feat,   c->log2_table, c->base_res,
+                        c->finest_res, c->hidden, {0},           c->contract != 0};
+    memcpy(sh.aabb, aabb, sizeof sh.aabb);
+    return sh;
+}
+
+static nrf_status ngp_check_config(const nrf_config *c, int training) {
+    if (training && (c->target_samples < 1024 || c->target_samples > (1 << 22)))
+        return nrf_fail(NRF_ERR_FORMAT, "target_samples %d out of range", c->target_samples);
+    if (c->grid_res < 8 || c->grid_res > 512 || c->grid_res % 8)
+        return nrf_fail(NRF_ERR_FORMAT, "grid_res %d not a multiple of 8 in [8, 512]", c->grid_res);
+    return NRF_OK;
+}
+
+static nrf_status ngp_check_file(const nrf_mf *r, const nrf_config *c) {
+    static const float unit[6] = {-1, -1, -1, 1, 1, 1};
+    const double *ab;
+    int nab;
+    NRF_TRY(nrf_mf_get_f64s(r, "scene.aabb", &ab, &nab));
+    if (nab != 6) return nrf_fail(NRF_ERR_FORMAT, "scene.aabb has %d values", nab);
+    nrf_ngp_shape sh = shape_of(c, unit);
+    sh.contract = 0;
+    nrf_field *probe = nrf_ngp_create(&sh);
+    if (!probe) return NRF_ERR_FORMAT;
+    size_t n = probe->n_params;
+    nrf_field_destroy(probe);
+    NRF_TRY(nrf_model_expect_tensor(r, "coarse.params", n));
+    size_t g = (size_t)c->grid_res * c->grid_res * c->grid_res;
+    return nrf_model_expect_tensor(r, "occ.density", g);
+}
+
+/* Step of the occupancy-grid march: sqrt(3)/1024 of the aabb's largest side. */
+static float march_step(const float aabb[6]) {
+    float s = 0;
+    for (int k = 0; k < 3; k++)
+        if (aabb[k + 3] - aabb[k] > s) s = aabb[k + 3] - aabb[k];
+    return s * 1.7320508f / 1024.0f;
+}
+
+static void ngp_destroy(nrf_model *m) {
+    ngp_impl *v = impl(m);
+    if (!v) return;
+    nrf_march_free(&v->march);
+    nrf_field_destroy(v->field);
+    free(v);
+    m->impl = NULL;
+}
+
+static nrf_status ngp_create(nrf_model *m, const nrf_model_geom *g) {
+    const nrf_config *cfg = &m->cfg;
+    ngp_impl *v = calloc(1, sizeof *v);
+    if (!v) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    m->impl = v;
+    /* training: the batch size asked for; inference renders whole views at once (rays =
+     * pixels of a view, samples in rounds) */
+    int max_rays = g->max_rays > 0 ? g->max_rays : 1 << 16;
+    if (!m->training && max_rays < (1 << 16)) max_rays = 1 << 16;
+    int max_samples = g->max_samples > 0 ? g->max_samples
+                      : m->training      ? 2 * cfg->target_samples
+                                         : 1 << 18;
+    nrf_ngp_shape sh = shape_of(cfg, g->aabb);
+    v->field = nrf_ngp_create(&sh);
+    if (!v->field) return NRF_ERR_ARG;
+    v->grid_params = nrf_ngp_grid_params(v->field);
+    v->max_rays = max_rays;
+    m->n_params = v->field->n_params;
+    NRF_TRY(nrf_march_init(&v->march, v->field, g->aabb, cfg->grid_res, cfg->contract != 0, g->near,
+                           g->far, march_step(g->aabb), (float)cfg->cone, max_rays, max_samples));
+    v->march.compact = !cfg->no_compact;
+    m->rays_next = cfg->rays_per_batch < max_rays ? cfg->rays_per_batch : max_rays;
+    return NRF_OK;
+}
+
+static void ngp_init_params(nrf_model *m, nrf_rng *rng) {
+    nrf_field *f = impl(m)->field;
+    f->ops->init_params(f, m->params, rng);
+}
+
+static int ngp_param_groups(const nrf_model *m, nrf_param_group *g) {
+    size_t ng = impl(m)->grid_params;
+    g[0] = (nrf_param_group){0, ng, 0.0};                                /* hash tables */
+    g[1] = (nrf_param_group){ng, m->n_params - ng, m->cfg.weight_decay}; /* MLPs */
+    return 2;
+}
+
+static int ngp_batch_rays(const nrf_model *m) {
+    return m->rays_next;
+}
+
+static int ngp_max_batch_rays(const nrf_model *m) {
+    return impl(m)->max_rays;
+}
+
+static void density_cb(void *ctx, int n, const float *xyz, float *sigma) {
+    nrf_model *m = ctx;
+    nrf_field *f = impl(m)->field;
+    f->ops->density(f, m->params, n, xyz, sigma);
+}
+
+static nrf_status ngp_update(nrf_model *m, int64_t step, uint64_t seed) {
+    nrf_march *mr = &impl(m)->march;
+    int every = m->cfg.grid_interval > 0 ? m->cfg.grid_interval : 16;
+    if (step % every) return NRF_OK;
+    nrf_rng rng;
+    nrf_rng_init(&rng, seed, 0x6a1dull + (uint64_t)step);
+    size_t cells = (size_t)mr->grid.res * mr->grid.res * mr->grid.res;
+    int all = step < 256;
+    int batch = mr->max_samples < (1 << 18) ? mr->max_samples : (1 << 18);
+    float max_thr = 0.01f / mr->dt;
+    return nrf_occgrid_update(&mr->grid, density_cb, m, all, (int)(cells / 4), (int)(cells / 4),
+                              0.95f, max_thr, batch, &rng);
+}
+
+static double ngp_train_batch(nrf_model *m, int n, const float *o, const float *d,
+                              const float *target, const float *bg, uint64_t seed) {
+    ngp_impl *v = impl(m);
+    nrf_march *mr = &v->march;
+    v->last_samples = nrf_march_forward_train(mr, m->params, n, o, d, bg, seed);
+    float *g = mr->d_ray;
+    double sse = 0;
+    float scale = 2.0f / (3.0f * (float)n);
+    for (int i = 0; i < 3 * n; i++) {
+        float e = mr->rgb[i] - target[i];
+        g[i] = scale * e;
+        sse += (double)e * e;
+    }
+    if (!isfinite(sse)) return NAN; /* skipped: nothing reaches the gradients */
+    nrf_march_backward(mr, m->params, m->grads, g);
+    return sse / (3.0 * n);
+}
+
+/* Rays per batch follow the sample budget. */
+static void ngp_after_step(nrf_model *m, int n) {
+    int samples = impl(m)->last_samples;
+    double want = (double)n * m->cfg.target_samples / (samples > 0 ? samples : 1);
+    int next = (int)(0.8 * m->rays_next + 0.2 * want);
+    if (next < 256) next = 256;
+    if (next > impl(m)->max_rays) next = impl(m)->max_rays;
+    m->rays_next = next;
+}
+
+static void ngp_stats(const nrf_model *m, nrf_model_stats *s) {
+    const ngp_impl *v = impl(m);
+    s->samples = v->last_samples;
+    s->live = v->march.n_live;
+    s->occupied = v->march.grid.occupied_frac;
+}
+
+static nrf_status ngp_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
+                             float *rgb, float *depth, float *opacity) {
+    ngp_impl *v = impl(m);
+    int R = v->max_rays;
+    for (int r0 = 0; r0 < n; r0 += R) {
+        int cnt = n - r0 < R ? n - r0 : R;
+        NRF_TRY(nrf_march_render(&v->march, m->params, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0,
+                                 bg, rgb + 3 * (size_t)r0, depth ? depth + r0 : v->march.depth,
+                                 opacity ? opacity + r0 : NULL));
+    }
+    return NRF_OK;
+}
+
+static nrf_field *ngp_geometry(const nrf_model *m, const float **params) {
+    *params = m->params;
+    return impl(m)->field;
+}
+
+static nrf_status ngp_save(const nrf_model *m, nrf_mf_writer *w) {
+    const ngp_impl *v = impl(m);
+    int64_t gr = v->march.grid.res, shape[3] = {gr, gr, gr}, nc = (int64_t)m->n_params;
+    NRF_TRY(nrf_mf_set_i64(w, "field.grid_params", (int64_t)v->grid_params));
+    NRF_TRY(nrf_mf_set_f64(w, "occ.threshold", v->march.grid.threshold));
+    NRF_TRY(nrf_mf_add_tensor(w, "occ.density", NRF_DTYPE_F32, 3, shape, v->march.grid.density));
+    return nrf_mf_add_tensor(w, "coarse.params", NRF_DTYPE_F32, 1, &nc, m->params);
+}
+
+static nrf_status ngp_load(nrf_model *m, const nrf_mf *r) {
+    ngp_impl *v = impl(m);
+    const void *data;
+    int nd;
+    int64_t sh[4], gr = v->march.grid.res;
+    NRF_TRY(nrf_mf_tensor(r, "occ.density", NRF_DTYPE_F32, gr * gr * gr, &data, &nd, sh));
+    double thr = 0;
+    NRF_TRY(nrf_mf_get_f64(r, "occ.threshold", &thr));
+    memcpy(v->march.grid.density, data, sizeof(float) * (size_t)(gr * gr * gr));
+    nrf_occgrid_rebuild_bits(&v->march.grid, (float)thr);
+    NRF_TRY(nrf_mf_tensor(r, "coarse.params", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &nd, sh));
+    memcpy(m->params, data, sizeof(float) * m->n_params);
+    return NRF_OK;
+}
+
+static void ngp_copy_state(nrf_model *dst, const nrf_model *src) {
+    nrf_occgrid *a = &impl(dst)->march.grid;
+    const nrf_occgrid *b = &impl(src)->march.grid;
+    memcpy(a->density, b->density, sizeof(float) * (size_t)a->res * a->res * a->res);
+    nrf_occgrid_rebuild_bits(a, b->threshold);
+}
+
+static void ngp_describe(const nrf_model *m, char *buf, size_t cap) {
+    const nrf_config *c = &m->cfg;
+    snprintf(buf, cap,
+             "hash grid %d levels x %d features, 2^%d entries; %d samples/batch, occupancy grid "
+             "%d^3",
+             c->levels, c->feat, c->log2_table, c->target_samples, c->grid_res);
+}
+
+const nrf_model_ops nrf_arch_ngp = {
+    .name = "ngp",
+    .summary = "multiresolution hash encoding + tiny MLPs, occupancy-grid ray marching",
+    .config_default = ngp_config_default,
+    .check_config = ngp_check_config,
+    .check_file = ngp_check_file,
+    .create = ngp_create,
+    .destroy = ngp_destroy,
+    .init_params = ngp_init_params,
+    .param_groups = ngp_param_groups,
+    .batch_rays = ngp_batch_rays,
+    .max_batch_rays = ngp_max_batch_rays,
+    .update = ngp_update,
+    .train_batch = ngp_train_batch,
+    .after_step = ngp_after_step,
+    .stats = ngp_stats,
+    .render = ngp_render,
+    .geometry = ngp_geometry,
+    .save = ngp_save,
+    .load = ngp_load,
+    .copy_state = ngp_copy_state,
+    .describe = ngp_describe,
+    .query_batch = 1 << 16,
+    .preview_side = 48,
+    .log_density = 1,
+};

@@ -1,0 +1,25 @@
+/* The architectures nerfc knows: a new one is a file of its own and a line here. */
+#include "model/model.h"
+
+#include <string.h>
+
+extern const nrf_model_ops nrf_arch_ngp, nrf_arch_vanilla;
+
+static const nrf_model_ops *const archs[] = {
+    &nrf_arch_ngp,
+    &nrf_arch_vanilla,
+};
+
+int nrf_model_arch_count(void) {
+    return (int)(sizeof archs / sizeof *archs);
+}
+
+const nrf_model_ops *nrf_model_arch_at(int i) {
+    return i >= 0 && i < nrf_model_arch_count() ? archs[i] : NULL;
+}
+
+const nrf_model_ops *nrf_model_arch(const char *name) {
+    for (int i = 0; name && i < nrf_model_arch_count(); i++)
+        if (!strcmp(archs[i]->name, name)) return archs[i];
+    return NULL;
+}
