@@ -127,8 +127,8 @@ def body(tmp):
     make_dataset(good)
     run_dir = os.path.join(tmp, "run")
     # a vanilla field keeps the model file small and the run well under a second
-    tiny = ["--model", "vanilla", "--steps", "1", "--width", "16", "--samples", "4,4", "--rays",
-            "16", "--quiet"]
+    tiny = ["--field", "vanilla", "--steps", "1", "--mlp-width", "16", "--samples", "4,4",
+            "--rays", "16", "--quiet"]
     rc, out, err = run(["train", "--data", good, "--out", run_dir] + tiny)
     model = os.path.join(run_dir, "model.nrf")
     ok = rc == 0 and os.path.isfile(model)
@@ -186,16 +186,17 @@ def body(tmp):
                      ("--downscale", "0"), ("--downscale", "65"), ("--rays", "0"),
                      ("--samples", "1,2"), ("--samples", "abc"), ("--samples", "8"),
                      ("--lr", "nan"), ("--lr", "inf"), ("--lr", "-1"), ("--time", "0"),
-                     ("--near", "inf"), ("--far", "-2"), ("--width", "15"), ("--width", "x"),
-                     ("--depth", "0"), ("--threads", "0"), ("--seed", "-1"), ("--chunk", "0"),
-                     ("--background", "purple"), ("--model", "nerfacto")]:
+                     ("--near", "inf"), ("--far", "-2"), ("--mlp-width", "15"),
+                     ("--mlp-width", "x"), ("--mlp-depth", "0"), ("--threads", "0"),
+                     ("--seed", "-1"), ("--chunk", "0"), ("--background", "purple"),
+                     ("--field", "nerfacto")]:
         expect_error("train %s %r" % (opt, val), base + [opt, val], opt)
     rc, out, err = run(["train", "--help"])
     for opt, val in [("--levels", "0"), ("--feat", "abc"), ("--log2-table", "99"),
                      ("--batch-samples", "-1")]:
         if opt in out:  # hash-grid options, where the build has them
-            expect_error("train --model ngp %s %r" % (opt, val),
-                         base + ["--model", "ngp", opt, val], opt)
+            expect_error("train --field ngp %s %r" % (opt, val),
+                         base + ["--field", "ngp", opt, val], opt)
     expect_error("train --downscale 3 not dividing 8x8",
                  ["train", "--data", good, "--out", os.path.join(tmp, "ds3"), "--downscale", "3",
                   "--quiet"], "transforms_train.json")
@@ -268,7 +269,7 @@ def body(tmp):
     with open(model, "rb") as f:
         before = f.read()
     expect_error("train over an existing run with a bad dataset",
-                 ["train", "--data", missing_img, "--out", run_dir] + tiny, "train/r_1")
+                 ["train", "--data", missing_img, "--out", run_dir, "--force"] + tiny, "train/r_1")
     with open(model, "rb") as f:
         report(f.read() == before, "existing model untouched by a failed train")
     report([n for n in os.listdir(run_dir) if ".tmp." in n] == [], "no temporaries in run dir")

@@ -19,8 +19,8 @@ import zlib
 NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
 passed = failed = 0
 # a vanilla field keeps every run well under a second
-TINY = ["--model", "vanilla", "--steps", "1", "--width", "8", "--depth", "2", "--samples", "4,4",
-        "--rays", "16", "--quiet", "--threads", "1"]
+TINY = ["--field", "vanilla", "--steps", "1", "--mlp-width", "8", "--mlp-depth", "2", "--samples",
+        "4,4", "--rays", "16", "--quiet", "--threads", "1"]
 
 
 def run(args, timeout=60, max_file_bytes=None, env_extra=None):
@@ -480,8 +480,9 @@ def body(tmp):
             report(f.read() == before, name + ": earlier file intact")
         left = [x for x in os.listdir(os.path.dirname(path)) if ".tmp" in x]
         report(left == [], name + ": no temporary files", str(left))
-    refused("train when the disk is full", ["train", "--data", good, "--out", run_dir] + TINY,
-            [model], max_file_bytes=4096)
+    refused("train when the disk is full",
+            ["train", "--data", good, "--out", run_dir, "--force"] + TINY, [model],
+            max_file_bytes=4096)
     intact(model, mb, "train when the disk is full")
     ply = os.path.join(tmp, "exports", "mesh.ply")
     rc, out, err = run(["export", "mesh", "--model", model, "--out", ply, "--resolution", "16",

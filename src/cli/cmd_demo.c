@@ -6,41 +6,35 @@
 
 #include <string.h>
 
-static const char *demo_help =
-    "usage: nerfc demo [--out DIR] [--time SEC]\n"
+static const char *demo_usage =
+    "usage: nerfc demo [--out DIR] [--time SEC] [--field ngp|vanilla]\n"
     "\n"
     "Ray-traces the built-in scene into a Blender-format dataset (OUT/data), trains a field on\n"
     "its training views (OUT/run), prints PSNR/SSIM on the held-out test views and writes the\n"
-    "test renders (OUT/renders) and an orbit (OUT/orbit). Needs nothing from outside.\n"
-    "\n"
-    "  --out DIR       output folder (default demo_out)\n"
-    "  --time SEC      training budget in seconds (default 120)\n"
-    "  --model M       ngp (default) or vanilla\n"
-    "  --threads N     OpenMP threads\n";
+    "test renders (OUT/renders) and an orbit (OUT/orbit). Needs nothing from outside. A demo\n"
+    "replaces what an earlier demo wrote in OUT.\n"
+    "\n";
 
 int nrf_cmd_demo(int argc, char **argv) {
     double t_start = nrf_now();
     const char *out = "demo_out";
     double budget = 120;
-    const char *arch = "ngp";
-    long threads = 0;
-    nrf_args a = {argc, argv, 0, "demo"};
-    const char *opt;
-    nrf_status s = NRF_OK;
-    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
-        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
-            fputs(demo_help, stdout);
-            return 0;
-        } else if (!strcmp(opt, "--out"))
-            s = nrf_args_value(&a, opt, &out);
-        else if (!strcmp(opt, "--time"))
-            s = nrf_args_double(&a, opt, 5, 1e6, &budget);
-        else if (!strcmp(opt, "--threads"))
-            s = nrf_args_int(&a, opt, 1, 1024, &threads);
-        else
-            return nrf_cli_unknown("demo", opt);
-    }
-    if (s != NRF_OK) return nrf_cli_error("demo") + 1;
+    char arch[16] = "ngp";
+    int threads = 0;
+    nrf_opt opts[] = {
+        {"--out", NRF_OPT_PATH, &out, .meta = "DIR", .help = "output folder (default demo_out)"},
+        {"--time", NRF_OPT_DOUBLE, &budget, 5, 1e6, "SEC",
+         .help = "training budget in seconds (default 120)"},
+        {"--field", NRF_OPT_CHOICE, arch, .cap = sizeof arch, .meta = "ngp|vanilla",
+         .choices = "ngp|vanilla", .help = "field architecture (default ngp)"},
+        {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
+        {"--model", NRF_OPT_RENAMED,
+         .help = "the field architecture is now --field ngp|vanilla (--model names a model "
+                 "file)"},
+    };
+    nrf_cmd cmd = NRF_CMD("demo", demo_usage, opts);
+    int prc = nrf_opts_parse(&cmd, argc, argv);
+    if (prc >= 0) return prc;
     char data[4200], run[4200], model[4300], renders[4200];
     if (nrf_path_join(data, sizeof data, out, "data") != NRF_OK ||
         nrf_path_join(run, sizeof run, out, "run") != NRF_OK ||
@@ -76,7 +70,8 @@ int nrf_cmd_demo(int argc, char **argv) {
         ta.cfg.target_samples = 1 << 17;
     }
     ta.cfg.time_budget = budget;
-    ta.cfg.threads = (int)threads;
+    ta.cfg.threads = threads;
+    ta.force = 1; /* the demo's own folder: a new demo replaces the last one */
     nrf_log("demo: training the %s field for %.0f s", arch, budget);
     int rc = nrf_run_train(&ta);
     if (rc != 0) return rc;

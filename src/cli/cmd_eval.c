@@ -30,25 +30,6 @@ static double median(double *v, int n) {
     return m;
 }
 
-static const char *eval_help =
-    "usage: nerfc eval --model FILE --data DIR [options]\n"
-    "\n"
-    "Renders every view of a split and reports PSNR and SSIM against the ground truth,\n"
-    "composited on the evaluation background (white by default, as the NeRF protocol).\n"
-    "\n"
-    "  --model FILE        model file (required)\n"
-    "  --data DIR          dataset folder (required)\n"
-    "  --split S           test|val|train (default test)\n"
-    "  --downscale N       evaluate at 1/N resolution (default: the model's training downscale)\n"
-    "  --limit N           first N views only\n"
-    "  --background B      white|black (default white)\n"
-    "  --threads N         OpenMP threads\n"
-    "  --json              print one JSON object on stdout and nothing else\n"
-    "  --out DIR           also write the rendered views as PNGs\n"
-    "  --report FILE       also write a self-contained HTML report: summary, per-view table,\n"
-    "                      worst and best views with error images, training curves from the\n"
-    "                      metrics.jsonl next to the model\n";
-
 static const char *background_name(nrf_background bg) {
     return bg == NRF_BG_BLACK ? "black" : bg == NRF_BG_WHITE ? "white" : "random";
 }
@@ -69,6 +50,10 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
     }
     nrf_model m;
     if (nrf_model_load(&m, ea->model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
+    if (nrf_cli_check_scene(ea->scene, &m, ea->model) != NRF_OK) {
+        nrf_model_free(&m);
+        return nrf_cli_error(cmd);
+    }
     nrf_load_opts lo;
     nrf_load_opts_default(&lo);
     lo.split = ea->split;
@@ -129,7 +114,7 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
         }
         if (ea->out) {
             char name[64], path[4200];
-            snprintf(name, sizeof name, "%s_%03d.png", ea->split, k);
+            snprintf(name, sizeof name, NRF_VIEW_PNG, k);
             if (nrf_path_join(path, sizeof path, ea->out, name) != NRF_OK ||
                 nrf_write_rgb_png(path, vb.rgb, cam->w, cam->h) != NRF_OK) {
                 rc = nrf_cli_error(cmd);
@@ -216,6 +201,23 @@ int nrf_run_eval(nrf_eval_args *ea) {
     return run_eval(ea, NULL);
 }
 
+nrf_status nrf_cli_check_scene(const nrf_scene_args *sc, const nrf_model *m, const char *path) {
+    char msg[2048] = "";
+    if (sc && nrf_scene_args_contradictions(sc, &m->cfg, "model's", msg, sizeof msg) > 0)
+        return nrf_fail(NRF_ERR_ARG,
+                        "%s: %s (the scene options are stored in the model; leave "
+                        "them out to use the model's)",
+                        path, msg);
+    return NRF_OK;
+}
+
+static const char *eval_usage =
+    "usage: nerfc eval --model FILE --data DIR [options]\n"
+    "\n"
+    "Renders every view of a split and reports PSNR and SSIM against the ground truth,\n"
+    "composited on the evaluation background (white by default, as the NeRF protocol).\n"
+    "\n";
+
 int nrf_cmd_eval(int argc, char **argv) {
     const char *report = NULL;
     nrf_eval_args ea;
@@ -223,45 +225,43 @@ int nrf_cmd_eval(int argc, char **argv) {
     ea.split = "test";
     ea.downscale = 0;
     ea.bg = NRF_BG_WHITE;
-    nrf_args a = {argc, argv, 0, "eval"};
-    const char *opt, *str;
-    nrf_status s = NRF_OK;
-    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
-        long v;
-        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
-            fputs(eval_help, stdout);
-            return 0;
-        } else if (!strcmp(opt, "--model"))
-            s = nrf_args_value(&a, opt, &ea.model);
-        else if (!strcmp(opt, "--data"))
-            s = nrf_args_data(&a, opt, &ea.data);
-        else if (!strcmp(opt, "--out"))
-            s = nrf_args_value(&a, opt, &ea.out);
-        else if (!strcmp(opt, "--report"))
-            s = nrf_args_value(&a, opt, &report);
-        else if (!strcmp(opt, "--split")) {
-            if ((s = nrf_args_value(&a, opt, &ea.split)) == NRF_OK && strcmp(ea.split, "test") &&
-                strcmp(ea.split, "val") && strcmp(ea.split, "train"))
-                s = nrf_fail(NRF_ERR_ARG, "--split: '%s' is not test, val or train", ea.split);
-        } else if (!strcmp(opt, "--downscale")) {
-            if ((s = nrf_args_int(&a, opt, 1, 64, &v)) == NRF_OK) ea.downscale = (int)v;
-        } else if (!strcmp(opt, "--limit")) {
-            if ((s = nrf_args_int(&a, opt, 1, 1000000, &v)) == NRF_OK) ea.limit = (int)v;
-        } else if (!strcmp(opt, "--threads")) {
-            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) omp_set_num_threads((int)v);
-        } else if (!strcmp(opt, "--background")) {
-            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK &&
-                (s = nrf_parse_background(str, &ea.bg)) == NRF_OK && ea.bg == NRF_BG_RANDOM)
-                s = nrf_fail(NRF_ERR_ARG, "--background: evaluation needs white or black");
-        } else if (!strcmp(opt, "--json"))
-            ea.json = 1;
-        else
-            return nrf_cli_unknown("eval", opt);
-    }
-    if (s != NRF_OK) return nrf_cli_error("eval") + 1;
+    int threads = 0;
+    nrf_scene_args sc;
+    nrf_scene_args_init(&sc);
+    nrf_opt opts[] = {
+        {"--model", NRF_OPT_PATH, &ea.model, .help = "model file (required)"},
+        {"--data", NRF_OPT_DATA, &ea.data,
+         .help = "dataset folder, or its transforms.json (required)"},
+        {"--split", NRF_OPT_CHOICE, &ea.split, .meta = "S", .choices = NRF_SPLITS,
+         .help = "train|val|test|all (default test)"},
+        {"--downscale", NRF_OPT_INT, &ea.downscale, 1, 64,
+         .help = "evaluate at 1/N resolution (default: the model's training downscale)"},
+        {"--limit", NRF_OPT_INT, &ea.limit, 1, 1000000, .help = "first N views only"},
+        {"--background", NRF_OPT_CUSTOM, &ea.bg, .meta = "B", .parse = nrf_opt_background_wb,
+         .help = "white|black (default white)"},
+        {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
+        {"--json", NRF_OPT_FLAG, &ea.json,
+         .help = "print one JSON object on stdout and nothing else"},
+        {"--out", NRF_OPT_PATH, &ea.out, .meta = "DIR",
+         .help = "also write the rendered views as OUT/NNNN.png (as render --out)"},
+        {"--report", NRF_OPT_PATH, &report,
+         .help = "also write a self-contained HTML report: summary, per-view table,\n"
+                 "worst and best views with error images, training curves from the\n"
+                 "metrics.jsonl next to the model"},
+    };
+    nrf_cmd cmd = NRF_CMD("eval", eval_usage, opts);
+    nrf_opt scene_opts[NRF_SCENE_NOPTS];
+    nrf_scene_opts(scene_opts, &sc);
+    cmd.extra = scene_opts;
+    cmd.n_extra = NRF_SCENE_NOPTS;
+    cmd.extra_heading = "scene options (accepted where they agree with the model's stored ones):";
+    int rc = nrf_opts_parse(&cmd, argc, argv);
+    if (rc >= 0) return rc;
+    if (threads > 0) omp_set_num_threads(threads);
     if (!ea.model || !ea.data) {
         fprintf(stderr, "nerfc eval: --model FILE and --data DIR are required\n");
         return 2;
     }
+    ea.scene = &sc;
     return run_eval(&ea, report);
 }

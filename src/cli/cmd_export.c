@@ -16,37 +16,32 @@ static const char *export_help =
     "usage: nerfc export mesh --model FILE --out mesh.ply|mesh.obj [options]\n"
     "       nerfc export points --model FILE --out points.ply [options]\n"
     "\n"
-    "mesh: samples the density on a grid over the scene box and extracts the surface at a\n"
-    "density threshold (marching cubes); vertices carry normals (from the density gradient) and\n"
+    "mesh: the surface at a density threshold (marching cubes), with normals and colours.\n"
+    "points: a point cloud of the surfaces seen from a set of views.\n"
+    "nerfc export mesh --help and nerfc export points --help list their options.\n";
+
+static const char *mesh_usage =
+    "usage: nerfc export mesh --model FILE --out mesh.ply|mesh.obj [options]\n"
+    "\n"
+    "Samples the density on a grid over the scene box and extracts the surface at a density\n"
+    "threshold (marching cubes); vertices carry normals (from the density gradient) and\n"
     "colours (the field seen from just outside the surface). PLY (binary) or OBJ by extension.\n"
+    "\n";
+
+static const char *points_usage =
+    "usage: nerfc export points --model FILE --out points.ply [options]\n"
     "\n"
-    "  --model FILE        model file (required)\n"
-    "  --out FILE          output .ply or .obj (required)\n"
-    "  --resolution N      grid samples per axis, 2..1024 (default 256)\n"
-    "  --threshold T       density iso-level (default: the level whose silhouettes best match\n"
-    "                      the model's own renders in 8 small orbit views)\n"
-    "  --bbox x0,y0,z0,x1,y1,z1  region to mesh (default: the model's scene box)\n"
-    "  --no-color          skip vertex colours\n"
-    "  --threads N         OpenMP threads\n"
-    "\n"
-    "points: renders views, keeps pixels with opacity > 0.9 as points at their depth, with the\n"
+    "Renders views, keeps pixels with opacity > 0.9 as points at their depth, with the\n"
     "rendered colour and the density-gradient normal; binary PLY.\n"
-    "\n"
-    "  --model FILE        model file (required)\n"
-    "  --out FILE          output .ply (required)\n"
-    "  --n N               at most N points, a uniform random subset (default 1000000)\n"
-    "  --data DIR          render the training cameras of this dataset (default: orbit views)\n"
-    "  --views N           use N views (evenly spaced training cameras; orbit default 60)\n"
-    "  --threads N         OpenMP threads\n";
+    "\n";
 
 static int has_ext(const char *path, const char *ext) {
     size_t n = strlen(path), e = strlen(ext);
     return n > e && !strcasecmp(path + n - e, ext);
 }
 
-static nrf_status parse_bbox(nrf_args *a, const char *opt, float bb[6]) {
-    const char *s;
-    NRF_TRY(nrf_args_value(a, opt, &s));
+static nrf_status parse_bbox(const char *opt, const char *s, void *dst) {
+    float *bb = dst;
     const char *p = s;
     for (int k = 0; k < 6; k++) {
         char *end;
@@ -77,33 +72,26 @@ static int export_mesh(int argc, char **argv) {
     const char *cmd = "export mesh", *model = NULL, *out = NULL;
     nrf_mesh_opts mo;
     nrf_mesh_opts_default(&mo);
-    nrf_args a = {argc, argv, 0, cmd};
-    const char *opt;
-    nrf_status s = NRF_OK;
-    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
-        long v;
-        double d;
-        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
-            fputs(export_help, stdout);
-            return 0;
-        } else if (!strcmp(opt, "--model"))
-            s = nrf_args_value(&a, opt, &model);
-        else if (!strcmp(opt, "--out"))
-            s = nrf_args_value(&a, opt, &out);
-        else if (!strcmp(opt, "--resolution")) {
-            if ((s = nrf_args_int(&a, opt, 2, 1024, &v)) == NRF_OK) mo.resolution = (int)v;
-        } else if (!strcmp(opt, "--threshold")) {
-            if ((s = nrf_args_double(&a, opt, 1e-30, 1e30, &d)) == NRF_OK) mo.threshold = (float)d;
-        } else if (!strcmp(opt, "--bbox")) {
-            if ((s = parse_bbox(&a, opt, mo.bbox)) == NRF_OK) mo.use_bbox = 1;
-        } else if (!strcmp(opt, "--no-color"))
-            mo.colors = 0;
-        else if (!strcmp(opt, "--threads")) {
-            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) omp_set_num_threads((int)v);
-        } else
-            return nrf_cli_unknown(cmd, opt);
-    }
-    if (s != NRF_OK) return nrf_cli_error(cmd) + 1;
+    int threads = 0, no_color = 0;
+    nrf_opt opts[] = {
+        {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
+        {"--out", NRF_OPT_PATH, &out, .help = "output .ply or .obj (required)"},
+        {"--resolution", NRF_OPT_INT, &mo.resolution, 2, 1024,
+         .help = "grid samples per axis, 2..1024 (default 256)"},
+        {"--threshold", NRF_OPT_FLOAT, &mo.threshold, 1e-30, 1e30, "T",
+         .help = "density iso-level (default: the level whose silhouettes best match\n"
+                 "the model's own renders in 8 small orbit views)"},
+        {"--bbox", NRF_OPT_CUSTOM, mo.bbox, .meta = "x0,y0,z0,x1,y1,z1", .parse = parse_bbox,
+         .help = "region to mesh (default: the model's scene box)"},
+        {"--no-color", NRF_OPT_FLAG, &no_color, .help = "skip vertex colours"},
+        {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
+    };
+    nrf_cmd c = NRF_CMD(cmd, mesh_usage, opts);
+    int prc = nrf_opts_parse(&c, argc, argv);
+    if (prc >= 0) return prc;
+    if (nrf_opts_seen(&c, "--bbox")) mo.use_bbox = 1;
+    if (no_color) mo.colors = 0;
+    if (threads > 0) omp_set_num_threads(threads);
     if (!model || !out) {
         fprintf(stderr, "nerfc export mesh: needs --model FILE and --out FILE.ply|FILE.obj\n");
         return 2;
@@ -142,33 +130,27 @@ static int export_mesh(int argc, char **argv) {
 
 static int export_points(int argc, char **argv) {
     const char *cmd = "export points", *model = NULL, *out = NULL, *data = NULL;
-    long views = 0;
+    int views = 0;
     nrf_points_opts po;
     nrf_points_opts_default(&po);
-    nrf_args a = {argc, argv, 0, cmd};
-    const char *opt;
-    nrf_status s = NRF_OK;
-    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
-        long v;
-        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
-            fputs(export_help, stdout);
-            return 0;
-        } else if (!strcmp(opt, "--model"))
-            s = nrf_args_value(&a, opt, &model);
-        else if (!strcmp(opt, "--out"))
-            s = nrf_args_value(&a, opt, &out);
-        else if (!strcmp(opt, "--data"))
-            s = nrf_args_data(&a, opt, &data);
-        else if (!strcmp(opt, "--n")) {
-            if ((s = nrf_args_int(&a, opt, 1, 100000000, &v)) == NRF_OK) po.max_points = (int)v;
-        } else if (!strcmp(opt, "--views"))
-            s = nrf_args_int(&a, opt, 1, 100000, &views);
-        else if (!strcmp(opt, "--threads")) {
-            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) omp_set_num_threads((int)v);
-        } else
-            return nrf_cli_unknown(cmd, opt);
-    }
-    if (s != NRF_OK) return nrf_cli_error(cmd) + 1;
+    int threads = 0;
+    nrf_opt opts[] = {
+        {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
+        {"--out", NRF_OPT_PATH, &out, .help = "output .ply (required)"},
+        {"--limit", NRF_OPT_INT, &po.max_points, 1, 100000000,
+         .help = "at most N points, a uniform random subset (default 1000000)"},
+        {"--data", NRF_OPT_DATA, &data,
+         .help = "render the training cameras of this dataset (default: orbit views)"},
+        {"--views", NRF_OPT_INT, &views, 1, 100000,
+         .help = "use N views (evenly spaced training cameras; orbit default 60)"},
+        {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
+        {"--n", NRF_OPT_RENAMED,
+         .help = "the point count is now --limit N (as in eval and render)"},
+    };
+    nrf_cmd c = NRF_CMD(cmd, points_usage, opts);
+    int prc = nrf_opts_parse(&c, argc, argv);
+    if (prc >= 0) return prc;
+    if (threads > 0) omp_set_num_threads(threads);
     if (!model || !out) {
         fprintf(stderr, "nerfc export points: needs --model FILE and --out FILE.ply\n");
         return 2;
@@ -206,7 +188,7 @@ static int export_points(int argc, char **argv) {
     }
     double t0 = nrf_now();
     nrf_mesh pts;
-    s = nrf_export_points(&m, cams, n_cams, &po, &pts);
+    nrf_status s = nrf_export_points(&m, cams, n_cams, &po, &pts);
     free(cams);
     nrf_model_free(&m);
     if (s != NRF_OK) {

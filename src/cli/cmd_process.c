@@ -21,23 +21,14 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-static const char *process_help =
+static const char *process_usage =
     "usage: nerfc process IMAGES_DIR --out DATASET_DIR [options]\n"
     "       nerfc process --video FILE --fps N --out DATASET_DIR [options]\n"
     "\n"
     "Estimates camera poses with colmap (Debian package 'colmap'; video frames are extracted with\n"
     "'ffmpeg') and writes DATASET_DIR/transforms.json with DATASET_DIR/images/, ready for\n"
     "nerfc train. Runs on the CPU.\n"
-    "\n"
-    "  --out DIR             dataset folder to create (required)\n"
-    "  --video FILE          extract frames from a video first (with --fps, default 2)\n"
-    "  --fps N               frames per second taken from the video\n"
-    "  --matcher M           exhaustive|sequential (default: sequential for a video, else\n"
-    "                        exhaustive)\n"
-    "  --max-image-size N    longest side SIFT works on (default 1024; colmap's is 3200)\n"
-    "  --camera-model M      OPENCV|PINHOLE|SIMPLE_RADIAL|OPENCV_FISHEYE (default OPENCV, one\n"
-    "                        camera shared by all images)\n"
-    "  --threads N           threads for colmap (default: all cores)\n";
+    "\n";
 
 /* Runs argv with stdout and stderr appended to log; returns the exit status, or -1 when the
  * program could not be started (message set). */
@@ -66,23 +57,6 @@ static int run_tool(char *const argv[], const char *log) {
         return -1;
     }
     return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + (WIFSIGNALED(st) ? WTERMSIG(st) : 0);
-}
-
-/* Whether an executable of that name is on PATH. */
-static int have_tool(const char *name) {
-    const char *path = getenv("PATH");
-    if (!path) return 0;
-    char buf[4200];
-    while (*path) {
-        const char *e = strchr(path, ':');
-        size_t n = e ? (size_t)(e - path) : strlen(path);
-        if (n > 0 && n < 4000) {
-            snprintf(buf, sizeof buf, "%.*s/%s", (int)n, path, name);
-            if (access(buf, X_OK) == 0) return 1;
-        }
-        path += n + (e ? 1 : 0);
-    }
-    return 0;
 }
 
 static int is_image_name(const char *n) {
@@ -176,43 +150,28 @@ static nrf_status write_transforms(const nrf_scene_desc *d, const char *out) {
 int nrf_cmd_process(int argc, char **argv) {
     const char *cmd = "process", *images = NULL, *out = NULL, *video = NULL, *matcher = NULL;
     const char *cam_model = "OPENCV";
-    long fps = 2, max_size = 1024, threads = 0;
-    nrf_args a = {argc, argv, 0, cmd};
-    const char *opt;
+    int fps = 2, max_size = 1024, threads = 0;
+    nrf_opt opts[] = {
+        {"--out", NRF_OPT_PATH, &out, .meta = "DIR", .help = "dataset folder to create (required)"},
+        {"--video", NRF_OPT_PATH, &video,
+         .help = "extract frames from a video first (with --fps, default 2)"},
+        {"--fps", NRF_OPT_INT, &fps, 1, 240, .help = "frames per second taken from the video"},
+        {"--matcher", NRF_OPT_CHOICE, &matcher, .meta = "M", .choices = "exhaustive|sequential",
+         .help = "exhaustive|sequential (default: sequential for a video, else\nexhaustive)"},
+        {"--max-image-size", NRF_OPT_INT, &max_size, 64, 16384,
+         .help = "longest side SIFT works on (default 1024; colmap's is 3200)"},
+        {"--camera-model", NRF_OPT_CHOICE, &cam_model, .meta = "M",
+         .choices = "OPENCV|PINHOLE|SIMPLE_RADIAL|OPENCV_FISHEYE",
+         .help = "OPENCV|PINHOLE|SIMPLE_RADIAL|OPENCV_FISHEYE (default OPENCV, one\n"
+                 "camera shared by all images)"},
+        {"--threads", NRF_OPT_INT, &threads, 1, 1024,
+         .help = "threads for colmap (default: all cores)"},
+    };
+    nrf_cmd c = NRF_CMD(cmd, process_usage, opts);
+    c.positional = &images;
+    int prc = nrf_opts_parse(&c, argc, argv);
+    if (prc >= 0) return prc;
     nrf_status s = NRF_OK;
-    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
-        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
-            fputs(process_help, stdout);
-            return 0;
-        } else if (!strcmp(opt, "--out"))
-            s = nrf_args_value(&a, opt, &out);
-        else if (!strcmp(opt, "--video"))
-            s = nrf_args_value(&a, opt, &video);
-        else if (!strcmp(opt, "--fps"))
-            s = nrf_args_int(&a, opt, 1, 240, &fps);
-        else if (!strcmp(opt, "--matcher")) {
-            if ((s = nrf_args_value(&a, opt, &matcher)) == NRF_OK &&
-                strcmp(matcher, "exhaustive") && strcmp(matcher, "sequential"))
-                s = nrf_fail(NRF_ERR_ARG, "--matcher: '%s' is not exhaustive or sequential",
-                             matcher);
-        } else if (!strcmp(opt, "--max-image-size"))
-            s = nrf_args_int(&a, opt, 64, 16384, &max_size);
-        else if (!strcmp(opt, "--camera-model")) {
-            if ((s = nrf_args_value(&a, opt, &cam_model)) == NRF_OK &&
-                strcmp(cam_model, "OPENCV") && strcmp(cam_model, "PINHOLE") &&
-                strcmp(cam_model, "SIMPLE_RADIAL") && strcmp(cam_model, "OPENCV_FISHEYE"))
-                s = nrf_fail(NRF_ERR_ARG,
-                             "--camera-model: '%s' is not OPENCV, PINHOLE, SIMPLE_RADIAL or "
-                             "OPENCV_FISHEYE",
-                             cam_model);
-        } else if (!strcmp(opt, "--threads"))
-            s = nrf_args_int(&a, opt, 1, 1024, &threads);
-        else if (opt[0] != '-' && !images)
-            images = opt;
-        else
-            return nrf_cli_unknown(cmd, opt);
-    }
-    if (s != NRF_OK) return nrf_cli_error(cmd) + 1;
     if (!out || (!images && !video) || (images && video)) {
         fprintf(stderr, "nerfc process: needs IMAGES_DIR or --video FILE, and --out DIR (see "
                         "nerfc process --help)\n");
@@ -220,8 +179,9 @@ int nrf_cmd_process(int argc, char **argv) {
     }
     if (!matcher) matcher = video ? "sequential" : "exhaustive";
     static const char *tools[] = {"colmap", "ffmpeg"};
+    char tool[4200];
     for (int k = 0; k < (video ? 2 : 1); k++)
-        if (!have_tool(tools[k])) {
+        if (!nrf_find_program(tools[k], tool, sizeof tool)) {
             nrf_fail(NRF_ERR_IO, "%s is not installed (on Debian: apt-get install %s)", tools[k],
                      tools[k]);
             return nrf_cli_error(cmd);
@@ -246,7 +206,7 @@ int nrf_cmd_process(int argc, char **argv) {
     if (video) {
         char pattern[4300], vf[64];
         snprintf(pattern, sizeof pattern, "%s/%%05d.jpg", img_dir);
-        snprintf(vf, sizeof vf, "fps=%ld", fps);
+        snprintf(vf, sizeof vf, "fps=%d", fps);
         char *av[] = {"ffmpeg", "-nostdin",  "-y", "-i",    (char *)video, "-vf",
                       vf,       "-qscale:v", "2",  pattern, NULL};
         t = nrf_now();
@@ -269,8 +229,8 @@ int nrf_cmd_process(int argc, char **argv) {
     }
     remove(db);
     char th[32], ms[32];
-    snprintf(th, sizeof th, "%ld", threads);
-    snprintf(ms, sizeof ms, "%ld", max_size);
+    snprintf(th, sizeof th, "%d", threads);
+    snprintf(ms, sizeof ms, "%d", max_size);
     char *fe[] = {"colmap",
                   "feature_extractor",
                   "--database_path",

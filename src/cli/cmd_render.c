@@ -3,6 +3,7 @@
 #include "core/fs.h"
 #include "core/log.h"
 #include "io/nrf.h"
+#include "io/video.h"
 #include "model/paths.h"
 #include "model/view.h"
 #include "scene/load.h"
@@ -17,260 +18,17 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-static const char *render_help =
+static const char *render_usage =
     "usage: nerfc render --model FILE CAMERAS (--out DIR | --video FILE) [options]\n"
     "\n"
     "Renders a dataset's cameras or a camera path to OUT/NNNN.png and/or a video.\n"
-    "\n"
-    "  --model FILE        model file (required)\n"
-    "cameras (one of):\n"
-    "  --data DIR          the cameras of a dataset split (--split, --limit, --downscale)\n"
-    "  --orbit N           N views on a circle around the scene's up axis (+z), looking at the\n"
-    "                      centre, at the training cameras' mean distance and elevation\n"
-    "    --radius R        orbit distance from the centre instead\n"
-    "    --elevation DEG   orbit elevation in degrees instead\n"
-    "  --spiral N          N views on an LLFF-style spiral (2 turns) around the mean training\n"
-    "                      pose, looking at the focus of the optical axes; radii from the 90th\n"
-    "                      percentile of the camera offsets. Reads the training cameras of\n"
-    "                      --data DIR when given, else spirals around the model's mean camera\n"
-    "  --interpolate N     N views on a smooth path through the cameras of --data DIR (split\n"
-    "                      train unless --split), in file order: Catmull-Rom positions,\n"
-    "                      slerped rotations\n"
-    "  --camera-path FILE  a nerfstudio camera_path.json: every entry of \"camera_path\" at\n"
-    "                      render_width x render_height\n"
-    "options:\n"
-    "  --split S           test|val|train (default test; train for --spiral/--interpolate)\n"
-    "  --downscale N       load dataset cameras at 1/N resolution (default: the model's\n"
-    "                      training downscale)\n"
-    "  --limit N           first N dataset cameras only\n"
-    "  --width W --height H  image size (default: the cameras'; one alone keeps the aspect)\n"
-    "  --background B      white|black (default white)\n"
-    "  --depth             also write OUT/depth_NNNN.png (16-bit, value = round(depth / scale),\n"
-    "                      0 = no surface, scale in OUT/depth_scale.json) and\n"
-    "                      OUT/depth_NNNN_preview.png (turbo colour map, near warm, far cool)\n"
-    "  --opacity           also write OUT/opacity_NNNN.png (8-bit grey)\n"
-    "  --video FILE        encode the frames to FILE (H.264 .mp4) with ffmpeg; --out then\n"
-    "                      becomes optional\n"
-    "  --fps F             video frame rate (default: the camera path's, else 30)\n"
-    "  --threads N         OpenMP threads\n"
-    "  --out DIR           folder for the PNG frames\n";
+    "\n";
 
-/* --- video through ffmpeg ------------------------------------------------------------------ */
-
-typedef struct {
-    pid_t pid;
-    int fd;    /* ffmpeg's stdin */
-    FILE *log; /* ffmpeg's stdout and stderr (an unlinked temporary) */
-    int w, h;
-    uint8_t *frame;
-    char path[4096], tmp[4200];
-} video_out;
-
-/* For the signal handler: the encoder to stop and the temporary to remove. */
-static volatile pid_t g_video_pid;
-static char g_video_tmp[4200];
-
+/* A fatal signal during a video: stop the encoder, remove its temporary, die of the signal. */
 static void on_fatal_signal(int sig) {
-    if (g_video_pid > 0) kill(g_video_pid, SIGKILL);
-    if (g_video_tmp[0]) unlink(g_video_tmp);
+    nrf_video_signal_cleanup();
     signal(sig, SIG_DFL);
     raise(sig);
-}
-
-/* Full path of an executable on PATH, or 0. */
-static int find_on_path(const char *name, char *out, size_t cap) {
-    const char *path = getenv("PATH");
-    if (!path) return 0;
-    while (*path) {
-        const char *e = strchr(path, ':');
-        size_t n = e ? (size_t)(e - path) : strlen(path);
-        if (n > 0 && n + strlen(name) + 2 <= cap) {
-            snprintf(out, cap, "%.*s/%s", (int)n, path, name);
-            if (access(out, X_OK) == 0) return 1;
-        }
-        path += n + (e ? 1 : 0);
-    }
-    return 0;
-}
-
-/* The last non-empty line ffmpeg printed. */
-static void last_log_line(FILE *log, char *buf, size_t cap) {
-    buf[0] = 0;
-    if (!log) return;
-    fflush(log);
-    rewind(log);
-    char line[1024];
-    while (fgets(line, sizeof line, log)) {
-        size_t n = strlen(line);
-        while (n && (line[n - 1] == '\n' || line[n - 1] == '\r' || line[n - 1] == ' ')) n--;
-        line[n] = 0;
-        if (n) { /* keep it, truncated to fit */
-            size_t k = n < cap - 1 ? n : cap - 1;
-            memcpy(buf, line, k);
-            buf[k] = 0;
-        }
-    }
-}
-
-static void video_abort(video_out *v) {
-    if (v->fd >= 0) close(v->fd);
-    v->fd = -1;
-    if (v->pid > 0) {
-        kill(v->pid, SIGKILL);
-        while (waitpid(v->pid, NULL, 0) < 0 && errno == EINTR) {
-        }
-    }
-    v->pid = 0;
-    g_video_pid = 0;
-    if (v->tmp[0]) unlink(v->tmp);
-    v->tmp[0] = 0;
-    g_video_tmp[0] = 0;
-    if (v->log) fclose(v->log);
-    v->log = NULL;
-    free(v->frame);
-    v->frame = NULL;
-}
-
-static nrf_status video_start(video_out *v, const char *ffmpeg, const char *path, int w, int h,
-                              double fps) {
-    memset(v, 0, sizeof *v);
-    v->fd = -1;
-    v->w = w;
-    v->h = h;
-    if (strlen(path) >= sizeof v->path) return nrf_fail(NRF_ERR_ARG, "%s: path too long", path);
-    snprintf(v->path, sizeof v->path, "%s", path);
-    /* the temporary keeps the extension (ffmpeg picks the container from it) */
-    const char *slash = strrchr(path, '/'), *dot = strrchr(path, '.');
-    int has_ext = dot && (!slash || dot > slash + 1) && dot[1];
-    if (has_ext)
-        snprintf(v->tmp, sizeof v->tmp, "%.*s.tmp.%ld%s", (int)(dot - path), path, (long)getpid(),
-                 dot);
-    else
-        snprintf(v->tmp, sizeof v->tmp, "%s.tmp.%ld", path, (long)getpid());
-    if (slash && slash > path) {
-        char dir[4096];
-        snprintf(dir, sizeof dir, "%.*s", (int)(slash - path), path);
-        NRF_TRY(nrf_mkdirs(dir));
-    }
-    v->frame = malloc((size_t)w * h * 3);
-    v->log = tmpfile();
-    if (!v->frame || !v->log) {
-        video_abort(v);
-        return nrf_fail(NRF_ERR_NOMEM, "%s: cannot set up the video encoder", path);
-    }
-    char size[64], rate[64], pad[128];
-    snprintf(size, sizeof size, "%dx%d", w, h);
-    snprintf(rate, sizeof rate, "%.9g", fps);
-    /* yuv420p needs even sides: pad odd ones by a black row/column */
-    snprintf(pad, sizeof pad, "pad=%d:%d", w + (w & 1), h + (h & 1));
-    const char *av[32];
-    int a = 0;
-    const char *fixed[] = {"ffmpeg", "-hide_banner", "-loglevel", "error", "-y",
-                           "-f",     "rawvideo",     "-pix_fmt",  "rgb24", "-s",
-                           size,     "-r",           rate,        "-i",    "-"};
-    for (size_t i = 0; i < sizeof fixed / sizeof *fixed; i++) av[a++] = fixed[i];
-    if ((w | h) & 1) av[a++] = "-vf", av[a++] = pad;
-    av[a++] = "-c:v", av[a++] = "libx264", av[a++] = "-pix_fmt", av[a++] = "yuv420p";
-    if (!has_ext) av[a++] = "-f", av[a++] = "mp4";
-    av[a++] = v->tmp;
-    av[a] = NULL;
-    int fds[2];
-    if (pipe2(fds, O_CLOEXEC) != 0) {
-        video_abort(v);
-        return nrf_fail(NRF_ERR_IO, "cannot start ffmpeg: %s", strerror(errno));
-    }
-    fflush(NULL);
-    pid_t pid = fork();
-    if (pid < 0) {
-        int err = errno;
-        close(fds[0]);
-        close(fds[1]);
-        video_abort(v);
-        return nrf_fail(NRF_ERR_IO, "cannot start ffmpeg: %s", strerror(err));
-    }
-    if (pid == 0) {
-        /* own process group: a Ctrl-C reaches nerfc, which stops ffmpeg and cleans up */
-        setpgid(0, 0);
-        dup2(fds[0], 0);
-        dup2(fileno(v->log), 1);
-        dup2(fileno(v->log), 2);
-        execv(ffmpeg, (char *const *)av);
-        _exit(127);
-    }
-    close(fds[0]);
-    v->fd = fds[1];
-    v->pid = pid;
-    snprintf(g_video_tmp, sizeof g_video_tmp, "%s", v->tmp);
-    g_video_pid = pid;
-    return NRF_OK;
-}
-
-static nrf_status video_fail(video_out *v, const char *what) {
-    char msg[600];
-    last_log_line(v->log, msg, sizeof msg);
-    nrf_status s =
-        nrf_fail(NRF_ERR_IO, "%s: ffmpeg %s%s%s", v->path, what, msg[0] ? ": " : "", msg);
-    video_abort(v);
-    return s;
-}
-
-static nrf_status video_frame(video_out *v, const float *rgb) {
-    size_t n = (size_t)v->w * v->h * 3;
-    for (size_t i = 0; i < n; i++) {
-        float x = rgb[i];
-        v->frame[i] = !(x > 0) ? 0 : x >= 1 ? 255 : (uint8_t)(x * 255.0f + 0.5f);
-    }
-    const uint8_t *p = v->frame;
-    while (n > 0) {
-        ssize_t k = write(v->fd, p, n);
-        if (k < 0 && errno == EINTR) continue;
-        if (k <= 0) {
-            /* ffmpeg has gone: reap it for its message */
-            close(v->fd);
-            v->fd = -1;
-            int st = 0;
-            while (waitpid(v->pid, &st, 0) < 0 && errno == EINTR) {
-            }
-            v->pid = 0;
-            return video_fail(v, "stopped reading frames");
-        }
-        p += k;
-        n -= (size_t)k;
-    }
-    return NRF_OK;
-}
-
-static nrf_status video_finish(video_out *v) {
-    close(v->fd);
-    v->fd = -1;
-    int st = 0;
-    while (waitpid(v->pid, &st, 0) < 0)
-        if (errno != EINTR) break;
-    v->pid = 0;
-    g_video_pid = 0;
-    if (!WIFEXITED(st) || WEXITSTATUS(st) != 0) {
-        char what[64];
-        if (WIFEXITED(st) && WEXITSTATUS(st) == 127)
-            snprintf(what, sizeof what, "could not be started");
-        else if (WIFEXITED(st))
-            snprintf(what, sizeof what, "failed (exit %d)", WEXITSTATUS(st));
-        else
-            snprintf(what, sizeof what, "failed (signal %d)", WIFSIGNALED(st) ? WTERMSIG(st) : 0);
-        return video_fail(v, what);
-    }
-    int fd = open(v->tmp, O_RDONLY);
-    if (fd < 0) return video_fail(v, "wrote no file");
-    fsync(fd);
-    close(fd);
-    if (rename(v->tmp, v->path) != 0) {
-        int err = errno;
-        video_abort(v);
-        return nrf_fail(NRF_ERR_IO, "%s: cannot rename into place: %s", v->path, strerror(err));
-    }
-    v->tmp[0] = 0;
-    g_video_tmp[0] = 0;
-    video_abort(v); /* frees the rest; nothing left to remove */
-    return NRF_OK;
 }
 
 /* --- the command ------------------------------------------------------------------------- */
@@ -279,7 +37,7 @@ static nrf_status write_outputs(const char *out, int k, const nrf_camera *cam,
                                 const nrf_view_buffers *vb, int depth, int opacity,
                                 const nrf_model *m, float dscale) {
     char name[64], path[4200];
-    snprintf(name, sizeof name, "%04d.png", k);
+    snprintf(name, sizeof name, NRF_VIEW_PNG, k);
     NRF_TRY(nrf_path_join(path, sizeof path, out, name));
     NRF_TRY(nrf_write_rgb_png(path, vb->rgb, cam->w, cam->h));
     if (depth) {
@@ -300,68 +58,77 @@ static nrf_status write_outputs(const char *out, int k, const nrf_camera *cam,
 }
 
 int nrf_cmd_render(int argc, char **argv) {
-    const char *model = NULL, *data = NULL, *split = NULL, *out = NULL, *str;
+    const char *model = NULL, *data = NULL, *split = NULL, *out = NULL;
     const char *cam_path = NULL, *video = NULL;
-    long orbit = 0, spiral_n = 0, interp = 0, width = 0, height = 0, downscale = 0, limit = 0;
+    int orbit = 0, spiral_n = 0, interp = 0, width = 0, height = 0, downscale = 0, limit = 0;
+    int threads = 0;
     double radius = 0, elev_deg = 0, fps = 0;
-    int depth = 0, opacity = 0, has_radius = 0, has_elev = 0;
+    int depth = 0, opacity = 0;
     nrf_background bgm = NRF_BG_WHITE;
-    nrf_args a = {argc, argv, 0, "render"};
-    const char *opt;
-    nrf_status s = NRF_OK;
-    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
-        long v;
-        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
-            fputs(render_help, stdout);
-            return 0;
-        } else if (!strcmp(opt, "--model"))
-            s = nrf_args_value(&a, opt, &model);
-        else if (!strcmp(opt, "--data"))
-            s = nrf_args_data(&a, opt, &data);
-        else if (!strcmp(opt, "--split"))
-            s = nrf_args_value(&a, opt, &split);
-        else if (!strcmp(opt, "--out"))
-            s = nrf_args_value(&a, opt, &out);
-        else if (!strcmp(opt, "--orbit"))
-            s = nrf_args_int(&a, opt, 1, 100000, &orbit);
-        else if (!strcmp(opt, "--radius")) {
-            s = nrf_args_double(&a, opt, 1e-6, 1e9, &radius);
-            has_radius = 1;
-        } else if (!strcmp(opt, "--elevation")) {
-            s = nrf_args_double(&a, opt, -89.999, 89.999, &elev_deg);
-            has_elev = 1;
-        } else if (!strcmp(opt, "--spiral"))
-            s = nrf_args_int(&a, opt, 1, 100000, &spiral_n);
-        else if (!strcmp(opt, "--interpolate"))
-            s = nrf_args_int(&a, opt, 1, 100000, &interp);
-        else if (!strcmp(opt, "--camera-path"))
-            s = nrf_args_value(&a, opt, &cam_path);
-        else if (!strcmp(opt, "--video"))
-            s = nrf_args_value(&a, opt, &video);
-        else if (!strcmp(opt, "--fps"))
-            s = nrf_args_double(&a, opt, 1e-3, 1000, &fps);
-        else if (!strcmp(opt, "--width"))
-            s = nrf_args_int(&a, opt, 1, 16384, &width);
-        else if (!strcmp(opt, "--height"))
-            s = nrf_args_int(&a, opt, 1, 16384, &height);
-        else if (!strcmp(opt, "--downscale"))
-            s = nrf_args_int(&a, opt, 1, 64, &downscale);
-        else if (!strcmp(opt, "--limit"))
-            s = nrf_args_int(&a, opt, 1, 1000000, &limit);
-        else if (!strcmp(opt, "--depth"))
-            depth = 1;
-        else if (!strcmp(opt, "--opacity"))
-            opacity = 1;
-        else if (!strcmp(opt, "--threads")) {
-            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) omp_set_num_threads((int)v);
-        } else if (!strcmp(opt, "--background")) {
-            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK &&
-                (s = nrf_parse_background(str, &bgm)) == NRF_OK && bgm == NRF_BG_RANDOM)
-                s = nrf_fail(NRF_ERR_ARG, "--background: rendering needs white or black");
-        } else
-            return nrf_cli_unknown("render", opt);
-    }
-    if (s != NRF_OK) return nrf_cli_error("render") + 1;
+    nrf_scene_args sc;
+    nrf_scene_args_init(&sc);
+    nrf_opt opts[] = {
+        {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
+        {"cameras (one of):", NRF_OPT_SECTION, .help = "cameras (one of):"},
+        {"--data", NRF_OPT_DATA, &data,
+         .help = "the cameras of a dataset split (--split, --limit, --downscale)"},
+        {"--orbit", NRF_OPT_INT, &orbit, 1, 100000,
+         .help = "N views on a circle around the scene's up axis (+z), looking at the\n"
+                 "centre, at the training cameras' mean distance and elevation"},
+        {"--radius", NRF_OPT_DOUBLE, &radius, 1e-6, 1e9, "R",
+         .help = "with --orbit: orbit distance from the centre instead"},
+        {"--elevation", NRF_OPT_DOUBLE, &elev_deg, -89.999, 89.999, "DEG",
+         .help = "with --orbit: orbit elevation in degrees instead"},
+        {"--spiral", NRF_OPT_INT, &spiral_n, 1, 100000,
+         .help = "N views on an LLFF-style spiral (2 turns) around the mean training\n"
+                 "pose, looking at the focus of the optical axes; radii from the 90th\n"
+                 "percentile of the camera offsets. Reads the training cameras of\n"
+                 "--data DIR when given, else spirals around the model's mean camera"},
+        {"--interpolate", NRF_OPT_INT, &interp, 1, 100000,
+         .help = "N views on a smooth path through the cameras of --data DIR (split\n"
+                 "train unless --split), in file order: Catmull-Rom positions,\n"
+                 "slerped rotations"},
+        {"--camera-path", NRF_OPT_PATH, &cam_path,
+         .help = "a nerfstudio camera_path.json: every entry of \"camera_path\" at\n"
+                 "render_width x render_height"},
+        {"options:", NRF_OPT_SECTION, .help = "options:"},
+        {"--split", NRF_OPT_CHOICE, &split, .meta = "S", .choices = NRF_SPLITS,
+         .help = "train|val|test|all (default test; train for --spiral/--interpolate)"},
+        {"--downscale", NRF_OPT_INT, &downscale, 1, 64,
+         .help = "load dataset cameras at 1/N resolution (default: the model's\n"
+                 "training downscale)"},
+        {"--limit", NRF_OPT_INT, &limit, 1, 1000000, .help = "first N dataset cameras only"},
+        {"--width", NRF_OPT_INT, &width, 1, 16384, "W",
+         .help = "image width (default: the cameras'; alone it keeps the aspect)"},
+        {"--height", NRF_OPT_INT, &height, 1, 16384, "H",
+         .help = "image height (default: the cameras'; alone it keeps the aspect)"},
+        {"--background", NRF_OPT_CUSTOM, &bgm, .meta = "B", .parse = nrf_opt_background_wb,
+         .help = "white|black (default white)"},
+        {"--depth", NRF_OPT_FLAG, &depth,
+         .help = "also write OUT/depth_NNNN.png (16-bit, value = round(depth / scale),\n"
+                 "0 = no surface, scale in OUT/depth_scale.json) and\n"
+                 "OUT/depth_NNNN_preview.png (turbo colour map, near warm, far cool)"},
+        {"--opacity", NRF_OPT_FLAG, &opacity,
+         .help = "also write OUT/opacity_NNNN.png (8-bit grey)"},
+        {"--video", NRF_OPT_PATH, &video,
+         .help = "encode the frames to FILE (H.264 .mp4) with ffmpeg; --out then\n"
+                 "becomes optional"},
+        {"--fps", NRF_OPT_DOUBLE, &fps, 1e-3, 1000, "F",
+         .help = "video frame rate (default: the camera path's, else 30)"},
+        {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
+        {"--out", NRF_OPT_PATH, &out, .meta = "DIR",
+         .help = "folder for the PNG frames (NNNN.png, as eval --out)"},
+    };
+    nrf_cmd cmd = NRF_CMD("render", render_usage, opts);
+    nrf_opt scene_opts[NRF_SCENE_NOPTS];
+    nrf_scene_opts(scene_opts, &sc);
+    cmd.extra = scene_opts;
+    cmd.n_extra = NRF_SCENE_NOPTS;
+    cmd.extra_heading = "scene options (accepted where they agree with the model's stored ones):";
+    int prc = nrf_opts_parse(&cmd, argc, argv);
+    if (prc >= 0) return prc;
+    int has_radius = nrf_opts_seen(&cmd, "--radius"), has_elev = nrf_opts_seen(&cmd, "--elevation");
+    if (threads > 0) omp_set_num_threads(threads);
     const char *paths[4] = {"--orbit", "--spiral", "--interpolate", "--camera-path"};
     int given[4] = {orbit > 0, spiral_n > 0, interp > 0, cam_path != NULL}, n_paths = 0, first = -1;
     for (int i = 0; i < 4; i++)
@@ -397,13 +164,17 @@ int nrf_cmd_render(int argc, char **argv) {
         return 2;
     }
     char ffmpeg[4200];
-    if (video && !find_on_path("ffmpeg", ffmpeg, sizeof ffmpeg)) {
+    if (video && !nrf_find_program("ffmpeg", ffmpeg, sizeof ffmpeg)) {
         fprintf(stderr, "nerfc render: --video needs ffmpeg, which is not on PATH (on Debian: "
                         "apt-get install ffmpeg)\n");
         return 1;
     }
     nrf_model m;
     if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error("render");
+    if (nrf_cli_check_scene(&sc, &m, model) != NRF_OK) {
+        nrf_model_free(&m);
+        return nrf_cli_error("render");
+    }
     nrf_camera_path cp = {0};
     if (cam_path) {
         nrf_camera intr; /* the size when the file gives none: the model's */
@@ -486,7 +257,7 @@ int nrf_cmd_render(int argc, char **argv) {
                        nrf_write_depth_scale_json(path, dscale, m.near, m.far) != NRF_OK)))
             rc = nrf_cli_error("render");
     }
-    video_out vo;
+    nrf_video vo;
     memset(&vo, 0, sizeof vo);
     vo.fd = -1;
     struct sigaction sa, old_int, old_term, old_pipe;
@@ -499,7 +270,7 @@ int nrf_cmd_render(int argc, char **argv) {
         sa.sa_handler = SIG_IGN; /* a dead ffmpeg shows up as EPIPE */
         sigaction(SIGPIPE, &sa, &old_pipe);
         video_on = 1;
-        if (video_start(&vo, ffmpeg, video, cams[0].w, cams[0].h, fps) != NRF_OK)
+        if (nrf_video_open(&vo, ffmpeg, video, cams[0].w, cams[0].h, fps) != NRF_OK)
             rc = nrf_cli_error("render");
     }
     float bg[3];
@@ -509,7 +280,7 @@ int nrf_cmd_render(int argc, char **argv) {
     for (int k = 0; k < n && rc == 0; k++) {
         if (nrf_render_view(&m, &cams[k], bg, &vb) != NRF_OK ||
             (out && write_outputs(out, k, &cams[k], &vb, depth, opacity, &m, dscale) != NRF_OK) ||
-            (video && video_frame(&vo, vb.rgb) != NRF_OK)) {
+            (video && nrf_video_frame(&vo, vb.rgb) != NRF_OK)) {
             rc = nrf_cli_error("render");
             break;
         }
@@ -517,8 +288,8 @@ int nrf_cmd_render(int argc, char **argv) {
     }
     nrf_progress_end();
     if (video_on) {
-        if (rc == 0 && video_finish(&vo) != NRF_OK) rc = nrf_cli_error("render");
-        video_abort(&vo);
+        if (rc == 0 && nrf_video_close(&vo) != NRF_OK) rc = nrf_cli_error("render");
+        nrf_video_abort(&vo);
         sigaction(SIGINT, &old_int, NULL);
         sigaction(SIGTERM, &old_term, NULL);
         sigaction(SIGPIPE, &old_pipe, NULL);

@@ -6,47 +6,18 @@
 #include "scene/load.h"
 #include "train/train.h"
 
+#include <errno.h>
 #include <math.h>
 #include <omp.h>
 #include <signal.h>
+#include <stddef.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
-static const char *train_help =
-    "usage: nerfc train --data DIR [options]\n"
-    "\n"
-    "Trains a radiance field on the capture in DIR (Blender transforms_train.json, instant-ngp /\n"
-    "nerfstudio transforms.json, a COLMAP sparse model, or LLFF poses_bounds.npy) and writes\n"
-    "OUT/model.nrf and OUT/metrics.jsonl.\n"
-    "\n"
-    "  --data DIR            dataset folder, or its transforms.json (required)\n"
-    "  --out DIR             run folder (default: runs/latest)\n"
-    "  --model ngp|vanilla   field architecture (default ngp: hash grid + occupancy marching;\n"
-    "                        vanilla: the 2020 paper's MLP with hierarchical sampling)\n"
-    "  --steps N             optimisation steps (default 20000 unless --time is given)\n"
-    "  --time SEC            wall-clock budget for the whole command; stops in time to save\n"
-    "  --rays N              vanilla: rays per batch (default 1024); ngp: first batch\n"
-    "  --batch-samples N     ngp: samples per batch; rays per batch adapt (default 262144)\n"
-    "  --samples C,F         vanilla: coarse and fine samples per ray (default 64,128)\n"
-    "  --levels L --feat F --log2-table T   ngp hash grid shape (default 16, 2, 19)\n"
-    "  --grid-res N          ngp occupancy grid cells per side, a multiple of 8 (default 128)\n"
-    "  --lr X                initial learning rate (vanilla 5e-4, ngp 1e-2; decays 10x over the "
-    "run)\n"
-    "  --threads N           OpenMP threads (default: all cores)\n"
-    "  --seed N              random seed (default 0)\n"
-    "  --downscale N         integer image downscale by area averaging (default 1)\n"
-    "  --background B        white|black|random compositing of RGBA images\n"
-    "                        (default: random for ngp, white for vanilla)\n"
-    "  --near X --far X      ray range (default: from the data; Blender 2 and 6)\n"
-    "  --width N --depth N   MLP width and depth (default 256, 8)\n"
-    "  --chunk N             rays per forward/backward pass (default 256)\n"
-    "  --quiet               no progress output\n"
-    "  --checkpoint-every X  write OUT/model.nrf every X seconds (300s) or X steps (1000steps)\n"
-    "  --resume RUN          continue the run in folder RUN from its last checkpoint (same\n"
-    "                        configuration; --steps/--time/--threads may be given)\n"
-    "  --no-compact          ngp: backward over every marched sample, not just those before\n"
-    "                        the ray's transmittance falls below 1e-4 (for "
-    "comparisons)\n" NRF_SCENE_HELP;
+static int resume_contradictions(const nrf_cmd *opts, const nrf_config *given,
+                                 const nrf_scene_args *scene, const nrf_config *stored, char *msg,
+                                 size_t cap);
 
 static volatile sig_atomic_t g_stop_sig;
 static volatile int g_stop;
@@ -72,6 +43,14 @@ int nrf_run_train(nrf_train_args *ta) {
             return nrf_cli_error("train");
         }
         nrf_config keep = *cfg;
+        char msg[2048] = "";
+        if (ta->opts &&
+            resume_contradictions(ta->opts, &keep, ta->scene, &m.cfg, msg, sizeof msg)) {
+            nrf_model_free(&m);
+            nrf_fail(NRF_ERR_ARG, "%s: %s (leave them out to continue the run, or train a new one)",
+                     resume_path, msg);
+            return nrf_cli_error("train");
+        }
         *cfg = m.cfg;
         if (keep.steps > 0) cfg->steps = keep.steps, cfg->time_budget = 0;
         if (keep.time_budget > 0) cfg->time_budget = keep.time_budget, cfg->steps = keep.steps;
@@ -87,7 +66,24 @@ int nrf_run_train(nrf_train_args *ta) {
         if (!ta->out_given) ta->out = ta->resume;
     }
     if (cfg->threads > 0) omp_set_num_threads(cfg->threads);
-    if (cfg->steps <= 0 && cfg->time_budget <= 0) cfg->steps = 20000;
+    if (cfg->steps <= 0 && cfg->time_budget <= 0)
+        cfg->time_budget =
+            !strcmp(cfg->arch, "vanilla") ? NRF_DEFAULT_TIME_VANILLA : NRF_DEFAULT_TIME_NGP;
+    if (!ta->force && (!ta->resume || strcmp(ta->out, ta->resume))) {
+        /* an existing run is not replaced by accident (checked before minutes of loading) */
+        char existing[4200];
+        if (nrf_path_join(existing, sizeof existing, ta->out, "model.nrf") != NRF_OK) {
+            if (ta->resume) nrf_model_free(&m);
+            return nrf_cli_error("train");
+        }
+        if (nrf_file_exists(existing)) {
+            if (ta->resume) nrf_model_free(&m);
+            nrf_fail(NRF_ERR_ARG,
+                     "%s exists: pass --force to replace it, or --resume %s to continue it",
+                     existing, ta->out);
+            return nrf_cli_error("train");
+        }
+    }
     nrf_log_set_quiet(ta->quiet);
     nrf_load_opts lo;
     nrf_load_opts_default(&lo);
@@ -176,122 +172,254 @@ int nrf_run_train(nrf_train_args *ta) {
     return 0;
 }
 
+/* --- the command ------------------------------------------------------------------------- */
+
+static const char *train_usage =
+    "usage: nerfc train --data DIR [options]\n"
+    "\n"
+    "Trains a radiance field on the capture in DIR (Blender transforms_train.json, instant-ngp /\n"
+    "nerfstudio transforms.json, a COLMAP sparse model, or LLFF poses_bounds.npy) and writes\n"
+    "OUT/model.nrf and OUT/metrics.jsonl.\n"
+    "\n";
+
+static nrf_status parse_checkpoint_every(const char *opt, const char *str, void *dst) {
+    nrf_train_args *ta = dst;
+    char *end;
+    double x = strtod(str, &end);
+    if (end != str && x >= 1 && x <= 1e9 && !strcmp(end, "steps") && x == (long)x)
+        ta->ckpt_steps = (long)x;
+    else if (end != str && x >= 1 && x <= 1e9 && (!*end || !strcmp(end, "s")))
+        ta->ckpt_seconds = x;
+    else
+        return nrf_fail(NRF_ERR_ARG,
+                        "%s: '%s' is not SECONDS (e.g. 300 or 300s) or STEPS (e.g. 1000steps)", opt,
+                        str);
+    return NRF_OK;
+}
+
+static nrf_status parse_samples(const char *opt, const char *str, void *dst) {
+    nrf_config *cfg = dst;
+    int c = 0, f = 0;
+    char tail;
+    if (sscanf(str, "%d,%d%c", &c, &f, &tail) != 2 || c < 2 || c > 4096 || f < 0 || f > 4096)
+        return nrf_fail(NRF_ERR_ARG, "%s: '%s' is not COARSE,FINE (e.g. 64,128)", opt, str);
+    cfg->n_coarse = c, cfg->n_fine = f;
+    return NRF_OK;
+}
+
+static nrf_status parse_lr(const char *opt, const char *str, void *dst) {
+    nrf_config *cfg = dst;
+    char *end;
+    errno = 0;
+    double x = strtod(str, &end);
+    if (errno || end == str || *end || !isfinite(x) || x < 1e-8 || x > 1)
+        return nrf_fail(NRF_ERR_ARG, "%s: '%s' is not a number in [1e-08, 1]", opt, str);
+    cfg->lr_final = cfg->lr_final / cfg->lr * x; /* the field's decay ratio is kept */
+    cfg->lr = x;
+    return NRF_OK;
+}
+
+static nrf_status parse_seed(const char *opt, const char *str, void *dst) {
+    char *end;
+    errno = 0;
+    long long x = strtoll(str, &end, 10);
+    if (errno || end == str || *end || x < 0 || x > 2147483647LL)
+        return nrf_fail(NRF_ERR_ARG, "%s: '%s' is not an integer in [0, 2147483647]", opt, str);
+    *(uint64_t *)dst = (uint64_t)x;
+    return NRF_OK;
+}
+
+/* The options of train that the checkpoint fixes: on --resume, each one given must agree with
+ * it (the rest of the run's configuration comes from the checkpoint). */
+typedef enum { F_STR, F_INT, F_I64, F_U64, F_DBL, F_FLT, F_SAMPLES, F_BG } field_kind;
+static const struct {
+    const char *opt;
+    field_kind kind;
+    size_t off;
+} resume_fields[] = {
+    {"--field", F_STR, offsetof(nrf_config, arch)},
+    {"--rays", F_INT, offsetof(nrf_config, rays_per_batch)},
+    {"--batch-samples", F_INT, offsetof(nrf_config, target_samples)},
+    {"--samples", F_SAMPLES, offsetof(nrf_config, n_coarse)},
+    {"--levels", F_INT, offsetof(nrf_config, levels)},
+    {"--feat", F_INT, offsetof(nrf_config, feat)},
+    {"--log2-table", F_INT, offsetof(nrf_config, log2_table)},
+    {"--grid-res", F_INT, offsetof(nrf_config, grid_res)},
+    {"--lr", F_DBL, offsetof(nrf_config, lr)},
+    {"--seed", F_U64, offsetof(nrf_config, seed)},
+    {"--downscale", F_INT, offsetof(nrf_config, downscale)},
+    {"--background", F_BG, offsetof(nrf_config, background)},
+    {"--near", F_FLT, offsetof(nrf_config, near)},
+    {"--far", F_FLT, offsetof(nrf_config, far)},
+    {"--mlp-width", F_INT, offsetof(nrf_config, width)},
+    {"--mlp-depth", F_INT, offsetof(nrf_config, depth)},
+    {"--chunk", F_INT, offsetof(nrf_config, chunk)},
+    {"--no-compact", F_INT, offsetof(nrf_config, no_compact)},
+};
+
+static void field_text(const nrf_config *c, field_kind k, size_t off, char *out, size_t cap) {
+    const char *p = (const char *)c + off;
+    static const char *bg[] = {"white", "black", "random"};
+    switch (k) {
+    case F_STR:
+        snprintf(out, cap, "%s", p);
+        break;
+    case F_INT:
+        snprintf(out, cap, "%d", *(const int *)p);
+        break;
+    case F_I64:
+        snprintf(out, cap, "%lld", (long long)*(const int64_t *)p);
+        break;
+    case F_U64:
+        snprintf(out, cap, "%llu", (unsigned long long)*(const uint64_t *)p);
+        break;
+    case F_DBL:
+        snprintf(out, cap, "%g", *(const double *)p);
+        break;
+    case F_FLT:
+        snprintf(out, cap, "%g", (double)*(const float *)p);
+        break;
+    case F_SAMPLES:
+        snprintf(out, cap, "%d,%d", ((const int *)p)[0], ((const int *)p)[1]);
+        break;
+    case F_BG: {
+        int b = (int)*(const nrf_background *)p;
+        snprintf(out, cap, "%s", b >= 0 && b < 3 ? bg[b] : "?");
+        break;
+    }
+    }
+}
+
+static int resume_contradictions(const nrf_cmd *opts, const nrf_config *given,
+                                 const nrf_scene_args *scene, const nrf_config *stored, char *msg,
+                                 size_t cap) {
+    int n = 0;
+    for (size_t i = 0; i < sizeof resume_fields / sizeof *resume_fields; i++) {
+        if (!nrf_opts_seen(opts, resume_fields[i].opt)) continue;
+        char a[128], b[128];
+        field_text(given, resume_fields[i].kind, resume_fields[i].off, a, sizeof a);
+        field_text(stored, resume_fields[i].kind, resume_fields[i].off, b, sizeof b);
+        if (resume_fields[i].kind == F_DBL
+                ? fabs(*(const double *)((const char *)given + resume_fields[i].off) -
+                       *(const double *)((const char *)stored + resume_fields[i].off)) <=
+                      1e-12 * fabs(*(const double *)((const char *)stored + resume_fields[i].off))
+                : !strcmp(a, b))
+            continue;
+        size_t len = strlen(msg);
+        if (!strcmp(resume_fields[i].opt, "--no-compact"))
+            snprintf(msg + len, cap - len,
+                     "%s--no-compact contradicts the checkpoint (trained "
+                     "with compaction)",
+                     len ? "; " : "");
+        else
+            snprintf(msg + len, cap - len, "%s%s %s contradicts the checkpoint's %s %s",
+                     len ? "; " : "", resume_fields[i].opt, a, resume_fields[i].opt, b);
+        n++;
+    }
+    if (scene) n += nrf_scene_args_contradictions(scene, stored, "checkpoint's", msg, cap);
+    return n;
+}
+
 int nrf_cmd_train(int argc, char **argv) {
     nrf_train_args ta;
     memset(&ta, 0, sizeof ta);
     ta.t_start = nrf_now();
     ta.out = "runs/latest";
-    const char *arch = "ngp";
-    for (int i = 0; i < argc; i++)
-        if (!strcmp(argv[i], "--model") && i + 1 < argc) arch = argv[i + 1];
-    if (strcmp(arch, "vanilla") != 0 && strcmp(arch, "ngp") != 0) {
-        fprintf(stderr, "nerfc train: --model: unknown architecture '%s' (known: ngp, vanilla)\n",
-                arch);
-        return 2;
-    }
-    nrf_config_default(&ta.cfg, arch);
-    nrf_args a = {argc, argv, 0, "train"};
-    const char *opt;
-    nrf_status s = NRF_OK;
-    while (s == NRF_OK && nrf_args_next(&a, &opt)) {
-        long v;
-        double x;
-        const char *str;
-        if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
-            fputs(train_help, stdout);
-            return 0;
-        } else if (!strcmp(opt, "--data"))
-            s = nrf_args_data(&a, opt, &ta.data);
-        else if (!strcmp(opt, "--out")) {
-            s = nrf_args_value(&a, opt, &ta.out);
-            ta.out_given = 1;
-        } else if (!strcmp(opt, "--resume"))
-            s = nrf_args_value(&a, opt, &ta.resume);
-        else if (!strcmp(opt, "--checkpoint-every")) {
-            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK) {
-                char *end;
-                double x2 = strtod(str, &end);
-                if (end != str && x2 >= 1 && x2 <= 1e9 && !strcmp(end, "steps") && x2 == (long)x2)
-                    ta.ckpt_steps = (long)x2;
-                else if (end != str && x2 >= 1 && x2 <= 1e9 && (!*end || !strcmp(end, "s")))
-                    ta.ckpt_seconds = x2;
-                else
-                    s = nrf_fail(NRF_ERR_ARG,
-                                 "--checkpoint-every: '%s' is not SECONDS (e.g. 300 or 300s) or "
-                                 "STEPS (e.g. 1000steps)",
-                                 str);
-            }
-        } else if (!strcmp(opt, "--model"))
-            s = nrf_args_value(&a, opt, &str);
-        else if (!strcmp(opt, "--steps")) {
-            if ((s = nrf_args_int(&a, opt, 1, 100000000, &v)) == NRF_OK) ta.cfg.steps = v;
-        } else if (!strcmp(opt, "--time")) {
-            if ((s = nrf_args_double(&a, opt, 1, 1e7, &x)) == NRF_OK) ta.cfg.time_budget = x;
-        } else if (!strcmp(opt, "--rays")) {
-            if ((s = nrf_args_int(&a, opt, 1, 1 << 20, &v)) == NRF_OK)
-                ta.cfg.rays_per_batch = (int)v;
-        } else if (!strcmp(opt, "--samples")) {
-            int c = 0, f = 0;
-            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK &&
-                (sscanf(str, "%d,%d", &c, &f) != 2 || c < 2 || c > 4096 || f < 0 || f > 4096))
-                s = nrf_fail(NRF_ERR_ARG, "--samples: '%s' is not COARSE,FINE (e.g. 64,128)", str);
-            ta.cfg.n_coarse = c, ta.cfg.n_fine = f;
-        } else if (!strcmp(opt, "--lr")) {
-            if ((s = nrf_args_double(&a, opt, 1e-8, 1, &x)) == NRF_OK) {
-                ta.cfg.lr_final = ta.cfg.lr_final / ta.cfg.lr * x;
-                ta.cfg.lr = x;
-            }
-        } else if (!strcmp(opt, "--threads")) {
-            if ((s = nrf_args_int(&a, opt, 1, 1024, &v)) == NRF_OK) ta.cfg.threads = (int)v;
-        } else if (!strcmp(opt, "--seed")) {
-            if ((s = nrf_args_int(&a, opt, 0, 2147483647L, &v)) == NRF_OK)
-                ta.cfg.seed = (uint64_t)v;
-        } else if (!strcmp(opt, "--downscale")) {
-            if ((s = nrf_args_int(&a, opt, 1, 64, &v)) == NRF_OK) ta.cfg.downscale = (int)v;
-        } else if (!strcmp(opt, "--background")) {
-            if ((s = nrf_args_value(&a, opt, &str)) == NRF_OK)
-                s = nrf_parse_background(str, &ta.cfg.background);
-        } else if (!strcmp(opt, "--near")) {
-            if ((s = nrf_args_double(&a, opt, 1e-6, 1e6, &x)) == NRF_OK) ta.cfg.near = (float)x;
-        } else if (!strcmp(opt, "--far")) {
-            if ((s = nrf_args_double(&a, opt, 1e-6, 1e6, &x)) == NRF_OK) ta.cfg.far = (float)x;
-        } else if (!strcmp(opt, "--width")) {
-            if ((s = nrf_args_int(&a, opt, 2, 4096, &v)) == NRF_OK) {
-                if (v % 2) s = nrf_fail(NRF_ERR_ARG, "--width must be even");
-                ta.cfg.width = (int)v;
-            }
-        } else if (!strcmp(opt, "--depth")) {
-            if ((s = nrf_args_int(&a, opt, 1, 16, &v)) == NRF_OK) ta.cfg.depth = (int)v;
-        } else if (!strcmp(opt, "--chunk")) {
-            if ((s = nrf_args_int(&a, opt, 1, 65536, &v)) == NRF_OK) ta.cfg.chunk = (int)v;
-        } else if (!strcmp(opt, "--batch-samples")) {
-            if ((s = nrf_args_int(&a, opt, 1024, 1 << 22, &v)) == NRF_OK)
-                ta.cfg.target_samples = (int)v;
-        } else if (!strcmp(opt, "--levels")) {
-            if ((s = nrf_args_int(&a, opt, 1, 32, &v)) == NRF_OK) ta.cfg.levels = (int)v;
-        } else if (!strcmp(opt, "--feat")) {
-            if ((s = nrf_args_int(&a, opt, 1, 8, &v)) == NRF_OK) ta.cfg.feat = (int)v;
-        } else if (!strcmp(opt, "--log2-table")) {
-            if ((s = nrf_args_int(&a, opt, 8, 24, &v)) == NRF_OK) ta.cfg.log2_table = (int)v;
-        } else if (!strcmp(opt, "--grid-res")) {
-            if ((s = nrf_args_int(&a, opt, 8, 512, &v)) == NRF_OK) {
-                if (v % 8)
-                    s = nrf_fail(NRF_ERR_ARG, "--grid-res %lld is not a multiple of 8",
-                                 (long long)v);
-                else
-                    ta.cfg.grid_res = (int)v;
-            }
-        } else if (!strcmp(opt, "--quiet"))
-            ta.quiet = 1;
-        else if (!strcmp(opt, "--no-compact"))
-            ta.cfg.no_compact = 1;
-        else if (!nrf_cli_scene_opt(&a, opt, &ta.cfg, &s))
-            return nrf_cli_unknown("train", opt);
-    }
-    if (s != NRF_OK) return nrf_cli_error("train") + 1;
+    /* the field's defaults first, then the options over them */
+    const char *field = "ngp";
+    for (int i = 0; i + 1 < argc; i++)
+        if (!strcmp(argv[i], "--field") && !strcmp(argv[i + 1], "vanilla"))
+            field = "vanilla";
+        else if (!strcmp(argv[i], "--field"))
+            field = "ngp";
+    nrf_config_default(&ta.cfg, field);
+    nrf_config *c = &ta.cfg;
+    nrf_scene_args sc;
+    nrf_scene_args_init(&sc);
+    nrf_opt opts[] = {
+        {"--data", NRF_OPT_DATA, &ta.data,
+         .help = "dataset folder, or its transforms.json (required)"},
+        {"--out", NRF_OPT_PATH, &ta.out, .meta = "DIR",
+         .help = "run folder (default: runs/latest); an existing OUT/model.nrf is\n"
+                 "replaced only with --force"},
+        {"--force", NRF_OPT_FLAG, &ta.force, .help = "replace an existing OUT/model.nrf"},
+        {"--field", NRF_OPT_CHOICE, c->arch, .cap = sizeof c->arch, .meta = "ngp|vanilla",
+         .choices = "ngp|vanilla",
+         .help = "field architecture (default ngp: hash grid + occupancy marching;\n"
+                 "vanilla: the 2020 paper's MLP with hierarchical sampling)"},
+        {"--steps", NRF_OPT_I64, &c->steps, 1, 100000000,
+         .help = "optimisation steps (without --steps or --time: a budget of 300 s\n"
+                 "for ngp, 1800 s for vanilla)"},
+        {"--time", NRF_OPT_DOUBLE, &c->time_budget, 1, 1e7, "SEC",
+         .help = "wall-clock budget for the whole command; stops in time to save"},
+        {"--rays", NRF_OPT_INT, &c->rays_per_batch, 1, 1 << 20,
+         .help = "vanilla: rays per batch (default 1024); ngp: first batch"},
+        {"--batch-samples", NRF_OPT_INT, &c->target_samples, 1024, 1 << 22,
+         .help = "ngp: samples per batch; rays per batch adapt (default 262144)"},
+        {"--samples", NRF_OPT_CUSTOM, c, .meta = "C,F", .parse = parse_samples,
+         .help = "vanilla: coarse and fine samples per ray (default 64,128)"},
+        {"--levels", NRF_OPT_INT, &c->levels, 1, 32, "L",
+         .help = "ngp hash grid levels (default 16)"},
+        {"--feat", NRF_OPT_INT, &c->feat, 1, 8, "F", .help = "ngp features per level (default 2)"},
+        {"--log2-table", NRF_OPT_INT, &c->log2_table, 8, 24, "T",
+         .help = "ngp hash table entries per level, log2 (default 19)"},
+        {"--grid-res", NRF_OPT_INT, &c->grid_res, 8, 512, .multiple = 8,
+         .help = "ngp occupancy grid cells per side, a multiple of 8 (default 128)"},
+        {"--mlp-width", NRF_OPT_INT, &c->width, 2, 4096, .multiple = 2,
+         .help = "vanilla: MLP width, even (default 256)"},
+        {"--mlp-depth", NRF_OPT_INT, &c->depth, 1, 16,
+         .help = "vanilla: MLP depth in layers (default 8)"},
+        {"--lr", NRF_OPT_CUSTOM, c, .meta = "X", .parse = parse_lr,
+         .help = "initial learning rate (vanilla 5e-4, ngp 1e-2; decays 10x over the\nrun)"},
+        {"--threads", NRF_OPT_INT, &c->threads, 1, 1024,
+         .help = "OpenMP threads (default: all cores)"},
+        {"--seed", NRF_OPT_CUSTOM, &c->seed, .meta = "N", .parse = parse_seed,
+         .help = "random seed (default 0)"},
+        {"--downscale", NRF_OPT_INT, &c->downscale, 1, 64,
+         .help = "integer image downscale by area averaging (default 1)"},
+        {"--background", NRF_OPT_CUSTOM, &c->background, .meta = "B", .parse = nrf_opt_background,
+         .help = "white|black|random compositing of RGBA images\n"
+                 "(default: random for ngp, white for vanilla)"},
+        {"--near", NRF_OPT_FLOAT, &c->near, 1e-6, 1e6,
+         .help = "ray range start (default: from the data; Blender 2)"},
+        {"--far", NRF_OPT_FLOAT, &c->far, 1e-6, 1e6,
+         .help = "ray range end (default: from the data; Blender 6)"},
+        {"--chunk", NRF_OPT_INT, &c->chunk, 1, 65536,
+         .help = "rays per forward/backward pass (default 256)"},
+        {"--quiet", NRF_OPT_FLAG, &ta.quiet, .help = "no progress output"},
+        {"--checkpoint-every", NRF_OPT_CUSTOM, &ta, .meta = "X", .parse = parse_checkpoint_every,
+         .help = "write OUT/model.nrf every X seconds (300s) or X steps (1000steps)"},
+        {"--resume", NRF_OPT_PATH, &ta.resume, .meta = "RUN",
+         .help = "continue the run in folder RUN from its last checkpoint; options\n"
+                 "that contradict it are refused (--steps, --time, --threads,\n"
+                 "--out, --data, --quiet and --checkpoint-every may change)"},
+        {"--no-compact", NRF_OPT_FLAG, &c->no_compact,
+         .help = "ngp: backward over every marched sample, not just those before\n"
+                 "the ray's transmittance falls below 1e-4 (for comparisons)"},
+        {"--model", NRF_OPT_RENAMED,
+         .help = "the field architecture is now --field ngp|vanilla (--model names a model "
+                 "file, as in eval and render; --resume RUN continues a run)"},
+        {"--width", NRF_OPT_RENAMED,
+         .help = "the MLP width is now --mlp-width N (--width is an image width, as in render)"},
+        {"--depth", NRF_OPT_RENAMED,
+         .help = "the MLP depth is now --mlp-depth N (--depth is the depth-map switch of "
+                 "render)"},
+    };
+    nrf_cmd cmd = NRF_CMD("train", train_usage, opts);
+    nrf_opt scene_opts[NRF_SCENE_NOPTS];
+    nrf_scene_opts(scene_opts, &sc);
+    cmd.extra = scene_opts;
+    cmd.n_extra = NRF_SCENE_NOPTS;
+    cmd.extra_heading = "scene options (how a capture is loaded; stored in the model):";
+    int rc = nrf_opts_parse(&cmd, argc, argv);
+    if (rc >= 0) return rc;
+    ta.out_given = nrf_opts_seen(&cmd, "--out");
+    nrf_scene_args_apply(&sc, c);
     if (!ta.data && !ta.resume) {
         fprintf(stderr, "nerfc train: --data DIR is required (see nerfc train --help)\n");
         return 2;
     }
+    ta.opts = &cmd;
+    ta.scene = &sc;
     return nrf_run_train(&ta);
 }

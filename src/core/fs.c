@@ -1,6 +1,7 @@
 #include "core/fs.h"
 
 #include <errno.h>
+#include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -130,4 +131,21 @@ nrf_status nrf_path_join(char *out, size_t cap, const char *dir, const char *nam
         n = snprintf(out, cap, "%s/%s", dir, name);
     if (n < 0 || (size_t)n >= cap) return nrf_fail(NRF_ERR_ARG, "%s/%s: path too long", dir, name);
     return NRF_OK;
+}
+
+int nrf_find_program(const char *name, char *out, size_t cap) {
+    const char *path = getenv("PATH");
+    if (!path || !name || !*name || cap == 0) return 0;
+    while (*path) {
+        const char *e = strchr(path, ':');
+        size_t n = e ? (size_t)(e - path) : strlen(path);
+        if (n > 0 && n + strlen(name) + 2 <= cap) {
+            snprintf(out, cap, "%.*s/%s", (int)n, path, name);
+            struct stat st;
+            if (stat(out, &st) == 0 && S_ISREG(st.st_mode) && access(out, X_OK) == 0) return 1;
+        }
+        path += n + (e ? 1 : 0);
+    }
+    out[0] = 0;
+    return 0;
 }
