@@ -6,6 +6,7 @@
 #include "cli/opts.h"
 #include "core/status.h"
 #include "model/model.h"
+#include "scene/dataset.h"
 
 int nrf_cmd_train(int argc, char **argv);
 int nrf_cmd_eval(int argc, char **argv);
@@ -48,6 +49,9 @@ typedef struct {
 /* Fails (message set, naming the model) when a given scene option contradicts the model's. */
 nrf_status nrf_cli_check_scene(const nrf_scene_args *sc, const nrf_model *m, const char *path);
 int nrf_run_eval(nrf_eval_args *ea);
+/* nrf_dataset_load, with --split all for every format (a Blender dataset's split files are
+ * joined: train, val, test, those present). */
+nrf_status nrf_cli_load_dataset(nrf_dataset *ds, const char *dir, const nrf_load_opts *lo);
 /* The file name of view k in --out folders (render and eval): NNNN.png. */
 #define NRF_VIEW_PNG "%04d.png"
 

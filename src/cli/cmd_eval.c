@@ -63,7 +63,7 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
     lo.far = m.far;
     nrf_cli_load_opts(&m.cfg, &lo);
     nrf_dataset ds;
-    if (nrf_dataset_load(&ds, ea->data, &lo) != NRF_OK) {
+    if (nrf_cli_load_dataset(&ds, ea->data, &lo) != NRF_OK) {
         nrf_model_free(&m);
         return nrf_cli_error(cmd);
     }

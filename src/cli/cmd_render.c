@@ -194,7 +194,7 @@ int nrf_cmd_render(int argc, char **argv) {
         lo.near = m.near;
         lo.far = m.far;
         nrf_cli_load_opts(&m.cfg, &lo);
-        if (nrf_dataset_load(&ds, data, &lo) != NRF_OK) {
+        if (nrf_cli_load_dataset(&ds, data, &lo) != NRF_OK) {
             nrf_model_free(&m);
             nrf_camera_path_free(&cp);
             return nrf_cli_error("render");

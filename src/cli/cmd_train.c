@@ -92,6 +92,13 @@ int nrf_run_train(nrf_train_args *ta) {
     lo.near = cfg->near;
     lo.far = cfg->far;
     nrf_cli_load_opts(cfg, &lo);
+    /* the model records the format it was trained on, so eval and render load the same one */
+    char fmt[sizeof cfg->format];
+    if (nrf_detect_format(ta->data, cfg->format, fmt, sizeof fmt) != NRF_OK) {
+        if (ta->resume) nrf_model_free(&m);
+        return nrf_cli_error("train");
+    }
+    snprintf(cfg->format, sizeof cfg->format, "%s", fmt);
     nrf_dataset ds;
     double t0 = nrf_now();
     if (nrf_dataset_load(&ds, ta->data, &lo) != NRF_OK) {

@@ -351,7 +351,8 @@ static int same_number(double a, double b) {
 int nrf_scene_args_contradictions(const nrf_scene_args *sc, const nrf_config *st, const char *whose,
                                   char *msg, size_t cap) {
     int n = 0;
-    if (sc->format[0] && strcmp(sc->format, st->format))
+    /* --format auto (detect) agrees with any stored format: the stored one is used */
+    if (sc->format[0] && strcmp(sc->format, "auto") && strcmp(sc->format, st->format))
         n++, add_part(msg, cap, "--format %s contradicts the %s --format %s", sc->format, whose,
                       st->format);
     if (sc->center[0] && strcmp(sc->center, st->center))

@@ -166,7 +166,9 @@ nrf_status nrf_video_frame(nrf_video *v, const float *rgb) {
             }
             v->pid = 0;
             g_video_pid = 0;
-            return video_fail(v, "stopped reading frames");
+            return video_fail(v, WIFEXITED(st) && WEXITSTATUS(st) == 127
+                                     ? "could not be started"
+                                     : "stopped reading frames");
         }
         p += k;
         n -= (size_t)k;
