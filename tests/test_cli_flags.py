@@ -34,9 +34,13 @@ NGP = ["--field", "ngp", "--steps", "2", "--levels", "4", "--log2-table", "10",
 
 
 def run(args, timeout=120):
+    """(rc, stdout, stderr); rc is None when the command ran past the timeout."""
     env = dict(os.environ, OMP_NUM_THREADS="2")
-    p = subprocess.run([NERFC] + args, capture_output=True, text=True, errors="replace",
-                       timeout=timeout, env=env)
+    try:
+        p = subprocess.run([NERFC] + args, capture_output=True, text=True, errors="replace",
+                           timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return None, "", ""
     return p.returncode, p.stdout, p.stderr
 
 
@@ -52,9 +56,11 @@ def report(ok, name, detail=""):
 def refused(name, args, needles, absent=None):
     """args must fail with exit status 1-125, nothing on stdout, one stderr line holding every
     needle; absent (a path) must not exist afterwards."""
-    rc, out, err = run(args)
+    rc, out, err = run(args, timeout=30)  # a refusal is immediate
     problems = []
-    if rc <= 0 or rc > 125:
+    if rc is None:
+        problems.append("ran for 30 s instead of refusing")
+    elif rc <= 0 or rc > 125:
         problems.append("rc %d" % rc)
     if out:
         problems.append("stdout %r" % out[:200])
@@ -71,7 +77,7 @@ def refused(name, args, needles, absent=None):
 
 def accepted(name, args):
     rc, out, err = run(args)
-    report(rc == 0, name, "rc %d, stderr %r" % (rc, err[-500:]))
+    report(rc == 0, name, "rc %r, stderr %r" % (rc, err[-500:]))
     return out
 
 
@@ -157,7 +163,7 @@ def body(tmp):
     rc, out, err = run(["export", "points", "--model", model, "--out", pts, "--limit", "7",
                         "--views", "2"])
     report(rc == 0 or (rc == 1 and "opacity" in err and "--limit" not in err),
-           "export points takes --limit", "rc %d %r" % (rc, err[-300:]))
+           "export points takes --limit", "rc %r %r" % (rc, err[-300:]))
     if os.path.exists(pts):
         head = read(pts)[:400].decode("latin-1")
         m = re.search(r"element vertex (\d+)", head)
@@ -187,7 +193,7 @@ def body(tmp):
         names = {o.strip() for o in opts}
         bad = [s for s in shown if s not in names] + [h for h in hidden if h.strip() in names]
         report(rc == 0 and not err and not bad, "%s --help" % " ".join(cmd),
-               "rc %d, wrong: %r" % (rc, bad))
+               "rc %r, wrong: %r" % (rc, bad))
 
     # ---- --force
     before = read(model)
@@ -231,7 +237,7 @@ def body(tmp):
                 ["render", "--model", model, "--data", data, "--out", os.path.join(tmp, "rs")]):
         msgs.append(refused("%s --split bogus" % cmd[0], cmd + ["--split", "bogus"],
                             ["--split", "'bogus'", "train, val, test or all"]))
-    report(msgs[0].split(": ", 1)[1] == msgs[1].split(": ", 1)[1],
+    report(msgs[0] and msgs[0].split(": ", 1)[-1] == msgs[1].split(": ", 1)[-1],
            "eval and render refuse --split with the same message", repr(msgs))
     out = accepted("eval --split all", ["eval", "--model", model, "--data", data, "--split", "all",
                                         "--json"])
