@@ -146,6 +146,9 @@ def body(tmp):
     # ---- the new spellings work, and are what the model records
     accepted("train --field vanilla --mlp-width --mlp-depth",
              ["train", "--data", data, "--out", van] + VANILLA)
+    if not os.path.isfile(model):
+        report(False, "no model to go on with")
+        return
     cfg = config(model)
     report(cfg.get("arch") == "vanilla" and cfg.get("width") == 16 and cfg.get("depth") == 2,
            "the model records --field, --mlp-width and --mlp-depth", str(cfg)[:300])

@@ -26,7 +26,7 @@ int nrf_cmd_demo(int argc, char **argv) {
         {"--time", NRF_OPT_DOUBLE, &budget, 5, 1e6, "SEC",
          .help = "training budget in seconds (default 120)"},
         {"--field", NRF_OPT_CHOICE, arch, .cap = sizeof arch, .meta = "ngp|vanilla",
-         .choices = "ngp|vanilla", .help = "field architecture (default ngp)"},
+         .choices = nrf_cli_field_choices(), .help = "field architecture (default ngp)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
         {"--model", NRF_OPT_RENAMED,
          .help = "the field architecture is now --field ngp|vanilla (--model names a model "

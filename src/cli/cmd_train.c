@@ -335,10 +335,7 @@ int nrf_cmd_train(int argc, char **argv) {
     /* the field's defaults first, then the options over them */
     const char *field = "ngp";
     for (int i = 0; i + 1 < argc; i++)
-        if (!strcmp(argv[i], "--field") && !strcmp(argv[i + 1], "vanilla"))
-            field = "vanilla";
-        else if (!strcmp(argv[i], "--field"))
-            field = "ngp";
+        if (!strcmp(argv[i], "--field") && nrf_model_arch(argv[i + 1])) field = argv[i + 1];
     nrf_config_default(&ta.cfg, field);
     nrf_config *c = &ta.cfg;
     nrf_scene_args sc;
@@ -351,7 +348,7 @@ int nrf_cmd_train(int argc, char **argv) {
                  "replaced only with --force"},
         {"--force", NRF_OPT_FLAG, &ta.force, .help = "replace an existing OUT/model.nrf"},
         {"--field", NRF_OPT_CHOICE, c->arch, .cap = sizeof c->arch, .meta = "ngp|vanilla",
-         .choices = "ngp|vanilla",
+         .choices = nrf_cli_field_choices(),
          .help = "field architecture (default ngp: hash grid + occupancy marching;\n"
                  "vanilla: the 2020 paper's MLP with hierarchical sampling)"},
         {"--steps", NRF_OPT_I64, &c->steps, 1, 100000000,

@@ -268,6 +268,16 @@ nrf_status nrf_opt_background_wb(const char *opt, const char *val, void *dst) {
     return NRF_OK;
 }
 
+const char *nrf_cli_field_choices(void) {
+    static char list[256];
+    if (!list[0])
+        for (int i = 0; i < nrf_model_arch_count(); i++) {
+            size_t n = strlen(list);
+            snprintf(list + n, sizeof list - n, "%s%s", i ? "|" : "", nrf_model_arch_at(i)->name);
+        }
+    return list;
+}
+
 /* --- scene options ----------------------------------------------------------------------- */
 
 void nrf_scene_opts(nrf_opt out[NRF_SCENE_NOPTS], nrf_scene_args *sc) {

@@ -78,6 +78,9 @@ int nrf_cli_error(const char *cmd);
 /* Train, eval and render read the same --split values, checked here. */
 #define NRF_SPLITS "train|val|test|all"
 
+/* The --field values: the registered architectures, "ngp|vanilla" (model/registry.c). */
+const char *nrf_cli_field_choices(void);
+
 /* --background: white|black|random (train), white|black (eval, render). */
 nrf_status nrf_opt_background(const char *opt, const char *val, void *dst);
 nrf_status nrf_opt_background_wb(const char *opt, const char *val, void *dst);
