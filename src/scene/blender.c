@@ -12,63 +12,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-void nrf_load_opts_default(nrf_load_opts *o) {
-    o->split = "train";
-    o->downscale = 1;
-    o->near = -1;
-    o->far = -1;
-    o->limit = 0;
-    o->format = NULL;
-    o->holdout_every = 8;
-    o->center = NULL;
-    o->scale = 0;
-    o->aabb_scale = 0;
-    o->bounded = 0;
-    o->ndc = -1;
-}
-
-void nrf_dataset_free(nrf_dataset *ds) {
-    free(ds->mask);
-    free(ds->cams);
-    free(ds->pixels);
-    free(ds->offset);
-    memset(ds, 0, sizeof *ds);
-}
-
-nrf_status nrf_parse_background(const char *s, nrf_background *bg) {
-    if (!strcmp(s, "white"))
-        *bg = NRF_BG_WHITE;
-    else if (!strcmp(s, "black"))
-        *bg = NRF_BG_BLACK;
-    else if (!strcmp(s, "random"))
-        *bg = NRF_BG_RANDOM;
-    else
-        return nrf_fail(NRF_ERR_ARG, "--background: '%s' is not white, black or random", s);
-    return NRF_OK;
-}
-
-void nrf_background_rgb(nrf_background b, float rgb[3]) {
-    float v = b == NRF_BG_BLACK ? 0.0f : 1.0f;
-    rgb[0] = rgb[1] = rgb[2] = v;
-}
-
-void nrf_premultiply_area(uint8_t *dst, const nrf_image *src, int f, int w, int h) {
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++) {
-            unsigned acc[4] = {0, 0, 0, 0};
-            for (int dy = 0; dy < f; dy++)
-                for (int dx = 0; dx < f; dx++) {
-                    const uint8_t *p = src->data + ((size_t)(y * f + dy) * src->w + x * f + dx) * 4;
-                    unsigned a = p[3];
-                    for (int c = 0; c < 3; c++) acc[c] += (p[c] * a * 2 + 255) / 510;
-                    acc[3] += a;
-                }
-            unsigned n = (unsigned)(f * f);
-            uint8_t *q = dst + ((size_t)y * w + x) * 4;
-            for (int c = 0; c < 4; c++) q[c] = (uint8_t)((acc[c] + n / 2) / n);
-        }
-}
-
 typedef struct {
     char path[4096];
     double m[16];
