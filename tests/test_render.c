@@ -6,6 +6,7 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "model/model.h"
 #include "render/hier.h"
 #include "render/sampler.h"
 #include "render/volume.h"
@@ -180,11 +181,60 @@ static void test_camera_ray(void **state) {
     assert_int_not_equal(nrf_check_rigid(m, 1e-4), NRF_OK);
 }
 
+/* A vanilla model with NDC rays (forward-facing captures) draws its samples over [0, 1] of NDC
+ * depth along every ray, z_ndc from -1 (the near plane) to +1 (infinity), as the LLFF protocol
+ * does, whatever the stored ray range (1e-4 .. 8). The model's geometry (fine) field is wrapped
+ * to record the z of every sample it is given. */
+static const nrf_field_ops *g_inner_ops;
+static float g_zmin, g_zmax;
+static void rec_forward(nrf_field *f, const float *p, int n, const float *x, const float *d,
+                        float *sigma, float *rgb) {
+    for (int i = 0; i < n; i++)
+        g_zmin = fminf(g_zmin, x[3 * i + 2]), g_zmax = fmaxf(g_zmax, x[3 * i + 2]);
+    g_inner_ops->forward(f, p, n, x, d, sigma, rgb);
+}
+
+static void test_ndc_sample_range(void **state) {
+    (void)state;
+    nrf_config cfg;
+    nrf_config_default(&cfg, "vanilla");
+    cfg.width = 16, cfg.depth = 2, cfg.n_coarse = 32, cfg.n_fine = 32;
+    cfg.ndc = 1, cfg.ndc_w = 40, cfg.ndc_h = 30, cfg.ndc_f = 35;
+    nrf_model m;
+    enum { R = 48 };
+    assert_int_equal(nrf_model_create(&m, &cfg, NRF_GEOM(1e-4f, 8.0f, NULL, R, 0), 0), NRF_OK);
+    nrf_model_init_params(&m, 1);
+    const float *params;
+    nrf_field *fine = nrf_model_geometry_field(&m, &params);
+    static nrf_field_ops rec;
+    g_inner_ops = fine->ops;
+    rec = *fine->ops;
+    rec.forward = rec_forward;
+    fine->ops = &rec;
+    /* rays of an 8 x 6 camera at the origin looking down -z (the NDC training camera's frame),
+     * over the whole image */
+    float o[3 * R], d[3 * R], rgb[3 * R], bg[3] = {1, 1, 1};
+    for (int i = 0; i < R; i++) {
+        float x = ((i % 8) + 0.5f) * 5.0f - 20.0f, y = 15.0f - ((i / 8) + 0.5f) * 5.0f;
+        float v[3] = {x / 35.0f, y / 35.0f, -1.0f};
+        float n = sqrtf(v[0] * v[0] + v[1] * v[1] + 1.0f);
+        for (int k = 0; k < 3; k++) o[3 * i + k] = 0, d[3 * i + k] = v[k] / n;
+    }
+    g_zmin = 1e30f, g_zmax = -1e30f;
+    assert_int_equal(nrf_model_render(&m, R, o, d, bg, rgb, NULL, NULL), NRF_OK);
+    /* the fine pass sees the coarse bin centres too: the first at z = -1 + 1/32, the last at
+     * 1 - 1/32; nothing beyond z = +1 */
+    assert_true(g_zmin >= -1.0f - 1e-4f && g_zmin <= -1.0f + 1.0f / 32 + 1e-3f);
+    assert_true(g_zmax <= 1.0f + 1e-4f && g_zmax >= 1.0f - 1.0f / 32 - 1e-3f);
+    fine->ops = g_inner_ops;
+    nrf_model_free(&m);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_constant_slab), cmocka_unit_test(test_transmittance_closed_form),
         cmocka_unit_test(test_pdf_sampler),   cmocka_unit_test(test_hier_sphere),
-        cmocka_unit_test(test_camera_ray),
+        cmocka_unit_test(test_camera_ray),    cmocka_unit_test(test_ndc_sample_range),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -81,8 +81,10 @@ static nrf_status vanilla_create(nrf_model *m, const nrf_model_geom *g) {
     v->ray_ids = nrf_alloc(sizeof(uint64_t) * (size_t)R);
     if (!v->ray_scratch || !v->ray_ids) return NRF_ERR_NOMEM;
     m->rays_next = cfg->rays_per_batch;
-    return nrf_hier_init(&v->hier, v->coarse, v->fine, cfg->n_coarse, cfg->n_fine, R, g->near,
-                         g->far);
+    nrf_status s =
+        nrf_hier_init(&v->hier, v->coarse, v->fine, cfg->n_coarse, cfg->n_fine, R, g->near, g->far);
+    v->hier.ndc = cfg->ndc != 0; /* NDC rays: samples over [0, 1] of NDC depth (LLFF) */
+    return s;
 }
 
 static void vanilla_init_params(nrf_model *m, nrf_rng *rng) {

@@ -4,6 +4,7 @@
 #include "render/sampler.h"
 #include "render/volume.h"
 
+#include <math.h>
 #include <string.h>
 
 void nrf_hier_free(nrf_hier *h) {
@@ -67,6 +68,16 @@ nrf_status nrf_hier_init(nrf_hier *h, nrf_field *coarse, nrf_field *fine, int n_
     return s;
 }
 
+/* The ray's sample range: [near, far], or for NDC rays (unit d, origin o on the near plane) the
+ * segment up to z = +1 (infinity), t in [0, (1 - o_z) / d_z]. */
+static void ray_range(const nrf_hier *h, const float *o, const float *d, float *t0, float *t1) {
+    *t0 = h->near, *t1 = h->far;
+    if (!h->ndc) return;
+    float dz = d[2] > 1e-6f ? d[2] : 1e-6f, tf = (1.0f - o[2]) / dz;
+    *t0 = 0.0f;
+    *t1 = tf > 1e-6f && isfinite(tf) ? tf : 1e-6f;
+}
+
 static void place_samples(float *xyz, float *dir, const float *t, int ns, const float *o,
                           const float *d) {
     for (int j = 0; j < ns; j++) {
@@ -89,9 +100,10 @@ void nrf_hier_forward(nrf_hier *h, const float *p_coarse, const float *p_fine, i
     for (int r = 0; r < n; r++) {
         nrf_rng rng;
         nrf_rng_init(&rng, seed, ray_ids ? ray_ids[r] : (uint64_t)r);
-        float *t = h->t_c + (size_t)r * Nc;
-        nrf_sample_stratified(t, Nc, h->near, h->far, jitter ? &rng : NULL);
-        nrf_deltas(h->delta_c + (size_t)r * Nc, t, Nc, h->far);
+        float *t = h->t_c + (size_t)r * Nc, t0, t1;
+        ray_range(h, o + 3 * r, d + 3 * r, &t0, &t1);
+        nrf_sample_stratified(t, Nc, t0, t1, jitter ? &rng : NULL);
+        nrf_deltas(h->delta_c + (size_t)r * Nc, t, Nc, t1);
         place_samples(h->xyz_c + (size_t)r * Nc * 3, h->dir_c + (size_t)r * Nc * 3, t, Nc,
                       o + 3 * r, d + 3 * r);
     }
@@ -111,13 +123,14 @@ void nrf_hier_forward(nrf_hier *h, const float *p_coarse, const float *p_fine, i
     for (int r = 0; r < n; r++) {
         nrf_rng rng;
         nrf_rng_init(&rng, seed ^ 0x9E3779B97F4A7C15ull, ray_ids ? ray_ids[r] : (uint64_t)r);
-        float edges[4097], tnew[4096];
-        float step = (h->far - h->near) / (float)Nc;
-        for (int j = 0; j <= Nc; j++) edges[j] = h->near + step * (float)j;
+        float edges[4097], tnew[4096], t0, t1;
+        ray_range(h, o + 3 * r, d + 3 * r, &t0, &t1);
+        float step = (t1 - t0) / (float)Nc;
+        for (int j = 0; j <= Nc; j++) edges[j] = t0 + step * (float)j;
         nrf_sample_pdf(tnew, Nf, edges, h->w_c + (size_t)r * Nc, Nc, jitter ? &rng : NULL);
         float *t = h->t_f + (size_t)r * Nt;
         nrf_merge_sorted(t, h->t_c + (size_t)r * Nc, Nc, tnew, Nf);
-        nrf_deltas(h->delta_f + (size_t)r * Nt, t, Nt, h->far);
+        nrf_deltas(h->delta_f + (size_t)r * Nt, t, Nt, t1);
         place_samples(h->xyz_f + (size_t)r * Nt * 3, h->dir_f + (size_t)r * Nt * 3, t, Nt,
                       o + 3 * r, d + 3 * r);
     }

@@ -10,6 +10,9 @@ typedef struct {
     nrf_field *coarse, *fine; /* fine may be NULL (coarse only) */
     int n_coarse, n_fine, max_rays;
     float near, far;
+    int ndc; /* 1: the rays are NDC rays starting on the near plane (scene/space.h); each ray is
+                sampled over its whole NDC depth, from z = -1 to z = +1 (LLFF's t in [0, 1] of
+                the unnormalised NDC direction), and near/far are not used */
     /* per-ray outputs of the last forward */
     float *rgb_c, *rgb_f, *depth, *opacity; /* [max_rays][3], [3], [1], [1] */
     /* per-sample scratch */
