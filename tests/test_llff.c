@@ -13,6 +13,7 @@
 #include "io/npy.h"
 #include "scene/camera.h"
 #include "scene/desc.h"
+#include "scene/load.h"
 #include "scene/llff.h"
 
 #include <ftw.h>
@@ -816,6 +817,53 @@ static void test_llff_images_n(void **state) {
     nrf_scene_desc_free(&d);
 }
 
+/* An LLFF folder with only images_4/ (no full-resolution images/, as many shared copies of the
+ * LLFF scenes) loads with --downscale 4: the full size comes from poses_bounds.npy's hwf. */
+static void test_llff_only_images_n(void **state) {
+    (void)state;
+    char dir[4200];
+    snprintf(dir, sizeof dir, "%s/onlyn", g_dir);
+    const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    double rows[9 * 17];
+    for (int i = 0; i < 9; i++) {
+        double t[3] = {0.1 * i, 0.05 * (i % 3), 0};
+        llff_row(rows + 17 * i, I, t, 12, 16, 20, 1.0, 8.0);
+    }
+    make_capture(dir, rows, 9);
+    static const char *const names[9] = {"0.png", "1.png", "2.png", "3.png", "4.png",
+                                         "5.png", "6.png", "7.png", "8.png"};
+    write_images(dir, "images_4", names, 9, 4, 3);
+    nrf_load_opts o;
+    nrf_load_opts_default(&o);
+    o.downscale = 4;
+    nrf_dataset ds;
+    nrf_status s = nrf_dataset_load(&ds, dir, &o);
+    if (s != NRF_OK) fail_msg("%s", nrf_last_error());
+    assert_int_equal(ds.n, 7); /* views 0 and 8 held out */
+    assert_int_equal(ds.cams[0].w, 4);
+    assert_int_equal(ds.cams[0].h, 3);
+    assert_near(ds.cams[0].fx, 5, 1e-5, "fx = focal 20 x 4 / 16");
+    assert_near(ds.cams[0].fy, 5, 1e-5, "fy = focal 20 x 3 / 12");
+    assert_near(ds.cams[0].cx, 2, 1e-6, "cx");
+    assert_near(ds.cams[0].cy, 1.5, 1e-6, "cy");
+    assert_int_equal(ds.ndc, 1);
+    nrf_dataset_free(&ds);
+    /* the same with --no-ndc (normalised, unbounded) */
+    o.ndc = 0;
+    s = nrf_dataset_load(&ds, dir, &o);
+    if (s != NRF_OK) fail_msg("%s", nrf_last_error());
+    assert_int_equal(ds.cams[0].w, 4);
+    nrf_dataset_free(&ds);
+    /* full resolution is not there: a clear error naming the folder */
+    o.downscale = 1;
+    assert_int_not_equal(nrf_dataset_load(&ds, dir, &o), NRF_OK);
+    assert_non_null(strstr(nrf_last_error(), "images"));
+    /* nor images_2 */
+    o.downscale = 2;
+    assert_int_not_equal(nrf_dataset_load(&ds, dir, &o), NRF_OK);
+    assert_non_null(strstr(nrf_last_error(), "images_2"));
+}
+
 static void expect_llff_error(const char *dir, int downscale, const char *n1, const char *n2,
                               const char *what) {
     nrf_scene_desc d;
@@ -992,6 +1040,7 @@ int main(void) {
         cmocka_unit_test(test_llff_identity_recentre),
         cmocka_unit_test(test_llff_recentre_general),
         cmocka_unit_test(test_llff_images_n),
+        cmocka_unit_test(test_llff_only_images_n),
         cmocka_unit_test(test_llff_errors),
         cmocka_unit_test(test_llff_spiral),
     };

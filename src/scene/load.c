@@ -335,7 +335,9 @@ static int in_split(const nrf_frame *fr, int idx, const char *split, int every) 
     return want == NRF_SPLIT_TRAIN ? !held : held;
 }
 
-static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_opts *o) {
+/* down: the area-averaging factor still to apply (1 when the parser already picked the
+ * images_<N>/ copies of o->downscale and sized the frames for them). */
+static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_opts *o, int down) {
     int ndc = d->forward_facing && o->ndc != 0;
     if (ndc) {
         /* LLFF already recentred the poses (mean camera looks down -z) and scaled the scene so
@@ -385,7 +387,7 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
     /* pass 1: image headers (sizes) */
 #pragma omp parallel for schedule(dynamic)
     for (int j = 0; j < n; j++) {
-        nrf_status s = plan_image(&d->frames[pick[j]], o->downscale, &plan[j]);
+        nrf_status s = plan_image(&d->frames[pick[j]], down, &plan[j]);
         if (s != NRF_OK) {
 #pragma omp critical(nrf_load_err)
             if (j < err_idx) err_idx = j, st = s, snprintf(err, sizeof err, "%s", nrf_last_error());
@@ -490,6 +492,7 @@ nrf_status nrf_dataset_load(nrf_dataset *ds, const char *dir, const nrf_load_opt
     }
     nrf_scene_desc d;
     nrf_status s;
+    int pre_scaled = 0; /* > 1: the parser read images_<N>/ for --downscale N */
     if (!strcmp(fmt, "transforms")) {
         s = nrf_transforms_load(&d, dir);
     } else if (!strcmp(fmt, "colmap")) {
@@ -498,14 +501,19 @@ nrf_status nrf_dataset_load(nrf_dataset *ds, const char *dir, const nrf_load_opt
         if (s == NRF_OK) s = nrf_path_join(images, sizeof images, dir, "images");
         if (s == NRF_OK) s = nrf_colmap_load(&d, model, images);
     } else {
-        /* full-size intrinsics; the image stage picks images_N/ copies or shrinks */
-        s = nrf_llff_load(&d, dir, 1);
+        /* full-size intrinsics; the image stage picks images_N/ copies or shrinks. A capture
+         * that holds only images_N/ (no images/, as many shared copies of the LLFF scenes) is
+         * read from it, the full size coming from poses_bounds.npy's hwf. */
+        char full[4200];
+        s = nrf_path_join(full, sizeof full, dir, "images");
+        if (s == NRF_OK && o->downscale > 1 && !is_dir(full)) pre_scaled = o->downscale;
+        if (s == NRF_OK) s = nrf_llff_load(&d, dir, pre_scaled > 1 ? pre_scaled : 1);
     }
     if (s != NRF_OK) return s;
     if (d.n_missing > 0)
         nrf_log("warning: %s: %d frames skipped because their image file is missing", dir,
                 d.n_missing);
-    s = load_desc(ds, &d, o);
+    s = load_desc(ds, &d, o, pre_scaled > 1 ? 1 : o->downscale);
     nrf_scene_desc_free(&d);
     if (s != NRF_OK) nrf_dataset_free(ds);
     snprintf(ds->name, sizeof ds->name, "%s", o->split ? o->split : "train");
