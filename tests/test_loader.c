@@ -11,6 +11,7 @@
 #include "io/image.h"
 #include "scene/camera.h"
 #include "scene/dataset.h"
+#include "scene/load.h"
 
 #include <ftw.h>
 #include <jpeglib.h>
@@ -587,7 +588,8 @@ static void write_json(const char *dir, const char *name, const char *text) {
     write_bytes(path, text, strlen(text));
 }
 
-/* DIR/transforms_train.json + train/r_{0,1,2}.png: frames 0 and 1 RGBA with partial alpha
+/* DIR/transforms_train.json (and the same as transforms_test.json) + train/r_{0,1,2}.png: frames 0
+ * and 1 RGBA with partial alpha
  * ("./train/r_0" without extension, "train/r_1.png" with), frame 2 RGB ("./train/r_2"). */
 static void make_dataset(const char *dir) {
     char sub[4200], path[4300];
@@ -629,6 +631,8 @@ static void make_dataset(const char *dir) {
              "{\"file_path\": \"./train/r_2\", \"transform_matrix\": %s}]}\n",
              g_angle, m[0], m[1], m[2]);
     write_json(dir, "transforms_train.json", json);
+    /* a test split of its own: every train view loads (no views are held out) */
+    write_json(dir, "transforms_test.json", json);
 }
 
 static void test_blender_round_trip(void **state) {
@@ -730,6 +734,7 @@ static void expect_load_error(const char *dir, int f, const char *needle, const 
     nrf_load_opts o;
     nrf_load_opts_default(&o);
     o.downscale = f;
+    o.holdout_every = 0; /* no test file here: every frame is a train view, none held out */
     nrf_dataset ds;
     memset(&ds, 0x5A, sizeof ds);
     nrf_status s = nrf_dataset_load_blender(&ds, dir, &o);
@@ -868,21 +873,31 @@ static void test_blender_bad_inputs(void **state) {
                "[[0,-1,0,0],[1,0,0,0],[0,0,1,4],[0,0,0,1]]}]}");
     nrf_load_opts o;
     nrf_load_opts_default(&o);
+    o.holdout_every = 0;
     nrf_dataset ds;
     assert_int_equal(nrf_dataset_load_blender(&ds, dir, &o), NRF_OK);
     assert_int_equal(ds.n, 2);
     assert_int_equal(ds.has_alpha, 1); /* alpha 200 */
+    nrf_dataset_free(&ds);
+    o.holdout_every = 8; /* no val or test file: frame 0 is held out */
+    assert_int_equal(nrf_dataset_load_blender(&ds, dir, &o), NRF_OK);
+    assert_int_equal(ds.n, 1);
+    assert_float_equal(ds.cams[0].c2w[0], 0.0, 0); /* frame 1 */
     nrf_dataset_free(&ds);
     /* far <= near */
     o.near = 5;
     o.far = 3;
     assert_int_not_equal(nrf_dataset_load_blender(&ds, dir, &o), NRF_OK);
     assert_null(ds.cams);
-    /* a split that is not there */
+    /* a split that is not there (the data has a test split, so nothing is held out) */
+    char test_json[4400];
+    snprintf(test_json, sizeof test_json, "%s/transforms_test.json", dir);
+    write_json(dir, "transforms_test.json", "{}");
     nrf_load_opts_default(&o);
     o.split = "val";
     assert_int_not_equal(nrf_dataset_load_blender(&ds, dir, &o), NRF_OK);
     assert_non_null(strstr(nrf_last_error(), "transforms_val.json"));
+    remove(test_json);
     /* an unreadable image (a directory where the image should be) */
     snprintf(path, sizeof path, "%s/r_dir.png", sub);
     mkdir_p(path);
@@ -892,6 +907,66 @@ static void test_blender_bad_inputs(void **state) {
                "{\"file_path\":\"./train/r_dir.png\",\"transform_matrix\":"
                "[[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}]}");
     expect_load_error(dir, 1, "train/r_dir.png", "image is a directory");
+}
+
+/* A Blender-style dataset with only transforms_train.json (no val or test file) holds out every
+ * Nth view (--holdout-every, default 8) for val and test, as a single transforms.json does. */
+static void test_blender_train_only_holdout(void **state) {
+    (void)state;
+    char dir[4200], sub[4300], path[4400];
+    tpath(dir, sizeof dir, "trainonly");
+    snprintf(sub, sizeof sub, "%s/train", dir);
+    mkdir_p(dir);
+    mkdir_p(sub);
+    uint8_t px[4 * 4 * 4];
+    memset(px, 200, sizeof px);
+    snprintf(path, sizeof path, "%s/r.png", sub);
+    write_png8(path, 4, 4, 4, px);
+    /* 11 frames; frame i sits at x = i */
+    char json[8192];
+    size_t len = (size_t)snprintf(json, sizeof json, "{\"camera_angle_x\":0.8,\"frames\":[");
+    for (int i = 0; i < 11; i++)
+        len += (size_t)snprintf(json + len, sizeof json - len,
+                                "%s{\"file_path\":\"./train/r\",\"transform_matrix\":"
+                                "[[1,0,0,%d],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}",
+                                i ? "," : "", i);
+    snprintf(json + len, sizeof json - len, "]}");
+    write_json(dir, "transforms_train.json", json);
+    struct {
+        const char *split;
+        int every, n, first, second;
+    } cases[] = {{"train", 8, 9, 1, 2}, {"test", 8, 2, 0, 8}, {"val", 8, 2, 0, 8},
+                 {"all", 8, 11, 0, 1},  {"test", 5, 3, 0, 5}, {"train", 0, 11, 0, 1}};
+    for (size_t c = 0; c < sizeof cases / sizeof *cases; c++) {
+        nrf_load_opts o;
+        nrf_load_opts_default(&o);
+        o.split = cases[c].split;
+        o.holdout_every = cases[c].every;
+        nrf_dataset ds;
+        nrf_status s = nrf_dataset_load(&ds, dir, &o); /* format detection: blender */
+        if (s != NRF_OK) fail_msg("%s every %d: %s", o.split, o.holdout_every, nrf_last_error());
+        assert_int_equal(ds.n, cases[c].n);
+        assert_float_equal(ds.cams[0].c2w[3], cases[c].first, 0);
+        assert_float_equal(ds.cams[1].c2w[3], cases[c].second, 0);
+        nrf_dataset_free(&ds);
+    }
+    /* --limit counts the views of the split */
+    nrf_load_opts o;
+    nrf_load_opts_default(&o);
+    o.split = "test";
+    o.limit = 1;
+    nrf_dataset ds;
+    assert_int_equal(nrf_dataset_load(&ds, dir, &o), NRF_OK);
+    assert_int_equal(ds.n, 1);
+    assert_float_equal(ds.cams[0].c2w[3], 0, 0);
+    nrf_dataset_free(&ds);
+    /* no held-out views: a clear error, nothing allocated */
+    o.limit = 0;
+    o.holdout_every = 0;
+    memset(&ds, 0x5A, sizeof ds);
+    assert_int_not_equal(nrf_dataset_load(&ds, dir, &o), NRF_OK);
+    assert_non_null(strstr(nrf_last_error(), "no test views"));
+    assert_null(ds.cams);
 }
 
 /* ----------------------------------------------------------------------------------- rays */
@@ -1012,6 +1087,7 @@ int main(void) {
         cmocka_unit_test(test_png_size_limits),
         cmocka_unit_test(test_blender_round_trip),
         cmocka_unit_test(test_blender_bad_inputs),
+        cmocka_unit_test(test_blender_train_only_holdout),
         cmocka_unit_test(test_camera_rays),
         cmocka_unit_test(test_lego),
     };

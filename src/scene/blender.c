@@ -4,6 +4,7 @@
 
 #include "core/fs.h"
 #include "core/limits.h"
+#include "core/log.h"
 #include "core/mem.h"
 #include "io/image.h"
 
@@ -129,8 +130,18 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     memset(ds, 0, sizeof *ds);
     if (o->downscale < 1 || o->downscale > 64)
         return nrf_fail(NRF_ERR_ARG, "--downscale must be between 1 and 64 (got %d)", o->downscale);
-    char json_path[4096], name[128];
-    snprintf(name, sizeof name, "transforms_%s.json", o->split);
+    char json_path[4096], name[128], val_path[4096], test_path[4096];
+    /* only transforms_train.json (no val or test file, as many shared captures): every Nth
+     * view is held out for val and test, as with a single transforms.json */
+    NRF_TRY(nrf_path_join(val_path, sizeof val_path, dir, "transforms_val.json"));
+    NRF_TRY(nrf_path_join(test_path, sizeof test_path, dir, "transforms_test.json"));
+    int holdout = !nrf_file_exists(val_path) && !nrf_file_exists(test_path);
+    int every = o->holdout_every;
+    const char *split = o->split ? o->split : "train";
+    if (holdout && strcmp(split, "train") && strcmp(split, "val") && strcmp(split, "test") &&
+        strcmp(split, "all"))
+        return nrf_fail(NRF_ERR_ARG, "--split: '%s' is not train, val, test or all", split);
+    snprintf(name, sizeof name, "transforms_%s.json", holdout ? "train" : split);
     NRF_TRY(nrf_path_join(json_path, sizeof json_path, dir, name));
     char *text = NULL;
     size_t len = 0;
@@ -145,10 +156,26 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     frame_info *fi = NULL;
     int n = 0;
     double angle_x = 0;
-    nrf_status s = parse_frames(json_path, root, &fi, &n, &angle_x, o->limit);
+    nrf_status s = parse_frames(json_path, root, &fi, &n, &angle_x, holdout ? 0 : o->limit);
     cJSON_Delete(root);
     free(text);
     if (s != NRF_OK) return s;
+    if (holdout) {
+        int total = n, want_held = strcmp(split, "train") != 0, all = !strcmp(split, "all");
+        n = 0;
+        for (int i = 0; i < total; i++) {
+            int held = every > 0 && i % every == 0;
+            if (all || held == want_held) fi[n++] = fi[i];
+        }
+        if (o->limit > 0 && n > o->limit) n = o->limit;
+        if (n == 0) {
+            free(fi);
+            return nrf_fail(NRF_ERR_ARG,
+                            "%s: no %s views (%d frames, no transforms_val.json or "
+                            "transforms_test.json: every Nth held out by --holdout-every %d)",
+                            json_path, split, total, every);
+        }
+    }
 
     /* Read the first image to learn the size; every image must match it. */
     nrf_image first;
@@ -238,6 +265,10 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     }
     /* Blender synthetic scenes fit in [-1.5, 1.5]^3. */
     for (int k = 0; k < 3; k++) ds->aabb[k] = -1.5f, ds->aabb[k + 3] = 1.5f;
-    snprintf(ds->name, sizeof ds->name, "%s", o->split);
+    snprintf(ds->name, sizeof ds->name, "%s", split);
+    if (holdout)
+        nrf_log("%s: no val or test file: %d %s views, every %dth frame held out "
+                "(--holdout-every)",
+                json_path, n, split, every);
     return NRF_OK;
 }
