@@ -5,6 +5,7 @@
 
 #include "cli/opts.h"
 #include "core/status.h"
+#include "export/mesh.h"
 #include "model/model.h"
 #include "scene/dataset.h"
 
@@ -54,5 +55,14 @@ int nrf_run_eval(nrf_eval_args *ea);
 nrf_status nrf_cli_load_dataset(nrf_dataset *ds, const char *dir, const nrf_load_opts *lo);
 /* The file name of view k in --out folders (render and eval): NNNN.png. */
 #define NRF_VIEW_PNG "%04d.png"
+
+/* The scene frame (cli/frame_opts.c): lo->frame = the model's stored frame (a warning when the
+ * model has none); a mesh or point cloud from the model frame into input coordinates; an
+ * input-coordinates box to the model frame (the box around its image). --frame is a choice
+ * option, NRF_FRAMES. */
+#define NRF_FRAMES "input|model"
+void nrf_cli_use_frame(const nrf_model *m, const char *model_path, nrf_load_opts *lo);
+void nrf_cli_mesh_to_input(const nrf_model *m, nrf_mesh *mesh);
+void nrf_cli_box_to_model(const nrf_model *m, float bb[6]);
 
 #endif

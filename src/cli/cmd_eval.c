@@ -62,6 +62,7 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
     lo.near = m.near;
     lo.far = m.far;
     nrf_cli_load_opts(&m.cfg, &lo);
+    nrf_cli_use_frame(&m, ea->model, &lo);
     nrf_dataset ds;
     if (nrf_cli_load_dataset(&ds, ea->data, &lo) != NRF_OK) {
         nrf_model_free(&m);

@@ -4,6 +4,7 @@
 #include "core/log.h"
 #include "export/mesh.h"
 #include "export/points.h"
+#include "scene/load.h"
 
 #include <errno.h>
 #include <math.h>
@@ -26,13 +27,16 @@ static const char *mesh_usage =
     "Samples the density on a grid over the scene box and extracts the surface at a density\n"
     "threshold (marching cubes); vertices carry normals (from the density gradient) and\n"
     "colours (the field seen from just outside the surface). PLY (binary) or OBJ by extension.\n"
+    "Vertices are in the dataset's own coordinates (they line up with its poses and sparse\n"
+    "points); --frame model gives the model's normalised frame.\n"
     "\n";
 
 static const char *points_usage =
     "usage: nerfc export points --model FILE --out points.ply [options]\n"
     "\n"
     "Renders views, keeps pixels with opacity > 0.9 as points at their depth, with the\n"
-    "rendered colour and the density-gradient normal; binary PLY.\n"
+    "rendered colour and the density-gradient normal; binary PLY. Points are in the dataset's\n"
+    "own coordinates (--frame model: the model's normalised frame).\n"
     "\n";
 
 static int has_ext(const char *path, const char *ext) {
@@ -73,6 +77,7 @@ static int export_mesh(int argc, char **argv) {
     nrf_mesh_opts mo;
     nrf_mesh_opts_default(&mo);
     int threads = 0, no_color = 0;
+    const char *frame = NULL;
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
         {"--out", NRF_OPT_PATH, &out, .help = "output .ply or .obj (required)"},
@@ -82,7 +87,10 @@ static int export_mesh(int argc, char **argv) {
          .help = "density iso-level (default: the level whose silhouettes best match\n"
                  "the model's own renders in 8 small orbit views)"},
         {"--bbox", NRF_OPT_CUSTOM, mo.bbox, .meta = "x0,y0,z0,x1,y1,z1", .parse = parse_bbox,
-         .help = "region to mesh (default: the model's scene box)"},
+         .help = "region to mesh, in the --frame's coordinates (default: the\n"
+                 "model's scene box)"},
+        {"--frame", NRF_OPT_CHOICE, &frame, .meta = "F", .choices = NRF_FRAMES,
+         .help = "input (default: the dataset's coordinates) or model"},
         {"--no-color", NRF_OPT_FLAG, &no_color, .help = "skip vertex colours"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
@@ -104,6 +112,8 @@ static int export_mesh(int argc, char **argv) {
     if (probe_output(out) != NRF_OK) return nrf_cli_error(cmd);
     nrf_model m;
     if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
+    int model_frame = frame && !strcmp(frame, "model");
+    if (mo.use_bbox && !model_frame) nrf_cli_box_to_model(&m, mo.bbox);
     double t0 = nrf_now();
     nrf_mesh mesh;
     nrf_mesh_info info;
@@ -112,6 +122,7 @@ static int export_mesh(int argc, char **argv) {
         nrf_fail_prefix(NRF_ERR_STATE, "%s", model);
         return nrf_cli_error(cmd);
     }
+    if (!model_frame) nrf_cli_mesh_to_input(&m, &mesh);
     nrf_model_free(&m);
     int rc = 0;
     if (nrf_mesh_write(&mesh, out) != NRF_OK)
@@ -129,8 +140,8 @@ static int export_mesh(int argc, char **argv) {
 }
 
 static int export_points(int argc, char **argv) {
-    const char *cmd = "export points", *model = NULL, *out = NULL, *data = NULL;
-    int views = 0;
+    const char *cmd = "export points", *model = NULL, *out = NULL, *data = NULL, *frame = NULL;
+    int views = 0, downscale = 0;
     nrf_points_opts po;
     nrf_points_opts_default(&po);
     int threads = 0;
@@ -140,7 +151,12 @@ static int export_points(int argc, char **argv) {
         {"--limit", NRF_OPT_INT, &po.max_points, 1, 100000000,
          .help = "at most N points, a uniform random subset (default 1000000)"},
         {"--data", NRF_OPT_DATA, &data,
-         .help = "render the training cameras of this dataset (default: orbit views)"},
+         .help = "render the training cameras of this dataset, any format, loaded\n"
+                 "with the model's scene options and frame (default: orbit views)"},
+        {"--downscale", NRF_OPT_INT, &downscale, 1, 64,
+         .help = "with --data: cameras at 1/N resolution (default: the model's)"},
+        {"--frame", NRF_OPT_CHOICE, &frame, .meta = "F", .choices = NRF_FRAMES,
+         .help = "input (default: the dataset's coordinates) or model"},
         {"--views", NRF_OPT_INT, &views, 1, 100000,
          .help = "use N views (evenly spaced training cameras; orbit default 60)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
@@ -159,6 +175,10 @@ static int export_points(int argc, char **argv) {
         fprintf(stderr, "nerfc export points: --out '%s': points are written as .ply\n", out);
         return 2;
     }
+    if (downscale && !data) {
+        fprintf(stderr, "nerfc export points: --downscale goes with --data DIR\n");
+        return 2;
+    }
     if (probe_output(out) != NRF_OK) return nrf_cli_error(cmd);
     nrf_model m;
     if (nrf_model_load(&m, model, 1024, 0) != NRF_OK) return nrf_cli_error(cmd);
@@ -166,10 +186,16 @@ static int export_points(int argc, char **argv) {
     nrf_camera *cams = NULL;
     int n_cams = 0;
     if (data) {
+        /* any format, loaded as training loaded it: the stored scene options and frame */
         nrf_load_opts lo;
         nrf_load_opts_default(&lo);
         lo.split = "train";
-        if (nrf_dataset_load_blender(&ds, data, &lo) != NRF_OK) {
+        lo.downscale = downscale > 0 ? downscale : m.cfg.downscale > 0 ? m.cfg.downscale : 1;
+        lo.near = m.near;
+        lo.far = m.far;
+        nrf_cli_load_opts(&m.cfg, &lo);
+        nrf_cli_use_frame(&m, model, &lo);
+        if (nrf_dataset_load(&ds, data, &lo) != NRF_OK) {
             nrf_model_free(&m);
             return nrf_cli_error(cmd);
         }
@@ -190,6 +216,7 @@ static int export_points(int argc, char **argv) {
     nrf_mesh pts;
     nrf_status s = nrf_export_points(&m, cams, n_cams, &po, &pts);
     free(cams);
+    if (s == NRF_OK && !(frame && !strcmp(frame, "model"))) nrf_cli_mesh_to_input(&m, &pts);
     nrf_model_free(&m);
     if (s != NRF_OK) {
         nrf_fail_prefix(s, "%s", model);

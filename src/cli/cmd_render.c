@@ -6,6 +6,7 @@
 #include "io/video.h"
 #include "model/paths.h"
 #include "model/view.h"
+#include "scene/frame.h"
 #include "scene/load.h"
 
 #include <errno.h>
@@ -59,7 +60,7 @@ static nrf_status write_outputs(const char *out, int k, const nrf_camera *cam,
 
 int nrf_cmd_render(int argc, char **argv) {
     const char *model = NULL, *data = NULL, *split = NULL, *out = NULL;
-    const char *cam_path = NULL, *video = NULL;
+    const char *cam_path = NULL, *video = NULL, *dataparser = NULL, *frame = NULL;
     int orbit = 0, spiral_n = 0, interp = 0, width = 0, height = 0, downscale = 0, limit = 0;
     int threads = 0;
     double radius = 0, elev_deg = 0, fps = 0;
@@ -90,7 +91,11 @@ int nrf_cmd_render(int argc, char **argv) {
                  "slerped rotations"},
         {"--camera-path", NRF_OPT_PATH, &cam_path,
          .help = "a nerfstudio camera_path.json: every entry of \"camera_path\" at\n"
-                 "render_width x render_height"},
+                 "render_width x render_height; poses in the dataset's coordinates"},
+        {"--dataparser-transforms", NRF_OPT_PATH, &dataparser,
+         .help = "the camera path is in nerfstudio's normalised frame (made in its\n"
+                 "viewer): FILE (the dataset's dataparser_transforms.json, its\n"
+                 "\"transform\" and \"scale\") brings it into the dataset's"},
         {"options:", NRF_OPT_SECTION, .help = "options:"},
         {"--split", NRF_OPT_CHOICE, &split, .meta = "S", .choices = NRF_SPLITS,
          .help = "train|val|test|all (default test; train for --spiral/--interpolate)"},
@@ -115,6 +120,9 @@ int nrf_cmd_render(int argc, char **argv) {
                  "becomes optional"},
         {"--fps", NRF_OPT_DOUBLE, &fps, 1e-3, 1000, "F",
          .help = "video frame rate (default: the camera path's, else 30)"},
+        {"--frame", NRF_OPT_CHOICE, &frame, .meta = "F", .choices = NRF_FRAMES,
+         .help = "input (default): camera-path poses and depth maps are in the\n"
+                 "dataset's own coordinates; model: in the model's normalised frame"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
         {"--out", NRF_OPT_PATH, &out, .meta = "DIR",
          .help = "folder for the PNG frames (NNNN.png, as eval --out)"},
@@ -128,6 +136,7 @@ int nrf_cmd_render(int argc, char **argv) {
     int prc = nrf_opts_parse(&cmd, argc, argv);
     if (prc >= 0) return prc;
     int has_radius = nrf_opts_seen(&cmd, "--radius"), has_elev = nrf_opts_seen(&cmd, "--elevation");
+    int model_frame = frame && !strcmp(frame, "model");
     if (threads > 0) omp_set_num_threads(threads);
     const char *paths[4] = {"--orbit", "--spiral", "--interpolate", "--camera-path"};
     int given[4] = {orbit > 0, spiral_n > 0, interp > 0, cam_path != NULL}, n_paths = 0, first = -1;
@@ -159,6 +168,11 @@ int nrf_cmd_render(int argc, char **argv) {
         err = "--depth and --opacity write PNGs: they need --out DIR";
     else if (fps > 0 && !video)
         err = "--fps goes with --video";
+    else if (dataparser && !cam_path)
+        err = "--dataparser-transforms goes with --camera-path";
+    else if (dataparser && model_frame)
+        err = "--dataparser-transforms brings poses into the dataset's coordinates: it excludes "
+              "--frame model";
     if (err) {
         fprintf(stderr, "nerfc render: %s (see nerfc render --help)\n", err);
         return 2;
@@ -179,10 +193,27 @@ int nrf_cmd_render(int argc, char **argv) {
     if (cam_path) {
         nrf_camera intr; /* the size when the file gives none: the model's */
         nrf_model_intrinsics(&m, 0, 0, &intr);
-        if (nrf_camera_path_read(cam_path, intr.w, intr.h, &cp) != NRF_OK) {
+        float ns[12];
+        if (nrf_camera_path_read(cam_path, intr.w, intr.h, &cp) != NRF_OK ||
+            (dataparser && nrf_dataparser_read(dataparser, ns) != NRF_OK)) {
+            nrf_camera_path_free(&cp);
             nrf_model_free(&m);
             return nrf_cli_error("render");
         }
+        /* poses: nerfstudio's frame -> the dataset's (input) -> the model's */
+        float to_model[12];
+        nrf_frame_identity(to_model);
+        if (!model_frame) memcpy(to_model, m.frame, sizeof to_model);
+        if (dataparser) {
+            float un[12];
+            nrf_frame_inverse(ns, un);
+            nrf_frame_compose(to_model, un, to_model);
+        }
+        if (!model_frame && !m.has_frame)
+            nrf_log("warning: %s stores no scene frame (written by an earlier nerfc): the camera "
+                    "path is taken as it is, in the model's frame",
+                    model);
+        for (int k = 0; k < cp.n; k++) nrf_frame_pose(to_model, cp.cams[k].c2w);
     }
     nrf_dataset ds = {0};
     if (data) {
@@ -194,6 +225,7 @@ int nrf_cmd_render(int argc, char **argv) {
         lo.near = m.near;
         lo.far = m.far;
         nrf_cli_load_opts(&m.cfg, &lo);
+        nrf_cli_use_frame(&m, model, &lo);
         if (nrf_cli_load_dataset(&ds, data, &lo) != NRF_OK) {
             nrf_model_free(&m);
             nrf_camera_path_free(&cp);
@@ -250,11 +282,16 @@ int nrf_cmd_render(int argc, char **argv) {
             rc = nrf_cli_error("render");
         }
     float dscale = nrf_depth16_scale(m.far);
+    /* depth maps in the dataset's units: the same 16-bit values, their scale over the frame's
+     * (NDC depths are not distances, and stay as they are) */
+    float to_input = 1.0f;
+    if (!model_frame && m.has_frame && !m.cfg.ndc) to_input = (float)nrf_frame_scale(m.frame);
     if (rc == 0 && out) {
         char path[4200];
         if (nrf_mkdirs(out) != NRF_OK ||
             (depth && (nrf_path_join(path, sizeof path, out, "depth_scale.json") != NRF_OK ||
-                       nrf_write_depth_scale_json(path, dscale, m.near, m.far) != NRF_OK)))
+                       nrf_write_depth_scale_json(path, dscale / to_input, m.near / to_input,
+                                                  m.far / to_input) != NRF_OK)))
             rc = nrf_cli_error("render");
     }
     nrf_video vo;
@@ -303,20 +340,81 @@ int nrf_cmd_render(int argc, char **argv) {
     return rc;
 }
 
-int nrf_cmd_info(int argc, char **argv) {
-    if (argc == 1 && (!strcmp(argv[0], "--help") || !strcmp(argv[0], "-h"))) {
-        fputs("usage: nerfc info FILE\n\nPrints a model file's version, metadata (including the "
-              "full training config)\nand tensor directory.\n",
-              stdout);
-        return 0;
+/* The scene frame and the training cameras (from scene.views), in input coordinates or, with
+ * model_frame, in the model's. */
+static void print_scene(const nrf_mf *r, int model_frame, FILE *out) {
+    const double *v;
+    int nv;
+    float f[12], inv[12];
+    int has = nrf_mf_get_f64s(r, "scene.frame", &v, &nv) == NRF_OK && nv == 12;
+    for (int i = 0; i < 12; i++) f[i] = has ? (float)v[i] : (i % 5 == 0);
+    if (has && nrf_frame_check(f) != NRF_OK) has = 0, nrf_frame_identity(f);
+    double s = nrf_frame_scale(f);
+    if (has) {
+        fprintf(out, "scene frame (dataset -> model): x_model = s R x + t, s %.9g, R", s);
+        for (int i = 0; i < 3; i++)
+            fprintf(out, "%s%.6f, %.6f, %.6f]", i ? ", [" : " [[", f[i * 4] / s, f[i * 4 + 1] / s,
+                    f[i * 4 + 2] / s);
+        fprintf(out, "], t (%.6g, %.6g, %.6g)\n", f[3], f[7], f[11]);
+    } else {
+        fprintf(out, "scene frame: not stored (a model from an earlier nerfc): coordinates are "
+                     "the model's\n");
+        model_frame = 1;
     }
-    if (argc != 1) {
+    if (nrf_mf_get_f64s(r, "scene.views", &v, &nv) != NRF_OK || nv != 5 || !(v[0] > 0)) return;
+    float centre[3] = {0, 0, 0}, up[3] = {0, 0, 1};
+    double radius = v[3];
+    if (!model_frame) {
+        nrf_frame_inverse(f, inv);
+        nrf_frame_point(inv, centre);
+        nrf_frame_dir(inv, up);
+        radius /= s;
+    }
+    fprintf(out,
+            "training cameras (%s coordinates): %gx%g, focal %.6g px; mean distance %.6g from the "
+            "scene centre (%.6g, %.6g, %.6g), mean elevation %.3f deg towards up (%.6f, %.6f, "
+            "%.6f)\n",
+            model_frame ? "model" : "dataset", v[0], v[1], v[2], radius, centre[0], centre[1],
+            centre[2], v[4] * 180.0 / M_PI, up[0], up[1], up[2]);
+}
+
+static const char *info_usage =
+    "usage: nerfc info FILE [--frame input|model]\n"
+    "\n"
+    "Prints a model file's version, metadata (including the full training config), tensor\n"
+    "directory, scene frame and training cameras (in the dataset's own coordinates; --frame\n"
+    "model: in the model's normalised frame).\n"
+    "\n";
+
+int nrf_cmd_info(int argc, char **argv) {
+    const char *file = NULL, *frame = NULL;
+    nrf_opt opts[] = {
+        {"--frame", NRF_OPT_CHOICE, &frame, .meta = "F", .choices = NRF_FRAMES,
+         .help = "input (default) or model: the coordinates of the cameras printed"},
+    };
+    nrf_cmd c = NRF_CMD("info", info_usage, opts);
+    c.positional = &file;
+    int files = 0;
+    for (int i = 0; i < argc; i++) {
+        if (!strcmp(argv[i], "--frame"))
+            i++;
+        else
+            files += argv[i][0] != '-';
+    }
+    if (files > 1) {
+        fprintf(stderr, "nerfc info: expects exactly one FILE (see nerfc info --help)\n");
+        return 2;
+    }
+    int prc = nrf_opts_parse(&c, argc, argv);
+    if (prc >= 0) return prc;
+    if (!file) {
         fprintf(stderr, "nerfc info: expects exactly one FILE (see nerfc info --help)\n");
         return 2;
     }
     nrf_mf *r;
-    if (nrf_mf_open(&r, argv[0]) != NRF_OK) return nrf_cli_error("info");
+    if (nrf_mf_open(&r, file) != NRF_OK) return nrf_cli_error("info");
     nrf_mf_print(r, stdout);
+    print_scene(r, frame && !strcmp(frame, "model"), stdout);
     nrf_mf_close(r);
     return 0;
 }

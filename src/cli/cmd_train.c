@@ -92,6 +92,7 @@ int nrf_run_train(nrf_train_args *ta) {
     lo.near = cfg->near;
     lo.far = cfg->far;
     nrf_cli_load_opts(cfg, &lo);
+    if (ta->resume && m.has_frame) lo.frame = m.frame; /* the checkpoint's scene frame */
     /* the model records the format it was trained on, so eval and render load the same one */
     char fmt[sizeof cfg->format];
     if (nrf_detect_format(ta->data, cfg->format, fmt, sizeof fmt) != NRF_OK) {
@@ -144,6 +145,10 @@ int nrf_run_train(nrf_train_args *ta) {
         snprintf(m.data_dir, sizeof m.data_dir, "%s",
                  abs && strlen(abs) < sizeof m.data_dir ? abs : "");
         free(abs);
+    }
+    if (!m.has_frame) { /* the scene frame the data was normalised with, kept in the model */
+        memcpy(m.frame, ds.xform, sizeof m.frame);
+        m.has_frame = 1;
     }
     const char *bgname = cfg->background == NRF_BG_WHITE   ? "white"
                          : cfg->background == NRF_BG_BLACK ? "black"

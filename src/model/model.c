@@ -3,6 +3,7 @@
 #include "core/limits.h"
 #include "core/mem.h"
 #include "io/nrf.h"
+#include "scene/frame.h"
 #include "scene/space.h"
 
 #include <cjson/cJSON.h>
@@ -391,6 +392,9 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     if (s == NRF_OK) s = nrf_mf_set_f64(w, "scene.far", m->far);
     if (s == NRF_OK) s = nrf_mf_set_f64s(w, "scene.aabb", aabb, 6);
     if (s == NRF_OK) s = nrf_mf_set_f64s(w, "scene.views", views, 5);
+    double frame[12]; /* the scene frame (input -> model); absent when unknown */
+    for (int i = 0; i < 12; i++) frame[i] = m->frame[i];
+    if (s == NRF_OK && m->has_frame) s = nrf_mf_set_f64s(w, "scene.frame", frame, 12);
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.width", m->cfg.width);
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.depth", m->cfg.depth);
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.freq_xyz", m->cfg.freq_xyz);
@@ -476,6 +480,15 @@ static nrf_status load_common(nrf_model *m, const nrf_mf *r, const char *path, i
             m->views.radius = (float)v[3];
             m->views.elevation = (float)v[4];
         }
+    }
+    nrf_frame_identity(m->frame); /* absent in files written before frames were stored */
+    if (s == NRF_OK && nrf_mf_get_f64s(r, "scene.frame", &v, &nv) == NRF_OK) {
+        float f[12];
+        for (int i = 0; i < 12 && nv == 12; i++) f[i] = (float)v[i];
+        if (nv != 12 || nrf_frame_check(f) != NRF_OK)
+            s = nrf_fail(NRF_ERR_FORMAT, "\"scene.frame\" is not a 3x4 similarity");
+        else
+            memcpy(m->frame, f, sizeof f), m->has_frame = 1;
     }
     return s;
 }

@@ -152,6 +152,8 @@ struct nrf_model {
     float *ray_map;       /* [2][max view rays][3] NDC copies of rendered rays, grown on demand */
     size_t ray_map_cap;
     char data_dir[1024]; /* dataset the model was trained on (for --resume) */
+    float frame[12];     /* the scene frame: input -> model similarity (scene/frame.h) */
+    int has_frame;       /* 0: a model written before frames were stored (frame = identity) */
 };
 
 /* Builds the architecture cfg->arch for the region g; with_optimizer allocates gradients and

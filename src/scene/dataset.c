@@ -18,6 +18,7 @@ void nrf_load_opts_default(nrf_load_opts *o) {
     o->aabb_scale = 0;
     o->bounded = 0;
     o->ndc = -1;
+    o->frame = NULL;
 }
 
 void nrf_dataset_free(nrf_dataset *ds) {

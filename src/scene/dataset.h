@@ -25,7 +25,8 @@ typedef struct {
     uint8_t *mask;    /* NULL, or one byte per pixel (index offset[k] / 4 + y * w + x): 0 = the
                          pixel is left out of training */
     int unbounded;    /* real capture: space beyond the aabb is contracted (scene/space.h) */
-    float xform[12];  /* the normalising similarity applied to the input poses (row-major 3x4) */
+    float xform[12];  /* the normalising similarity applied to the input poses (row-major 3x4,
+                         input -> model; scene/frame.h) */
     int ndc;          /* forward-facing capture rendered in NDC (scene/space.h) */
     float ndc_whf[3]; /* width, height and focal that define the NDC space */
     char name[64];    /* split name */
@@ -44,6 +45,9 @@ typedef struct {
     double aabb_scale;  /* --bounded: half-size of the box (default: the data's aabb_scale or 1) */
     int bounded;        /* 1: no contraction, the field covers only the box */
     int ndc;            /* forward-facing captures: 1 NDC rays, 0 not, -1 default (on for LLFF) */
+    const float *frame; /* NULL: the normalising similarity is derived from the data; else the
+                           model's stored frame (scene/frame.h), applied to the input poses
+                           instead (center and scale are then not used) */
 } nrf_load_opts;
 
 void nrf_load_opts_default(nrf_load_opts *o);

@@ -57,6 +57,9 @@ typedef struct {
     double ngp_scale, ngp_offset[3];
     int n_missing;      /* frames skipped because their image file is missing */
     int forward_facing; /* LLFF: cameras all look one way (NDC rays by default) */
+    int has_pre;        /* the parser moved the file's poses (LLFF recentring and scaling): */
+    double pre[12];     /* x = pre x_file (row-major 3x4 similarity), so the input frame is the
+                           file's and not the parser's */
 } nrf_scene_desc;
 
 void nrf_scene_desc_init(nrf_scene_desc *d);

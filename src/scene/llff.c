@@ -311,6 +311,11 @@ nrf_status nrf_llff_load(nrf_scene_desc *d, const char *dir, int downscale) {
     }
     rigid_inverse(avg, inv);
     for (int i = 0; i < n; i++) mul44(inv, d->frames[i].c2w, d->frames[i].c2w);
+    /* what was done to the file's poses: x -> inv (sc x) */
+    d->has_pre = 1;
+    for (int r = 0; r < 3; r++)
+        for (int k = 0; k < 4; k++)
+            d->pre[r * 4 + k] = k < 3 ? sc * inv[r * 4 + k] : inv[r * 4 + 3];
     snprintf(d->format, sizeof d->format, "llff");
     d->forward_facing = 1;
 

@@ -7,6 +7,7 @@
 #include "core/log.h"
 #include "core/mem.h"
 #include "io/image.h"
+#include "scene/frame.h"
 #include "scene/transforms.h"
 
 #include <math.h>
@@ -150,6 +151,60 @@ static void apply_similarity(nrf_scene_desc *d, const double R[9], const double 
     }
 }
 
+/* The similarity x' = M x (row-major 3x4 [s R | t]) applied to poses (rotation R, centre M c),
+ * bounds (times s) and points. */
+static void apply_xform(nrf_scene_desc *d, const double M[12]) {
+    double det = M[0] * (M[5] * M[10] - M[6] * M[9]) - M[1] * (M[4] * M[10] - M[6] * M[8]) +
+                 M[2] * (M[4] * M[9] - M[5] * M[8]);
+    double s = det > 0 ? cbrt(det) : 1, R[9], c[3], Rt[9];
+    for (int r = 0; r < 3; r++)
+        for (int k = 0; k < 3; k++) R[r * 3 + k] = M[r * 4 + k] / s, Rt[k * 3 + r] = R[r * 3 + k];
+    /* x' = s R (x - c) with c = -R^T t / s */
+    for (int r = 0; r < 3; r++)
+        c[r] = -(Rt[r * 3] * M[3] + Rt[r * 3 + 1] * M[7] + Rt[r * 3 + 2] * M[11]) / s;
+    apply_similarity(d, R, c, s);
+}
+
+/* a after b, row-major 3x4 similarities. */
+static void compose(const double a[12], const double b[12], double out[12]) {
+    double o[12];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 4; j++) {
+            double v = j == 3 ? a[i * 4 + 3] : 0.0;
+            for (int k = 0; k < 3; k++) v += a[i * 4 + k] * b[k * 4 + j];
+            o[i * 4 + j] = v;
+        }
+    memcpy(out, o, sizeof o);
+}
+
+static void invert(const double f[12], double inv[12]) {
+    double det = f[0] * (f[5] * f[10] - f[6] * f[9]) - f[1] * (f[4] * f[10] - f[6] * f[8]) +
+                 f[2] * (f[4] * f[9] - f[5] * f[8]);
+    double s2 = det > 0 ? pow(det, 2.0 / 3.0) : 1;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) inv[i * 4 + j] = f[j * 4 + i] / s2;
+    for (int i = 0; i < 3; i++)
+        inv[i * 4 + 3] = -(inv[i * 4] * f[3] + inv[i * 4 + 1] * f[7] + inv[i * 4 + 2] * f[11]);
+}
+
+/* The parser's own move of the poses (identity when none). */
+static void parser_pre(const nrf_scene_desc *d, double pre[12]) {
+    for (int i = 0; i < 12; i++) pre[i] = d->has_pre ? d->pre[i] : (i % 5 == 0 ? 1.0 : 0.0);
+}
+
+/* Brings the parsed poses into the model's stored frame: back to the file's coordinates, then
+ * the stored similarity. ds->xform is the stored frame. */
+static nrf_status apply_stored_frame(nrf_scene_desc *d, const float frame[12], nrf_dataset *ds) {
+    double pre[12], un[12], F[12], M[12];
+    parser_pre(d, pre);
+    invert(pre, un);
+    for (int i = 0; i < 12; i++) F[i] = frame[i];
+    compose(F, un, M);
+    apply_xform(d, M);
+    memcpy(ds->xform, frame, sizeof ds->xform);
+    return NRF_OK;
+}
+
 static int cmp_float(const void *a, const void *b) {
     float x = *(const float *)a, y = *(const float *)b;
     return (x > y) - (x < y);
@@ -157,7 +212,7 @@ static int cmp_float(const void *a, const void *b) {
 
 static nrf_status normalise(nrf_scene_desc *d, const nrf_load_opts *o, nrf_dataset *ds) {
     double R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, c[3] = {0, 0, 0}, s = 1;
-    const char *center = o->center ? o->center : "auto";
+    const char *center = o->frame ? "none" : o->center ? o->center : "auto";
     if (strcmp(center, "auto") && strcmp(center, "focus") && strcmp(center, "poses") &&
         strcmp(center, "points") && strcmp(center, "none"))
         return nrf_fail(NRF_ERR_ARG, "--center: '%s' is not focus, poses, points or none", center);
@@ -216,12 +271,23 @@ static nrf_status normalise(nrf_scene_desc *d, const nrf_load_opts *o, nrf_datas
         }
         s = dist > 1e-9 ? 2.7 / dist : 1.0;
     }
-    if (o->scale > 0) s = o->scale;
-    apply_similarity(d, R, c, s);
-    for (int r = 0; r < 3; r++) {
-        for (int k = 0; k < 3; k++) ds->xform[r * 4 + k] = (float)(s * R[r * 3 + k]);
-        ds->xform[r * 4 + 3] =
-            (float)(-s * (R[r * 3] * c[0] + R[r * 3 + 1] * c[1] + R[r * 3 + 2] * c[2]));
+    if (o->frame) {
+        NRF_TRY(apply_stored_frame(d, o->frame, ds));
+        s = nrf_frame_scale(o->frame);
+        for (int k = 0; k < 3; k++) c[k] = 0;
+        for (int k = 0; k < 9; k++) R[k] = o->frame[(k / 3) * 4 + k % 3] / s;
+    } else {
+        if (o->scale > 0) s = o->scale;
+        apply_similarity(d, R, c, s);
+        /* the frame from the file's coordinates: this similarity after the parser's own */
+        double X[12], pre[12];
+        for (int r = 0; r < 3; r++) {
+            for (int k = 0; k < 3; k++) X[r * 4 + k] = s * R[r * 3 + k];
+            X[r * 4 + 3] = -s * (R[r * 3] * c[0] + R[r * 3 + 1] * c[1] + R[r * 3 + 2] * c[2]);
+        }
+        parser_pre(d, pre);
+        compose(X, pre, X);
+        for (int i = 0; i < 12; i++) ds->xform[i] = (float)X[i];
     }
     ds->unbounded = !o->bounded;
     double half = 1.0;
@@ -233,10 +299,15 @@ static nrf_status normalise(nrf_scene_desc *d, const nrf_load_opts *o, nrf_datas
     if (!(ds->far > ds->near))
         return nrf_fail(NRF_ERR_ARG, "--far (%g) must be greater than --near (%g)", ds->far,
                         ds->near);
-    nrf_log("scene: centre %s (%.3f, %.3f, %.3f), up (%.3f, %.3f, %.3f) -> +z, scale %.4f; %s", how,
-            c[0], c[1], c[2], R[6], R[7], R[8], s,
-            ds->unbounded ? "unbounded: contracted outside [-1,1]^3 (--bounded to turn off)"
-                          : "bounded");
+    const char *space = ds->unbounded
+                            ? "unbounded: contracted outside [-1,1]^3 (--bounded to turn off)"
+                            : "bounded";
+    if (o->frame)
+        nrf_log("scene: the model's stored frame (up (%.3f, %.3f, %.3f) -> +z, scale %.4f); %s",
+                R[6], R[7], R[8], s, space);
+    else
+        nrf_log("scene: centre %s (%.3f, %.3f, %.3f), up (%.3f, %.3f, %.3f) -> +z, scale %.4f; %s",
+                how, c[0], c[1], c[2], R[6], R[7], R[8], s, space);
     return NRF_OK;
 }
 
@@ -342,7 +413,13 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
     if (ndc) {
         /* LLFF already recentred the poses (mean camera looks down -z) and scaled the scene so
          * the nearest bound is at 1/0.75: NDC with the near plane at 1 covers it */
-        for (int i = 0; i < 12; i++) ds->xform[i] = (i % 5 == 0) ? 1.0f : 0.0f;
+        if (o->frame) {
+            NRF_TRY(apply_stored_frame(d, o->frame, ds));
+        } else {
+            double pre[12];
+            parser_pre(d, pre);
+            for (int i = 0; i < 12; i++) ds->xform[i] = (float)pre[i];
+        }
         ds->ndc = 1;
         ds->unbounded = 0;
         for (int k = 0; k < 3; k++) ds->aabb[k] = -1.0f, ds->aabb[k + 3] = 1.0f;
@@ -487,7 +564,13 @@ nrf_status nrf_dataset_load(nrf_dataset *ds, const char *dir, const nrf_load_opt
         return nrf_fail(NRF_ERR_ARG, "--downscale must be between 1 and 64 (got %d)", o->downscale);
     if (!strcmp(fmt, "blender")) {
         NRF_TRY(nrf_dataset_load_blender(ds, dir, o));
-        for (int i = 0; i < 12; i++) ds->xform[i] = (i % 5 == 0) ? 1.0f : 0.0f;
+        /* Blender scenes are used as they are; a stored frame (of a model trained on them:
+         * the identity) still applies */
+        nrf_frame_identity(ds->xform);
+        if (o->frame) {
+            for (int k = 0; k < ds->n; k++) nrf_frame_pose(o->frame, ds->cams[k].c2w);
+            memcpy(ds->xform, o->frame, sizeof ds->xform);
+        }
         return NRF_OK;
     }
     nrf_scene_desc d;
