@@ -3,7 +3,8 @@
  * meshes and point clouds `nerfc export` writes (in each dataset's own coordinates) map onto each
  * other by S within one voxel; `render --camera-path` of a pose given in the dataset's
  * coordinates (or in nerfstudio's normalised frame with --dataparser-transforms) renders the
- * dataset's own view at that pose. Runs the nerfc binary (env NRF_NERFC, as ctest sets it). */
+ * dataset's own view at that pose, also after frames were removed from the dataset. Runs the nerfc
+ * binary (env NRF_NERFC, as ctest sets it). */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -95,14 +96,14 @@ static void axis_angle(double M[12], const double a[3], double t, double s) {
         for (int j = 0; j < 3; j++) M[i * 4 + j] = s * r[i * 3 + j];
 }
 
-static void write_capture(const char *dir, double poses[NF][16], const char *img_dir) {
+static void write_capture(const char *dir, double poses[NF][16], int n, const char *img_dir) {
     assert_int_equal(nrf_mkdirs(dir), NRF_OK);
     char path[4200];
     snprintf(path, sizeof path, "%s/transforms.json", dir);
     FILE *f = fopen(path, "w");
     assert_non_null(f);
     fprintf(f, "{\"camera_angle_x\": %.17g, \"frames\": [\n", NRF_SYNTH_CAMERA_ANGLE_X);
-    for (int i = 0; i < NF; i++) {
+    for (int i = 0; i < n; i++) {
         const char *split = i < NTRAIN ? "train" : "test";
         int k = i < NTRAIN ? i : i - NTRAIN;
         fprintf(f, "%s{\"file_path\": \"%s/%s/r_%d.png\", \"transform_matrix\": [", i ? ",\n" : "",
@@ -247,8 +248,8 @@ static void test_frame(void **state) {
     axis_angle(S, k, -55.0 * M_PI / 180.0, 2.5);
     S[3] = 3.0, S[7] = -1.25, S[11] = 0.5;
     for (int i = 0; i < NF; i++) move_pose(S, pa[i], pb[i]);
-    write_capture(da, pa, syn);
-    write_capture(db, pb, syn);
+    write_capture(da, pa, NF, syn);
+    write_capture(db, pb, NF, syn);
 
     /* the same training on both (deterministic: seed, steps, threads) */
     const char *opts = "--steps 60 --batch-samples 8192 --levels 8 --log2-table 14 "
@@ -308,6 +309,15 @@ static void test_frame(void **state) {
     snprintf(got, sizeof got, "%s/cam/0000.png", g_dir);
     double mx, mean = image_diff(ref, got, &mx);
     printf("camera path vs dataset view: mean |diff| %.4f, max %.0f (of 255)\n", mean, mx);
+    assert_true(mean < 0.05 && mx <= 2);
+    /* the stored frame, not one derived from the folder as it is today: with half the frames
+     * gone (another mean up, centre and scale), the dataset's view 0 renders the same */
+    write_capture(db, pb, NF / 2, syn);
+    run("render --model %s/rb/model.nrf --data %s --split test --limit 1 --out %s/half", g_dir, db,
+        g_dir);
+    snprintf(got, sizeof got, "%s/half/0000.png", g_dir);
+    mean = image_diff(ref, got, &mx);
+    printf("dataset view with half the frames gone: mean |diff| %.4f, max %.0f\n", mean, mx);
     assert_true(mean < 0.05 && mx <= 2);
     /* the same pose in nerfstudio's normalised frame: x_ns = scale (T x) */
     double T[12], ns[12], pns[16];
