@@ -1,12 +1,14 @@
 /* nerfc process: photos (or a video) to a posed dataset by running Debian's colmap (and ffmpeg
  * for videos): feature extraction, matching, mapping, then a transforms.json with each
- * registered image's pose, intrinsics and distortion. The colmap model stays in
- * OUT/colmap/sparse/0 (its sparse points centre the scene). */
+ * registered image's pose, intrinsics and distortion, and the sparse points as sparse_pc.ply
+ * (they centre the scene). colmap's own model stays in OUT/colmap/sparse/0, which format
+ * detection leaves alone beside a transforms.json: the folder is one dataset. */
 #include "cli/cli.h"
 
 #include "core/fs.h"
 #include "core/log.h"
 #include "scene/colmap.h"
+#include "scene/transforms.h"
 
 #include <cjson/cJSON.h>
 #include <dirent.h>
@@ -102,49 +104,6 @@ static int count_images(const char *dir) {
         if (e->d_name[0] != '.' && is_image_name(e->d_name)) n++;
     closedir(d);
     return n;
-}
-
-static const char *model_name(int m) {
-    return m == 2 ? "OPENCV_FISHEYE" : m == 1 ? "OPENCV" : "PINHOLE";
-}
-
-/* transforms.json from the colmap model: per-frame intrinsics and distortion. */
-static nrf_status write_transforms(const nrf_scene_desc *d, const char *out) {
-    cJSON *root = cJSON_CreateObject();
-    cJSON *frames = cJSON_AddArrayToObject(root, "frames");
-    for (int i = 0; i < d->n; i++) {
-        const nrf_frame *f = &d->frames[i];
-        cJSON *o = cJSON_CreateObject();
-        const char *name = strrchr(f->image, '/');
-        char rel[4200];
-        snprintf(rel, sizeof rel, "images/%s", name ? name + 1 : f->image);
-        cJSON_AddStringToObject(o, "file_path", rel);
-        cJSON_AddNumberToObject(o, "fl_x", f->fx);
-        cJSON_AddNumberToObject(o, "fl_y", f->fy);
-        cJSON_AddNumberToObject(o, "cx", f->cx);
-        cJSON_AddNumberToObject(o, "cy", f->cy);
-        cJSON_AddNumberToObject(o, "w", f->w);
-        cJSON_AddNumberToObject(o, "h", f->h);
-        cJSON_AddStringToObject(o, "camera_model", model_name(f->model));
-        static const char *kn[] = {"k1", "k2", "k3", "k4"};
-        for (int k = 0; k < 4; k++) cJSON_AddNumberToObject(o, kn[k], f->k[k]);
-        cJSON_AddNumberToObject(o, "p1", f->p[0]);
-        cJSON_AddNumberToObject(o, "p2", f->p[1]);
-        cJSON *m = cJSON_AddArrayToObject(o, "transform_matrix");
-        for (int r = 0; r < 4; r++) {
-            cJSON *row = cJSON_CreateDoubleArray(f->c2w + 4 * r, 4);
-            cJSON_AddItemToArray(m, row);
-        }
-        cJSON_AddItemToArray(frames, o);
-    }
-    char *txt = cJSON_Print(root);
-    cJSON_Delete(root);
-    if (!txt) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
-    char path[4200];
-    nrf_status s = nrf_path_join(path, sizeof path, out, "transforms.json");
-    if (s == NRF_OK) s = nrf_write_file_atomic(path, txt, strlen(txt));
-    free(txt);
-    return s;
 }
 
 int nrf_cmd_process(int argc, char **argv) {
@@ -319,12 +278,12 @@ int nrf_cmd_process(int argc, char **argv) {
                  n_images, log);
         return nrf_cli_error(cmd);
     }
-    s = write_transforms(&best, out);
+    s = nrf_transforms_write(&best, out);
     int reg = best.n;
     nrf_scene_desc_free(&best);
     if (s != NRF_OK) return nrf_cli_error(cmd);
-    nrf_log("process: registered %d of %d images (model %s); wrote %s/transforms.json in %.1fs "
-            "total",
+    nrf_log("process: registered %d of %d images (model %s); wrote %s/transforms.json and "
+            "sparse_pc.ply in %.1fs total",
             reg, n_images, best_dir, out, nrf_now() - t0);
     if (reg < n_images)
         nrf_log("warning: %d images could not be registered and are not in the dataset",

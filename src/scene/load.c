@@ -37,7 +37,13 @@ nrf_status nrf_detect_format(const char *dir, const char *want, char *out, size_
     char model[4200];
     if (exists_in(dir, "transforms_train.json")) found[n++] = "blender";
     if (exists_in(dir, "transforms.json")) found[n++] = "transforms";
-    if (nrf_colmap_find(dir, model, sizeof model) == NRF_OK) found[n++] = "colmap";
+    /* the COLMAP model `nerfc process` keeps in colmap/ beside its transforms.json is that
+     * dataset's working copy, not a second dataset (--format colmap still reads it) */
+    char kept[4200];
+    int beside = exists_in(dir, "transforms.json") &&
+                 nrf_path_join(kept, sizeof kept, dir, "colmap/sparse/0") == NRF_OK;
+    if (nrf_colmap_find(dir, model, sizeof model) == NRF_OK && !(beside && !strcmp(model, kept)))
+        found[n++] = "colmap";
     if (exists_in(dir, "poses_bounds.npy")) found[n++] = "llff";
     if (want && *want && strcmp(want, "auto")) {
         static const char *known[] = {"blender", "transforms", "colmap", "llff"};

@@ -4,6 +4,8 @@
  * Frames whose image is missing are skipped and counted. */
 #include "scene/transforms.h"
 
+#include "scene/ply.h"
+
 #include "core/fs.h"
 #include "core/limits.h"
 #include "scene/camera.h"
@@ -144,6 +146,29 @@ static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int
             goto out;
         }
         if (r) d->has_aabb_scale = 1, d->aabb_scale = v;
+        /* nerfstudio's sparse points (they centre the scene, as COLMAP's do) */
+        cJSON *ply = cJSON_GetObjectItemCaseSensitive(root, "ply_file_path");
+        if (ply && (!cJSON_IsString(ply) || !ply->valuestring[0])) {
+            s = nrf_fail(NRF_ERR_FORMAT, "%s: \"ply_file_path\" is not a file name", path);
+            goto out;
+        }
+        if (ply) {
+            char pdir[4096];
+            snprintf(pdir, sizeof pdir, "%s", path);
+            char *sl = strrchr(pdir, '/');
+            if (sl)
+                *sl = 0;
+            else
+                snprintf(pdir, sizeof pdir, ".");
+            char *pp = resolve(pdir, ply->valuestring);
+            if (!pp) {
+                s = nrf_fail(NRF_ERR_FORMAT, "%s: \"ply_file_path\" is too long", path);
+                goto out;
+            }
+            s = nrf_ply_read_points(pp, &d->points, &d->n_points);
+            free(pp);
+            if (s != NRF_OK) goto out;
+        }
         double sc = 0;
         r = get_num(path, "top level", root, "scale", &sc);
         if (r < 0 || (r && !(sc > 0))) {
@@ -340,5 +365,49 @@ nrf_status nrf_transforms_load(nrf_scene_desc *d, const char *dir) {
         s = nrf_fail(NRF_ERR_FORMAT, "%s: no frame has an existing image (%d missing, first %s)",
                      path, d->n_missing, first_missing);
     if (s != NRF_OK) nrf_scene_desc_free(d);
+    return s;
+}
+
+static const char *model_name(int m) {
+    return m == 2 ? "OPENCV_FISHEYE" : m == 1 ? "OPENCV" : "PINHOLE";
+}
+
+nrf_status nrf_transforms_write(const nrf_scene_desc *d, const char *dir) {
+    char path[4200], ply_path[4200];
+    NRF_TRY(nrf_path_join(path, sizeof path, dir, "transforms.json"));
+    NRF_TRY(nrf_path_join(ply_path, sizeof ply_path, dir, "sparse_pc.ply"));
+    if (d->n_points > 0) NRF_TRY(nrf_ply_write_points(ply_path, d->points, d->n_points));
+    cJSON *root = cJSON_CreateObject();
+    if (!root) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    if (d->n_points > 0) cJSON_AddStringToObject(root, "ply_file_path", "sparse_pc.ply");
+    cJSON *frames = cJSON_AddArrayToObject(root, "frames");
+    for (int i = 0; i < d->n; i++) {
+        const nrf_frame *f = &d->frames[i];
+        cJSON *o = cJSON_CreateObject();
+        const char *name = strrchr(f->image, '/');
+        char rel[4200];
+        snprintf(rel, sizeof rel, "images/%s", name ? name + 1 : f->image);
+        cJSON_AddStringToObject(o, "file_path", rel);
+        cJSON_AddNumberToObject(o, "fl_x", f->fx);
+        cJSON_AddNumberToObject(o, "fl_y", f->fy);
+        cJSON_AddNumberToObject(o, "cx", f->cx);
+        cJSON_AddNumberToObject(o, "cy", f->cy);
+        cJSON_AddNumberToObject(o, "w", f->w);
+        cJSON_AddNumberToObject(o, "h", f->h);
+        cJSON_AddStringToObject(o, "camera_model", model_name(f->model));
+        static const char *kn[] = {"k1", "k2", "k3", "k4"};
+        for (int k = 0; k < 4; k++) cJSON_AddNumberToObject(o, kn[k], f->k[k]);
+        cJSON_AddNumberToObject(o, "p1", f->p[0]);
+        cJSON_AddNumberToObject(o, "p2", f->p[1]);
+        cJSON *m = cJSON_AddArrayToObject(o, "transform_matrix");
+        for (int r = 0; r < 4; r++)
+            cJSON_AddItemToArray(m, cJSON_CreateDoubleArray(f->c2w + 4 * r, 4));
+        cJSON_AddItemToArray(frames, o);
+    }
+    char *txt = cJSON_Print(root);
+    cJSON_Delete(root);
+    if (!txt) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    nrf_status s = nrf_write_file_atomic(path, txt, strlen(txt));
+    free(txt);
     return s;
 }

@@ -5,7 +5,13 @@
 #include "scene/desc.h"
 
 /* Parses DIR/transforms.json, or else DIR/transforms_{train,val,test}.json (frames keep their
- * split). Frames whose image file is missing are skipped and counted in d->n_missing. */
+ * split). Frames whose image file is missing are skipped and counted in d->n_missing. A
+ * top-level "ply_file_path" (nerfstudio's sparse_pc.ply) gives the sparse points. */
 nrf_status nrf_transforms_load(nrf_scene_desc *d, const char *dir);
+
+/* Writes d as one dataset in DIR: DIR/transforms.json (per-frame intrinsics, distortion and
+ * poses; file_path "images/<name of the frame's image>") and, when d has sparse points,
+ * DIR/sparse_pc.ply with "ply_file_path": "sparse_pc.ply", as nerfstudio writes them. */
+nrf_status nrf_transforms_write(const nrf_scene_desc *d, const char *dir);
 
 #endif
