@@ -345,7 +345,32 @@ static void test_frame(void **state) {
     assert_true(mean < 0.05 && mx <= 2);
 }
 
+/* export points --data with a Blender dataset (the transforms.json case is test_frame's): the
+ * points of a model trained on the synthetic scene lie in its box [-1.2, 1.2]^3 */
+static void test_points_blender(void **state) {
+    (void)state;
+    char syn[4200], p[4300];
+    snprintf(syn, sizeof syn, "%s/syn", g_dir);
+    run("train --data %s --out %s/rs --steps 60 --batch-samples 8192 --levels 8 --log2-table 14 "
+        "--grid-res 32 --threads 2 --seed 3 --quiet",
+        syn, g_dir);
+    run("export points --model %s/rs/model.nrf --data %s --views 3 --n 3000 --out %s/ps.ply", g_dir,
+        syn, g_dir);
+    snprintf(p, sizeof p, "%s/ps.ply", g_dir);
+    int n;
+    float *pts = read_ply(p, &n);
+    int inside = 0;
+    for (int i = 0; i < n; i++)
+        inside += fabsf(pts[3 * i]) < 1.3f && fabsf(pts[3 * i + 1]) < 1.3f &&
+                  fabsf(pts[3 * i + 2]) < 1.3f;
+    printf("blender points: %d, %.3f inside the scene box\n", n, (double)inside / n);
+    assert_true(n > 100);
+    assert_true(inside >= 0.9 * n);
+    free(pts);
+}
+
 int main(void) {
-    const struct CMUnitTest tests[] = {cmocka_unit_test(test_frame)};
+    const struct CMUnitTest tests[] = {cmocka_unit_test(test_frame),
+                                       cmocka_unit_test(test_points_blender)};
     return cmocka_run_group_tests(tests, setup, teardown);
 }
