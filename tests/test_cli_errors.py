@@ -384,6 +384,48 @@ def body(tmp):
     expect_error("render --camera-path with fov 0",
                  ["render", "--model", model, "--camera-path", broken_cp, "--out", rout],
                  [broken_cp, "fov"])
+    # the scene frame: --frame and nerfstudio's dataparser_transforms.json
+    good_cp = os.path.join(tmp, "good_camera_path.json")
+    with open(good_cp, "w") as f:
+        json.dump({"render_width": 8, "render_height": 8,
+                   "camera_path": [{"camera_to_world": POSES[0], "fov": 50}]}, f)
+    expect_error("render --frame bogus",
+                 ["render", "--model", model, "--camera-path", good_cp, "--frame", "bogus",
+                  "--out", rout], ["--frame", "bogus"])
+    expect_error("render --dataparser-transforms without --camera-path",
+                 ["render", "--model", model, "--orbit", "2", "--dataparser-transforms", good_cp,
+                  "--out", rout], "--dataparser-transforms")
+    expect_error("render --dataparser-transforms with --frame model",
+                 ["render", "--model", model, "--camera-path", good_cp, "--frame", "model",
+                  "--dataparser-transforms", good_cp, "--out", rout], "--frame model")
+    dpt = os.path.join(tmp, "dataparser_transforms.json")
+    for what, content, needle in [
+            ("missing file", None, dpt),
+            ("not JSON", "{\"transform\": [", dpt),
+            ("no transform", json.dumps({"scale": 1.0}), "transform"),
+            ("no scale", json.dumps({"transform": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]}),
+             "scale"),
+            ("zero scale", json.dumps({"transform": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]],
+                                       "scale": 0}), "scale"),
+            ("not rigid", json.dumps({"transform": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]],
+                                      "scale": 1}), "transform"),
+            ("short row", json.dumps({"transform": [[1, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]],
+                                      "scale": 1}), "row 0")]:
+        if os.path.exists(dpt):
+            os.remove(dpt)
+        if content is not None:
+            with open(dpt, "w") as f:
+                f.write(content)
+        expect_error("render --dataparser-transforms: %s" % what,
+                     ["render", "--model", model, "--camera-path", good_cp,
+                      "--dataparser-transforms", dpt, "--out", rout], [dpt, needle])
+    expect_error("export mesh --frame bogus",
+                 ["export", "mesh", "--model", model, "--out", os.path.join(tmp, "m.ply"),
+                  "--frame", "bogus"], "--frame")
+    expect_error("export points --downscale without --data",
+                 ["export", "points", "--model", model, "--out", os.path.join(tmp, "p.ply"),
+                  "--downscale", "2"], "--downscale")
+    expect_error("info --frame bogus", ["info", model, "--frame", "bogus"], "--frame")
     report(not os.path.exists(rout), "failed camera-path renders create no out dir")
     expect_error("render --orbit with --spiral",
                  ["render", "--model", model, "--orbit", "2", "--spiral", "2", "--out", rout],
