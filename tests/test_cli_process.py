@@ -105,6 +105,7 @@ def main():
     env = dict(os.environ)
     env["PATH"] = fakebin + ":" + env.get("PATH", "")
     env["OMP_NUM_THREADS"] = "2"
+    env["OMP_WAIT_POLICY"] = "passive"  # a busy machine: no spinning threads
 
     rc, so, se = run(["process", photos, "--out", out], env)
     check(rc == 0, "process exits 0 (rc %d: %s)" % (rc, se[-400:]))

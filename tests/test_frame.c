@@ -56,7 +56,8 @@ static void run(const char *fmt, ...) {
     va_start(ap, fmt);
     vsnprintf(args, sizeof args, fmt, ap);
     va_end(ap);
-    snprintf(cmd, sizeof cmd, "OMP_NUM_THREADS=2 '%s' %s >%s/log.txt 2>&1", g_nerfc, args, g_dir);
+    snprintf(cmd, sizeof cmd, "OMP_NUM_THREADS=2 OMP_WAIT_POLICY=passive '%s' %s >%s/log.txt 2>&1",
+             g_nerfc, args, g_dir);
     if (system(cmd) != 0) {
         char log[4300];
         snprintf(log, sizeof log, "tail -5 %s/log.txt", g_dir);
