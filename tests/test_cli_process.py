@@ -110,10 +110,12 @@ def main():
     rc, so, se = run(["process", photos, "--out", out], env)
     check(rc == 0, "process exits 0 (rc %d: %s)" % (rc, se[-400:]))
     import json
-    tj = json.load(open(os.path.join(out, "transforms.json")))
+    tjf = os.path.join(out, "transforms.json")
+    tj = json.load(open(tjf)) if os.path.isfile(tjf) else {}
     check(tj.get("ply_file_path") == "sparse_pc.ply", "transforms.json names sparse_pc.ply")
     check(len(tj.get("frames", [])) == 5, "transforms.json has the 5 registered frames")
-    ply = open(os.path.join(out, "sparse_pc.ply"), "rb").read()
+    plyf = os.path.join(out, "sparse_pc.ply")
+    ply = open(plyf, "rb").read() if os.path.isfile(plyf) else b""
     check(b"element vertex 301\n" in ply, "sparse_pc.ply holds the 301 points")
     check(os.path.isfile(os.path.join(out, "colmap", "sparse", "0", "images.txt")),
           "colmap's model is kept in colmap/sparse/0")
