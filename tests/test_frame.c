@@ -284,10 +284,10 @@ static void test_frame(void **state) {
     free(ma), free(mb);
 
     /* point clouds from each dataset's training cameras (export points --data, transforms.json) */
-    run("export points --model %s/ra/model.nrf --data %s --views 4 --limit 4000 --out %s/pa.ply", g_dir,
-        da, g_dir);
-    run("export points --model %s/rb/model.nrf --data %s --views 4 --limit 4000 --out %s/pb.ply", g_dir,
-        db, g_dir);
+    run("export points --model %s/ra/model.nrf --data %s --views 4 --limit 4000 --out %s/pa.ply",
+        g_dir, da, g_dir);
+    run("export points --model %s/rb/model.nrf --data %s --views 4 --limit 4000 --out %s/pb.ply",
+        g_dir, db, g_dir);
     snprintf(p1, sizeof p1, "%s/pa.ply", g_dir);
     snprintf(p2, sizeof p2, "%s/pb.ply", g_dir);
     ma = read_ply(p1, &na), mb = read_ply(p2, &nb);
@@ -355,8 +355,8 @@ static void test_points_blender(void **state) {
     run("train --data %s --out %s/rs --steps 60 --batch-samples 8192 --levels 8 --log2-table 14 "
         "--grid-res 32 --threads 2 --seed 3 --quiet",
         syn, g_dir);
-    run("export points --model %s/rs/model.nrf --data %s --views 3 --limit 3000 --out %s/ps.ply", g_dir,
-        syn, g_dir);
+    run("export points --model %s/rs/model.nrf --data %s --views 3 --limit 3000 --out %s/ps.ply",
+        g_dir, syn, g_dir);
     snprintf(p, sizeof p, "%s/ps.ply", g_dir);
     int n;
     float *pts = read_ply(p, &n);
