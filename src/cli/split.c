@@ -53,6 +53,11 @@ nrf_status nrf_cli_load_dataset(nrf_dataset *ds, const char *dir, const nrf_load
     if (!lo->split || strcmp(lo->split, "all")) return nrf_dataset_load(ds, dir, lo);
     NRF_TRY(nrf_detect_format(dir, lo->format, fmt, sizeof fmt));
     if (strcmp(fmt, "blender")) return nrf_dataset_load(ds, dir, lo);
+    /* only transforms_train.json: the loader holds views out of it, and its "all" is all */
+    char val[4200], test[4200];
+    NRF_TRY(nrf_path_join(val, sizeof val, dir, "transforms_val.json"));
+    NRF_TRY(nrf_path_join(test, sizeof test, dir, "transforms_test.json"));
+    if (!nrf_file_exists(val) && !nrf_file_exists(test)) return nrf_dataset_load(ds, dir, lo);
     static const char *splits[] = {"train", "val", "test"};
     memset(ds, 0, sizeof *ds);
     for (int i = 0; i < 3 && (lo->limit <= 0 || ds->n < lo->limit); i++) {
