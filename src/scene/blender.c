@@ -266,9 +266,12 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     /* Blender synthetic scenes fit in [-1.5, 1.5]^3. */
     for (int k = 0; k < 3; k++) ds->aabb[k] = -1.5f, ds->aabb[k + 3] = 1.5f;
     snprintf(ds->name, sizeof ds->name, "%s", split);
-    if (holdout)
-        nrf_log("%s: no val or test file: %d %s views, every %dth frame held out "
-                "(--holdout-every)",
+    if (holdout && every > 0)
+        nrf_log("%s: no val or test file: %d %s views (1 frame in %d held out for val and test, "
+                "--holdout-every)",
                 json_path, n, split, every);
+    else if (holdout)
+        nrf_log("%s: no val or test file: %d %s views (none held out, --holdout-every 0)",
+                json_path, n, split);
     return NRF_OK;
 }
