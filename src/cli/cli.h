@@ -17,11 +17,6 @@ int nrf_cmd_demo(int argc, char **argv);
 int nrf_cmd_export(int argc, char **argv);
 int nrf_cmd_process(int argc, char **argv);
 
-/* Default budgets when neither --steps nor --time is given: what each field reaches in a few
- * minutes on a 2-core machine (README, Two fields). */
-#define NRF_DEFAULT_TIME_NGP 300.0
-#define NRF_DEFAULT_TIME_VANILLA 1800.0
-
 /* Shared by train and demo. */
 typedef struct {
     const char *data, *out;

@@ -44,7 +44,8 @@ int nrf_cmd_demo(int argc, char **argv) {
 
     nrf_synth_opts so;
     nrf_synth_opts_default(&so);
-    so.width = so.height = !strcmp(arch, "ngp") ? 100 : 64;
+    const nrf_model_ops *ops = nrf_model_arch(arch);
+    so.width = so.height = ops->demo_side;
     nrf_log("demo: ray-tracing the built-in scene (%d train / %d test views, %dx%d) into %s",
             so.n_train, so.n_test, so.width, so.height, data);
     if (nrf_mkdirs(data) != NRF_OK || nrf_synth_write(data, &so) != NRF_OK)
@@ -56,19 +57,7 @@ int nrf_cmd_demo(int argc, char **argv) {
     ta.out = run;
     ta.t_start = nrf_now();
     nrf_config_default(&ta.cfg, arch);
-    if (!strcmp(arch, "vanilla")) {
-        /* a smaller vanilla field so the demo trains to a recognisable result in minutes */
-        ta.cfg.width = 128;
-        ta.cfg.n_coarse = 32;
-        ta.cfg.n_fine = 64;
-        ta.cfg.lr = 1e-3;
-        ta.cfg.lr_final = 1e-4;
-    } else {
-        /* 100x100 views: a finest grid of 512 cells and 2^17-entry tables resolve them */
-        ta.cfg.finest_res = 512;
-        ta.cfg.log2_table = 17;
-        ta.cfg.target_samples = 1 << 17;
-    }
+    ops->demo_config(&ta.cfg);
     ta.cfg.time_budget = budget;
     ta.cfg.threads = threads;
     ta.force = 1; /* the demo's own folder: a new demo replaces the last one */

@@ -66,9 +66,10 @@ int nrf_run_train(nrf_train_args *ta) {
         if (!ta->out_given) ta->out = ta->resume;
     }
     if (cfg->threads > 0) omp_set_num_threads(cfg->threads);
-    if (cfg->steps <= 0 && cfg->time_budget <= 0)
-        cfg->time_budget =
-            !strcmp(cfg->arch, "vanilla") ? NRF_DEFAULT_TIME_VANILLA : NRF_DEFAULT_TIME_NGP;
+    if (cfg->steps <= 0 && cfg->time_budget <= 0) {
+        const nrf_model_ops *ops = nrf_model_arch(cfg->arch);
+        cfg->time_budget = ops ? ops->default_seconds : 300.0;
+    }
     if (!ta->force && (!ta->resume || strcmp(ta->out, ta->resume))) {
         /* an existing run is not replaced by accident (checked before minutes of loading) */
         char existing[4200];

@@ -232,6 +232,13 @@ static void ngp_copy_state(nrf_model *dst, const nrf_model *src) {
     nrf_occgrid_rebuild_bits(a, b->threshold);
 }
 
+/* 100x100 views: a finest grid of 512 cells and 2^17-entry tables resolve them. */
+static void ngp_demo_config(nrf_config *c) {
+    c->finest_res = 512;
+    c->log2_table = 17;
+    c->target_samples = 1 << 17;
+}
+
 static void ngp_describe(const nrf_model *m, char *buf, size_t cap) {
     const nrf_config *c = &m->cfg;
     snprintf(buf, cap,
@@ -262,6 +269,9 @@ const nrf_model_ops nrf_arch_ngp = {
     .load = ngp_load,
     .copy_state = ngp_copy_state,
     .describe = ngp_describe,
+    .demo_config = ngp_demo_config,
+    .demo_side = 100,
+    .default_seconds = 300, /* about 31.5 dB on lego (BENCHMARKS.md) */
     .query_batch = 1 << 16,
     .preview_side = 48,
     .log_density = 1,

@@ -189,6 +189,15 @@ static nrf_status vanilla_load(nrf_model *m, const nrf_mf *r) {
     return NRF_OK;
 }
 
+/* A smaller field so the demo trains to a recognisable result in minutes. */
+static void vanilla_demo_config(nrf_config *c) {
+    c->width = 128;
+    c->n_coarse = 32;
+    c->n_fine = 64;
+    c->lr = 1e-3;
+    c->lr_final = 1e-4;
+}
+
 static void vanilla_describe(const nrf_model *m, char *buf, size_t cap) {
     const nrf_config *c = &m->cfg;
     snprintf(buf, cap, "%dx%d MLPs; %d rays/batch, %d+%d samples/ray", c->depth, c->width,
@@ -214,6 +223,9 @@ const nrf_model_ops nrf_arch_vanilla = {
     .save = vanilla_save,
     .load = vanilla_load,
     .describe = vanilla_describe,
+    .demo_config = vanilla_demo_config,
+    .demo_side = 64,
+    .default_seconds = 1800, /* 235-323 rays/s here: the paper's 20000 steps would take a day */
     .query_batch = 1 << 13,
     .preview_side = 32, /* its renders cost ~100x more per ray */
 };

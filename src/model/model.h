@@ -123,9 +123,13 @@ typedef struct {
     void (*copy_state)(nrf_model *dst, const nrf_model *src);
     /* Its shape and sampling in a few words, for the log. */
     void (*describe)(const nrf_model *m, char *buf, size_t cap);
-    int query_batch;  /* points per field call for density and colour queries */
-    int preview_side; /* side of the small views export renders to calibrate (cost per ray) */
-    int log_density;  /* density is exp of the network output: iso-surfaces in log space */
+    /* The demo's settings for its small built-in scene (views demo_side pixels square). */
+    void (*demo_config)(nrf_config *c);
+    int demo_side;
+    double default_seconds; /* training budget without --steps or --time */
+    int query_batch;        /* points per field call for density and colour queries */
+    int preview_side;       /* side of the small views export renders to calibrate (cost per ray) */
+    int log_density;        /* density is exp of the network output: iso-surfaces in log space */
 } nrf_model_ops;
 
 /* For architectures: NRF_OK when the file's tensor `name` holds exactly `want` values. */
