@@ -1,15 +1,18 @@
 #!/bin/sh
 # Installs the Debian packages nerfc needs to build and test. Safe to run twice.
-# Usage: sh scripts/install-deps.sh [fuzz] [valgrind]
+# Usage: sh scripts/install-deps.sh [fuzz] [valgrind] [bench]
 set -e
 PKGS="build-essential cmake pkg-config libcjson-dev libpng-dev libjpeg62-turbo-dev zlib1g-dev \
-libopenblas-dev libcmocka-dev python3-numpy chromium"
-# Optional groups: `fuzz` (clang and libFuzzer, for fuzz/run.sh), `valgrind` (scripts/memcheck.sh).
+libcmocka-dev python3-numpy chromium ffmpeg"
+# ffmpeg is for the video tests (render --video, JPEG inputs); chromium for the HTML report test.
+# Optional groups: `fuzz` (clang and libFuzzer, for fuzz/run.sh), `valgrind` (scripts/memcheck.sh),
+# `bench` (OpenBLAS, which bench/bench_gemm compares the project's SGEMM against; nerfc never links it).
 for g in "$@"; do
     case "$g" in
     fuzz) PKGS="$PKGS clang libclang-rt-dev libomp-dev" ;;
     valgrind) PKGS="$PKGS valgrind" ;;
-    *) echo "install-deps.sh: unknown group '$g' (fuzz, valgrind)" >&2; exit 2 ;;
+    bench) PKGS="$PKGS libopenblas-dev" ;;
+    *) echo "install-deps.sh: unknown group '$g' (fuzz, valgrind, bench)" >&2; exit 2 ;;
     esac
 done
 missing=""

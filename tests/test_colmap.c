@@ -11,6 +11,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/status.h"
 #include "scene/camera.h"
 #include "scene/colmap.h"
@@ -1219,5 +1221,5 @@ int main(void) {
         cmocka_unit_test(test_truncated_bin),   cmocka_unit_test(test_bad_bin),
         cmocka_unit_test(test_bad_text),        cmocka_unit_test(test_random_corruption),
     };
-    return cmocka_run_group_tests(tests, setup_dir, teardown_dir);
+    return nrf_run_tests(tests, setup_dir, teardown_dir);
 }

@@ -7,6 +7,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/cpu.h"
 #include "core/rng.h"
 #include "field/gemm.h"
@@ -292,5 +294,5 @@ int main(void) {
         cmocka_unit_test(test_concurrent_calls),
         cmocka_unit_test(test_bf16),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return nrf_run_tests(tests, NULL, NULL);
 }

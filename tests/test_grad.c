@@ -6,6 +6,8 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/rng.h"
 #include "field/field.h"
 #include "field/mlp.h"
@@ -324,5 +326,5 @@ int main(void) {
         cmocka_unit_test(test_dense_relu),     cmocka_unit_test(test_dense_sigmoid),
         cmocka_unit_test(test_composite_grad), cmocka_unit_test(test_vanilla_field_grad),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return nrf_run_tests(tests, NULL, NULL);
 }

@@ -7,6 +7,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/cpu.h"
 #include "core/rng.h"
 #include "field/hashgrid.h"
@@ -453,5 +455,5 @@ int main(void) {
         cmocka_unit_test(test_trilinear),      cmocka_unit_test(test_gradient),
         cmocka_unit_test(test_simd_vs_scalar), cmocka_unit_test(test_threads),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return nrf_run_tests(tests, NULL, NULL);
 }

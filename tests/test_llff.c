@@ -8,6 +8,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/status.h"
 #include "io/image.h"
 #include "io/npy.h"
@@ -1044,5 +1046,5 @@ int main(void) {
         cmocka_unit_test(test_llff_errors),
         cmocka_unit_test(test_llff_spiral),
     };
-    return cmocka_run_group_tests(tests, setup_dir, teardown_dir);
+    return nrf_run_tests(tests, setup_dir, teardown_dir);
 }

@@ -7,6 +7,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/status.h"
 #include "io/image.h"
 #include "scene/camera.h"
@@ -1046,10 +1048,7 @@ static void test_lego(void **state) {
     snprintf(dir, sizeof dir, "%s/lego_400", shared && *shared ? shared : "../shared/data");
     snprintf(json, sizeof json, "%s/transforms_test.json", dir);
     FILE *f = fopen(json, "rb");
-    if (!f) {
-        print_message("skipping: %s not found\n", json);
-        skip();
-    }
+    if (!f) NRF_SKIP("lego: %s not found (set NRF_SHARED_DATA to the folder of lego_400)", json);
     fclose(f);
     nrf_load_opts o;
     nrf_load_opts_default(&o);
@@ -1091,5 +1090,5 @@ int main(void) {
         cmocka_unit_test(test_camera_rays),
         cmocka_unit_test(test_lego),
     };
-    return cmocka_run_group_tests(tests, setup_dir, teardown_dir);
+    return nrf_run_tests(tests, setup_dir, teardown_dir);
 }

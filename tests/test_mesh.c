@@ -1,13 +1,16 @@
 /* Mesh and point export: marching cubes on analytic fields (radius, closedness, winding,
  * volume), the PLY / OBJ writers read back, silhouettes of exported meshes rasterised into
  * cameras against analytic or dataset masks, and an end-to-end export from a model trained
- * briefly on the built-in scene. With NRF_LEGO_MODEL=FILE.nrf and NRF_SHARED_DATA/lego_400
- * present, the lego mesh's silhouettes must match the test-view alpha masks. */
+ * briefly on the built-in scene. With NRF_SHARED_DATA/lego_400 (as ctest sets it), the mesh of a
+ * lego model (NRF_LEGO_MODEL=FILE.nrf, or one trained here for a few hundred steps) must match the
+ * test-view alpha masks in silhouette. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <cmocka.h>
+
+#include "nrf_test.h"
 
 #include "core/fs.h"
 #include "core/log.h"
@@ -469,15 +472,40 @@ static void free_masks(uint8_t **masks, int n) {
     free(masks);
 }
 
+/* The lego model under test: NRF_LEGO_MODEL when set (e.g. a 300 s or 1800 s model), else one
+ * trained here by `nerfc train` on lego_400 at 100x100 for LEGO_STEPS steps with the default field
+ * (about 40 s on two cores). */
+#define LEGO_STEPS 300
+static const char *lego_model(const char *shared, char *buf, size_t n) {
+    const char *given = getenv("NRF_LEGO_MODEL");
+    if (given && *given) {
+        if (!nrf_file_exists(given)) fail_msg("NRF_LEGO_MODEL=%s: no such file", given);
+        return given;
+    }
+    const char *nerfc = getenv("NRF_NERFC");
+    if (!nerfc || !*nerfc || access(nerfc, X_OK) != 0)
+        fail_msg("NRF_NERFC does not name the nerfc program (ctest sets it)");
+    char cmd[4096];
+    snprintf(cmd, sizeof cmd,
+             "'%s' train --data '%s/lego_400' --downscale 4 --steps %d --batch-samples 65536 "
+             "--threads 2 --seed 1 --quiet --out '%s/lego' 2>'%s/lego_train.log'",
+             nerfc, shared, LEGO_STEPS, g_dir, g_dir);
+    double t0 = nrf_now();
+    if (system(cmd) != 0) fail_msg("%s failed (log in %s/lego_train.log)", cmd, g_dir);
+    fprintf(stderr, "lego: trained %d steps at 100x100 in %.1fs\n", LEGO_STEPS, nrf_now() - t0);
+    snprintf(buf, n, "%s/lego/model.nrf", g_dir);
+    return buf;
+}
+
 static void test_lego_silhouette(void **state) {
     (void)state;
-    const char *model = getenv("NRF_LEGO_MODEL"), *shared = getenv("NRF_SHARED_DATA");
-    char data[1024];
+    const char *shared = getenv("NRF_SHARED_DATA");
+    char data[1024], own[600];
     snprintf(data, sizeof data, "%s/lego_400/transforms_test.json", shared ? shared : "");
-    if (!model || !*model || !shared || !nrf_file_exists(model) || !nrf_file_exists(data)) {
-        fprintf(stderr, "lego silhouettes: skipped (set NRF_LEGO_MODEL and NRF_SHARED_DATA)\n");
-        skip();
-    }
+    if (!shared || !*shared || !nrf_file_exists(data))
+        NRF_SKIP("lego silhouettes: %s not found (set NRF_SHARED_DATA to the folder of lego_400)",
+                 data);
+    const char *model = lego_model(shared, own, sizeof own);
     snprintf(data, sizeof data, "%s/lego_400", shared);
     nrf_dataset ds;
     nrf_load_opts lo;
@@ -489,7 +517,7 @@ static void test_lego_silhouette(void **state) {
     assert_int_equal(nrf_model_load(&m, model, 256, 0), NRF_OK);
     nrf_mesh_opts mo;
     nrf_mesh_opts_default(&mo);
-    mo.resolution = 256;
+    mo.resolution = model == own ? 192 : 256;
     mo.colors = 0;
     mo.progress = 0;
     nrf_mesh mesh;
@@ -505,7 +533,10 @@ static void test_lego_silhouette(void **state) {
             mesh.n_verts, mesh.n_tris, info.threshold, secs, mean);
     for (int k = 0; k < ds.n; k++) fprintf(stderr, "%s%.3f", k ? " " : "", iou[k]);
     fprintf(stderr, ")\n");
-    for (int k = 0; k < ds.n; k++) assert_true(iou[k] >= 0.90);
+    /* The model trained here reaches 0.967 mean, 0.964 the worst view (192^3; 300 s and 1800 s
+     * models 0.995, BENCHMARKS.md); a 150-step model scores 0.920. */
+    assert_true(mean >= 0.96);
+    for (int k = 0; k < ds.n; k++) assert_true(iou[k] >= 0.955);
     free_masks(masks, ds.n);
     nrf_mesh_free(&mesh);
     nrf_model_free(&m);
@@ -657,5 +688,5 @@ int main(void) {
         cmocka_unit_test(test_writers),     cmocka_unit_test(test_sphere_silhouette),
         cmocka_unit_test(test_demo_export), cmocka_unit_test(test_lego_silhouette),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return nrf_run_tests(tests, setup, teardown);
 }

@@ -4,6 +4,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/rng.h"
 #include "eval/metrics.h"
 
@@ -202,5 +204,5 @@ int main(void) {
         cmocka_unit_test(test_ssim_window_sizes),
         cmocka_unit_test(test_symmetry),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return nrf_run_tests(tests, NULL, NULL);
 }

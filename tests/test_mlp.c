@@ -7,6 +7,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/cpu.h"
 #include "core/rng.h"
 #include "field/mlp.h"
@@ -314,7 +316,7 @@ static void test_no_dx(void **state) {
 /* The portable kernels vs the AVX-512 ones (where the CPU has them), and each vs naive. */
 static void test_scalar_vs_avx512(void **state) {
     (void)state;
-    if (!have_avx512()) skip();
+    if (!have_avx512()) NRF_SKIP("scalar vs AVX-512: this CPU has no AVX-512");
     nrf_rng r;
     nrf_rng_init(&r, 9, 1);
     for (size_t s = 0; s < sizeof small_shapes / sizeof *small_shapes; s++)
@@ -429,5 +431,5 @@ int main(void) {
         cmocka_unit_test(test_threads_bitwise),  cmocka_unit_test(test_inside_parallel),
         cmocka_unit_test(test_large_uses_gemm),  cmocka_unit_test(test_small_vs_gemm),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return nrf_run_tests(tests, NULL, NULL);
 }

@@ -6,6 +6,8 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "field/field.h"
 #include "field/sh.h"
 #include "render/march.h"
@@ -309,5 +311,5 @@ int main(void) {
         cmocka_unit_test(test_space_contraction),
         cmocka_unit_test(test_march_cone_steps),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return nrf_run_tests(tests, NULL, NULL);
 }

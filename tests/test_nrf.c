@@ -4,6 +4,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/fs.h"
 #include "core/rng.h"
 #include "io/nrf.h"
@@ -995,5 +997,5 @@ int main(void) {
         cmocka_unit_test(test_write_to_missing_dir),
         cmocka_unit_test(test_failed_write_keeps_old_file),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return nrf_run_tests(tests, setup, teardown);
 }

@@ -8,6 +8,8 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/fs.h"
 #include "core/log.h"
 #include "io/image.h"
@@ -531,7 +533,7 @@ static int no_temporaries(const char *dir) {
 static void test_cli_depth_opacity(void **state) {
     (void)state;
     const char *nerfc = nerfc_path();
-    if (!nerfc) skip();
+    if (!nerfc) fail_msg("NRF_NERFC does not name the nerfc program (ctest sets it)");
     const char *model = tiny_model();
     char out[512], cmd[4096], path[700];
     snprintf(out, sizeof out, "%s/frames", g_dir);
@@ -561,7 +563,9 @@ static void test_cli_depth_opacity(void **state) {
 static void test_cli_video_frames(void **state) {
     (void)state;
     const char *nerfc = nerfc_path();
-    if (!nerfc || !have_program("ffmpeg") || !have_program("ffprobe")) skip();
+    if (!nerfc) fail_msg("NRF_NERFC does not name the nerfc program (ctest sets it)");
+    if (!have_program("ffmpeg") || !have_program("ffprobe"))
+        NRF_SKIP("render --video: ffmpeg/ffprobe not on PATH (sh scripts/install-deps.sh)");
     const char *model = tiny_model();
     char vdir[512], video[600], cmd[4096];
     snprintf(vdir, sizeof vdir, "%s/video", g_dir);
@@ -595,5 +599,5 @@ int main(void) {
         cmocka_unit_test(test_cli_depth_opacity),
         cmocka_unit_test(test_cli_video_frames),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return nrf_run_tests(tests, setup, teardown);
 }

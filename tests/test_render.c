@@ -6,6 +6,8 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "model/model.h"
 #include "render/hier.h"
 #include "render/sampler.h"
@@ -236,5 +238,5 @@ int main(void) {
         cmocka_unit_test(test_pdf_sampler),   cmocka_unit_test(test_hier_sphere),
         cmocka_unit_test(test_camera_ray),    cmocka_unit_test(test_ndc_sample_range),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return nrf_run_tests(tests, NULL, NULL);
 }

@@ -9,6 +9,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/fs.h"
 #include "core/rng.h"
 #include "eval/metrics.h"
@@ -479,5 +481,5 @@ int main(int argc, char **argv) {
         cmocka_unit_test(test_report_skips_bad_lines),
         cmocka_unit_test(test_report_error_leaves_nothing),
     };
-    return cmocka_run_group_tests(tests, setup_dir, teardown_dir);
+    return nrf_run_tests(tests, setup_dir, teardown_dir);
 }

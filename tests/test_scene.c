@@ -8,6 +8,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/status.h"
 #include "io/image.h"
 #include "scene/camera.h"
@@ -366,7 +368,7 @@ static void test_fox(void **state) {
     char tj[4300];
     snprintf(tj, sizeof tj, "%s/transforms.json", dir);
     FILE *f = fopen(tj, "r");
-    if (!f) skip();
+    if (!f) NRF_SKIP("fox: %s not found (set NRF_SHARED_DATA to the folder of fox)", tj);
     fclose(f);
     nrf_scene_desc d;
     assert_int_equal(nrf_transforms_load(&d, dir), NRF_OK);
@@ -387,5 +389,5 @@ int main(void) {
         cmocka_unit_test(test_ndc_rays),
         cmocka_unit_test(test_fox),
     };
-    return cmocka_run_group_tests(tests, setup_dir, teardown_dir);
+    return nrf_run_tests(tests, setup_dir, teardown_dir);
 }

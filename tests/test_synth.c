@@ -4,6 +4,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/fs.h"
 #include "io/image.h"
 #include "scene/synth.h"
@@ -358,5 +360,5 @@ int main(void) {
         cmocka_unit_test(test_deterministic), cmocka_unit_test(test_camera_sets),
         cmocka_unit_test(test_bad_opts),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return nrf_run_tests(tests, NULL, NULL);
 }

@@ -6,6 +6,8 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/fs.h"
 #include "core/log.h"
 #include "eval/metrics.h"
@@ -286,5 +288,5 @@ int main(void) {
         cmocka_unit_test(test_demo_scene_psnr_floor),
         cmocka_unit_test(test_ngp_demo_scene_psnr_floor),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return nrf_run_tests(tests, setup, teardown);
 }
