@@ -15,8 +15,15 @@ find_package(ZLIB REQUIRED)
 find_package(PNG REQUIRED)
 find_package(JPEG REQUIRED)
 pkg_check_modules(CJSON REQUIRED libcjson)
-find_library(OPENBLAS_LIB NAMES openblas REQUIRED)
-find_path(OPENBLAS_INC cblas.h PATHS /usr/include/x86_64-linux-gnu/openblas-pthread /usr/include/openblas /usr/include)
+# OpenBLAS is optional and never linked into nerfc: bench_gemm compares the project's SGEMM with
+# it when it is installed (sh scripts/install-deps.sh bench); -DNRF_BENCH_OPENBLAS=OFF builds as
+# if it were absent.
+option(NRF_BENCH_OPENBLAS "compare bench_gemm against OpenBLAS when it is installed" ON)
+if(NRF_BENCH_OPENBLAS)
+  find_library(OPENBLAS_LIB NAMES openblas)
+  find_path(OPENBLAS_INC cblas.h PATHS /usr/include/x86_64-linux-gnu/openblas-pthread
+    /usr/include/openblas /usr/include)
+endif()
 
 # Baseline ISA is plain x86-64; SIMD kernels opt in per function with target attributes
 # and are chosen at run time (core/cpu.c), so the binary runs on machines without AVX-512.
@@ -25,9 +32,9 @@ add_compile_options(-Wall -Wextra -Werror -D_GNU_SOURCE -fno-math-errno)
 file(GLOB NRF_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/*/*.c)
 list(FILTER NRF_SOURCES EXCLUDE REGEX ".*/src/cli/.*")
 add_library(nrf STATIC ${NRF_SOURCES})
-target_include_directories(nrf PUBLIC ${CMAKE_SOURCE_DIR}/src ${CJSON_INCLUDE_DIRS} ${OPENBLAS_INC})
+target_include_directories(nrf PUBLIC ${CMAKE_SOURCE_DIR}/src ${CJSON_INCLUDE_DIRS})
 target_link_libraries(nrf PUBLIC OpenMP::OpenMP_C ZLIB::ZLIB PNG::PNG JPEG::JPEG ${CJSON_LIBRARIES}
-  ${OPENBLAS_LIB} m)
+  m)
 
 file(GLOB NRF_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*.c)
 add_executable(nerfc ${NRF_CLI_SOURCES})
@@ -40,6 +47,14 @@ foreach(src ${NRF_BENCH_SOURCES})
   add_executable(${name} ${src})
   target_link_libraries(${name} PRIVATE nrf)
 endforeach()
+if(OPENBLAS_LIB AND OPENBLAS_INC)
+  message(STATUS "bench_gemm compares against OpenBLAS (${OPENBLAS_LIB})")
+  target_compile_definitions(bench_gemm PRIVATE NRF_HAVE_OPENBLAS)
+  target_include_directories(bench_gemm PRIVATE ${OPENBLAS_INC})
+  target_link_libraries(bench_gemm PRIVATE ${OPENBLAS_LIB})
+else()
+  message(STATUS "OpenBLAS not found: bench_gemm times the project's SGEMM only")
+endif()
 
 include(CTest)
 if(BUILD_TESTING)
@@ -81,12 +96,21 @@ if(BUILD_TESTING)
     add_test(NAME fuzz_replay_${t} COMMAND replay_${t} ${CMAKE_SOURCE_DIR}/fuzz/corpus/${t}
       ${CMAKE_SOURCE_DIR}/fuzz/regress/${t})
   endforeach()
+  # Every .nrf input must reach the code behind the checksums (fuzzing builds skip them, so
+  # saved findings carry stale ones: python3 fuzz/fix_checksums.py FILE). The loader's verdicts
+  # are printed, and a checksum mismatch among them fails the test.
+  set_tests_properties(fuzz_replay_nrf PROPERTIES ENVIRONMENT NRF_FUZZ_VERBOSE=1
+    FAIL_REGULAR_EXPRESSION "checksum mismatch")
   file(GLOB NRF_PY_TESTS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/test_cli*.py
     ${CMAKE_SOURCE_DIR}/tests/test_resume.py ${CMAKE_SOURCE_DIR}/tests/test_hostile.py)
   foreach(src ${NRF_PY_TESTS})
     get_filename_component(name ${src} NAME_WE)
     add_test(NAME ${name} COMMAND ${NRF_PYTHON} ${src} $<TARGET_FILE:nerfc>)
   endforeach()
+  # A test that cannot run (data, a program or a CPU feature missing) exits 77 and CTest reports
+  # it as skipped, never as passed: every test, C and Python.
+  get_property(NRF_ALL_TESTS DIRECTORY PROPERTY TESTS)
+  set_tests_properties(${NRF_ALL_TESTS} PROPERTIES SKIP_RETURN_CODE 77)
 endif()
 
 # libFuzzer targets (fuzz/README.md): configure with CC=clang and -DNRF_FUZZ=ON.

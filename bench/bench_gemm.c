@@ -1,4 +1,5 @@
-/* GEMM benchmark: the three dense-layer products of the NeRF MLP, ours vs OpenBLAS.
+/* GEMM benchmark: the three dense-layer products of the NeRF MLP, ours vs OpenBLAS (when the
+ * build found it: NRF_HAVE_OPENBLAS; nerfc itself never links it).
  *
  *   bench_gemm [--batch N] [--threads 1,2] [--shapes KxM,...] [--time S] [--bf16] [--noblas]
  *
@@ -12,14 +13,17 @@
  *   {"kernel":"nrf_sgemm","shape":"fwd N=16384 K=256 M=256","threads":1,"gflops":..,
  *    "frac_peak":..,"ms":..,"max_rel_err":..}
  * frac_peak = gflops / (threads * NRF_PEAK_GFLOPS_PER_CORE), default 200 (Zen 5, 2 x 512-bit
- * FMA at ~3.1 GHz). max_rel_err is against OpenBLAS, relative to the largest |C|. */
+ * FMA at ~3.1 GHz). max_rel_err is against OpenBLAS, relative to the largest |C| (without OpenBLAS:
+ * against a plain double-precision product, and no "openblas" lines). */
 #include "core/cpu.h"
 #include "core/log.h"
 #include "core/mem.h"
 #include "core/rng.h"
 #include "field/gemm.h"
 
+#ifdef NRF_HAVE_OPENBLAS
 #include <cblas.h>
+#endif
 #include <math.h>
 #include <omp.h>
 #include <stdio.h>
@@ -37,11 +41,33 @@ static double min_time = 0.2;
 typedef void (*gemm_fn)(int, int, int, int, int, float, const float *, int, const float *, int,
                         float, float *, int);
 
+#ifdef NRF_HAVE_OPENBLAS
 static void blas_gemm(int ta, int tb, int M, int N, int K, float alpha, const float *A, int lda,
                       const float *B, int ldb, float beta, float *C, int ldc) {
     cblas_sgemm(CblasRowMajor, ta ? CblasTrans : CblasNoTrans, tb ? CblasTrans : CblasNoTrans, M, N,
                 K, alpha, A, lda, B, ldb, beta, C, ldc);
 }
+#define HAVE_BLAS 1
+#else
+/* The accuracy reference without OpenBLAS: C = alpha op(A) op(B) + beta C in double. */
+static void blas_gemm(int ta, int tb, int M, int N, int K, float alpha, const float *A, int lda,
+                      const float *B, int ldb, float beta, float *C, int ldc) {
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < M; i++)
+        for (int j = 0; j < N; j++) {
+            double acc = 0;
+            for (int k = 0; k < K; k++)
+                acc += (double)(ta ? A[(size_t)k * lda + i] : A[(size_t)i * lda + k]) *
+                       (double)(tb ? B[(size_t)j * ldb + k] : B[(size_t)k * ldb + j]);
+            float *c = &C[(size_t)i * ldc + j];
+            *c = (float)(alpha * acc + (beta != 0.0f ? (double)beta * *c : 0.0));
+        }
+}
+static void openblas_set_num_threads(int t) {
+    (void)t;
+}
+#define HAVE_BLAS 0
+#endif
 
 typedef struct {
     int ta, tb, M, N, K;
@@ -94,7 +120,7 @@ int main(int argc, char **argv) {
     layer layers[32] = {{256, 256}, {63, 256}, {319, 256}, {283, 128},
                         {256, 257}, {128, 3},  {256, 1}};
     int nlayers = 7;
-    int do_bf16 = 0, do_blas = 1;
+    int do_bf16 = 0, do_blas = HAVE_BLAS;
     const char *pk = getenv("NRF_PEAK_GFLOPS_PER_CORE");
     if (pk) peak_per_core = atof(pk);
     for (int i = 1; i < argc; i++) {
@@ -124,6 +150,8 @@ int main(int argc, char **argv) {
     }
     fprintf(stderr, "cpu: %s, simd %s, bf16 %d\n", nrf_cpu_model(), nrf_simd_name(nrf_cpu_simd()),
             nrf_sgemm_bf16_available());
+    fprintf(stderr, "accuracy reference: %s\n",
+            HAVE_BLAS ? "OpenBLAS" : "double-precision loop (built without OpenBLAS)");
 
     int kmax = 0, mmax = 0;
     for (int l = 0; l < nlayers; l++) {

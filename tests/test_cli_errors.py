@@ -465,7 +465,13 @@ def body(tmp):
         report(left == [], "failed video leaves no file", str(left))
 
     print("%d passed, %d failed" % (passed, failed))
-    return 1 if failed else 0
+    if failed:
+        return 1
+    if not shutil.which("ffmpeg"):
+        # exit 77: ctest reports the test as skipped (SKIP_RETURN_CODE), not as passed
+        print("SKIPPED: the failing-ffmpeg cases need ffmpeg (sh scripts/install-deps.sh)")
+        return 77
+    return 0
 
 
 if __name__ == "__main__":

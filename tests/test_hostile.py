@@ -158,7 +158,13 @@ def main():
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print("%d passed, %d failed" % (passed, failed))
-    return 1 if failed else 0
+    if failed:
+        return 1
+    if not shutil.which("ffmpeg"):
+        # exit 77: ctest reports the test as skipped (SKIP_RETURN_CODE), not as passed
+        print("SKIPPED: the JPEG case needs ffmpeg (sh scripts/install-deps.sh)")
+        return 77
+    return 0
 
 
 def body(tmp):
