@@ -445,12 +445,12 @@ static void test_sphere_silhouette(void **state) {
     fprintf(stderr, "sphere silhouettes: mean IoU %.4f (", mean);
     for (int k = 0; k < NC; k++) fprintf(stderr, "%s%.4f", k ? " " : "", iou[k]);
     fprintf(stderr, ")\n");
-    for (int k = 0; k < NC; k++) assert_true(iou[k] >= 0.9);
+    for (int k = 0; k < NC; k++) assert_true(iou[k] >= 0.99); /* 0.9943 the worst view today */
     /* the rasteriser is not trivially agreeing: a shifted sphere scores clearly lower */
     for (int i = 0; i < m.n_verts; i++) m.pos[3 * i] += 0.25f;
     double shifted = silhouette_iou(&m, cams, NC, masks, NULL);
     fprintf(stderr, "shifted by 0.25: mean IoU %.4f\n", shifted);
-    assert_true(shifted < 0.8);
+    assert_true(shifted < 0.7); /* 0.637 */
     for (int k = 0; k < NC; k++) free(masks[k]);
     nrf_mesh_free(&m);
 }
@@ -621,7 +621,8 @@ static void test_demo_export(void **state) {
             (long long)job.steps_done, mesh.n_verts, mesh.n_tris, info.threshold, info.calibrated,
             info.calib_iou, info.calib_opaque, mean);
     assert_true(info.calibrated);
-    assert_true(mean > 0.6);
+    assert_true(info.calib_iou > 0.95); /* 0.967 today */
+    assert_true(mean > 0.92);           /* 0.938 today (seed 3, 150 steps) */
     free_masks(masks, te.n);
     char ply[600], obj[600];
     snprintf(ply, sizeof ply, "%s/demo.ply", g_dir);
@@ -654,7 +655,7 @@ static void test_demo_export(void **state) {
     int dense = 0;
     for (int i = 0; i < pts.n_verts; i++) dense += sig[i] > 1.0f;
     fprintf(stderr, "points: %d of %d where sigma > 1\n", dense, pts.n_verts);
-    assert_true(dense > pts.n_verts / 2);
+    assert_true(dense > pts.n_verts * 9 / 10); /* 2912 of 3000 today */
     free(sig);
     nrf_mesh_free(&pts);
     /* normals of the points one camera sees mostly face it (a sign error gives the complement;
@@ -667,7 +668,7 @@ static void test_demo_export(void **state) {
         facing += (M[3] - p[0]) * nn[0] + (M[7] - p[1]) * nn[1] + (M[11] - p[2]) * nn[2] > 0;
     }
     fprintf(stderr, "points: %d of %d normals face the camera\n", facing, pts.n_verts);
-    assert_true(facing > pts.n_verts / 2);
+    assert_true(facing > pts.n_verts * 55 / 100); /* 176 of 298 (0.59) today */
     assert_int_equal(nrf_mesh_write_ply(&pts, ply), NRF_OK);
     check_ply(ply, &pts);
     nrf_mesh_free(&pts);

@@ -51,9 +51,11 @@ def main():
         problems = []
         if (w, h) != (1200, 2000):
             problems.append("size %dx%d, wanted 1200x2000" % (w, h))
-        if distinct < 500:
+        # Debian 12's chromium today: 61238 distinct colours, 43.4% non-white (a blank or
+        # broken page: a few hundred colours, under 5%); the margins allow for font rendering
+        if distinct < 30000:
             problems.append("only %d distinct colours" % distinct)
-        if nonwhite_permille < 50:
+        if nonwhite_permille < 350:
             problems.append("only %.1f%% non-white pixels" % (nonwhite_permille / 10))
         if problems:
             print("FAIL: blank-looking screenshot: " + "; ".join(problems))

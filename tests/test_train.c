@@ -212,7 +212,9 @@ static void test_demo_scene_psnr_floor(void **state) {
     }
     double psnr = sum / te.n;
     fprintf(stderr, "demo scene, 300 steps: held-out PSNR %.2f dB\n", psnr);
-    assert_true(psnr > 16.0); /* an untrained or constant-colour model scores about 11 dB here */
+    /* reaches 17.64 dB (seed 1, any thread count); an untrained or constant-colour model scores
+     * about 11 dB here */
+    assert_true(psnr > 17.2);
     free(gt);
     nrf_view_buffers_free(&vb);
     nrf_model_free(&m2);
@@ -258,7 +260,7 @@ static void test_ngp_demo_scene_psnr_floor(void **state) {
     /* the grid must have carved away most of the empty box */
     nrf_model_stats ms;
     nrf_model_stats_get(&m2, &ms);
-    assert_true(ms.occupied < 0.6);
+    assert_true(ms.occupied < 0.2); /* 0.123 today */
     float bg[3] = {1, 1, 1};
     nrf_view_buffers vb = {0};
     float *gt = malloc(sizeof(float) * 3 * 32 * 32);
@@ -272,7 +274,7 @@ static void test_ngp_demo_scene_psnr_floor(void **state) {
     double psnr = sum / te.n;
     fprintf(stderr, "ngp on the demo scene, 300 steps: held-out PSNR %.2f dB (occupied %.3f)\n",
             psnr, ms.occupied);
-    assert_true(psnr > 20.0);
+    assert_true(psnr > 22.2); /* reaches 22.69 dB (seed 3, any thread count) */
     free(gt);
     nrf_view_buffers_free(&vb);
     nrf_model_free(&m2);
