@@ -1,0 +1,320 @@
+#!/usr/bin/env python3
+"""End-to-end benchmarks: the quality, speed and memory figures of BENCHMARKS.md, rerun.
+
+    sh bench/e2e.sh [options] [CASE ...]        (no CASE: every case, in the order below)
+
+Cases (the BENCHMARKS.md rows name them):
+  lego60, lego300, lego1800   nerfc train --time T on lego_400 (default field), then eval on all
+                              200 test views at 400x400: test PSNR, SSIM, steps, training rays/s,
+                              peak RSS of train, render seconds per view (median and mean)
+  fox                         nerfc train --downscale 2 --time 600 on fox, eval on its held-out
+                              frames
+  vanilla                     the 2020 field at --downscale 4 for 1000 steps, eval at --downscale 4
+  demo                        nerfc demo (120 s of training on the built-in scene): held-out PSNR
+  mesh                        mesh silhouette IoU of a lego model (build/test_mesh with
+                              NRF_LEGO_MODEL): --model FILE, else this work folder's lego1800 model
+  video                       nerfc render --orbit 120 --video of the same model; frames counted
+                              by ffprobe, seconds per view
+
+Options:
+  --build DIR     the build folder (default: build)
+  --data DIR      the folder holding lego_400 and fox (default: $NRF_SHARED_DATA, else
+                  ../shared/data next to the project)
+  --work DIR      where runs are kept (default /tmp/nerfc-e2e); each case uses WORK/CASE and
+                  refuses to start over an earlier run there unless --fresh
+  --fresh         remove WORK/CASE first
+  --threads N     OpenMP threads (default: every core)
+  --limit N       score only the first N test views (quick checks; the line records it)
+  --model FILE    the model for mesh and video
+  --list          print the cases and exit
+
+Each figure goes to stdout as one JSON line:
+  {"case": "lego60", "figure": "test_psnr", "value": 24.3, "unit": "dB", "commit": "6694c39",
+   "dirty": false, "command": "nerfc eval ...", "machine": {"cpu": ..., "cores": 2, "mem_gib": ..},
+   "threads": 2, "date": "2026-12-14T10:00:00Z", "limit": null}
+Progress goes to stderr. A case that fails prints one line naming it and the script goes on
+with the next; the exit status is 1 if any case failed."""
+import datetime
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+LEGO_TIMES = {"lego60": 60, "lego300": 300, "lego1800": 1800}
+CASES = ["lego60", "lego300", "lego1800", "fox", "vanilla", "demo", "mesh", "video"]
+
+
+class CaseError(Exception):
+    pass
+
+
+def log(msg):
+    print("e2e: " + msg, file=sys.stderr, flush=True)
+
+
+def git(*args):
+    try:
+        return subprocess.run(["git", "-C", ROOT] + list(args), capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def machine():
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    mem = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemTotal:"):
+                    mem = round(int(line.split()[1]) / 1048576, 1)
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "mem_gib": mem}
+
+
+class Bench:
+    def __init__(self, opt):
+        self.opt = opt
+        self.nerfc = os.path.join(opt["build"], "nerfc")
+        self.commit = git("rev-parse", "--short", "HEAD")
+        self.dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+        self.machine = machine()
+        self.case = None
+
+    def emit(self, figure, value, unit, command):
+        o = {"case": self.case, "figure": figure, "value": value, "unit": unit,
+             "commit": self.commit, "dirty": self.dirty, "command": command,
+             "machine": self.machine, "threads": self.opt["threads"],
+             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+             "limit": self.opt["limit"]}
+        print(json.dumps(o), flush=True)
+
+    def run(self, argv, log_path):
+        """Runs argv with OMP_NUM_THREADS set; returns (stdout, seconds, peak RSS in bytes)."""
+        env = dict(os.environ)
+        if self.opt["threads"]:
+            env["OMP_NUM_THREADS"] = str(self.opt["threads"])
+        log("%s: %s" % (self.case, " ".join(shlex.quote(a) for a in argv)))
+        t0 = time.time()
+        with open(log_path, "w") as err:
+            p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, env=env, text=True)
+            out = p.stdout.read()
+            p.stdout.close()
+            _, status, ru = os.wait4(p.pid, 0)
+        secs = time.time() - t0
+        rc = os.waitstatus_to_exitcode(status) if hasattr(os, "waitstatus_to_exitcode") else status
+        if rc != 0:
+            with open(log_path) as f:
+                tail = f.read().strip().splitlines()[-1:] or [""]
+            raise CaseError("%s exited %d: %s (log %s)" % (argv[1], rc, tail[0], log_path))
+        return out, secs, ru.ru_maxrss * 1024
+
+    def show(self, argv):
+        """The command as a user types it: nerfc from the build folder, paths as given."""
+        return " ".join(shlex.quote(a) for a in ["nerfc"] + argv[1:])
+
+    def work(self):
+        d = os.path.join(self.opt["work"], self.case)
+        if os.path.exists(d):
+            if not self.opt["fresh"]:
+                raise CaseError("%s exists (an earlier run): pass --fresh to remove it" % d)
+            shutil.rmtree(d)
+        os.makedirs(d)
+        return d
+
+    def train(self, run, args, work):
+        argv = [self.nerfc, "train"] + args + ["--out", run, "--quiet"]
+        if self.opt["threads"]:
+            argv += ["--threads", str(self.opt["threads"])]
+        _, secs, rss = self.run(argv, os.path.join(work, "train.log"))
+        end = None
+        with open(os.path.join(run, "metrics.jsonl")) as f:
+            for line in f:
+                o = json.loads(line)
+                if o.get("event") == "end":
+                    end = o
+        if end is None:
+            raise CaseError("%s/metrics.jsonl has no end record" % run)
+        cmd = self.show(argv)
+        self.emit("steps", end["step"], "steps", cmd)
+        self.emit("train_rays_per_sec", round(end["rays_per_sec"], 1), "rays/s", cmd)
+        self.emit("train_seconds", round(secs, 1), "s", cmd)
+        self.emit("train_peak_rss", round(rss / 1e9, 3), "GB", cmd)
+        return os.path.join(run, "model.nrf")
+
+    def eval(self, model, data, args, work):
+        argv = [self.nerfc, "eval", "--model", model, "--data", data, "--split", "test",
+                "--json"] + args
+        if self.opt["limit"]:
+            argv += ["--limit", str(self.opt["limit"])]
+        out, _, rss = self.run(argv, os.path.join(work, "eval.log"))
+        o = json.loads(out)
+        cmd = self.show(argv)
+        self.emit("test_psnr", round(o["psnr"], 3), "dB", cmd)
+        self.emit("test_ssim", round(o["ssim"], 4), "", cmd)
+        self.emit("test_views", o["n_images"], "views", cmd)
+        if "render_seconds_median" in o:
+            self.emit("render_s_per_view_median", round(o["render_seconds_median"], 3), "s", cmd)
+        self.emit("render_s_per_view_mean", round(o["seconds"] / max(1, o["n_images"]), 3), "s",
+                  cmd)
+        self.emit("eval_peak_rss", round(rss / 1e9, 3), "GB", cmd)
+
+    def data(self, name):
+        d = os.path.join(self.opt["data"], name)
+        if not os.path.isdir(d):
+            raise CaseError("%s not found (--data DIR or NRF_SHARED_DATA)" % d)
+        return d
+
+    def field_flag(self):
+        """`train --field` where this nerfc has it, else the older `--model ngp|vanilla`."""
+        h = subprocess.run([self.nerfc, "train", "--help"], capture_output=True, text=True)
+        return "--field" if "--field" in h.stdout + h.stderr else "--model"
+
+    def model_of_lego1800(self):
+        if self.opt["model"]:
+            return self.opt["model"]
+        m = os.path.join(self.opt["work"], "lego1800", "run", "model.nrf")
+        if not os.path.isfile(m):
+            raise CaseError("no model: pass --model FILE or run the lego1800 case first (%s)" % m)
+        return m
+
+    # ---- cases
+
+    def lego(self):
+        work = self.work()
+        lego = self.data("lego_400")
+        model = self.train(os.path.join(work, "run"),
+                           ["--data", lego, "--time", str(LEGO_TIMES[self.case])], work)
+        self.eval(model, lego, [], work)
+
+    def fox(self):
+        work = self.work()
+        fox = self.data("fox")
+        model = self.train(os.path.join(work, "run"),
+                           ["--data", fox, "--downscale", "2", "--time", "600"], work)
+        self.eval(model, fox, [], work)
+
+    def vanilla(self):
+        work = self.work()
+        lego = self.data("lego_400")
+        model = self.train(os.path.join(work, "run"),
+                           ["--data", lego, self.field_flag(), "vanilla", "--downscale", "4",
+                            "--steps", "1000"], work)
+        self.eval(model, lego, ["--downscale", "4"], work)
+
+    def demo(self):
+        work = self.work()
+        argv = [self.nerfc, "demo", "--out", os.path.join(work, "demo")]
+        if self.opt["threads"]:
+            argv += ["--threads", str(self.opt["threads"])]
+        out, secs, rss = self.run(argv, os.path.join(work, "demo.log"))
+        m = re.search(r"PSNR ([0-9.]+) dB, SSIM ([0-9.]+)", out)
+        if not m:
+            raise CaseError("demo printed no PSNR line: %r" % out[-300:])
+        cmd = self.show(argv)
+        self.emit("test_psnr", float(m.group(1)), "dB", cmd)
+        self.emit("test_ssim", float(m.group(2)), "", cmd)
+        self.emit("seconds", round(secs, 1), "s", cmd)
+        self.emit("peak_rss", round(rss / 1e9, 3), "GB", cmd)
+
+    def mesh(self):
+        work = self.work()
+        model = self.model_of_lego1800()
+        exe = os.path.join(self.opt["build"], "test_mesh")
+        os.environ["NRF_LEGO_MODEL"] = os.path.abspath(model)
+        os.environ["NRF_SHARED_DATA"] = os.path.abspath(self.opt["data"])
+        os.environ["NRF_NERFC"] = os.path.abspath(self.nerfc)
+        self.run([exe], os.path.join(work, "test_mesh.log"))
+        with open(os.path.join(work, "test_mesh.log")) as f:
+            m = re.search(r"lego \(.*\): .* IoU mean ([0-9.]+) \(([0-9. ]+)\)", f.read())
+        if not m:
+            raise CaseError("test_mesh printed no lego IoU line (log %s)" % work)
+        cmd = "NRF_LEGO_MODEL=%s build/test_mesh" % model
+        self.emit("silhouette_iou_mean", float(m.group(1)), "", cmd)
+        self.emit("silhouette_iou_min", min(float(v) for v in m.group(2).split()), "", cmd)
+
+    def video(self):
+        work = self.work()
+        model = self.model_of_lego1800()
+        video = os.path.join(work, "orbit.mp4")
+        argv = [self.nerfc, "render", "--model", model, "--orbit", "120", "--video", video]
+        _, secs, _ = self.run(argv, os.path.join(work, "render.log"))
+        p = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-select_streams", "v:0",
+                            "-show_entries", "stream=nb_read_frames", "-of", "csv=p=0", video],
+                           capture_output=True, text=True)
+        if p.returncode != 0:
+            raise CaseError("ffprobe failed on %s: %s" % (video, p.stderr.strip()))
+        frames = int(p.stdout.strip())
+        cmd = self.show(argv)
+        self.emit("video_frames", frames, "frames", cmd)
+        self.emit("render_s_per_view_with_encoding", round(secs / max(1, frames), 3), "s", cmd)
+
+
+def main(argv):
+    opt = {"build": os.path.join(ROOT, "build"), "work": "/tmp/nerfc-e2e", "threads": None,
+           "limit": None, "model": None, "fresh": False,
+           "data": os.environ.get("NRF_SHARED_DATA") or os.path.join(ROOT, "..", "shared", "data")}
+    cases = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in ("-h", "--help"):
+            print(__doc__.strip())
+            return 0
+        if a == "--list":
+            print("\n".join(CASES))
+            return 0
+        if a == "--fresh":
+            opt["fresh"] = True
+        elif a in ("--build", "--data", "--work", "--model", "--threads", "--limit"):
+            if i + 1 >= len(argv):
+                print("bench/e2e.sh: %s needs a value" % a, file=sys.stderr)
+                return 2
+            v = argv[i + 1]
+            i += 1
+            if a in ("--threads", "--limit"):
+                if not v.isdigit() or int(v) < 1:
+                    print("bench/e2e.sh: %s %r: not a positive integer" % (a, v), file=sys.stderr)
+                    return 2
+                v = int(v)
+            opt[a[2:]] = v
+        elif a in CASES:
+            cases.append(a)
+        else:
+            print("bench/e2e.sh: unknown case or option %r (cases: %s)" % (a, " ".join(CASES)),
+                  file=sys.stderr)
+            return 2
+        i += 1
+    b = Bench(opt)
+    if not os.access(b.nerfc, os.X_OK):
+        print("bench/e2e.sh: %s not found: build first (cmake --build %s)" % (b.nerfc, opt["build"]),
+              file=sys.stderr)
+        return 2
+    failed = 0
+    for c in cases or CASES:
+        b.case = c
+        fn = b.lego if c in LEGO_TIMES else getattr(b, c)
+        try:
+            fn()
+        except (CaseError, OSError, ValueError, KeyError) as e:
+            print("bench/e2e.sh: case %s failed: %s" % (c, e), file=sys.stderr)
+            failed += 1
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
