@@ -6,6 +6,8 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/fs.h"
 #include "core/log.h"
 #include "core/rng.h"
@@ -300,5 +302,5 @@ int main(void) {
         cmocka_unit_test(test_guard_nonfinite_gradient),
         cmocka_unit_test(test_guard_run_rolls_back_then_stops),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return nrf_run_tests(tests, setup, teardown);
 }
