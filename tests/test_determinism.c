@@ -59,9 +59,11 @@ static const char *train(const char *run, int threads, int seed) {
     if (!nerfc || !*nerfc || access(nerfc, X_OK) != 0)
         fail_msg("NRF_NERFC does not name the nerfc program (ctest sets it)");
     char cmd[4096];
+    /* passive waiting keeps a busy machine from slowing two spinning threads several times */
     snprintf(cmd, sizeof cmd,
-             "'%s' train --data '%s' --out '%s/%s' --steps %d --threads %d --seed %d --quiet "
-             "--batch-samples 16384 --log2-table 14 --levels 8 --grid-res 64 2>'%s/%s.log'",
+             "OMP_WAIT_POLICY=passive '%s' train --data '%s' --out '%s/%s' --steps %d --threads %d "
+             "--seed %d --quiet --batch-samples 16384 --log2-table 14 --levels 8 --grid-res 64 "
+             "2>'%s/%s.log'",
              nerfc, g_data, g_dir, run, STEPS, threads, seed, g_dir, run);
     if (system(cmd) != 0) fail_msg("%s failed (see %s/%s.log)", cmd, g_dir, run);
     char *p = model[slot++ & 7];

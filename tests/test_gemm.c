@@ -286,6 +286,15 @@ static void test_bf16(void **state) {
         }
 }
 
+/* The cases above test every SIMD level the CPU has; say so when that leaves one out. */
+static void test_every_simd_level(void **state) {
+    (void)state;
+    nrf_cpu_force_simd(-1);
+    if (nrf_cpu_simd() < NRF_SIMD_AVX512)
+        NRF_SKIP("the AVX-512 kernels were not tested: this CPU (or NRF_SIMD) stops at %s",
+                 nrf_simd_name(nrf_cpu_simd()));
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_degenerate),
@@ -293,6 +302,7 @@ int main(void) {
         cmocka_unit_test(test_thread_count_invariance),
         cmocka_unit_test(test_concurrent_calls),
         cmocka_unit_test(test_bf16),
+        cmocka_unit_test(test_every_simd_level),
     };
     return nrf_run_tests(tests, NULL, NULL);
 }

@@ -449,11 +449,21 @@ static void test_threads(void **state) {
     free(p), free(x), free(dout);
 }
 
+/* The cases above test every SIMD level the CPU has; say so when that leaves one out. */
+static void test_every_simd_level(void **state) {
+    (void)state;
+    nrf_cpu_force_simd(-1);
+    if (nrf_cpu_simd() < NRF_SIMD_AVX512)
+        NRF_SKIP("the AVX-512 kernels were not tested: this CPU (or NRF_SIMD) stops at %s",
+                 nrf_simd_name(nrf_cpu_simd()));
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_layout),         cmocka_unit_test(test_vertices),
-        cmocka_unit_test(test_trilinear),      cmocka_unit_test(test_gradient),
-        cmocka_unit_test(test_simd_vs_scalar), cmocka_unit_test(test_threads),
+        cmocka_unit_test(test_layout),           cmocka_unit_test(test_vertices),
+        cmocka_unit_test(test_trilinear),        cmocka_unit_test(test_gradient),
+        cmocka_unit_test(test_simd_vs_scalar),   cmocka_unit_test(test_threads),
+        cmocka_unit_test(test_every_simd_level),
     };
     return nrf_run_tests(tests, NULL, NULL);
 }

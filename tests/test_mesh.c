@@ -486,9 +486,12 @@ static const char *lego_model(const char *shared, char *buf, size_t n) {
     if (!nerfc || !*nerfc || access(nerfc, X_OK) != 0)
         fail_msg("NRF_NERFC does not name the nerfc program (ctest sets it)");
     char cmd[4096];
+    /* passive waiting: OpenMP threads that spin at barriers make a busy machine several times
+     * slower (about 40 s instead of 160 s under a load of 7 on two cores) */
     snprintf(cmd, sizeof cmd,
-             "'%s' train --data '%s/lego_400' --downscale 4 --steps %d --batch-samples 65536 "
-             "--threads 2 --seed 1 --quiet --out '%s/lego' 2>'%s/lego_train.log'",
+             "OMP_WAIT_POLICY=passive '%s' train --data '%s/lego_400' --downscale 4 --steps %d "
+             "--batch-samples 65536 --threads 2 --seed 1 --quiet --out '%s/lego' "
+             "2>'%s/lego_train.log'",
              nerfc, shared, LEGO_STEPS, g_dir, g_dir);
     double t0 = nrf_now();
     if (system(cmd) != 0) fail_msg("%s failed (log in %s/lego_train.log)", cmd, g_dir);
