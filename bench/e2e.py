@@ -232,8 +232,8 @@ class Bench:
         self.emit("peak_rss", round(rss / 1e9, 3), "GB", cmd)
 
     def mesh(self):
-        work = self.work()
         model = self.model_of_lego1800()
+        work = self.work()
         exe = os.path.join(self.opt["build"], "test_mesh")
         os.environ["NRF_LEGO_MODEL"] = os.path.abspath(model)
         os.environ["NRF_SHARED_DATA"] = os.path.abspath(self.opt["data"])
@@ -248,8 +248,8 @@ class Bench:
         self.emit("silhouette_iou_min", min(float(v) for v in m.group(2).split()), "", cmd)
 
     def video(self):
-        work = self.work()
         model = self.model_of_lego1800()
+        work = self.work()
         video = os.path.join(work, "orbit.mp4")
         argv = [self.nerfc, "render", "--model", model, "--orbit", "120", "--video", video]
         _, secs, _ = self.run(argv, os.path.join(work, "render.log"))
@@ -267,7 +267,8 @@ class Bench:
 def main(argv):
     opt = {"build": os.path.join(ROOT, "build"), "work": "/tmp/nerfc-e2e", "threads": None,
            "limit": None, "model": None, "fresh": False,
-           "data": os.environ.get("NRF_SHARED_DATA") or os.path.join(ROOT, "..", "shared", "data")}
+           "data": os.path.normpath(os.environ.get("NRF_SHARED_DATA") or
+                                     os.path.join(ROOT, "..", "shared", "data"))}
     cases = []
     i = 0
     while i < len(argv):
