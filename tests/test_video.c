@@ -12,6 +12,8 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/fs.h"
 #include "io/video.h"
 
@@ -300,5 +302,5 @@ int main(void) {
         cmocka_unit_test(test_bad_arguments),
         cmocka_unit_test(test_find_program),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return nrf_run_tests(tests, setup, teardown);
 }
