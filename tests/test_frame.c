@@ -11,6 +11,8 @@
 #include <stdint.h>
 #include <cmocka.h>
 
+#include "nrf_test.h"
+
 #include "core/fs.h"
 #include "core/status.h"
 #include "io/image.h"
@@ -373,5 +375,5 @@ static void test_points_blender(void **state) {
 int main(void) {
     const struct CMUnitTest tests[] = {cmocka_unit_test(test_frame),
                                        cmocka_unit_test(test_points_blender)};
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return nrf_run_tests(tests, setup, teardown);
 }
