@@ -60,13 +60,16 @@ include(CTest)
 if(BUILD_TESTING)
   find_library(CMOCKA_LIB cmocka REQUIRED)
   file(GLOB NRF_TESTS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/test_*.c)
+  # OMP_WAIT_POLICY=passive: OpenMP threads that spin at barriers slow a machine shared with other
+  # jobs several times over (the lego training of test_mesh: 160 s spinning, 44 s passive, both
+  # under a load of about 7 on two cores).
   foreach(src ${NRF_TESTS})
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
     target_link_libraries(${name} PRIVATE nrf ${CMOCKA_LIB})
     add_test(NAME ${name} COMMAND ${name})
     set_tests_properties(${name} PROPERTIES ENVIRONMENT
-      "NRF_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;NRF_SOURCE_DIR=${CMAKE_SOURCE_DIR};NRF_NERFC=$<TARGET_FILE:nerfc>")
+      "NRF_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;NRF_SOURCE_DIR=${CMAKE_SOURCE_DIR};NRF_NERFC=$<TARGET_FILE:nerfc>;OMP_WAIT_POLICY=passive")
   endforeach()
   add_executable(golden_dump ${CMAKE_SOURCE_DIR}/tests/tools/golden_dump.c)
   target_link_libraries(golden_dump PRIVATE nrf)
