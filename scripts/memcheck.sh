@@ -45,12 +45,12 @@ run() {
         exit 1
     fi
 }
-run train_ngp train --data $B/mc/data --out $B/mc/ngp --steps 30 --levels 4 --log2-table 12 \
+run train_ngp train --data $B/mc/data --out $B/mc/ngp --force --steps 30 --levels 4 --log2-table 12 \
     --grid-res 16 --batch-samples 4096 --quiet
 run render_ngp render --model $B/mc/ngp/model.nrf --orbit 2 --width 24 --height 24 --out $B/mc/ngp_r
 run eval_ngp eval --model $B/mc/ngp/model.nrf --data $B/mc/data --json
 run resume_ngp train --resume $B/mc/ngp --steps 40 --quiet
-run train_vanilla train --data $B/mc/data --out $B/mc/van --model vanilla --steps 5 --width 32 \
-    --depth 2 --samples 8,8 --rays 64 --quiet
+run train_vanilla train --data $B/mc/data --out $B/mc/van --force --field vanilla --steps 5 --mlp-width 32 \
+    --mlp-depth 2 --samples 8,8 --rays 64 --quiet
 run render_vanilla render --model $B/mc/van/model.nrf --orbit 1 --width 16 --height 16 --depth --out $B/mc/van_r
 echo "memcheck: all clean"
