@@ -1,5 +1,7 @@
 #include "core/fs.h"
 
+#include <cjson/cJSON.h>
+
 #include <errno.h>
 #include <stdlib.h>
 #include <string.h>
@@ -148,4 +150,16 @@ int nrf_find_program(const char *name, char *out, size_t cap) {
     }
     out[0] = 0;
     return 0;
+}
+
+nrf_status nrf_read_json(const char *path, size_t max_bytes, cJSON **root) {
+    char *text = NULL;
+    size_t len = 0;
+    NRF_TRY(nrf_read_file(path, max_bytes, &text, &len));
+    const char *err_at = NULL;
+    *root = cJSON_ParseWithOpts(text, &err_at, 1);
+    long off = err_at ? (long)(err_at - text) : -1;
+    free(text);
+    if (!*root) return nrf_fail(NRF_ERR_FORMAT, "%s: malformed JSON near byte %ld", path, off);
+    return NRF_OK;
 }

@@ -26,6 +26,10 @@ nrf_status nrf_write_file_atomic(const char *path, const void *data, size_t n);
 
 /* Reads a whole file (NUL-terminated for convenience); fails if larger than max_bytes. */
 nrf_status nrf_read_file(const char *path, size_t max_bytes, char **out, size_t *out_len);
+/* Reads and parses the JSON file at path (at most max_bytes); a parse error names the byte
+ * offset. The caller frees *root with cJSON_Delete. */
+struct cJSON;
+nrf_status nrf_read_json(const char *path, size_t max_bytes, struct cJSON **root);
 
 /* mkdir -p. */
 nrf_status nrf_mkdirs(const char *path);

@@ -94,17 +94,8 @@ void nrf_frame_pose(const float f[12], float c2w[12]) {
 }
 
 nrf_status nrf_dataparser_read(const char *path, float f[12]) {
-    char *text = NULL;
-    size_t len = 0;
-    NRF_TRY(nrf_read_file(path, 1 << 20, &text, &len));
-    const char *err_at = NULL;
-    cJSON *root = cJSON_ParseWithOpts(text, &err_at, 1);
-    if (!root) {
-        long off = err_at ? (long)(err_at - text) : -1;
-        free(text);
-        return nrf_fail(NRF_ERR_FORMAT, "%s: malformed JSON near byte %ld", path, off);
-    }
-    free(text);
+    cJSON *root = NULL;
+    NRF_TRY(nrf_read_json(path, 1 << 20, &root));
     nrf_status s = NRF_OK;
     cJSON *tr = cJSON_GetObjectItemCaseSensitive(root, "transform");
     cJSON *sc = cJSON_GetObjectItemCaseSensitive(root, "scale");

@@ -118,17 +118,8 @@ static char *with_extension(char *path) {
 /* first_missing[MISSING_CAP]: set to the first missing image's path. */
 static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int *top_done,
                              char *first_missing) {
-    char *text = NULL;
-    size_t len = 0;
-    NRF_TRY(nrf_read_file(path, TF_MAX_BYTES, &text, &len));
-    const char *err_at = NULL;
-    cJSON *root = cJSON_ParseWithOpts(text, &err_at, 1);
-    if (!root) {
-        long off = err_at ? (long)(err_at - text) : -1;
-        free(text);
-        return nrf_fail(NRF_ERR_FORMAT, "%s: malformed JSON near byte %ld", path, off);
-    }
-    free(text);
+    cJSON *root = NULL;
+    NRF_TRY(nrf_read_json(path, TF_MAX_BYTES, &root));
     nrf_status s = NRF_OK;
     if (!cJSON_IsObject(root)) {
         s = nrf_fail(NRF_ERR_FORMAT, "%s: top level is not a JSON object", path);
