@@ -122,10 +122,9 @@ static void test_every_architecture_round_trips(void **state) {
 static const nrf_model_ops *g_inner;
 static int g_batches, g_updates, g_after;
 
-static double counted_batch(nrf_model *m, int n, const float *o, const float *d,
-                            const float *target, const float *bg, uint64_t seed) {
+static double counted_batch(nrf_model *m, const nrf_ray_batch *b) {
     g_batches++;
-    return g_inner->train_batch(m, n, o, d, target, bg, seed);
+    return g_inner->train_batch(m, b);
 }
 
 static nrf_status counted_update(nrf_model *m, int64_t step, uint64_t seed) {

@@ -181,16 +181,14 @@ static void test_masked_noise_trains_same_model(void **state) {
 
 /* ---- the numerical guard ---- */
 
-static double (*g_real_batch)(nrf_model *, int, const float *, const float *, const float *,
-                              const float *, uint64_t);
+static double (*g_real_batch)(nrf_model *, const nrf_ray_batch *);
 static size_t g_poison_index;
 static int64_t g_poison_from = -1;
 
 /* The real batch, then a NaN in one gradient entry from step g_poison_from on: the loss stays
  * finite, only the gradient is not. */
-static double poisoned_batch(nrf_model *m, int n, const float *o, const float *d,
-                             const float *target, const float *bg, uint64_t seed) {
-    double mse = g_real_batch(m, n, o, d, target, bg, seed);
+static double poisoned_batch(nrf_model *m, const nrf_ray_batch *b) {
+    double mse = g_real_batch(m, b);
     if (g_poison_from >= 0 && m->step >= g_poison_from) m->grads[g_poison_index] = NAN;
     return mse;
 }

@@ -124,6 +124,7 @@ int nrf_run_train(nrf_train_args *ta) {
                 m.train_elapsed);
     } else {
         nrf_model_geom g = nrf_model_geom_make(ds.near, ds.far, ds.aabb, 0, 0);
+        g.n_images = ds.n;
         nrf_status cs = nrf_model_create(&m, cfg, &g, 1);
         if (cs != NRF_OK) {
             nrf_dataset_free(&ds);

@@ -12,6 +12,16 @@
 
 typedef struct nrf_field nrf_field;
 
+/* Optional inputs and input gradients of a field call, for fields that have them (cond_dim > 0:
+ * per-image appearance; input_grads: camera refinement). The caller points f->aux at one for
+ * the forward and the backward that follows it and back to NULL afterwards; NULL means no
+ * conditioning (the field's zero code) and no input gradients. */
+typedef struct {
+    const float *cond;    /* forward: [n][cond_dim] per-sample conditioning, or NULL */
+    float *d_cond;        /* backward: dL/dcond [n][cond_dim] is written, or NULL */
+    float *d_xyz, *d_dir; /* backward: dL/dxyz, dL/ddir [n][3] are written, or NULL */
+} nrf_field_aux;
+
 typedef struct {
     const char *name;
     void (*destroy)(nrf_field *f);
@@ -31,6 +41,9 @@ typedef struct {
 struct nrf_field {
     const nrf_field_ops *ops;
     size_t n_params;
+    int cond_dim;             /* width of the conditioning input (0: none) */
+    int input_grads;          /* 1: backward can write d_xyz and d_dir */
+    const nrf_field_aux *aux; /* see nrf_field_aux; NULL between calls */
 };
 
 static inline void nrf_field_destroy(nrf_field *f) {

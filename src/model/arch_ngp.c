@@ -148,11 +148,12 @@ static nrf_status ngp_update(nrf_model *m, int64_t step, uint64_t seed) {
                               0.95f, max_thr, batch, &rng);
 }
 
-static double ngp_train_batch(nrf_model *m, int n, const float *o, const float *d,
-                              const float *target, const float *bg, uint64_t seed) {
+static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     ngp_impl *v = impl(m);
     nrf_march *mr = &v->march;
-    v->last_samples = nrf_march_forward_train(mr, m->params, n, o, d, bg, seed);
+    int n = b->n;
+    const float *target = b->target;
+    v->last_samples = nrf_march_forward_train(mr, m->params, n, b->o, b->d, b->bg, b->seed);
     float *g = mr->d_ray;
     double sse = 0;
     float scale = 2.0f / (3.0f * (float)n);

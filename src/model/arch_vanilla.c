@@ -102,9 +102,11 @@ static int vanilla_batch_rays(const nrf_model *m) {
     return m->cfg.rays_per_batch;
 }
 
-static double vanilla_train_batch(nrf_model *m, int n, const float *o, const float *d,
-                                  const float *target, const float *bg, uint64_t seed) {
+static double vanilla_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     vanilla_impl *v = impl(m);
+    int n = b->n;
+    const float *o = b->o, *d = b->d, *target = b->target, *bg = b->bg;
+    uint64_t seed = b->seed;
     int R = v->max_rays;
     double sse_f = 0;
     float *dc = v->ray_scratch;

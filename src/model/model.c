@@ -252,6 +252,9 @@ nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, const nrf_model
     m->near = g->near;
     m->far = g->far;
     memcpy(m->aabb, g->aabb, sizeof m->aabb);
+    if (g->n_images < 0 || g->n_images > NRF_MAX_IMAGES)
+        return nrf_fail(NRF_ERR_ARG, "%d training images: at most %d", g->n_images, NRF_MAX_IMAGES);
+    m->n_images = g->n_images;
     nrf_status s = ops->create(m, g);
     if (s == NRF_OK) s = alloc_params(m, with_optimizer);
     if (s != NRF_OK) nrf_model_free(m);
@@ -387,6 +390,7 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "train.step", m->step);
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "train.rays_next", m->rays_next);
     if (s == NRF_OK) s = nrf_mf_set_f64(w, "train.elapsed", m->train_elapsed);
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "train.n_images", m->n_images);
     if (s == NRF_OK && m->data_dir[0]) s = nrf_mf_set_str(w, "train.data", m->data_dir);
     if (s == NRF_OK) s = nrf_mf_set_f64(w, "scene.near", m->near);
     if (s == NRF_OK) s = nrf_mf_set_f64(w, "scene.far", m->far);
@@ -537,7 +541,14 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
      * otherwise ask for a 2^26-entry, 32-level table). */
     s = ops->check_config(&cfg, with_optimizer);
     if (s == NRF_OK) s = ops->check_file(r, &cfg);
-    nrf_model_geom g = {(float)near, (float)far, {0}, max_rays, 0};
+    nrf_model_geom g = {(float)near, (float)far, {0}, max_rays, 0, 0};
+    int64_t n_images = 0; /* absent in files written before per-image state */
+    if (s == NRF_OK && nrf_mf_has(r, "train.n_images"))
+        s = nrf_mf_get_i64(r, "train.n_images", &n_images);
+    if (s == NRF_OK && (n_images < 0 || n_images > NRF_MAX_IMAGES))
+        s = nrf_fail(NRF_ERR_FORMAT, "%s: \"train.n_images\" %lld out of [0, %d]", path,
+                     (long long)n_images, NRF_MAX_IMAGES);
+    g.n_images = (int)n_images;
     if (s == NRF_OK) s = read_aabb(r, path, g.aabb);
     if (s == NRF_OK) s = nrf_model_create(m, &cfg, &g, with_optimizer);
     if (s == NRF_OK) s = ops->load(m, r);

@@ -59,7 +59,20 @@ typedef struct {
     float aabb[6];   /* region the field covers (min xyz, max xyz) */
     int max_rays;    /* rays per forward/backward pass; 0: the field's default */
     int max_samples; /* samples per training batch; 0: the field's default */
+    int n_images;    /* training images (per-image codes and corrections); 0: none */
 } nrf_model_geom;
+#define NRF_MAX_IMAGES (1 << 20)
+
+/* One training batch of rays. */
+typedef struct {
+    int n;
+    const float *o, *d;  /* [n][3], d unit, in the field's space */
+    const float *target; /* [n][3] */
+    const float *bg;     /* [n][3] background behind each ray */
+    const int *cam;      /* [n] training image of each ray, or NULL (unknown: the mean code) */
+    float *d_o, *d_d;    /* NULL, or [n][3]: dL/d origin and dL/d direction are written */
+    uint64_t seed;
+} nrf_ray_batch;
 
 /* A range of parameters with its own optimiser setting. */
 typedef struct {
@@ -106,8 +119,7 @@ typedef struct {
     nrf_status (*update)(nrf_model *m, int64_t step, uint64_t seed);
     /* One batch: forward, loss and backward; adds dL/dparams to m->grads (zeroed by the
      * caller). Returns the MSE of the batch (NaN when not finite: nothing is added then). */
-    double (*train_batch)(nrf_model *m, int n, const float *o, const float *d, const float *target,
-                          const float *bg, uint64_t seed);
+    double (*train_batch)(nrf_model *m, const nrf_ray_batch *b);
     /* After a step that reached the parameters (batch-size adaptation); NULL: none. */
     void (*after_step)(nrf_model *m, int n);
     void (*stats)(const nrf_model *m, nrf_model_stats *s);
@@ -145,6 +157,7 @@ struct nrf_model {
     const nrf_model_ops *ops;
     void *impl; /* the architecture's own state */
     size_t n_params;
+    int n_images; /* training images the model keeps per-image state for (0: none) */
     float *params, *grads, *adam_m, *adam_v; /* grads/moments NULL when not training */
     float *block;                            /* the one allocation */
     int training;                            /* created with the optimiser */

@@ -23,9 +23,15 @@ static int all_finite(const float *v, size_t n) {
 
 double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
                       const float *bg, uint64_t seed, double lr) {
-    /* n rays -> one Adam step; returns the MSE over the batch (NaN: skipped) */
+    nrf_ray_batch b = {n, o, d, target, bg, NULL, NULL, NULL, seed};
+    return nrf_train_step_batch(m, &b, lr);
+}
+
+double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr) {
+    /* b->n rays -> one Adam step; returns the MSE over the batch (NaN: skipped) */
+    int n = b->n;
     memset(m->grads, 0, sizeof(float) * m->n_params);
-    double mse = m->ops->train_batch(m, n, o, d, target, bg, seed);
+    double mse = m->ops->train_batch(m, b);
     m->step++;
     /* the guard covers every parameter, the hash tables included */
     if (!isfinite(mse) || !all_finite(m->grads, m->n_params)) return NAN;
@@ -148,7 +154,10 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         return pst;
     }
     float *o = nrf_alloc(sizeof(float) * 12 * (size_t)B);
-    if (!o) {
+    int *cam = nrf_alloc(sizeof(int) * (size_t)B);
+    if (!o || !cam) {
+        nrf_free(o);
+        nrf_free(cam);
         fclose(mf);
         nrf_pixel_sampler_free(&ps);
         return nrf_fail(NRF_ERR_NOMEM, "out of memory for the ray batch");
@@ -188,6 +197,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         for (int i = 0; i < B; i++) {
             int k, x, y;
             nrf_pixel_sampler_draw(&ps, &rng, &k, &x, &y);
+            cam[i] = k;
             nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, o + 3 * i, d + 3 * i);
             float b[3];
             if (c->background == NRF_BG_RANDOM)
@@ -199,8 +209,9 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         }
         nrf_model_map_rays(m, B, o, d);
         double ts = nrf_now();
-        double mse =
-            nrf_train_step(m, B, o, d, tgt, bg, c->seed * 1000003ull + (uint64_t)m->step, lr);
+        nrf_ray_batch rb = {
+            B, o, d, tgt, bg, cam, NULL, NULL, c->seed * 1000003ull + (uint64_t)m->step};
+        double mse = nrf_train_step_batch(m, &rb, lr);
         double dt = nrf_now() - ts;
         step_time = step_time == 0 ? dt : 0.9 * step_time + 0.1 * dt;
         loss = mse;
@@ -275,6 +286,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             (long long)m->step, loss, psnr, job->rays_per_sec, job->train_seconds);
     fclose(mf);
     nrf_free(o);
+    nrf_free(cam);
     nrf_pixel_sampler_free(&ps);
     if (st != NRF_OK) return st;
     m->train_elapsed = base + job->train_seconds;

@@ -41,5 +41,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
  * fine (or coarse) MSE. Exposed for tests and benchmarks. */
 double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
                       const float *bg, uint64_t seed, double lr);
+/* The same for a batch that carries per-ray training images (and pose gradients). */
+double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr);
 
 #endif
