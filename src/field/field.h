@@ -75,4 +75,13 @@ nrf_field *nrf_ngp_create(const nrf_ngp_shape *s);
 /* Parameter ranges for per-group optimiser settings: [0, grid_params) is the hash table. */
 size_t nrf_ngp_grid_params(const nrf_field *f);
 
+/* Density-only hash-grid field (a proposal network: hash encoding -> hidden ReLU -> sigma). */
+typedef struct {
+    int n_levels, n_feat, log2_table, base_res, finest_res;
+    int hidden;    /* 16 */
+    float aabb[6]; /* as nrf_ngp_shape */
+    int contract;
+} nrf_density_shape;
+nrf_field *nrf_density_field_create(const nrf_density_shape *s);
+
 #endif

@@ -33,7 +33,18 @@ typedef struct {
     int contract;        /* 1: unbounded scene, contracted outside the aabb (scene/space.h) */
     double cone;         /* > 0: march steps grow as t * cone (unbounded scenes) */
     int no_compact;      /* 1: backward over every marched sample (for comparisons) */
-    int ndc;             /* rays are mapped to NDC (forward-facing scenes), with: */
+    /* proposal sampling (nerfacto) */
+    int prop_levels;            /* proposal networks, 1 or 2 */
+    int prop_samples[2];        /* intervals per ray at each proposal level (256, 96) */
+    int nerf_samples;           /* field samples per ray (48) */
+    int prop_hash_levels;       /* hash levels of a proposal network (5) */
+    int prop_log2_table;        /* its table size, log2 (17) */
+    int prop_res[2];            /* finest resolution of each proposal network (128, 256) */
+    int prop_hidden;            /* its hidden width (16) */
+    double distortion;          /* distortion loss weight */
+    double interlevel;          /* interlevel loss weight (1) */
+    int anneal_steps;           /* steps over which proposal weights anneal from flat (1000) */
+    int ndc;                    /* rays are mapped to NDC (forward-facing scenes), with: */
     double ndc_w, ndc_h, ndc_f; /* the training images' width, height and focal */
     /* how the training data was loaded (scene/load.h), reused by eval and render */
     char format[16], center[16];
@@ -79,7 +90,7 @@ typedef struct {
     size_t offset, count;
     double weight_decay;
 } nrf_param_group;
-#define NRF_MAX_PARAM_GROUPS 4
+#define NRF_MAX_PARAM_GROUPS 8
 
 /* What the last training batch cost. */
 typedef struct {

@@ -3,11 +3,12 @@
 
 #include <string.h>
 
-extern const nrf_model_ops nrf_arch_ngp, nrf_arch_vanilla;
+extern const nrf_model_ops nrf_arch_ngp, nrf_arch_vanilla, nrf_arch_nerfacto;
 
 static const nrf_model_ops *const archs[] = {
     &nrf_arch_ngp,
     &nrf_arch_vanilla,
+    &nrf_arch_nerfacto,
 };
 
 int nrf_model_arch_count(void) {

@@ -1,0 +1,25 @@
+/* Losses on the weights of one ray, forward and backward side by side (each gradient-checked
+ * in tests/test_loss.c). Weights w_i = T_i (1 - exp(-sigma_i delta_i)) of a ray's intervals
+ * [s_i, s_{i+1}] in the sampler's normalised distance s in [0, 1]. */
+#ifndef NRF_TRAIN_LOSS_H
+#define NRF_TRAIN_LOSS_H
+
+/* Gradient of the weights with respect to the densities: given g = dL/dw [n], adds dL/dsigma
+ * [n] (dw_i/dsigma_k = -delta_k w_i for k < i, delta_i T_{i+1} for k = i, 0 for k > i). */
+void nrf_weights_backward(int n, const float *sigma, const float *delta, const float *g,
+                          float *d_sigma);
+
+/* mip-NeRF 360's distortion loss of one ray (intervals s [n+1], weights w [n]):
+ *   L = sum_{i,j} w_i w_j |m_i - m_j| + 1/3 sum_i w_i^2 (s_{i+1} - s_i),  m_i the midpoints,
+ * computed in O(n) with prefix sums. Returns L; if g is not NULL, writes dL/dw [n]. */
+double nrf_distortion_loss(int n, const float *s, const float *w, float *g);
+
+/* mip-NeRF 360's interlevel (proposal) loss of one ray: the proposal's weights wp [np] on the
+ * intervals sp [np+1] must bound the field's weights w [n] on s [n+1]:
+ *   L = sum_j max(0, w_j - outer_j)^2 / (w_j + 1e-7),  outer_j = sum of wp over the proposal
+ * intervals that overlap [s_j, s_{j+1}] (nerfstudio's lossfun_outer). The field's weights are
+ * constants; if gp is not NULL, writes dL/dwp [np]. Returns L. */
+double nrf_interlevel_loss(int n, const float *s, const float *w, int np, const float *sp,
+                           const float *wp, float *gp);
+
+#endif
