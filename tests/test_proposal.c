@@ -97,7 +97,9 @@ static void test_proposal_matches_dense(void **state) {
     nrf_field *props[2] = {&p0->base, &p1->base};
     int ns[3] = {256, 96, 48};
     nrf_proposal ps;
-    assert_int_equal(nrf_proposal_init(&ps, &f->base, props, 2, ns, 0.05f, 200.0f, 1, R), NRF_OK);
+    const float aabb[6] = {-1, -1, -1, 1, 1, 1};
+    assert_int_equal(nrf_proposal_init(&ps, &f->base, props, 2, ns, 0.05f, 200.0f, 1, aabb, R),
+                     NRF_OK);
     /* rays from (0, 0, 3) fanning out: some hit the ball, the rest the wall far behind */
     float o[3 * R], d[3 * R], bg[3 * R];
     for (int r = 0; r < R; r++) {

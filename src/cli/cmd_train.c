@@ -27,6 +27,8 @@ static void on_sigint(int sig) {
     g_stop = 1;
 }
 
+static int g_samples_given; /* how many numbers --samples had (0: not given) */
+
 int nrf_run_train(nrf_train_args *ta) {
     nrf_config *cfg = &ta->cfg;
     nrf_model m;
@@ -64,6 +66,11 @@ int nrf_run_train(nrf_train_args *ta) {
             return nrf_cli_error("train");
         }
         if (!ta->out_given) ta->out = ta->resume;
+    }
+    if (g_samples_given == 3 && !strcmp(cfg->arch, "vanilla")) {
+        nrf_fail(NRF_ERR_ARG, "--samples: vanilla takes COARSE,FINE (two numbers)");
+        if (ta->resume) nrf_model_free(&m);
+        return nrf_cli_error("train");
     }
     if (cfg->threads > 0) omp_set_num_threads(cfg->threads);
     if (cfg->steps <= 0 && cfg->time_budget <= 0) {
@@ -211,13 +218,28 @@ static nrf_status parse_checkpoint_every(const char *opt, const char *str, void 
     return NRF_OK;
 }
 
+/* Samples per ray at each stage: vanilla COARSE,FINE; nerfacto PROPOSAL[,PROPOSAL],FIELD. */
 static nrf_status parse_samples(const char *opt, const char *str, void *dst) {
     nrf_config *cfg = dst;
-    int c = 0, f = 0;
+    int v[3] = {0, 0, 0};
     char tail;
-    if (sscanf(str, "%d,%d%c", &c, &f, &tail) != 2 || c < 2 || c > 4096 || f < 0 || f > 4096)
-        return nrf_fail(NRF_ERR_ARG, "%s: '%s' is not COARSE,FINE (e.g. 64,128)", opt, str);
-    cfg->n_coarse = c, cfg->n_fine = f;
+    int k = sscanf(str, "%d,%d,%d%c", &v[0], &v[1], &v[2], &tail);
+    int ok = k == 2 || k == 3;
+    for (int i = 0; i < k && i < 3; i++) ok &= v[i] >= 2 && v[i] <= 1024;
+    if (k == 2 && v[1] == 0) ok = 1; /* vanilla without a fine pass */
+    if (!ok)
+        return nrf_fail(NRF_ERR_ARG,
+                        "%s: '%s' is not COARSE,FINE (vanilla, e.g. 64,128) or "
+                        "PROPOSAL[,PROPOSAL],FIELD (nerfacto, e.g. 256,96,48), each in [2, 1024]",
+                        opt, str);
+    g_samples_given = k;
+    if (k == 2) {
+        cfg->n_coarse = v[0], cfg->n_fine = v[1];
+        cfg->prop_levels = 1, cfg->prop_samples[0] = v[0], cfg->nerf_samples = v[1];
+    } else {
+        cfg->prop_levels = 2, cfg->prop_samples[0] = v[0], cfg->prop_samples[1] = v[1];
+        cfg->nerf_samples = v[2];
+    }
     return NRF_OK;
 }
 
@@ -367,8 +389,12 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "vanilla: rays per batch (default 1024); ngp: first batch"},
         {"--batch-samples", NRF_OPT_INT, &c->target_samples, 1024, 1 << 22,
          .help = "ngp: samples per batch; rays per batch adapt (default 262144)"},
-        {"--samples", NRF_OPT_CUSTOM, c, .meta = "C,F", .parse = parse_samples,
-         .help = "vanilla: coarse and fine samples per ray (default 64,128)"},
+        {"--samples", NRF_OPT_CUSTOM, c, .meta = "N,N[,N]", .parse = parse_samples,
+         .help = "samples per ray at each stage: vanilla COARSE,FINE (default\n"
+                 "64,128); nerfacto PROPOSAL[,PROPOSAL],FIELD (default 256,96,48)"},
+        {"--distortion", NRF_OPT_DOUBLE, &c->distortion, 0, 10, "W",
+         .help = "nerfacto: weight of the distortion loss against floaters\n"
+                 "(mip-NeRF 360; default 0.002)"},
         {"--levels", NRF_OPT_INT, &c->levels, 1, 32, "L",
          .help = "ngp hash grid levels (default 16)"},
         {"--feat", NRF_OPT_INT, &c->feat, 1, 8, "F", .help = "ngp features per level (default 2)"},

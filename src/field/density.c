@@ -101,7 +101,11 @@ static void df_backward(nrf_field *f, const float *P, float *dP, int n, const fl
     nrf_dense_backward(v->g_enc, v->enc_dim, v->enc_dim, dP + v->w0, dP + v->b0, v->g_h0, v->H,
                        v->h0, v->H, v->enc, v->enc_dim, P + v->w0, n, v->enc_dim, v->H,
                        NRF_ACT_RELU);
-    nrf_hashgrid_backward(&v->grid, dP, n, v->u, v->g_enc, v->enc_dim);
+    if (v->H >= v->enc_dim) /* g_h0 and h0 are free by now: they hold the gathered rows */
+        nrf_hashgrid_backward_compact(&v->grid, dP, n, v->u, v->g_enc, v->enc_dim, v->g_h0,
+                                      v->h0);
+    else
+        nrf_hashgrid_backward(&v->grid, dP, n, v->u, v->g_enc, v->enc_dim);
 }
 
 static const nrf_field_ops density_ops = {

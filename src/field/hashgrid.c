@@ -366,3 +366,53 @@ void nrf_hashgrid_backward(const nrf_hashgrid *g, float *d_params, int n, const 
             }
     }
 }
+
+int nrf_hashgrid_backward_compact(const nrf_hashgrid *g, float *d_params, int n, const float *x,
+                                  const float *d_out, int ld, float *x_tmp, float *d_tmp) {
+    if (n <= 0) return 0;
+    int w = g->n_levels * g->n_feat;
+    enum { MAXT = 64 };
+    int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
+    if (nt > MAXT) nt = MAXT;
+    int cnt[MAXT + 1] = {0};
+    /* pass 1: nonzero rows per thread's contiguous range */
+#pragma omp parallel num_threads(nt) if (nt > 1 && n >= 8192)
+    {
+        int t = omp_get_thread_num(), T = omp_get_num_threads();
+        int a = (int)((long long)n * t / T), b = (int)((long long)n * (t + 1) / T), c = 0;
+        for (int i = a; i < b; i++) {
+            const float *r = d_out + (size_t)i * ld;
+            int nz = 0;
+            for (int k = 0; k < w; k++) nz |= r[k] != 0.0f;
+            c += nz;
+        }
+        cnt[t + 1] = c;
+        if (t == 0 && T < nt)
+            for (int q = T; q < nt; q++) cnt[q + 1] = 0;
+    }
+    int total = 0;
+    for (int t = 0; t < nt; t++) total += cnt[t + 1], cnt[t + 1] = total;
+    if (total == 0) return 0;
+    if (total > (int)(0.85 * n)) {
+        nrf_hashgrid_backward(g, d_params, n, x, d_out, ld);
+        return n;
+    }
+    /* pass 2: gather, each thread into its own slice, in order */
+#pragma omp parallel num_threads(nt) if (nt > 1 && n >= 8192)
+    {
+        int t = omp_get_thread_num(), T = omp_get_num_threads();
+        int a = (int)((long long)n * t / T), b = (int)((long long)n * (t + 1) / T);
+        int o = cnt[t];
+        for (int i = a; i < b; i++) {
+            const float *r = d_out + (size_t)i * ld;
+            int nz = 0;
+            for (int k = 0; k < w; k++) nz |= r[k] != 0.0f;
+            if (!nz) continue;
+            memcpy(x_tmp + 3 * (size_t)o, x + 3 * (size_t)i, sizeof(float) * 3);
+            memcpy(d_tmp + (size_t)o * w, r, sizeof(float) * (size_t)w);
+            o++;
+        }
+    }
+    nrf_hashgrid_backward(g, d_params, total, x_tmp, d_tmp, w);
+    return total;
+}

@@ -68,6 +68,14 @@ void nrf_hashgrid_forward(const nrf_hashgrid *g, const float *params, int n, con
 void nrf_hashgrid_backward(const nrf_hashgrid *g, float *d_params, int n, const float *x,
                            const float *d_out, int ld);
 
+/* nrf_hashgrid_backward that skips the samples whose gradient row (its first L F columns) is
+ * all zero: when they are at least 15% of the batch, the others are gathered in order into
+ * x_tmp [n][3] and d_tmp [n][L F] first. The result is bit-identical (adding a zero changes
+ * nothing); samples past their ray's transmittance floor cost no table traffic. Returns the
+ * samples that reached the tables. */
+int nrf_hashgrid_backward_compact(const nrf_hashgrid *g, float *d_params, int n, const float *x,
+                                  const float *d_out, int ld, float *x_tmp, float *d_tmp);
+
 /* Scalar references (plain per-sample loops, serial), same arithmetic. For tests. */
 void nrf_hashgrid_forward_ref(const nrf_hashgrid *g, const float *params, int n, const float *x,
                               float *out, int ld_out);

@@ -167,7 +167,9 @@ static void ngp_backward(nrf_field *f, const float *P, float *dP, int n, const f
     float *g_enc = v->g_b;
     nrf_dense_backward(g_enc, v->enc_dim, v->enc_dim, dP + d0->w_off, dP + d0->b_off, g_h0, H,
                        v->h0, H, v->enc, v->enc_dim, P + d0->w_off, n, d0->k, d0->m, NRF_ACT_RELU);
-    nrf_hashgrid_backward(&v->grid, dP, n, v->u, g_enc, v->enc_dim);
+    /* samples whose gradient is zero (past their ray's transmittance floor) skip the tables;
+     * g_a and rgb are free by now and hold the gathered rows */
+    nrf_hashgrid_backward_compact(&v->grid, dP, n, v->u, g_enc, v->enc_dim, v->rgb, v->g_a);
 }
 
 static const nrf_field_ops ngp_ops = {

@@ -21,6 +21,7 @@ typedef struct {
     nrf_proposal ps;
     int max_rays;
     int last_rays;
+    int64_t occ_step; /* training step the render-time occupancy was built at (-1: none) */
 } nfa_impl;
 
 static nfa_impl *impl(const nrf_model *m) {
@@ -140,7 +141,8 @@ static nrf_status nfa_create(nrf_model *m, const nrf_model_geom *g) {
     for (int l = 0; l < c->prop_levels; l++) ns[l] = c->prop_samples[l];
     ns[c->prop_levels] = c->nerf_samples;
     NRF_TRY(nrf_proposal_init(&v->ps, v->field, v->prop, c->prop_levels, ns, g->near, g->far,
-                              c->contract != 0, max_rays));
+                              c->contract != 0, g->aabb, max_rays));
+    v->occ_step = -1;
     m->rays_next = max_rays;
     return NRF_OK;
 }
@@ -213,6 +215,11 @@ static void nfa_stats(const nrf_model *m, nrf_model_stats *s) {
     const nfa_impl *v = impl(m);
     s->samples = s->live = v->last_rays * m->cfg.nerf_samples;
     s->occupied = 1.0;
+    s->n_stages = NRF_PROP_STAGES - 1;
+    for (int i = 0; i < s->n_stages; i++) {
+        s->stage_names[i] = nrf_proposal_stage_names[i];
+        s->stage_seconds[i] = v->ps.stage_s[i];
+    }
 }
 
 static nrf_status nfa_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
@@ -221,15 +228,15 @@ static nrf_status nfa_render(nrf_model *m, int n, const float *o, const float *d
     nrf_proposal *ps = &v->ps;
     const float *PP[NRF_PROP_MAX_LEVELS];
     prop_params(m, PP, NULL);
+    if (v->occ_step != m->step) {
+        /* where the first proposal network sees anything: rebuilt once per state of the model */
+        NRF_TRY(nrf_proposal_build_occupancy(ps, PP[0], 128, 0.01f));
+        v->occ_step = m->step;
+    }
     int R = v->max_rays;
-    float *bgs = ps->bg; /* constant background: the sampler copies it per ray */
     for (int r0 = 0; r0 < n; r0 += R) {
         int cnt = n - r0 < R ? n - r0 : R;
-        float *tmp = ps->rgb; /* the per-ray background goes in first (copied by forward) */
-        for (int i = 0; i < cnt; i++) memcpy(tmp + 3 * i, bg, sizeof(float) * 3);
-        (void)bgs;
-        nrf_proposal_forward(ps, m->params, PP, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0, tmp, 0,
-                             0);
+        nrf_proposal_render(ps, m->params, PP, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0, bg);
         memcpy(rgb + 3 * (size_t)r0, ps->rgb, sizeof(float) * 3 * (size_t)cnt);
         if (depth) memcpy(depth + r0, ps->depth, sizeof(float) * (size_t)cnt);
         if (opacity) memcpy(opacity + r0, ps->opacity, sizeof(float) * (size_t)cnt);

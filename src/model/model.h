@@ -92,11 +92,17 @@ typedef struct {
 } nrf_param_group;
 #define NRF_MAX_PARAM_GROUPS 8
 
+#define NRF_MAX_STAGES 12
+
 /* What the last training batch cost. */
 typedef struct {
     int samples;     /* samples evaluated by the field */
     int live;        /* of those, before their ray's transmittance floor */
     double occupied; /* occupied fraction of the sampler's acceleration structure (1: none) */
+    /* seconds spent in each stage of training so far (0 stages: not measured) */
+    int n_stages;
+    const char *stage_names[NRF_MAX_STAGES];
+    double stage_seconds[NRF_MAX_STAGES];
 } nrf_model_stats;
 
 typedef struct nrf_model nrf_model;

@@ -1,13 +1,19 @@
 #include "render/proposal.h"
 
+#include "core/log.h"
 #include "core/mem.h"
 #include "core/rng.h"
 #include "render/volume.h"
+#include "scene/space.h"
 #include "train/loss.h"
 
 #include <math.h>
 #include <omp.h>
 #include <string.h>
+
+const char *const nrf_proposal_stage_names[NRF_PROP_STAGES] = {
+    "sampling",       "proposal forward",  "field forward", "composite + losses",
+    "field backward", "proposal backward", "other"};
 
 static float g_of_t(int contract, float t) {
     if (!contract) return t;
@@ -38,13 +44,15 @@ void nrf_proposal_free(nrf_proposal *p) {
         nrf_free(p->w[l]);
         nrf_free(p->d_sig[l]);
     }
-    void *b[] = {p->xyz, p->dir, p->col, p->d_col, p->rgb, p->depth, p->opacity, p->bg, p->scratch};
+    void *b[] = {p->xyz_c, p->sig_c, p->keep,  p->occ,     p->xyz, p->dir,    p->col,
+                 p->d_col, p->rgb,   p->depth, p->opacity, p->bg,  p->scratch};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(p, 0, sizeof *p);
 }
 
 nrf_status nrf_proposal_init(nrf_proposal *p, nrf_field *field, nrf_field *const *prop, int levels,
-                             const int *ns, float near, float far, int contract, int max_rays) {
+                             const int *ns, float near, float far, int contract,
+                             const float aabb[6], int max_rays) {
     memset(p, 0, sizeof *p);
     if (levels < 1 || levels > NRF_PROP_MAX_LEVELS)
         return nrf_fail(NRF_ERR_ARG, "proposal sampler: %d levels (1 or 2)", levels);
@@ -64,6 +72,8 @@ nrf_status nrf_proposal_init(nrf_proposal *p, nrf_field *field, nrf_field *const
     p->near = near;
     p->far = far;
     p->contract = contract;
+    memcpy(p->aabb, aabb, sizeof p->aabb);
+    memcpy(p->aabb, aabb, sizeof p->aabb);
     p->g0 = g_of_t(contract, near);
     p->g1 = g_of_t(contract, far);
     p->max_rays = max_rays;
@@ -83,6 +93,9 @@ nrf_status nrf_proposal_init(nrf_proposal *p, nrf_field *field, nrf_field *const
     }
     size_t Nf = (size_t)ns[levels];
     P_ALLOC(p->xyz, 3 * R * (size_t)most);
+    P_ALLOC(p->xyz_c, 3 * R * (size_t)most);
+    P_ALLOC(p->sig_c, R * (size_t)most);
+    ok &= (p->keep = nrf_alloc(sizeof(int) * (R * (size_t)most + R + 1))) != NULL;
     P_ALLOC(p->dir, 3 * R * Nf);
     P_ALLOC(p->col, 3 * R * Nf);
     P_ALLOC(p->d_col, 3 * R * Nf);
@@ -174,6 +187,7 @@ void nrf_proposal_forward(nrf_proposal *p, const float *P, const float *const *P
     NRF_ASSERT(n <= p->max_rays);
     p->n_rays = n;
     memcpy(p->bg, bg, sizeof(float) * 3 * (size_t)n);
+    double t0 = nrf_now();
     for (int l = 0; l <= p->levels; l++) {
         int N = p->ns[l];
 #pragma omp parallel
@@ -209,6 +223,9 @@ void nrf_proposal_forward(nrf_proposal *p, const float *P, const float *const *P
             }
         }
         int total = n * N;
+        double t1 = nrf_now();
+        if (train) p->stage_s[0] += t1 - t0;
+        t0 = t1;
         if (l < p->levels) {
             nrf_field *f = p->prop[l];
             if (train)
@@ -217,9 +234,15 @@ void nrf_proposal_forward(nrf_proposal *p, const float *P, const float *const *P
                 f->ops->density(f, PP[l], total, p->xyz, p->sigma[l]);
 #pragma omp parallel for schedule(static)
             for (int r = 0; r < n; r++) weights(p, l, r);
+            t1 = nrf_now();
+            if (train) p->stage_s[1] += t1 - t0;
+            t0 = t1;
         } else {
             nrf_field *f = p->field;
             f->ops->forward(f, P, total, p->xyz, p->dir, p->sigma[l], p->col);
+            t1 = nrf_now();
+            if (train) p->stage_s[2] += t1 - t0;
+            t0 = t1;
 #pragma omp parallel for schedule(static)
             for (int r = 0; r < n; r++) {
                 size_t off = (size_t)r * N;
@@ -232,10 +255,23 @@ void nrf_proposal_forward(nrf_proposal *p, const float *P, const float *const *P
     }
 }
 
+#define T_FLOOR 1e-4f
+
+/* Zeroes the gradients of the samples of one ray after its transmittance falls below T_FLOOR. */
+static void zero_dead(int n, const float *sigma, const float *delta, float *d_sig, float *d_col) {
+    float T = 1.0f;
+    int i = 0;
+    for (; i < n && T >= T_FLOOR; i++) T *= expf(-sigma[i] * delta[i]);
+    for (; i < n; i++) {
+        d_sig[i] = 0.0f;
+        if (d_col) d_col[3 * i] = d_col[3 * i + 1] = d_col[3 * i + 2] = 0.0f;
+    }
+}
+
 void nrf_proposal_backward(nrf_proposal *p, const float *P, const float *const *PP, float *dP,
                            float *const *dPP, const float *d_rgb, float w_dist, float w_inter) {
     int n = p->n_rays, L = p->levels, Nf = p->ns[L];
-    double ld = 0, li = 0;
+    double ld = 0, li = 0, t0 = nrf_now();
 #pragma omp parallel reduction(+ : ld, li)
     {
         float *g = p->scratch + (size_t)omp_get_thread_num() * (size_t)p->stride;
@@ -255,6 +291,10 @@ void nrf_proposal_backward(nrf_proposal *p, const float *P, const float *const *
             } else {
                 ld += nrf_distortion_loss(Nf, sf, wf, NULL);
             }
+            /* past the transmittance floor a sample changes the colour by less than 1e-4:
+             * its gradient is dropped, so it costs the field's tables nothing (as the
+             * occupancy-grid marcher's compaction) */
+            zero_dead(Nf, p->sigma[L] + off, p->delta[L] + off, dsf, p->d_col + 3 * off);
             for (int l = 0; l < L; l++) {
                 int Np = p->ns[l];
                 size_t op = (size_t)r * Np;
@@ -264,13 +304,193 @@ void nrf_proposal_backward(nrf_proposal *p, const float *P, const float *const *
                 float sc = w_inter / ((float)n * (float)Nf);
                 for (int i = 0; i < Np; i++) g[i] *= sc, dsp[i] = 0.0f;
                 nrf_weights_backward(Np, p->sigma[l] + op, p->delta[l] + op, g, dsp);
+                zero_dead(Np, p->sigma[l] + op, p->delta[l] + op, dsp, NULL);
             }
         }
     }
     p->loss_dist = ld / (n > 0 ? n : 1);
     p->loss_inter = li / ((double)(n > 0 ? n : 1) * Nf);
+    double t1 = nrf_now();
+    p->stage_s[3] += t1 - t0;
     if (n <= 0) return;
     p->field->ops->backward(p->field, P, dP, n * Nf, p->d_sig[L], p->d_col);
+    double t2 = nrf_now();
+    p->stage_s[4] += t2 - t1;
     for (int l = 0; l < L; l++)
         p->prop[l]->ops->backward(p->prop[l], PP[l], dPP[l], n * p->ns[l], p->d_sig[l], NULL);
+    p->stage_s[5] += nrf_now() - t2;
+}
+
+/* ---------------------------------------------------------------- inference ---------- */
+
+nrf_status nrf_proposal_build_occupancy(nrf_proposal *p, const float *P0, int res,
+                                        float threshold) {
+    if (res < 8 || res > 512 || res % 8)
+        return nrf_fail(NRF_ERR_ARG, "proposal occupancy: resolution %d", res);
+    size_t cells = (size_t)res * res * res;
+    if (p->occ_res != res) {
+        nrf_free(p->occ);
+        p->occ = nrf_alloc(cells);
+        if (!p->occ) {
+            p->occ_res = 0;
+            return nrf_fail(NRF_ERR_NOMEM, "proposal occupancy: out of memory");
+        }
+        p->occ_res = res;
+    }
+    uint8_t *hit = nrf_alloc(cells);
+    if (!hit) return nrf_fail(NRF_ERR_NOMEM, "proposal occupancy: out of memory");
+    size_t batch = (size_t)p->max_rays * (size_t)p->ns[0];
+    nrf_field *f = p->prop[0];
+    for (size_t c0 = 0; c0 < cells; c0 += batch) {
+        int cnt = (int)(cells - c0 < batch ? cells - c0 : batch);
+#pragma omp parallel for schedule(static)
+        for (int i = 0; i < cnt; i++) {
+            size_t c = c0 + (size_t)i;
+            float u[3] = {((float)(c % (size_t)res) + 0.5f) / (float)res,
+                          ((float)(c / (size_t)res % (size_t)res) + 0.5f) / (float)res,
+                          ((float)(c / ((size_t)res * res)) + 0.5f) / (float)res};
+            nrf_space_from_unit(p->aabb, p->contract, u, p->xyz + 3 * (size_t)i);
+        }
+        f->ops->density(f, P0, cnt, p->xyz, p->sig_c);
+        for (int i = 0; i < cnt; i++) hit[c0 + (size_t)i] = p->sig_c[i] > threshold;
+    }
+    /* dilate by one cell: the density is seen at the centres only */
+#pragma omp parallel for schedule(static)
+    for (int z = 0; z < res; z++)
+        for (int y = 0; y < res; y++)
+            for (int x = 0; x < res; x++) {
+                int on = 0;
+                for (int dz = -1; dz <= 1 && !on; dz++)
+                    for (int dy = -1; dy <= 1 && !on; dy++)
+                        for (int dx = -1; dx <= 1 && !on; dx++) {
+                            int a = x + dx, b = y + dy, c = z + dz;
+                            if (a < 0 || b < 0 || c < 0 || a >= res || b >= res || c >= res)
+                                continue;
+                            on = hit[(size_t)a + (size_t)res * ((size_t)b + (size_t)res * c)];
+                        }
+                p->occ[(size_t)x + (size_t)res * ((size_t)y + (size_t)res * z)] = (uint8_t)on;
+            }
+    nrf_free(hit);
+    return NRF_OK;
+}
+
+static int occupied(const nrf_proposal *p, const float *x) {
+    float u[3];
+    nrf_space_to_unit(p->aabb, p->contract, x, u);
+    int res = p->occ_res, c[3];
+    for (int k = 0; k < 3; k++) {
+        int i = (int)(u[k] * (float)res);
+        if (!(u[k] >= 0.0f) || i >= res) return 0;
+        c[k] = i;
+    }
+    return p->occ[(size_t)c[0] + (size_t)res * ((size_t)c[1] + (size_t)res * c[2])];
+}
+
+/* keep[i] = 1 where the weights wp on the edges sp [np+1] over sample i's interval
+ * [s_i, s_{i+1}] (outer bound, as the interlevel loss) reach eps. Returns the count. */
+static int bound_keep(int n, const float *s, int np, const float *sp, const float *wp, float eps,
+                      int *keep) {
+    double acc_lo = 0, acc_hi = 0;
+    int a = 0, b = 0, lo_c = 0, hi_c = -1, kept = 0;
+    for (int j = 0; j < n; j++) {
+        while (a <= np && sp[a] <= s[j]) a++;
+        while (b <= np && sp[b] <= s[j + 1]) b++;
+        int lo = a - 1, hi = b;
+        lo = lo < 0 ? 0 : lo > np - 1 ? np - 1 : lo;
+        hi = hi < 0 ? 0 : hi > np - 1 ? np - 1 : hi;
+        while (lo_c < lo) acc_lo += wp[lo_c++];
+        while (hi_c < hi) acc_hi += wp[++hi_c];
+        keep[j] = acc_hi - acc_lo >= eps;
+        kept += keep[j];
+    }
+    return kept;
+}
+
+#define RENDER_EPS 1e-4f
+
+void nrf_proposal_render(nrf_proposal *p, const float *P, const float *const *PP, int n,
+                         const float *o, const float *d, const float bg[3]) {
+    NRF_ASSERT(n <= p->max_rays);
+    p->n_rays = n;
+    for (int l = 0; l <= p->levels; l++) {
+        int N = p->ns[l];
+        int *flag = p->keep;                /* [n][N] */
+        int *pre = p->keep + (size_t)n * N; /* [n + 1] prefix counts */
+#pragma omp parallel
+        {
+            float *c = p->scratch + (size_t)omp_get_thread_num() * (size_t)p->stride;
+#pragma omp for schedule(static)
+            for (int r = 0; r < n; r++) {
+                float *s = p->s[l] + (size_t)r * (N + 1);
+                if (l == 0) {
+                    for (int i = 0; i <= N; i++) s[i] = (float)i / (float)N;
+                } else {
+                    int Np = p->ns[l - 1];
+                    sample_pdf(p->s[l - 1] + (size_t)r * (Np + 1), p->w[l - 1] + (size_t)r * Np, Np,
+                               N, p->anneal, p->pad, NULL, c, s);
+                }
+                place(p, l, r, o + 3 * (size_t)r, d + 3 * (size_t)r);
+                int *fl = flag + (size_t)r * N, k = 0;
+                if (l == 0) {
+                    const float *x = p->xyz + 3 * (size_t)r * N;
+                    for (int i = 0; i < N; i++) k += fl[i] = !p->occ || occupied(p, x + 3 * i);
+                } else {
+                    int Np = p->ns[l - 1];
+                    k = bound_keep(N, s, Np, p->s[l - 1] + (size_t)r * (Np + 1),
+                                   p->w[l - 1] + (size_t)r * Np, RENDER_EPS, fl);
+                }
+                pre[r + 1] = k;
+            }
+        }
+        pre[0] = 0;
+        for (int r = 0; r < n; r++) pre[r + 1] += pre[r];
+        int total = pre[n];
+        /* gather the kept samples */
+#pragma omp parallel for schedule(static)
+        for (int r = 0; r < n; r++) {
+            const int *fl = flag + (size_t)r * N;
+            int q = pre[r];
+            for (int i = 0; i < N; i++)
+                if (fl[i]) {
+                    memcpy(p->xyz_c + 3 * (size_t)q, p->xyz + 3 * ((size_t)r * N + i),
+                           sizeof(float) * 3);
+                    if (l == p->levels)
+                        memcpy(p->dir + 3 * (size_t)q, d + 3 * (size_t)r, sizeof(float) * 3);
+                    q++;
+                }
+        }
+        float *sig = p->sigma[l];
+        if (total > 0) {
+            if (l < p->levels)
+                p->prop[l]->ops->density(p->prop[l], PP[l], total, p->xyz_c, p->sig_c);
+            else
+                p->field->ops->forward(p->field, P, total, p->xyz_c, p->dir, p->sig_c, p->d_col);
+        }
+        /* scatter back; what was not evaluated is empty */
+#pragma omp parallel for schedule(static)
+        for (int r = 0; r < n; r++) {
+            const int *fl = flag + (size_t)r * N;
+            int q = pre[r];
+            size_t off = (size_t)r * N;
+            for (int i = 0; i < N; i++) {
+                float sv = 0.0f;
+                float *cv = l == p->levels ? p->col + 3 * (off + i) : NULL;
+                if (fl[i]) {
+                    sv = p->sig_c[q];
+                    if (cv) memcpy(cv, p->d_col + 3 * (size_t)q, sizeof(float) * 3);
+                    q++;
+                } else if (cv) {
+                    cv[0] = cv[1] = cv[2] = 0.0f;
+                }
+                sig[off + i] = sv;
+            }
+            if (l < p->levels) {
+                weights(p, l, r);
+            } else {
+                nrf_composite_forward(N, sig + off, p->col + 3 * off, p->t[l] + off,
+                                      p->delta[l] + off, bg, p->rgb + 3 * (size_t)r, p->depth + r,
+                                      p->opacity + r, p->w[l] + off);
+            }
+        }
+    }
 }

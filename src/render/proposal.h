@@ -19,6 +19,8 @@
 #include <stdint.h>
 
 #define NRF_PROP_MAX_LEVELS 2
+#define NRF_PROP_STAGES 7
+extern const char *const nrf_proposal_stage_names[NRF_PROP_STAGES];
 
 typedef struct {
     int levels;                           /* proposal networks, 1 or 2 */
@@ -36,6 +38,7 @@ typedef struct {
     float *delta[NRF_PROP_MAX_LEVELS + 1], *sigma[NRF_PROP_MAX_LEVELS + 1];
     float *w[NRF_PROP_MAX_LEVELS + 1], *d_sig[NRF_PROP_MAX_LEVELS + 1];
     float *xyz, *dir;                  /* sample positions of the level being evaluated */
+    float *xyz_c, *sig_c; /* inference: the samples kept, gathered */
     float *col, *d_col;                /* the field's colours [R ns_f][3] and their gradient */
     float *rgb, *depth, *opacity, *bg; /* per ray */
     float *scratch;                    /* [threads][stride] */
@@ -43,11 +46,21 @@ typedef struct {
     int n_rays;
     /* last training batch: mean losses */
     double loss_dist, loss_inter;
+    /* rendering: an occupancy bitfield of the first proposal network over the unit cube of the
+     * field's coordinates (occ_res^3 cells; NULL until built), and the sample indices kept */
+    uint8_t *occ;
+    int occ_res;
+    float aabb[6];
+    int *keep;
+    /* seconds per stage, accumulated over training batches (see nrf_proposal_stage_names) */
+    double stage_s[NRF_PROP_STAGES];
 } nrf_proposal;
 
 /* prop[levels] density fields and the radiance field; ns[levels + 1] intervals per ray. */
 nrf_status nrf_proposal_init(nrf_proposal *p, nrf_field *field, nrf_field *const *prop, int levels,
-                             const int *ns, float near, float far, int contract, int max_rays);
+                             const int *ns, float near, float far, int contract,
+                             const float aabb[6], int max_rays);
+
 void nrf_proposal_free(nrf_proposal *p);
 
 /* Samples and evaluates n <= max_rays rays (o, d unit [n][3], bg [n][3]): colours in p->rgb
@@ -63,6 +76,18 @@ void nrf_proposal_forward(nrf_proposal *p, const float *P, const float *const *P
  * loss_inter (unweighted means). */
 void nrf_proposal_backward(nrf_proposal *p, const float *P, const float *const *PP, float *dP,
                            float *const *dPP, const float *d_rgb, float w_dist, float w_inter);
+
+/* Inference with the same samples as nrf_proposal_forward(train = 0), evaluating only what can
+ * matter: a first-level sample only in a cell the occupancy bitfield marks (built with
+ * nrf_proposal_build_occupancy), a later-level sample only where the previous level's weights
+ * over its interval reach 1e-4 (the interlevel loss trains them to bound the next level's;
+ * past a surface they vanish). The others count as empty. Colours in p->rgb. */
+void nrf_proposal_render(nrf_proposal *p, const float *P, const float *const *PP, int n,
+                         const float *o, const float *d, const float bg[3]);
+
+/* Marks the cells (res^3 over the field's unit cube, res a multiple of 8) where the first
+ * proposal network's density at the cell centre, or at a neighbour's, exceeds threshold. */
+nrf_status nrf_proposal_build_occupancy(nrf_proposal *p, const float *P0, int res, float threshold);
 
 /* The normalised distance s of ray distance t, and back. */
 float nrf_proposal_s_of_t(const nrf_proposal *p, float t);

@@ -260,9 +260,10 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             nrf_model_stats_get(m, &ms);
             fprintf(mf,
                     "{\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"lr\":%.6g,\"rays_per_sec\":%.1f,"
-                    "\"elapsed\":%.3f,\"rays\":%d,\"samples\":%d,\"live\":%d,\"occupied\":%.4f}\n",
-                    (long long)m->step, loss, psnr, lr, rps, el, B, ms.samples, ms.live,
-                    ms.occupied);
+                    "\"elapsed\":%.3f,\"rays\":%d,\"samples\":%d,\"samples_per_ray\":%.2f,"
+                    "\"live\":%d,\"occupied\":%.4f}\n",
+                    (long long)m->step, loss, psnr, lr, rps, el, B, ms.samples,
+                    B > 0 ? (double)ms.samples / B : 0.0, ms.live, ms.occupied);
             fflush(mf);
         }
         int due = job->ckpt_steps > 0 ? m->step % job->ckpt_steps == 0
@@ -280,10 +281,26 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     job->final_loss = loss;
     job->final_psnr = psnr;
     job->rays_per_sec = job->train_seconds > 0 ? rays_total / job->train_seconds : 0;
+    /* where the time went, when the architecture measures it */
+    nrf_model_stats fs;
+    memset(&fs, 0, sizeof fs);
+    nrf_model_stats_get(m, &fs);
+    char stages[1024] = "", line[1024] = "";
+    size_t sl = 0, ll = 0;
+    for (int i = 0; i < fs.n_stages && i < NRF_MAX_STAGES; i++) {
+        double share = job->train_seconds > 0 ? fs.stage_seconds[i] / job->train_seconds : 0;
+        sl += (size_t)snprintf(stages + sl, sl < sizeof stages ? sizeof stages - sl : 0,
+                               "%s\"%s\":%.3f", i ? "," : "", fs.stage_names[i],
+                               fs.stage_seconds[i]);
+        ll += (size_t)snprintf(line + ll, ll < sizeof line ? sizeof line - ll : 0, "%s%s %.0f%%",
+                               i ? ", " : "", fs.stage_names[i], 100 * share);
+    }
+    if (fs.n_stages > 0) nrf_log("time per stage: %s", line);
     fprintf(mf,
             "{\"event\":\"end\",\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"rays_per_sec\":%.1f,"
-            "\"seconds\":%.3f}\n",
-            (long long)m->step, loss, psnr, job->rays_per_sec, job->train_seconds);
+            "\"seconds\":%.3f%s%s%s}\n",
+            (long long)m->step, loss, psnr, job->rays_per_sec, job->train_seconds,
+            fs.n_stages > 0 ? ",\"stage_seconds\":{" : "", stages, fs.n_stages > 0 ? "}" : "");
     fclose(mf);
     nrf_free(o);
     nrf_free(cam);
