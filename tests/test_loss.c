@@ -91,6 +91,20 @@ static void test_distortion(void **state) {
             assert_float_equal(g[k], (lp - lm) / (2 * h), 1e-5);
         }
     }
+    /* the interval form (midpoints and widths) agrees with the edge form on touching intervals,
+     * and with brute force on intervals with gaps */
+    float mid[N], wid[N], g2[N];
+    for (int i = 0; i < N; i++) mid[i] = 0.5f * (s[i] + s[i + 1]), wid[i] = s[i + 1] - s[i];
+    assert_float_equal(nrf_distortion_loss_iv(N, mid, wid, w, g2), nrf_distortion_loss(N, s, w, g),
+                       1e-9);
+    for (int i = 0; i < N; i++) assert_float_equal(g2[i], g[i], 1e-6);
+    for (int i = 0; i < N; i++) wid[i] *= 0.5f; /* gaps between the intervals */
+    double brute = 0;
+    for (int i = 0; i < N; i++) {
+        for (int j = 0; j < N; j++) brute += (double)w[i] * w[j] * fabs((double)mid[i] - mid[j]);
+        brute += (double)w[i] * w[i] * wid[i] / 3.0;
+    }
+    assert_float_equal(nrf_distortion_loss_iv(N, mid, wid, w, NULL), brute, 1e-6);
     /* all weight in one interval: only the interval term, w^2 ds / 3 */
     memset(w, 0, sizeof w);
     w[3] = 1.0f;

@@ -137,6 +137,19 @@ static void test_proposal_matches_dense(void **state) {
             "%d rays (%d ball, %d wall)\n",
             worst, worst_depth, R, ball, wall);
     assert_true(ball >= 4 && wall >= 4); /* both surfaces were seen */
+    /* inference that skips empty cells and samples outside the previous level's weights gives
+     * the same picture */
+    float ref[3 * R];
+    memcpy(ref, ps.rgb, sizeof ref);
+    assert_int_equal(nrf_proposal_build_occupancy(&ps, NULL, 64, 0.01f), NRF_OK);
+    nrf_proposal_render(&ps, NULL, PP, R, o, d, bg);
+    double worst_r = 0;
+    for (int i = 0; i < 3 * R; i++) {
+        double e = fabs(ps.rgb[i] - ref[i]);
+        if (e > worst_r) worst_r = e;
+    }
+    fprintf(stderr, "render with skipping vs without: worst colour difference %.2g\n", worst_r);
+    assert_true(worst_r < 2e-3);
     /* training mode: stratified, still close; the interlevel loss of true proposals is small */
     nrf_proposal_forward(&ps, NULL, PP, R, o, d, bg, 1, 42);
     float grad[3 * R];

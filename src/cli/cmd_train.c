@@ -393,8 +393,8 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "samples per ray at each stage: vanilla COARSE,FINE (default\n"
                  "64,128); nerfacto PROPOSAL[,PROPOSAL],FIELD (default 256,96,48)"},
         {"--distortion", NRF_OPT_DOUBLE, &c->distortion, 0, 10, "W",
-         .help = "nerfacto: weight of the distortion loss against floaters\n"
-                 "(mip-NeRF 360; default 0.002)"},
+         .help = "weight of the distortion loss against floaters (mip-NeRF 360;\n"
+                 "default: nerfacto 0.002, ngp 0)"},
         {"--levels", NRF_OPT_INT, &c->levels, 1, 32, "L",
          .help = "ngp hash grid levels (default 16)"},
         {"--feat", NRF_OPT_INT, &c->feat, 1, 8, "F", .help = "ngp features per level (default 2)"},

@@ -230,7 +230,7 @@ static nrf_status nfa_render(nrf_model *m, int n, const float *o, const float *d
     prop_params(m, PP, NULL);
     if (v->occ_step != m->step) {
         /* where the first proposal network sees anything: rebuilt once per state of the model */
-        NRF_TRY(nrf_proposal_build_occupancy(ps, PP[0], 128, 0.01f));
+        NRF_TRY(nrf_proposal_build_occupancy(ps, PP[0], 64, 0.01f));
         v->occ_step = m->step;
     }
     int R = v->max_rays;

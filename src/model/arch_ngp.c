@@ -104,6 +104,7 @@ static nrf_status ngp_create(nrf_model *m, const nrf_model_geom *g) {
     NRF_TRY(nrf_march_init(&v->march, v->field, g->aabb, cfg->grid_res, cfg->contract != 0, g->near,
                            g->far, march_step(g->aabb), (float)cfg->cone, max_rays, max_samples));
     v->march.compact = !cfg->no_compact;
+    v->march.w_dist = (float)cfg->distortion;
     m->rays_next = cfg->rays_per_batch < max_rays ? cfg->rays_per_batch : max_rays;
     return NRF_OK;
 }

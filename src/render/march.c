@@ -2,6 +2,7 @@
 
 #include "core/mem.h"
 #include "render/volume.h"
+#include "train/loss.h"
 
 #include <math.h>
 #include <omp.h>
@@ -10,10 +11,10 @@
 
 void nrf_march_free(nrf_march *m) {
     nrf_occgrid_free(&m->grid);
-    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,    m->depth, m->opacity,
-                 m->bg,      m->d_ray,    m->t,       m->xyz,    m->dir,   m->sigma,
-                 m->col,     m->delta,    m->d_sig,   m->d_col,  m->s_t,   m->s_T,
-                 m->s_acc,   m->alive,    m->s_ray,   m->scratch};
+    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,     m->depth,   m->opacity,
+                 m->bg,      m->d_ray,    m->t,       m->xyz,     m->dir,     m->sigma,
+                 m->col,     m->delta,    m->d_sig,   m->d_col,   m->s_t,     m->s_T,
+                 m->s_acc,   m->alive,    m->s_ray,   m->scratch, m->dscratch};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -56,6 +57,7 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     M_ALLOC(m->s_ray, sizeof(int) * S);
     m->scratch_threads = omp_get_max_threads();
     M_ALLOC(m->scratch, sizeof(float) * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
+    M_ALLOC(m->dscratch, sizeof(float) * 4 * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
 #undef M_ALLOC
     if (!ok) {
         nrf_march_free(m);
@@ -182,14 +184,50 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     return m->n_marched;
 }
 
+/* Normalised distance of ray distance t (render/proposal.h's spacing). */
+static float s_of(const nrf_march *m, float t) {
+    if (!m->grid.contract) return (t - m->near) / (m->far - m->near);
+    float g = t < 1.0f ? 0.5f * t : 1.0f - 0.5f / t;
+    float g0 = m->near < 1.0f ? 0.5f * m->near : 1.0f - 0.5f / m->near;
+    float g1 = m->far < 1.0f ? 0.5f * m->far : 1.0f - 0.5f / m->far;
+    return (g - g0) / (g1 - g0);
+}
+
 void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb) {
     /* d_rgb [n_rays][3] -> dP += */
-#pragma omp parallel for schedule(static)
-    for (int r = 0; r < m->n_rays; r++) {
-        size_t off = (size_t)m->ray_off[r];
-        nrf_composite_backward(m->ray_cnt[r], m->sigma + off, m->col + 3 * off, m->delta + off,
-                               m->bg + 3 * r, d_rgb + 3 * r, m->d_sig + off, m->d_col + 3 * off);
+    double ld = 0;
+    int n = m->n_rays;
+#pragma omp parallel reduction(+ : ld)
+    {
+        float *sc = m->dscratch + (size_t)omp_get_thread_num() * 4 * (size_t)m->max_per_ray;
+#pragma omp for schedule(static)
+        for (int r = 0; r < n; r++) {
+            size_t off = (size_t)m->ray_off[r];
+            int c = m->ray_cnt[r];
+            nrf_composite_backward(c, m->sigma + off, m->col + 3 * off, m->delta + off,
+                                   m->bg + 3 * r, d_rgb + 3 * r, m->d_sig + off,
+                                   m->d_col + 3 * off);
+            if (m->w_dist > 0 && c > 0 && c <= m->max_per_ray) {
+                float *mid = sc, *wd = sc + m->max_per_ray, *w = wd + m->max_per_ray,
+                      *g = w + m->max_per_ray;
+                float T = 1.0f;
+                for (int j = 0; j < c; j++) {
+                    float t = m->t[off + j], dl = m->delta[off + j];
+                    float a = s_of(m, t - 0.5f * dl), b = s_of(m, t + 0.5f * dl);
+                    mid[j] = 0.5f * (a + b);
+                    wd[j] = b - a;
+                    float al = 1.0f - expf(-m->sigma[off + j] * dl);
+                    w[j] = T * al;
+                    T *= 1.0f - al;
+                }
+                ld += nrf_distortion_loss_iv(c, mid, wd, w, g);
+                float sc2 = m->w_dist / (float)n;
+                for (int j = 0; j < c; j++) g[j] *= sc2;
+                nrf_weights_backward(c, m->sigma + off, m->delta + off, g, m->d_sig + off);
+            }
+        }
     }
+    m->loss_dist = n > 0 ? ld / n : 0;
     if (m->n_samples > 0)
         m->field->ops->backward(m->field, P, dP, m->n_samples, m->d_sig, m->d_col);
 }

@@ -29,6 +29,11 @@ typedef struct {
     float *scratch; /* [threads][max_per_ray] for the counting pass */
     int scratch_threads;
     int inf_cap;
+    /* distortion loss (mip-NeRF 360) on the weights of the training rays, with this weight
+     * (0: off), in the normalised distance s of render/proposal.h; its last mean value */
+    float w_dist;
+    double loss_dist;
+    float *dscratch; /* [threads][4 max_per_ray] */
 } nrf_march;
 
 /* contract: the grid covers all of space in contracted coordinates around the inner box aabb

@@ -339,20 +339,26 @@ nrf_status nrf_proposal_build_occupancy(nrf_proposal *p, const float *P0, int re
     }
     uint8_t *hit = nrf_alloc(cells);
     if (!hit) return nrf_fail(NRF_ERR_NOMEM, "proposal occupancy: out of memory");
-    size_t batch = (size_t)p->max_rays * (size_t)p->ns[0];
+    memset(hit, 0, cells);
+    /* 8 points per cell (at 1/4 and 3/4 of each side), in batches the scratch holds */
+    size_t pts = cells * 8, batch = (size_t)p->max_rays * (size_t)p->ns[0];
     nrf_field *f = p->prop[0];
-    for (size_t c0 = 0; c0 < cells; c0 += batch) {
-        int cnt = (int)(cells - c0 < batch ? cells - c0 : batch);
+    for (size_t c0 = 0; c0 < pts; c0 += batch) {
+        int cnt = (int)(pts - c0 < batch ? pts - c0 : batch);
 #pragma omp parallel for schedule(static)
         for (int i = 0; i < cnt; i++) {
-            size_t c = c0 + (size_t)i;
-            float u[3] = {((float)(c % (size_t)res) + 0.5f) / (float)res,
-                          ((float)(c / (size_t)res % (size_t)res) + 0.5f) / (float)res,
-                          ((float)(c / ((size_t)res * res)) + 0.5f) / (float)res};
+            size_t q = c0 + (size_t)i, c = q / 8;
+            int sub = (int)(q % 8);
+            float u[3] = {
+                ((float)(c % (size_t)res) + 0.25f + 0.5f * (float)(sub & 1)) / (float)res,
+                ((float)(c / (size_t)res % (size_t)res) + 0.25f + 0.5f * (float)((sub >> 1) & 1)) /
+                    (float)res,
+                ((float)(c / ((size_t)res * res)) + 0.25f + 0.5f * (float)(sub >> 2)) / (float)res};
             nrf_space_from_unit(p->aabb, p->contract, u, p->xyz + 3 * (size_t)i);
         }
         f->ops->density(f, P0, cnt, p->xyz, p->sig_c);
-        for (int i = 0; i < cnt; i++) hit[c0 + (size_t)i] = p->sig_c[i] > threshold;
+        for (int i = 0; i < cnt; i++)
+            if (p->sig_c[i] > threshold) hit[(c0 + (size_t)i) / 8] = 1;
     }
     /* dilate by one cell: the density is seen at the centres only */
 #pragma omp parallel for schedule(static)

@@ -86,7 +86,8 @@ void nrf_proposal_render(nrf_proposal *p, const float *P, const float *const *PP
                          const float *o, const float *d, const float bg[3]);
 
 /* Marks the cells (res^3 over the field's unit cube, res a multiple of 8) where the first
- * proposal network's density at the cell centre, or at a neighbour's, exceeds threshold. */
+ * proposal network's density at one of 8 points of the cell (at 1/4 and 3/4 of each side), or
+ * of a neighbouring cell, exceeds threshold. */
 nrf_status nrf_proposal_build_occupancy(nrf_proposal *p, const float *P0, int res, float threshold);
 
 /* The normalised distance s of ray distance t, and back. */

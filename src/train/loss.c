@@ -88,3 +88,27 @@ double nrf_interlevel_loss(int n, const float *s, const float *w, int np, const 
         for (int m = 1; m < np; m++) gp[m] += gp[m - 1];
     return loss;
 }
+
+double nrf_distortion_loss_iv(int n, const float *mid, const float *width, const float *w,
+                              float *g) {
+    double W = 0, S = 0, pair = 0, uni = 0;
+    for (int i = 0; i < n; i++) {
+        double m = mid[i];
+        pair += 2.0 * w[i] * (m * W - S);
+        W += w[i];
+        S += (double)w[i] * m;
+        uni += (double)w[i] * w[i] * width[i] / 3.0;
+    }
+    if (g) {
+        double Wall = W, Sall = S;
+        W = 0, S = 0;
+        for (int k = 0; k < n; k++) {
+            double m = mid[k];
+            double Wa = Wall - W - w[k], Sa = Sall - S - (double)w[k] * m;
+            g[k] = (float)(2.0 * ((m * W - S) + (Sa - m * Wa)) + 2.0 / 3.0 * w[k] * width[k]);
+            W += w[k];
+            S += (double)w[k] * m;
+        }
+    }
+    return pair + uni;
+}

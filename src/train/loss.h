@@ -14,6 +14,11 @@ void nrf_weights_backward(int n, const float *sigma, const float *delta, const f
  * computed in O(n) with prefix sums. Returns L; if g is not NULL, writes dL/dw [n]. */
 double nrf_distortion_loss(int n, const float *s, const float *w, float *g);
 
+/* The same for intervals given by midpoints mid [n] (increasing) and widths width [n], which
+ * need not touch (samples of an occupancy-grid march skip empty cells). */
+double nrf_distortion_loss_iv(int n, const float *mid, const float *width, const float *w,
+                              float *g);
+
 /* mip-NeRF 360's interlevel (proposal) loss of one ray: the proposal's weights wp [np] on the
  * intervals sp [np+1] must bound the field's weights w [n] on s [n+1]:
  *   L = sum_j max(0, w_j - outer_j)^2 / (w_j + 1e-7),  outer_j = sum of wp over the proposal
