@@ -189,7 +189,7 @@ def body(tmp):
                      ("--near", "inf"), ("--far", "-2"), ("--mlp-width", "15"),
                      ("--mlp-width", "x"), ("--mlp-depth", "0"), ("--threads", "0"),
                      ("--seed", "-1"), ("--chunk", "0"), ("--background", "purple"),
-                     ("--field", "nerfacto")]:
+                     ("--field", "zipnerf")]:
         expect_error("train %s %r" % (opt, val), base + [opt, val], opt)
     rc, out, err = run(["train", "--help"])
     for opt, val in [("--levels", "0"), ("--feat", "abc"), ("--log2-table", "99"),

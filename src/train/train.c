@@ -30,7 +30,11 @@ double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const
 double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr) {
     /* b->n rays -> one Adam step; returns the MSE over the batch (NaN: skipped) */
     int n = b->n;
-    memset(m->grads, 0, sizeof(float) * m->n_params);
+    /* zeroed by both cores: at 12 M parameters one core's memset is a few ms per step */
+    size_t np = m->n_params, chunk = 1 << 16;
+#pragma omp parallel for schedule(static) if (np > 4 * chunk)
+    for (size_t c0 = 0; c0 < np; c0 += chunk)
+        memset(m->grads + c0, 0, sizeof(float) * (np - c0 < chunk ? np - c0 : chunk));
     double mse = m->ops->train_batch(m, b);
     m->step++;
     /* the guard covers every parameter, the hash tables included */
@@ -289,9 +293,9 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     size_t sl = 0, ll = 0;
     for (int i = 0; i < fs.n_stages && i < NRF_MAX_STAGES; i++) {
         double share = job->train_seconds > 0 ? fs.stage_seconds[i] / job->train_seconds : 0;
-        sl += (size_t)snprintf(stages + sl, sl < sizeof stages ? sizeof stages - sl : 0,
-                               "%s\"%s\":%.3f", i ? "," : "", fs.stage_names[i],
-                               fs.stage_seconds[i]);
+        sl +=
+            (size_t)snprintf(stages + sl, sl < sizeof stages ? sizeof stages - sl : 0,
+                             "%s\"%s\":%.3f", i ? "," : "", fs.stage_names[i], fs.stage_seconds[i]);
         ll += (size_t)snprintf(line + ll, ll < sizeof line ? sizeof line - ll : 0, "%s%s %.0f%%",
                                i ? ", " : "", fs.stage_names[i], 100 * share);
     }
