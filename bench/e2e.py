@@ -7,8 +7,9 @@ Cases (the BENCHMARKS.md rows name them):
   lego60, lego300, lego1800   nerfc train --time T on lego_400 (default field), then eval on all
                               200 test views at 400x400: test PSNR, SSIM, steps, training rays/s,
                               peak RSS of train, render seconds per view (median and mean)
-  fox                         nerfc train --downscale 2 --time 600 on fox, eval on its held-out
-                              frames
+  fox, fox120                 nerfc train --downscale 2 --time 600 (120) on fox, eval on its
+                              held-out frames; also samples per ray
+  fox_nerfacto, fox120_nerfacto   the same with --field nerfacto
   vanilla                     the 2020 field at --downscale 4 for 1000 steps, eval at --downscale 4
   demo                        nerfc demo (120 s of training on the built-in scene): held-out PSNR
   mesh                        mesh silhouette IoU of a lego model (build/test_mesh with
@@ -46,7 +47,8 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LEGO_TIMES = {"lego60": 60, "lego300": 300, "lego1800": 1800}
-CASES = ["lego60", "lego300", "lego1800", "fox", "vanilla", "demo", "mesh", "video"]
+CASES = ["lego60", "lego300", "lego1800", "fox", "fox120", "fox_nerfacto", "fox120_nerfacto",
+         "vanilla", "demo", "mesh", "video"]
 
 
 class CaseError(Exception):
@@ -204,8 +206,19 @@ class Bench:
     def fox(self):
         work = self.work()
         fox = self.data("fox")
-        model = self.train(os.path.join(work, "run"),
-                           ["--data", fox, "--downscale", "2", "--time", "600"], work)
+        secs = "120" if self.case.startswith("fox120") else "600"
+        extra = [self.field_flag(), "nerfacto"] if self.case.endswith("_nerfacto") else []
+        run = os.path.join(work, "run")
+        model = self.train(run, ["--data", fox, "--downscale", "2", "--time", secs] + extra, work)
+        spr = []
+        with open(os.path.join(run, "metrics.jsonl")) as f:
+            for line in f:
+                r = json.loads(line)
+                if "samples" in r and r.get("rays"):
+                    spr.append(r["samples"] / r["rays"])
+        if spr:
+            self.emit("samples_per_ray_mean", round(sum(spr) / len(spr), 1), "samples",
+                      "metrics.jsonl of the run above")
         self.eval(model, fox, [], work)
 
     def vanilla(self):
@@ -308,7 +321,7 @@ def main(argv):
     failed = 0
     for c in cases or CASES:
         b.case = c
-        fn = b.lego if c in LEGO_TIMES else getattr(b, c)
+        fn = b.lego if c in LEGO_TIMES else b.fox if c.startswith("fox") else getattr(b, c)
         try:
             fn()
         except (CaseError, OSError, ValueError, KeyError) as e:
