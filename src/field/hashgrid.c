@@ -416,3 +416,86 @@ int nrf_hashgrid_backward_compact(const nrf_hashgrid *g, float *d_params, int n,
     nrf_hashgrid_backward(g, d_params, total, x_tmp, d_tmp, w);
     return total;
 }
+
+/* ---------------------------------------------------------------- input gradient ------ */
+
+/* acc[3] += dL/dx of one level at one sample: with s_c = sum_f g_f table_c,f per corner,
+ * dL/dx = res (sum over the x-pairs of (s_hi - s_lo) wy' wz'), and the same for y and z; a
+ * coordinate clamped to the cube's faces (outside (0, 1)) has no gradient. */
+static inline void igrad_level(const int F, const nrf_hashgrid_level *lv, const float *xp,
+                               const float *g, float acc[3]) {
+    uint32_t off[8];
+    float w[8], s[8];
+    corners1(lv, xp, off, w);
+    const float *t = lv->table;
+    for (int k = 0; k < 8; k++) {
+        float a = 0.0f;
+        for (int f = 0; f < F; f++) a += g[f] * t[off[k] + f];
+        s[k] = a;
+    }
+    float w1[3];
+    for (int a = 0; a < 3; a++) {
+        float p = clamp01(xp[a]) * (float)lv->res;
+        int ci = (int)p;
+        if (ci > lv->res - 1) ci = lv->res - 1;
+        w1[a] = p - (float)ci;
+    }
+    float wx[2] = {1.0f - w1[0], w1[0]}, wy[2] = {1.0f - w1[1], w1[1]};
+    float wz[2] = {1.0f - w1[2], w1[2]};
+    float dx = 0, dy = 0, dz = 0;
+    for (int k = 0; k < 8; k += 2) /* x pairs: corners k, k + 1 */
+        dx += (s[k + 1] - s[k]) * (wy[(k >> 1) & 1] * wz[k >> 2]);
+    for (int k = 0; k < 8; k++)
+        if (!(k & 2)) dy += (s[k + 2] - s[k]) * (wx[k & 1] * wz[k >> 2]);
+    for (int k = 0; k < 4; k++) dz += (s[k + 4] - s[k]) * (wx[k & 1] * wy[(k >> 1) & 1]);
+    float r = (float)lv->res;
+    float d[3] = {dx * r, dy * r, dz * r};
+    for (int a = 0; a < 3; a++)
+        if (xp[a] > 0.0f && xp[a] < 1.0f) acc[a] += d[a];
+}
+
+/* One sample over every level, levels in order. */
+static void igrad_sample(const nrf_hashgrid *g, const nrf_hashgrid_level *lv, const float *xp,
+                         const float *d_out, float *d_x) {
+    float acc[3] = {0, 0, 0};
+    for (int l = 0; l < g->n_levels; l++) {
+        const float *gl = d_out + l * g->n_feat;
+        switch (lv[l].log2_feat) {
+        case 0:
+            igrad_level(1, &lv[l], xp, gl, acc);
+            break;
+        case 1:
+            igrad_level(2, &lv[l], xp, gl, acc);
+            break;
+        case 2:
+            igrad_level(4, &lv[l], xp, gl, acc);
+            break;
+        default:
+            igrad_level(8, &lv[l], xp, gl, acc);
+            break;
+        }
+    }
+    d_x[0] = acc[0], d_x[1] = acc[1], d_x[2] = acc[2];
+}
+
+void nrf_hashgrid_input_grad_ref(const nrf_hashgrid *g, const float *params, int n, const float *x,
+                                 const float *d_out, int ld, float *d_x) {
+    nrf_hashgrid_level lv[NRF_HASHGRID_MAX_LEVELS];
+    for (int l = 0; l < g->n_levels; l++)
+        nrf_hashgrid_level_setup(g, l, params + g->offset[l], NULL, 0, &lv[l]);
+    for (int i = 0; i < n; i++)
+        igrad_sample(g, lv, x + 3 * (size_t)i, d_out + (size_t)i * ld, d_x + 3 * (size_t)i);
+}
+
+void nrf_hashgrid_input_grad(const nrf_hashgrid *g, const float *params, int n, const float *x,
+                             const float *d_out, int ld, float *d_x) {
+    if (n <= 0) return;
+    nrf_hashgrid_level lv[NRF_HASHGRID_MAX_LEVELS];
+    for (int l = 0; l < g->n_levels; l++)
+        nrf_hashgrid_level_setup(g, l, params + g->offset[l], NULL, 0, &lv[l]);
+    int nt = n_threads(n);
+    /* samples are independent: any split gives the same bits */
+#pragma omp parallel for schedule(static) num_threads(nt) if (nt > 1)
+    for (int i = 0; i < n; i++)
+        igrad_sample(g, lv, x + 3 * (size_t)i, d_out + (size_t)i * ld, d_x + 3 * (size_t)i);
+}

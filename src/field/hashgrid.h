@@ -75,12 +75,21 @@ void nrf_hashgrid_backward(const nrf_hashgrid *g, float *d_params, int n, const 
  * samples that reached the tables. */
 int nrf_hashgrid_backward_compact(const nrf_hashgrid *g, float *d_params, int n, const float *x,
                                   const float *d_out, int ld, float *x_tmp, float *d_tmp);
+/* dL/dx: d_out [n][ld] (dL/d(encoding)) -> d_x [n][3] (written), the derivative of the
+ * trilinear blend of every level (res times the differences of the corner values along each
+ * axis); coordinates outside (0, 1), where the clamp holds them, get 0. Samples are split
+ * over threads: the result does not depend on their number. For input gradients (camera
+ * refinement): not on the default training path. */
+void nrf_hashgrid_input_grad(const nrf_hashgrid *g, const float *params, int n, const float *x,
+                             const float *d_out, int ld, float *d_x);
 
 /* Scalar references (plain per-sample loops, serial), same arithmetic. For tests. */
 void nrf_hashgrid_forward_ref(const nrf_hashgrid *g, const float *params, int n, const float *x,
                               float *out, int ld_out);
 void nrf_hashgrid_backward_ref(const nrf_hashgrid *g, float *d_params, int n, const float *x,
                                const float *d_out, int ld);
+void nrf_hashgrid_input_grad_ref(const nrf_hashgrid *g, const float *params, int n, const float *x,
+                                 const float *d_out, int ld, float *d_x);
 
 /* Schedule knobs, for benchmarks (0 = default; results never depend on them; not thread-safe,
  * set before use). Forward: levels whose table is at most fwd_group_kb KB (default 1024) run

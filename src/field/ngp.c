@@ -33,6 +33,7 @@ typedef struct {
     float *c0, *c1;   /* [H] */
     float *rgb;       /* [3] */
     float *g_a, *g_b; /* gradient scratch [max(H, enc_dim, 32)] */
+    float *xin, *din; /* [3] the forward's xyz and dir, kept when input gradients are asked */
 } ngp_field;
 
 size_t nrf_ngp_grid_params(const nrf_field *f) {
@@ -40,7 +41,8 @@ size_t nrf_ngp_grid_params(const nrf_field *f) {
 }
 
 static void ngp_free_buffers(ngp_field *v) {
-    float **b[] = {&v->u, &v->enc, &v->h0, &v->colin, &v->c0, &v->c1, &v->rgb, &v->g_a, &v->g_b};
+    float **b[] = {&v->u,   &v->enc, &v->h0,  &v->colin, &v->c0, &v->c1,
+                   &v->rgb, &v->g_a, &v->g_b, &v->xin,   &v->din};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(*b[i]), *b[i] = NULL;
     v->cap = 0;
 }
@@ -71,6 +73,8 @@ static nrf_status ngp_reserve(nrf_field *f, int n) {
     NGP_ALLOC(v->rgb, 3);
     NGP_ALLOC(v->g_a, gwidth(v));
     NGP_ALLOC(v->g_b, gwidth(v));
+    NGP_ALLOC(v->xin, 3);
+    NGP_ALLOC(v->din, 3);
 #undef NGP_ALLOC
     if (!ok) {
         ngp_free_buffers(v);
@@ -129,6 +133,11 @@ static void ngp_forward(nrf_field *f, const float *P, int n, const float *xyz, c
     nrf_dense_forward(v->rgb, 3, v->c1, v->H, P + c2->w_off, P + c2->b_off, n, c2->k, 3,
                       NRF_ACT_SIGMOID);
     memcpy(rgb, v->rgb, sizeof(float) * 3 * (size_t)n);
+    const nrf_field_aux *ax = f->aux;
+    if (ax && (ax->d_xyz || ax->d_dir)) { /* kept for the input gradients of the backward */
+        memcpy(v->xin, xyz, sizeof(float) * 3 * (size_t)n);
+        memcpy(v->din, dir, sizeof(float) * 3 * (size_t)n);
+    }
 }
 
 static void ngp_density(nrf_field *f, const float *P, int n, const float *xyz, float *sigma) {
@@ -153,23 +162,39 @@ static void ngp_backward(nrf_field *f, const float *P, float *dP, int n, const f
     float *g_c0 = v->g_a;
     nrf_dense_backward(g_c0, H, H, dP + c1->w_off, dP + c1->b_off, g_c1, H, v->c1, H, v->c0, H,
                        P + c1->w_off, n, c1->k, c1->m, NRF_ACT_RELU);
-    float *g_geo = v->g_b; /* [n][16]: gradient of the density MLP outputs */
-    nrf_dense_backward(g_geo, NGP_GEO, NGP_GEO, dP + c0->w_off, dP + c0->b_off, g_c0, H, v->c0, H,
-                       v->colin, ldc, P + c0->w_off, n, c0->k, c0->m, NRF_ACT_RELU);
+    /* input gradients (camera refinement): the colour MLP's input gradient also over the SH
+     * columns, so g_geo is [n][32] then */
+    const nrf_field_aux *ax = f->aux;
+    int want_in = ax && (ax->d_xyz || ax->d_dir);
+    int ldg = want_in ? ldc : NGP_GEO;
+    float *g_geo = v->g_b; /* [n][ldg]: gradient of the density MLP outputs (then SH(d)) */
+    nrf_dense_backward(g_geo, ldg, ldg, dP + c0->w_off, dP + c0->b_off, g_c0, H, v->c0, H, v->colin,
+                       ldc, P + c0->w_off, n, c0->k, c0->m, NRF_ACT_RELU);
+    if (want_in && ax->d_dir) nrf_sh4_backward(ax->d_dir, v->din, g_geo + NGP_GEO, ldg, n);
     /* sigma = exp(raw) (clamped at 15: no gradient past the clamp) */
     for (int i = 0; i < n; i++) {
         float raw = v->colin[(size_t)i * ldc];
-        g_geo[(size_t)i * NGP_GEO] += raw < 15.0f ? d_sigma[i] * expf(raw) : 0.0f;
+        g_geo[(size_t)i * ldg] += raw < 15.0f ? d_sigma[i] * expf(raw) : 0.0f;
     }
     float *g_h0 = v->g_a;
-    nrf_dense_backward(g_h0, H, H, dP + d1->w_off, dP + d1->b_off, g_geo, NGP_GEO, v->colin, ldc,
-                       v->h0, H, P + d1->w_off, n, d1->k, d1->m, NRF_ACT_NONE);
+    nrf_dense_backward(g_h0, H, H, dP + d1->w_off, dP + d1->b_off, g_geo, ldg, v->colin, ldc, v->h0,
+                       H, P + d1->w_off, n, d1->k, d1->m, NRF_ACT_NONE);
     float *g_enc = v->g_b;
     nrf_dense_backward(g_enc, v->enc_dim, v->enc_dim, dP + d0->w_off, dP + d0->b_off, g_h0, H,
                        v->h0, H, v->enc, v->enc_dim, P + d0->w_off, n, d0->k, d0->m, NRF_ACT_RELU);
     /* samples whose gradient is zero (past their ray's transmittance floor) skip the tables;
      * g_a and rgb are free by now and hold the gathered rows */
     nrf_hashgrid_backward_compact(&v->grid, dP, n, v->u, g_enc, v->enc_dim, v->rgb, v->g_a);
+    if (want_in && ax->d_xyz) {
+        /* dL/du of the encoding, then through the unit-cube mapping (and contraction) */
+        nrf_hashgrid_input_grad(&v->grid, P, n, v->u, g_enc, v->enc_dim, ax->d_xyz);
+        const float *a = v->shape.aabb;
+        int contract = v->shape.contract;
+#pragma omp parallel for schedule(static) if (n >= 16384)
+        for (int i = 0; i < n; i++)
+            nrf_space_to_unit_vjp(a, contract, v->xin + 3 * (size_t)i, ax->d_xyz + 3 * (size_t)i,
+                                  ax->d_xyz + 3 * (size_t)i);
+    }
 }
 
 static const nrf_field_ops ngp_ops = {
@@ -200,6 +225,7 @@ nrf_field *nrf_ngp_create(const nrf_ngp_shape *s) {
         return NULL;
     }
     v->base.ops = &ngp_ops;
+    v->base.input_grads = 1;
     v->shape = *s;
     v->enc_dim = nrf_hashgrid_dim(&v->grid);
     v->H = s->hidden;

@@ -11,10 +11,10 @@
 
 void nrf_march_free(nrf_march *m) {
     nrf_occgrid_free(&m->grid);
-    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,     m->depth,   m->opacity,
-                 m->bg,      m->d_ray,    m->t,       m->xyz,     m->dir,     m->sigma,
-                 m->col,     m->delta,    m->d_sig,   m->d_col,   m->s_t,     m->s_T,
-                 m->s_acc,   m->alive,    m->s_ray,   m->scratch, m->dscratch};
+    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,  m->depth, m->opacity, m->bg,
+                 m->d_ray,   m->t,        m->xyz,     m->dir,  m->sigma, m->col,     m->delta,
+                 m->d_sig,   m->d_col,    m->s_t,     m->s_T,  m->s_acc, m->alive,   m->s_ray,
+                 m->scratch, m->dscratch, m->d_xyz,   m->d_dir};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -133,6 +133,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     m->n_rays = n;
     m->n_samples = total;
     memcpy(m->bg, bg, sizeof(float) * 3 * (size_t)n);
+    if (m->input_grads) m->field->aux = &m->aux;
     if (total > 0) m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
     m->n_marched = total;
     m->n_live = total;
@@ -174,6 +175,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
                 m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
         }
     }
+    m->field->aux = NULL;
 #pragma omp parallel for schedule(static)
     for (int r = 0; r < n; r++) {
         size_t off = (size_t)m->ray_off[r];
@@ -230,6 +232,61 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
     m->loss_dist = n > 0 ? ld / n : 0;
     if (m->n_samples > 0)
         m->field->ops->backward(m->field, P, dP, m->n_samples, m->d_sig, m->d_col);
+}
+
+nrf_status nrf_march_input_grads(nrf_march *m, int on) {
+    if (on && !m->d_xyz) {
+        m->d_xyz = nrf_alloc(sizeof(float) * 3 * (size_t)m->max_samples);
+        m->d_dir = nrf_alloc(sizeof(float) * 3 * (size_t)m->max_samples);
+        if (!m->d_xyz || !m->d_dir) {
+            nrf_free(m->d_xyz);
+            nrf_free(m->d_dir);
+            m->d_xyz = m->d_dir = NULL;
+            return nrf_fail(NRF_ERR_NOMEM, "renderer: out of memory for input gradients");
+        }
+    }
+    if (on && !m->field->input_grads)
+        return nrf_fail(NRF_ERR_ARG, "field %s has no input gradients", m->field->ops->name);
+    m->input_grads = on;
+    m->aux = (nrf_field_aux){NULL, NULL, on ? m->d_xyz : NULL, on ? m->d_dir : NULL};
+    return NRF_OK;
+}
+
+void nrf_rays_input_grads(int n, const int *off, const int *cnt, const float *t, const float *d_xyz,
+                          const float *d_dir, float *d_o, float *d_d) {
+    /* per-sample [S][3] -> per-ray d_o, d_d [n][3] */
+#pragma omp parallel for schedule(static) if (n >= 1024)
+    for (int r = 0; r < n; r++) {
+        float go[3] = {0, 0, 0}, gd[3] = {0, 0, 0};
+        for (int j = 0; j < cnt[r]; j++) {
+            size_t s = (size_t)off[r] + j;
+            for (int k = 0; k < 3; k++) {
+                float gx = d_xyz ? d_xyz[3 * s + k] : 0.0f;
+                go[k] += gx;
+                gd[k] += t[s] * gx + (d_dir ? d_dir[3 * s + k] : 0.0f);
+            }
+        }
+        for (int k = 0; k < 3; k++) {
+            if (d_o) d_o[3 * r + k] = go[k];
+            if (d_d) d_d[3 * r + k] = gd[k];
+        }
+    }
+}
+
+void nrf_march_backward_rays(nrf_march *m, const float *P, float *dP, const float *d_rgb,
+                             float *d_o, float *d_d) {
+    if (!m->input_grads) {
+        nrf_march_backward(m, P, dP, d_rgb);
+        if (d_o) memset(d_o, 0, sizeof(float) * 3 * (size_t)m->n_rays);
+        if (d_d) memset(d_d, 0, sizeof(float) * 3 * (size_t)m->n_rays);
+        return;
+    }
+    m->field->aux = &m->aux;
+    nrf_march_backward(m, P, dP, d_rgb);
+    m->field->aux = NULL;
+    nrf_rays_input_grads(m->n_rays, m->ray_off, m->ray_cnt, m->t,
+                         m->n_samples > 0 ? m->d_xyz : NULL, m->n_samples > 0 ? m->d_dir : NULL,
+                         d_o, d_d);
 }
 
 nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o, const float *d,

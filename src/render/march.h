@@ -34,6 +34,10 @@ typedef struct {
     float w_dist;
     double loss_dist;
     float *dscratch; /* [threads][4 max_per_ray] */
+    /* input gradients (camera refinement; see nrf_march_input_grads) */
+    int input_grads;
+    float *d_xyz, *d_dir; /* [max_samples][3] */
+    nrf_field_aux aux;
 } nrf_march;
 
 /* contract: the grid covers all of space in contracted coordinates around the inner box aabb
@@ -51,6 +55,22 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
                             const float *bg, uint64_t seed);
 /* Adds parameter gradients given dL/d(colour) [n][3] for the last training forward. */
 void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb);
+
+/* on = 1: the training forward and backward that follow keep what the field needs for input
+ * gradients, and nrf_march_backward_rays can write dL/d(ray origin, direction); allocates its
+ * per-sample buffers on first use. on = 0 (the default): the plain path. */
+nrf_status nrf_march_input_grads(nrf_march *m, int on);
+/* nrf_march_backward, plus (with input gradients on) dL/do and dL/dd [n_rays][3] of every ray
+ * (either may be NULL; rays with no samples get 0): the field's dL/dxyz and dL/ddir of the
+ * samples xyz = o + t d, dir = d, summed along the ray with t held constant. */
+void nrf_march_backward_rays(nrf_march *m, const float *P, float *dP, const float *d_rgb,
+                             float *d_o, float *d_d);
+/* The sums of nrf_march_backward_rays, for any sampler: ray r owns the samples
+ * [off[r], off[r] + cnt[r]) at distances t; d_o[r] = sum_s d_xyz[s] and
+ * d_d[r] = sum_s (t_s d_xyz[s] + d_dir[s]) (d_xyz or d_dir NULL: taken as 0; outputs NULL:
+ * skipped). Samples in order: deterministic. */
+void nrf_rays_input_grads(int n, const int *off, const int *cnt, const float *t, const float *d_xyz,
+                          const float *d_dir, float *d_o, float *d_d);
 
 /* Inference: n rays on a constant background -> rgb [n][3], depth [n], opacity [n]. */
 nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o, const float *d,

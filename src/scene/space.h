@@ -29,6 +29,38 @@ static inline void nrf_space_to_unit(const float aabb[6], int contract, const fl
     for (int k = 0; k < 3; k++) u[k] = 0.25f * (y[k] * s + 2.0f);
 }
 
+/* Vector-Jacobian product of nrf_space_to_unit at p: g_p = (du/dp)^T g_u (g_p may alias g_u).
+ * Contracted, outside the inner box (m = |y|_max > 1, reached at the first axis a with
+ * |y_a| = m): u = (y s(m) + 2) / 4 with s = (2 - 1/m) / m, so du_k/dy_j = (s [k = j] +
+ * y_k s'(m) sign(y_a) [j = a]) / 4, s' = 2 (1 - m) / m^3; dy_j/dp_j = 1 / h_j. */
+static inline void nrf_space_to_unit_vjp(const float aabb[6], int contract, const float p[3],
+                                         const float g_u[3], float g_p[3]) {
+    if (!contract) {
+        for (int k = 0; k < 3; k++) g_p[k] = g_u[k] / (aabb[k + 3] - aabb[k]);
+        return;
+    }
+    float y[3], h[3], m = 0;
+    int am = 0;
+    for (int k = 0; k < 3; k++) {
+        h[k] = 0.5f * (aabb[k + 3] - aabb[k]);
+        y[k] = (p[k] - (aabb[k] + h[k])) / h[k];
+        float a = fabsf(y[k]);
+        if (a > m) m = a, am = k;
+    }
+    float g[3] = {g_u[0], g_u[1], g_u[2]};
+    if (!(m > 1.0f)) {
+        for (int k = 0; k < 3; k++) g_p[k] = 0.25f * g[k] / h[k];
+        return;
+    }
+    float s = (2.0f - 1.0f / m) / m, ds = 2.0f * (1.0f - m) / (m * m * m);
+    float yg = y[0] * g[0] + y[1] * g[1] + y[2] * g[2];
+    for (int k = 0; k < 3; k++) {
+        float gy = s * g[k];
+        if (k == am) gy += (y[k] < 0 ? -1.0f : 1.0f) * ds * yg;
+        g_p[k] = 0.25f * gy / h[k];
+    }
+}
+
 /* Inverse of nrf_space_to_unit (contracted norms are clamped to NRF_CONTRACT_MAX). */
 static inline void nrf_space_from_unit(const float aabb[6], int contract, const float u[3],
                                        float p[3]) {
