@@ -5,6 +5,7 @@
 #include "export/mesh.h"
 #include "export/points.h"
 #include "scene/load.h"
+#include "train/cameras.h"
 
 #include <errno.h>
 #include <math.h>
@@ -16,10 +17,23 @@
 static const char *export_help =
     "usage: nerfc export mesh --model FILE --out mesh.ply|mesh.obj [options]\n"
     "       nerfc export points --model FILE --out points.ply [options]\n"
+    "       nerfc export cameras --model FILE --out cameras.json\n"
     "\n"
     "mesh: the surface at a density threshold (marching cubes), with normals and colours.\n"
     "points: a point cloud of the surfaces seen from a set of views.\n"
-    "nerfc export mesh --help and nerfc export points --help list their options.\n";
+    "cameras: the training poses (refined by train --optimize-cameras) as transforms.json.\n"
+    "nerfc export mesh --help, export points --help and export cameras --help list their\n"
+    "options.\n";
+
+static const char *cameras_usage =
+    "usage: nerfc export cameras --model FILE --out cameras.json\n"
+    "\n"
+    "Writes the model's training poses in transforms.json form (per frame: intrinsics at the\n"
+    "training resolution, distortion, transform_matrix camera-to-world in the OpenGL\n"
+    "convention, \"image\": the index in the training split), in the dataset's own\n"
+    "coordinates (the scene frame undone). With train --optimize-cameras these are the\n"
+    "refined poses (\"refined\": true), otherwise the poses the model was trained with.\n"
+    "\n";
 
 static const char *mesh_usage =
     "usage: nerfc export mesh --model FILE --out mesh.ply|mesh.obj [options]\n"
@@ -231,19 +245,48 @@ static int export_points(int argc, char **argv) {
     return rc;
 }
 
+static int export_cameras(int argc, char **argv) {
+    const char *cmd = "export cameras", *model = NULL, *out = NULL;
+    nrf_opt opts[] = {
+        {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
+        {"--out", NRF_OPT_PATH, &out, .help = "output .json (required)"},
+    };
+    nrf_cmd c = NRF_CMD(cmd, cameras_usage, opts);
+    int prc = nrf_opts_parse(&c, argc, argv);
+    if (prc >= 0) return prc;
+    if (!model || !out) {
+        fprintf(stderr, "nerfc export cameras: needs --model FILE and --out FILE.json\n");
+        return 2;
+    }
+    if (probe_output(out) != NRF_OK) return nrf_cli_error(cmd);
+    nrf_model m;
+    if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
+    nrf_status s = nrf_cameras_export(&m, out);
+    int n = m.n_images, refined = m.cam_off < m.n_params;
+    nrf_model_free(&m);
+    if (s != NRF_OK) {
+        nrf_fail_prefix(s, "%s", model);
+        return nrf_cli_error(cmd);
+    }
+    nrf_log("wrote %s: %d %s training poses", out, n, refined ? "refined" : "recorded");
+    return 0;
+}
+
 int nrf_cmd_export(int argc, char **argv) {
     if (argc >= 1 && !strcmp(argv[0], "mesh")) return export_mesh(argc - 1, argv + 1);
     if (argc >= 1 && !strcmp(argv[0], "points")) return export_points(argc - 1, argv + 1);
+    if (argc >= 1 && !strcmp(argv[0], "cameras")) return export_cameras(argc - 1, argv + 1);
     if (argc >= 1 && (!strcmp(argv[0], "--help") || !strcmp(argv[0], "-h"))) {
         fputs(export_help, stdout);
         return 0;
     }
     if (argc == 0)
-        fprintf(stderr, "nerfc export: needs 'mesh' or 'points' (see nerfc export --help)\n");
+        fprintf(stderr,
+                "nerfc export: needs 'mesh', 'points' or 'cameras' (see nerfc export --help)\n");
     else
         fprintf(stderr,
-                "nerfc export: unknown export '%s': use mesh or points (see nerfc export "
-                "--help)\n",
+                "nerfc export: unknown export '%s': use mesh, points or cameras (see nerfc "
+                "export --help)\n",
                 argv[0]);
     return 2;
 }

@@ -298,6 +298,10 @@ static const struct {
     {"--mlp-depth", F_INT, offsetof(nrf_config, depth)},
     {"--chunk", F_INT, offsetof(nrf_config, chunk)},
     {"--no-compact", F_INT, offsetof(nrf_config, no_compact)},
+    {"--optimize-cameras", F_INT, offsetof(nrf_config, optimize_cameras)},
+    {"--camera-lr", F_DBL, offsetof(nrf_config, camera_lr)},
+    {"--camera-warmup", F_INT, offsetof(nrf_config, camera_warmup)},
+    {"--camera-barf", F_DBL, offsetof(nrf_config, camera_barf)},
 };
 
 static void field_text(const nrf_config *c, field_kind k, size_t off, char *out, size_t cap) {
@@ -440,6 +444,18 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--no-compact", NRF_OPT_FLAG, &c->no_compact,
          .help = "ngp: backward over every marched sample, not just those before\n"
                  "the ray's transmittance falls below 1e-4 (for comparisons)"},
+        {"--optimize-cameras", NRF_OPT_FLAG, &c->optimize_cameras,
+         .help = "ngp: refine the training poses (a rotation and a translation per\n"
+                 "image, SO3xR3) with the field; nerfc export cameras writes them"},
+        {"--camera-lr", NRF_OPT_DOUBLE, &c->camera_lr, 1e-8, 1, "X",
+         .help = "with --optimize-cameras: their initial learning rate (default\n"
+                 "6e-4; decays with the field's)"},
+        {"--camera-warmup", NRF_OPT_INT, &c->camera_warmup, 0, 100000000, "N",
+         .help = "with --optimize-cameras: steps of linear warm-up of that rate\n"
+                 "(default 100)"},
+        {"--camera-barf", NRF_OPT_DOUBLE, &c->camera_barf, 0, 1, "F",
+         .help = "with --optimize-cameras: coarse-to-fine over the hash levels (BARF)\n"
+                 "during the first fraction F of the run (default 0: off)"},
         {"--model", NRF_OPT_RENAMED,
          .help = "the field architecture is now --field ngp|vanilla (--model names a model "
                  "file, as in eval and render; --resume RUN continues a run)"},
@@ -459,6 +475,17 @@ int nrf_cmd_train(int argc, char **argv) {
     if (rc >= 0) return rc;
     ta.out_given = nrf_opts_seen(&cmd, "--out");
     nrf_scene_args_apply(&sc, c);
+    if ((nrf_opts_seen(&cmd, "--camera-lr") || nrf_opts_seen(&cmd, "--camera-warmup") ||
+         nrf_opts_seen(&cmd, "--camera-barf")) &&
+        !c->optimize_cameras && !ta.resume) {
+        fprintf(stderr, "nerfc train: --camera-lr, --camera-warmup and --camera-barf go with "
+                        "--optimize-cameras\n");
+        return 2;
+    }
+    if (c->optimize_cameras && strcmp(c->arch, "ngp") != 0) {
+        fprintf(stderr, "nerfc train: --optimize-cameras needs --field ngp\n");
+        return 2;
+    }
     if (!ta.data && !ta.resume) {
         fprintf(stderr, "nerfc train: --data DIR is required (see nerfc train --help)\n");
         return 2;

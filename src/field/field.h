@@ -74,6 +74,10 @@ typedef struct {
 nrf_field *nrf_ngp_create(const nrf_ngp_shape *s);
 /* Parameter ranges for per-group optimiser settings: [0, grid_params) is the hash table. */
 size_t nrf_ngp_grid_params(const nrf_field *f);
+/* Coarse-to-fine (BARF): level l of the encoding is weighted by
+ * (1 - cos(pi clamp(alpha - l, 0, 1))) / 2 in the calls that follow; alpha <= 0 or >= the
+ * number of levels: off (the plain encoding). */
+void nrf_ngp_set_level_window(nrf_field *f, double alpha);
 
 /* Density-only hash-grid field (a proposal network: hash encoding -> hidden ReLU -> sigma). */
 typedef struct {

@@ -34,6 +34,8 @@ typedef struct {
     float *rgb;       /* [3] */
     float *g_a, *g_b; /* gradient scratch [max(H, enc_dim, 32)] */
     float *xin, *din; /* [3] the forward's xyz and dir, kept when input gradients are asked */
+    int windowed;     /* coarse-to-fine: level weights lw (nrf_ngp_set_level_window) */
+    float lw[NRF_HASHGRID_MAX_LEVELS];
 } ngp_field;
 
 size_t nrf_ngp_grid_params(const nrf_field *f) {
@@ -91,6 +93,25 @@ static void ngp_init_params(nrf_field *f, float *P, nrf_rng *rng) {
         nrf_dense_init(P + v->L[i].w_off, P + v->L[i].b_off, v->L[i].k, v->L[i].m, rng);
 }
 
+void nrf_ngp_set_level_window(nrf_field *f, double alpha) {
+    ngp_field *v = (ngp_field *)f;
+    int L = v->grid.n_levels;
+    v->windowed = alpha > 0 && alpha < L;
+    for (int l = 0; l < L; l++) {
+        double a = alpha - l;
+        a = a < 0 ? 0 : a > 1 ? 1 : a;
+        v->lw[l] = v->windowed ? (float)(0.5 * (1.0 - cos(M_PI * a))) : 1.0f;
+    }
+}
+
+/* enc [n][enc_dim] *= the level weights, column by column. */
+static void apply_window(const ngp_field *v, int n, float *e) {
+    int F = v->grid.n_feat, D = v->enc_dim;
+#pragma omp parallel for schedule(static) if (n >= 16384)
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < D; k++) e[(size_t)i * D + k] *= v->lw[k / F];
+}
+
 static void to_unit(const ngp_field *v, int n, const float *xyz, float *u) {
     const float *a = v->shape.aabb;
     int contract = v->shape.contract;
@@ -106,6 +127,7 @@ static void ngp_density_part(ngp_field *v, const float *P, int n, const float *x
     /* xyz -> u, enc, h0, colin[0..15] */
     to_unit(v, n, xyz, v->u);
     nrf_hashgrid_forward(&v->grid, P, n, v->u, v->enc, v->enc_dim);
+    if (v->windowed) apply_window(v, n, v->enc);
     const ngp_layer *d0 = &v->L[0], *d1 = &v->L[1];
     nrf_dense_forward(v->h0, v->H, v->enc, v->enc_dim, P + d0->w_off, P + d0->b_off, n, d0->k,
                       d0->m, NRF_ACT_RELU);
@@ -182,6 +204,7 @@ static void ngp_backward(nrf_field *f, const float *P, float *dP, int n, const f
     float *g_enc = v->g_b;
     nrf_dense_backward(g_enc, v->enc_dim, v->enc_dim, dP + d0->w_off, dP + d0->b_off, g_h0, H,
                        v->h0, H, v->enc, v->enc_dim, P + d0->w_off, n, d0->k, d0->m, NRF_ACT_RELU);
+    if (v->windowed) apply_window(v, n, g_enc); /* d(windowed)/d(encoding) */
     /* samples whose gradient is zero (past their ray's transmittance floor) skip the tables;
      * g_a and rgb are free by now and hold the gathered rows */
     nrf_hashgrid_backward_compact(&v->grid, dP, n, v->u, g_enc, v->enc_dim, v->rgb, v->g_a);

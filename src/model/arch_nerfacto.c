@@ -158,8 +158,9 @@ static int nfa_param_groups(const nrf_model *m, nrf_param_group *g) {
     const nfa_impl *v = impl(m);
     g[0] = (nrf_param_group){0, v->grid_params, 0.0}; /* the field's hash tables */
     g[1] = (nrf_param_group){v->grid_params, v->field_params - v->grid_params,
-                             m->cfg.weight_decay};                                 /* its MLPs */
-    g[2] = (nrf_param_group){v->field_params, m->n_params - v->field_params, 0.0}; /* proposals */
+                             m->cfg.weight_decay}; /* its MLPs */
+    g[2] = (nrf_param_group){v->field_params, m->n_field_params - v->field_params,
+                             0.0}; /* proposals */
     return 3;
 }
 
@@ -250,7 +251,7 @@ static nrf_field *nfa_geometry(const nrf_model *m, const float **params) {
 }
 
 static nrf_status nfa_save(const nrf_model *m, nrf_mf_writer *w) {
-    int64_t n = (int64_t)m->n_params;
+    int64_t n = (int64_t)m->n_field_params;
     NRF_TRY(nrf_mf_set_i64(w, "field.grid_params", (int64_t)impl(m)->grid_params));
     return nrf_mf_add_tensor(w, "params", NRF_DTYPE_F32, 1, &n, m->params);
 }
@@ -259,8 +260,8 @@ static nrf_status nfa_load(nrf_model *m, const nrf_mf *r) {
     const void *data;
     int nd;
     int64_t sh[4];
-    NRF_TRY(nrf_mf_tensor(r, "params", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &nd, sh));
-    memcpy(m->params, data, sizeof(float) * m->n_params);
+    NRF_TRY(nrf_mf_tensor(r, "params", NRF_DTYPE_F32, (int64_t)m->n_field_params, &data, &nd, sh));
+    memcpy(m->params, data, sizeof(float) * m->n_field_params);
     return NRF_OK;
 }
 

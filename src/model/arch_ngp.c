@@ -116,8 +116,8 @@ static void ngp_init_params(nrf_model *m, nrf_rng *rng) {
 
 static int ngp_param_groups(const nrf_model *m, nrf_param_group *g) {
     size_t ng = impl(m)->grid_params;
-    g[0] = (nrf_param_group){0, ng, 0.0};                                /* hash tables */
-    g[1] = (nrf_param_group){ng, m->n_params - ng, m->cfg.weight_decay}; /* MLPs */
+    g[0] = (nrf_param_group){0, ng, 0.0};                                      /* hash tables */
+    g[1] = (nrf_param_group){ng, m->n_field_params - ng, m->cfg.weight_decay}; /* MLPs */
     return 2;
 }
 
@@ -139,6 +139,7 @@ static nrf_status ngp_update(nrf_model *m, int64_t step, uint64_t seed) {
     nrf_march *mr = &impl(m)->march;
     int every = m->cfg.grid_interval > 0 ? m->cfg.grid_interval : 16;
     if (step % every) return NRF_OK;
+    nrf_ngp_set_level_window(impl(m)->field, m->level_window);
     nrf_rng rng;
     nrf_rng_init(&rng, seed, 0x6a1dull + (uint64_t)step);
     size_t cells = (size_t)mr->grid.res * mr->grid.res * mr->grid.res;
@@ -154,6 +155,9 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     nrf_march *mr = &v->march;
     int n = b->n;
     const float *target = b->target;
+    /* camera refinement asks for dL/d(ray origin, direction) */
+    if (nrf_march_input_grads(mr, b->d_o || b->d_d) != NRF_OK) return NAN;
+    nrf_ngp_set_level_window(v->field, m->level_window);
     v->last_samples = nrf_march_forward_train(mr, m->params, n, b->o, b->d, b->bg, b->seed);
     float *g = mr->d_ray;
     double sse = 0;
@@ -164,7 +168,7 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
         sse += (double)e * e;
     }
     if (!isfinite(sse)) return NAN; /* skipped: nothing reaches the gradients */
-    nrf_march_backward(mr, m->params, m->grads, g);
+    nrf_march_backward_rays(mr, m->params, m->grads, g, b->d_o, b->d_d);
     return sse / (3.0 * n);
 }
 
@@ -188,6 +192,7 @@ static void ngp_stats(const nrf_model *m, nrf_model_stats *s) {
 static nrf_status ngp_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
                              float *rgb, float *depth, float *opacity) {
     ngp_impl *v = impl(m);
+    nrf_ngp_set_level_window(v->field, m->level_window);
     int R = v->max_rays;
     for (int r0 = 0; r0 < n; r0 += R) {
         int cnt = n - r0 < R ? n - r0 : R;
@@ -205,7 +210,7 @@ static nrf_field *ngp_geometry(const nrf_model *m, const float **params) {
 
 static nrf_status ngp_save(const nrf_model *m, nrf_mf_writer *w) {
     const ngp_impl *v = impl(m);
-    int64_t gr = v->march.grid.res, shape[3] = {gr, gr, gr}, nc = (int64_t)m->n_params;
+    int64_t gr = v->march.grid.res, shape[3] = {gr, gr, gr}, nc = (int64_t)m->n_field_params;
     NRF_TRY(nrf_mf_set_i64(w, "field.grid_params", (int64_t)v->grid_params));
     NRF_TRY(nrf_mf_set_f64(w, "occ.threshold", v->march.grid.threshold));
     NRF_TRY(nrf_mf_add_tensor(w, "occ.density", NRF_DTYPE_F32, 3, shape, v->march.grid.density));
@@ -222,8 +227,9 @@ static nrf_status ngp_load(nrf_model *m, const nrf_mf *r) {
     NRF_TRY(nrf_mf_get_f64(r, "occ.threshold", &thr));
     memcpy(v->march.grid.density, data, sizeof(float) * (size_t)(gr * gr * gr));
     nrf_occgrid_rebuild_bits(&v->march.grid, (float)thr);
-    NRF_TRY(nrf_mf_tensor(r, "coarse.params", NRF_DTYPE_F32, (int64_t)m->n_params, &data, &nd, sh));
-    memcpy(m->params, data, sizeof(float) * m->n_params);
+    NRF_TRY(nrf_mf_tensor(r, "coarse.params", NRF_DTYPE_F32, (int64_t)m->n_field_params, &data, &nd,
+                          sh));
+    memcpy(m->params, data, sizeof(float) * m->n_field_params);
     return NRF_OK;
 }
 

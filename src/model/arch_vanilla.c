@@ -94,7 +94,7 @@ static void vanilla_init_params(nrf_model *m, nrf_rng *rng) {
 }
 
 static int vanilla_param_groups(const nrf_model *m, nrf_param_group *g) {
-    g[0] = (nrf_param_group){0, m->n_params, 0.0};
+    g[0] = (nrf_param_group){0, m->n_field_params, 0.0};
     return 1;
 }
 

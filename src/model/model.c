@@ -68,6 +68,10 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->bounded = 0;
     c->holdout_every = 8;
     c->ndc_opt = -1;
+    c->optimize_cameras = 0;
+    c->camera_lr = 6e-4;
+    c->camera_warmup = 100;
+    c->camera_barf = 0;
     const nrf_model_ops *ops = nrf_model_arch(c->arch);
     if (ops) ops->config_default(c);
 }
@@ -135,6 +139,12 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "distortion", c->distortion);
     cJSON_AddNumberToObject(o, "interlevel", c->interlevel);
     cJSON_AddNumberToObject(o, "anneal_steps", c->anneal_steps);
+    if (c->optimize_cameras) { /* absent: off (files written before camera refinement) */
+        cJSON_AddNumberToObject(o, "optimize_cameras", c->optimize_cameras);
+        cJSON_AddNumberToObject(o, "camera_lr", c->camera_lr);
+        cJSON_AddNumberToObject(o, "camera_warmup", c->camera_warmup);
+        cJSON_AddNumberToObject(o, "camera_barf", c->camera_barf);
+    }
     char *s = cJSON_PrintUnformatted(o);
     cJSON_Delete(o);
     return s;
@@ -232,6 +242,10 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("distortion", distortion, double);
     GETN("interlevel", interlevel, double);
     GETN("anneal_steps", anneal_steps, int);
+    GETN("optimize_cameras", optimize_cameras, int);
+    GETN("camera_lr", camera_lr, double);
+    GETN("camera_warmup", camera_warmup, int);
+    GETN("camera_barf", camera_barf, double);
 #undef GETN
     cJSON *b = cJSON_GetObjectItemCaseSensitive(o, "background");
     if (cJSON_IsString(b)) nrf_parse_background(b->valuestring, &c->background);
@@ -243,6 +257,7 @@ void nrf_model_free(nrf_model *m) {
     if (m->ops && m->ops->destroy) m->ops->destroy(m);
     nrf_free(m->ray_map);
     nrf_free(m->block);
+    free(m->train_cams);
     memset(m, 0, sizeof *m);
 }
 
@@ -291,7 +306,15 @@ nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, const nrf_model
     if (g->n_images < 0 || g->n_images > NRF_MAX_IMAGES)
         return nrf_fail(NRF_ERR_ARG, "%d training images: at most %d", g->n_images, NRF_MAX_IMAGES);
     m->n_images = g->n_images;
+    if (cfg->optimize_cameras && g->n_images < 1)
+        return nrf_fail(NRF_ERR_ARG, "camera refinement needs the number of training images");
     nrf_status s = ops->create(m, g);
+    if (s == NRF_OK) {
+        /* per-image parameters after the architecture's: camera corrections */
+        m->n_field_params = m->n_params;
+        m->cam_off = m->n_params;
+        if (cfg->optimize_cameras) m->n_params += 6 * (size_t)m->n_images;
+    }
     if (s == NRF_OK) s = alloc_params(m, with_optimizer);
     if (s != NRF_OK) nrf_model_free(m);
     return s;
@@ -319,6 +342,7 @@ void nrf_model_init_params(nrf_model *m, uint64_t seed) {
     nrf_rng rng;
     nrf_rng_init(&rng, seed, 1);
     m->ops->init_params(m, &rng);
+    for (size_t i = m->n_field_params; i < m->n_params; i++) m->params[i] = 0.0f;
 }
 
 void nrf_model_map_rays(const nrf_model *m, int n, float *o, float *d) {
@@ -405,6 +429,88 @@ nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const fl
     return NRF_OK;
 }
 
+/* ---- training cameras ---- */
+
+#define CAM_FLOATS 25 /* c2w[12], fx, fy, cx, cy, w, h, model, k[4], p[2] */
+
+static void cam_pack(const nrf_camera *c, float *o) {
+    memcpy(o, c->c2w, sizeof c->c2w);
+    float v[13] = {c->fx,   c->fy,   c->cx,   c->cy,   (float)c->w, (float)c->h, (float)c->model,
+                   c->k[0], c->k[1], c->k[2], c->k[3], c->p[0],     c->p[1]};
+    memcpy(o + 12, v, sizeof v);
+}
+
+static nrf_status cam_unpack(const float *v, nrf_camera *c) {
+    memset(c, 0, sizeof *c);
+    for (int i = 0; i < CAM_FLOATS; i++)
+        if (!isfinite(v[i])) return nrf_fail(NRF_ERR_FORMAT, "\"cameras.train\" is not finite");
+    if (!(v[16] >= 1 && v[16] <= nrf_limit.image_side && v[17] >= 1 &&
+          v[17] <= nrf_limit.image_side && v[18] >= 0 && v[18] <= 2))
+        return nrf_fail(NRF_ERR_FORMAT, "\"cameras.train\": a camera of bad size or model");
+    memcpy(c->c2w, v, sizeof c->c2w);
+    c->fx = v[12], c->fy = v[13], c->cx = v[14], c->cy = v[15];
+    c->w = (int)v[16], c->h = (int)v[17], c->model = (int)v[18];
+    for (int k = 0; k < 4; k++) c->k[k] = v[19 + k];
+    c->p[0] = v[23], c->p[1] = v[24];
+    return NRF_OK;
+}
+
+nrf_status nrf_model_set_train_cams(nrf_model *m, const nrf_camera *cams, int n) {
+    if (n != m->n_images)
+        return nrf_fail(NRF_ERR_ARG, "%d training cameras for a model of %d training images", n,
+                        m->n_images);
+    nrf_camera *c = malloc(sizeof(nrf_camera) * (size_t)(n > 0 ? n : 1));
+    if (!c) return nrf_fail(NRF_ERR_NOMEM, "out of memory for %d cameras", n);
+    memcpy(c, cams, sizeof(nrf_camera) * (size_t)n);
+    free(m->train_cams);
+    m->train_cams = c;
+    return NRF_OK;
+}
+
+static nrf_status save_cams(const nrf_model *m, nrf_mf_writer *w) {
+    if (m->cam_off < m->n_params) {
+        int64_t sh[2] = {m->n_images, 6};
+        NRF_TRY(nrf_mf_add_tensor(w, "cameras.correction", NRF_DTYPE_F32, 2, sh,
+                                  m->params + m->cam_off));
+    }
+    if (!m->train_cams || m->n_images < 1) return NRF_OK;
+    float *v = malloc(sizeof(float) * CAM_FLOATS * (size_t)m->n_images);
+    if (!v) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    for (int k = 0; k < m->n_images; k++) cam_pack(&m->train_cams[k], v + CAM_FLOATS * (size_t)k);
+    int64_t sh[2] = {m->n_images, CAM_FLOATS};
+    nrf_status s = nrf_mf_add_tensor(w, "cameras.train", NRF_DTYPE_F32, 2, sh, v);
+    free(v); /* the writer keeps its own copy */
+    return s;
+}
+
+static nrf_status load_cams(nrf_model *m, const nrf_mf *r) {
+    const void *data;
+    int nd;
+    int64_t sh[4];
+    if (m->cam_off < m->n_params) {
+        NRF_TRY(nrf_mf_tensor(r, "cameras.correction", NRF_DTYPE_F32, 6 * (int64_t)m->n_images,
+                              &data, &nd, sh));
+        memcpy(m->params + m->cam_off, data, sizeof(float) * 6 * (size_t)m->n_images);
+    }
+    if (m->n_images < 1 || !nrf_mf_has_tensor(r, "cameras.train")) return NRF_OK;
+    NRF_TRY(nrf_mf_tensor(r, "cameras.train", NRF_DTYPE_F32, CAM_FLOATS * (int64_t)m->n_images,
+                          &data, &nd, sh));
+    nrf_camera *c = malloc(sizeof(nrf_camera) * (size_t)m->n_images);
+    if (!c) return nrf_fail(NRF_ERR_NOMEM, "out of memory for %d cameras", m->n_images);
+    for (int k = 0; k < m->n_images; k++) {
+        float v[CAM_FLOATS];
+        memcpy(v, (const float *)data + CAM_FLOATS * (size_t)k, sizeof v);
+        nrf_status s = cam_unpack(v, &c[k]);
+        if (s != NRF_OK) {
+            free(c);
+            return s;
+        }
+    }
+    free(m->train_cams);
+    m->train_cams = c;
+    return NRF_OK;
+}
+
 /* ---- model files ---- */
 
 nrf_status nrf_model_save(const nrf_model *m, const char *path) {
@@ -441,6 +547,7 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path) {
     if (s == NRF_OK) s = nrf_mf_set_i64(w, "field.freq_dir", m->cfg.freq_dir);
     free(cfg);
     if (s == NRF_OK) s = m->ops->save(m, w);
+    if (s == NRF_OK) s = save_cams(m, w);
     if (s == NRF_OK && m->adam_m) {
         int64_t n = (int64_t)m->n_params;
         s = nrf_mf_add_tensor(w, "optim.adam_m", NRF_DTYPE_F32, 1, &n, m->adam_m);
@@ -588,6 +695,7 @@ nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with
     if (s == NRF_OK) s = read_aabb(r, path, g.aabb);
     if (s == NRF_OK) s = nrf_model_create(m, &cfg, &g, with_optimizer);
     if (s == NRF_OK) s = ops->load(m, r);
+    if (s == NRF_OK) s = load_cams(m, r);
     if (s == NRF_OK) s = load_common(m, r, path, with_optimizer);
     nrf_mf_close(r);
     if (s != NRF_OK) {

@@ -50,6 +50,12 @@ typedef struct {
     char format[16], center[16];
     double scene_scale, aabb_scale;
     int bounded, holdout_every, ndc_opt; /* ndc_opt: --ndc 1, --no-ndc 0, default -1 */
+    /* camera refinement (train/cameras.h): per-image SO3xR3 pose corrections */
+    int optimize_cameras;
+    double camera_lr;   /* their initial learning rate (6e-4), decaying with the field's */
+    int camera_warmup;  /* steps of linear warm-up of that rate from 0 */
+    double camera_barf; /* > 0: coarse-to-fine over the hash levels during this fraction of the
+                           run (BARF); 0: off */
 } nrf_config;
 
 void nrf_config_default(nrf_config *c, const char *arch);
@@ -188,7 +194,19 @@ struct nrf_model {
     char data_dir[1024]; /* dataset the model was trained on (for --resume) */
     float frame[12];     /* the scene frame: input -> model similarity (scene/frame.h) */
     int has_frame;       /* 0: a model written before frames were stored (frame = identity) */
+    /* n_params is all parameters: the architecture's [0, n_field_params), then per-image ones:
+     * camera corrections [n_images][6] at params + cam_off (cfg.optimize_cameras; else
+     * cam_off == n_params) */
+    size_t n_field_params, cam_off;
+    nrf_camera *train_cams; /* [n_images] training cameras (model frame) before any correction,
+                               or NULL (not recorded: files written before them) */
+    double level_window;    /* coarse-to-fine over the hash levels (camera refinement, BARF):
+                               the trainer's alpha, 0: off (see nrf_ngp_set_level_window) */
 };
+
+/* Records the n training cameras (model frame, uncorrected) in the model, for export cameras
+ * and camera refinement; n must equal m->n_images. */
+nrf_status nrf_model_set_train_cams(nrf_model *m, const nrf_camera *cams, int n);
 
 /* Builds the architecture cfg->arch for the region g; with_optimizer allocates gradients and
  * moments. */

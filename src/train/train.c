@@ -4,6 +4,7 @@
 #include "core/log.h"
 #include "core/mem.h"
 #include "train/adam.h"
+#include "train/cameras.h"
 
 #include <errno.h>
 #include <stdint.h>
@@ -27,9 +28,8 @@ double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const
     return nrf_train_step_batch(m, &b, lr);
 }
 
-double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr) {
-    /* b->n rays -> one Adam step; returns the MSE over the batch (NaN: skipped) */
-    int n = b->n;
+/* The first half of a step: zeroed gradients, then the batch's (the step counts). */
+static double step_grads(nrf_model *m, const nrf_ray_batch *b) {
     /* zeroed by both cores: at 12 M parameters one core's memset is a few ms per step */
     size_t np = m->n_params, chunk = 1 << 16;
 #pragma omp parallel for schedule(static) if (np > 4 * chunk)
@@ -37,6 +37,12 @@ double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr) {
         memset(m->grads + c0, 0, sizeof(float) * (np - c0 < chunk ? np - c0 : chunk));
     double mse = m->ops->train_batch(m, b);
     m->step++;
+    return mse;
+}
+
+/* The second half: the guard, then Adam over the architecture's groups and the per-image
+ * parameters (camera corrections: their own rate). */
+static double step_apply(nrf_model *m, int n, double mse, double lr, double cam_lr) {
     /* the guard covers every parameter, the hash tables included */
     if (!isfinite(mse) || !all_finite(m->grads, m->n_params)) return NAN;
     nrf_param_group g[NRF_MAX_PARAM_GROUPS];
@@ -45,8 +51,19 @@ double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr) {
         nrf_adam_update(m->params + g[i].offset, m->adam_m + g[i].offset, m->adam_v + g[i].offset,
                         m->grads + g[i].offset, g[i].count, lr, m->cfg.adam_b1, m->cfg.adam_b2,
                         m->cfg.adam_eps, g[i].weight_decay, m->step);
+    if (m->cam_off < m->n_params) {
+        size_t o = m->cam_off, cnt = NRF_CAM_PARAMS * (size_t)m->n_images;
+        nrf_adam_update(m->params + o, m->adam_m + o, m->adam_v + o, m->grads + o, cnt, cam_lr,
+                        m->cfg.adam_b1, m->cfg.adam_b2, m->cfg.adam_eps, 0.0, m->step);
+    }
     if (m->ops->after_step) m->ops->after_step(m, n);
     return mse;
+}
+
+double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr) {
+    /* b->n rays -> one Adam step; returns the MSE over the batch (NaN: skipped) */
+    double mse = step_grads(m, b);
+    return step_apply(m, b->n, mse, lr, nrf_cameras_lr(m, 0.0, 1.0));
 }
 
 /* Restores parameters, moments, step and sampler state from the checkpoint at path. */
@@ -151,6 +168,20 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     FILE *mf = fopen(metrics_path, job->resume ? "a" : "w");
     if (!mf) return nrf_fail(NRF_ERR_IO, "%s: cannot create: %s", metrics_path, strerror(errno));
     int B = nrf_model_max_batch_rays(m);
+    /* the training cameras are recorded in the model (export cameras, camera refinement) */
+    int cams_on = m->cam_off < m->n_params;
+    nrf_status cst = NRF_OK;
+    if (m->n_images == ds->n && ds->n > 0) cst = nrf_model_set_train_cams(m, ds->cams, ds->n);
+    if (cst == NRF_OK && cams_on && m->n_images != ds->n)
+        cst = nrf_fail(NRF_ERR_ARG,
+                       "camera refinement: the model has %d training images, the data %d",
+                       m->n_images, ds->n);
+    if (cst == NRF_OK && cams_on && (m->cfg.ndc || ds->ndc))
+        cst = nrf_fail(NRF_ERR_ARG, "camera refinement does not support NDC rays (pass --no-ndc)");
+    if (cst != NRF_OK) {
+        fclose(mf);
+        return cst;
+    }
     nrf_pixel_sampler ps;
     nrf_status pst = nrf_pixel_sampler_init(&ps, ds);
     if (pst != NRF_OK) {
@@ -159,9 +190,17 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     }
     float *o = nrf_alloc(sizeof(float) * 12 * (size_t)B);
     int *cam = nrf_alloc(sizeof(int) * (size_t)B);
-    if (!o || !cam) {
+    /* camera refinement: the corrected cameras, dL/d(origin, direction) of the rays, and the
+     * per-image sums */
+    nrf_camera *cc = cams_on ? malloc(sizeof(nrf_camera) * (size_t)ds->n) : NULL;
+    float *g_od = cams_on ? nrf_alloc(sizeof(float) * 6 * (size_t)B) : NULL;
+    double *c_scr = cams_on ? malloc(sizeof(double) * NRF_CAM_PARAMS * (size_t)ds->n) : NULL;
+    if (!o || !cam || (cams_on && (!cc || !g_od || !c_scr))) {
         nrf_free(o);
         nrf_free(cam);
+        free(cc);
+        nrf_free(g_od);
+        free(c_scr);
         fclose(mf);
         nrf_pixel_sampler_free(&ps);
         return nrf_fail(NRF_ERR_NOMEM, "out of memory for the ray batch");
@@ -192,17 +231,20 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             c->time_budget > 0 && budget + base > 0 ? (el + base) / (budget + base) : 0;
         double progress = prog_steps > prog_time ? prog_steps : prog_time;
         double lr = lr_at(c, progress) * lr_scale;
+        m->level_window = nrf_cameras_window(m, progress);
         double tg = nrf_now();
         if ((st = nrf_model_update(m, m->step, c->seed)) != NRF_OK) break;
         job->grid_seconds += nrf_now() - tg;
         B = nrf_model_batch_rays(m);
         nrf_rng rng;
         nrf_rng_init(&rng, c->seed, 0x5eed0000ull + (uint64_t)m->step);
+        if (cams_on) nrf_cameras_corrected(m, cc);
+        const nrf_camera *cams = cams_on ? cc : ds->cams;
         for (int i = 0; i < B; i++) {
             int k, x, y;
             nrf_pixel_sampler_draw(&ps, &rng, &k, &x, &y);
             cam[i] = k;
-            nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, o + 3 * i, d + 3 * i);
+            nrf_camera_ray(&cams[k], (float)x + 0.5f, (float)y + 0.5f, o + 3 * i, d + 3 * i);
             float b[3];
             if (c->background == NRF_BG_RANDOM)
                 b[0] = nrf_rng_f32(&rng), b[1] = nrf_rng_f32(&rng), b[2] = nrf_rng_f32(&rng);
@@ -215,7 +257,15 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         double ts = nrf_now();
         nrf_ray_batch rb = {
             B, o, d, tgt, bg, cam, NULL, NULL, c->seed * 1000003ull + (uint64_t)m->step};
-        double mse = nrf_train_step_batch(m, &rb, lr);
+        double mse;
+        if (cams_on) { /* the model's ray gradients become the corrections' (no NDC: d is world) */
+            rb.d_o = g_od, rb.d_d = g_od + 3 * (size_t)B;
+            mse = step_grads(m, &rb);
+            if (isfinite(mse)) nrf_cameras_backward(m, cc, B, cam, d, rb.d_o, rb.d_d, c_scr);
+            mse = step_apply(m, B, mse, lr, nrf_cameras_lr(m, progress, lr_scale));
+        } else {
+            mse = nrf_train_step_batch(m, &rb, lr);
+        }
         double dt = nrf_now() - ts;
         step_time = step_time == 0 ? dt : 0.9 * step_time + 0.1 * dt;
         loss = mse;
@@ -280,6 +330,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         }
     }
     nrf_progress_end();
+    m->level_window = 0; /* the trained model: the whole encoding */
     job->steps_done = m->step - step0;
     job->train_seconds = nrf_now() - t_train0;
     job->final_loss = loss;
@@ -308,6 +359,9 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     fclose(mf);
     nrf_free(o);
     nrf_free(cam);
+    free(cc);
+    nrf_free(g_od);
+    free(c_scr);
     nrf_pixel_sampler_free(&ps);
     if (st != NRF_OK) return st;
     m->train_elapsed = base + job->train_seconds;
