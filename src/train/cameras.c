@@ -140,13 +140,11 @@ void nrf_cameras_backward(nrf_model *m, const nrf_camera *corrected, int n, cons
     }
 }
 
-double nrf_cameras_lr(const nrf_model *m, double progress, double scale) {
+double nrf_cameras_lr(const nrf_model *m, double lr) {
     const nrf_config *c = &m->cfg;
     double warm = c->camera_warmup > 0 ? (double)m->step / c->camera_warmup : 1.0;
     if (warm > 1) warm = 1;
-    if (progress < 0) progress = 0;
-    if (progress > 1) progress = 1;
-    return c->camera_lr * warm * pow(NRF_CAM_LR_DECAY, progress) * scale;
+    return c->camera_lr * warm * (c->lr > 0 ? lr / c->lr : 1.0);
 }
 
 double nrf_cameras_window(const nrf_model *m, double progress) {

@@ -40,13 +40,12 @@ void nrf_cameras_corrected(const nrf_model *m, nrf_camera *cams);
 void nrf_cameras_backward(nrf_model *m, const nrf_camera *corrected, int n, const int *cam,
                           const float *d, const float *d_o, const float *d_d, double *scratch);
 
-/* The learning rate of the corrections at training progress p in [0, 1] (and the step
- * m->step): cfg.camera_lr, rising linearly over cfg.camera_warmup steps, decaying
- * exponentially to NRF_CAM_LR_DECAY times that at the end (nerfstudio: 6e-4 -> 6e-6), times
- * scale (the trainer's rollback factor). The per-image gradients of a batch are few rays
- * each: the decay is what averages their noise out. */
-#define NRF_CAM_LR_DECAY 0.01
-double nrf_cameras_lr(const nrf_model *m, double progress, double scale);
+/* The learning rate of the corrections when the field's is lr (at the step m->step):
+ * cfg.camera_lr, rising linearly over the first cfg.camera_warmup steps, and following the
+ * field's schedule (held, then decaying 10x; the trainer's rollback factor included):
+ * camera_lr * warm-up * lr / cfg.lr. Measured on test_cameras' noisy scene, this beat an
+ * exponential decay to 1/100 (nerfstudio's 6e-4 -> 6e-6) over runs of a few hundred steps. */
+double nrf_cameras_lr(const nrf_model *m, double lr);
 
 /* Coarse-to-fine over the hash levels (cfg.camera_barf = B > 0, with camera refinement): the
  * window alpha at training progress p in [0, 1] rises linearly from 1 (the coarsest level) to

@@ -63,7 +63,7 @@ static double step_apply(nrf_model *m, int n, double mse, double lr, double cam_
 double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr) {
     /* b->n rays -> one Adam step; returns the MSE over the batch (NaN: skipped) */
     double mse = step_grads(m, b);
-    return step_apply(m, b->n, mse, lr, nrf_cameras_lr(m, 0.0, 1.0));
+    return step_apply(m, b->n, mse, lr, nrf_cameras_lr(m, lr));
 }
 
 /* Restores parameters, moments, step and sampler state from the checkpoint at path. */
@@ -262,7 +262,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             rb.d_o = g_od, rb.d_d = g_od + 3 * (size_t)B;
             mse = step_grads(m, &rb);
             if (isfinite(mse)) nrf_cameras_backward(m, cc, B, cam, d, rb.d_o, rb.d_d, c_scr);
-            mse = step_apply(m, B, mse, lr, nrf_cameras_lr(m, progress, lr_scale));
+            mse = step_apply(m, B, mse, lr, nrf_cameras_lr(m, lr));
         } else {
             mse = nrf_train_step_batch(m, &rb, lr);
         }
