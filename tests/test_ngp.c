@@ -194,7 +194,7 @@ static void test_march_skips_empty_space(void **state) {
 /* Whole ngp field: backward against central differences of the float forward (a wiring
  * check across hash grid, both MLPs and the exp/sigmoid heads). */
 static void ngp_field_grad(int contract) {
-    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract};
+    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract, 0};
     nrf_field *f = nrf_ngp_create(&sh);
     assert_non_null(f);
     enum { N = 6 };

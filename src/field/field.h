@@ -64,12 +64,16 @@ nrf_field *nrf_vanilla_create(int width, int depth, int n_freq_xyz, int n_freq_d
 
 /* Hash-grid field (instant-ngp): multiresolution hash encoding of the position normalised to
  * the aabb, density MLP (L*F -> hidden -> 16, first output is log-density), colour MLP
- * (16 + SH4(d) -> hidden -> hidden -> RGB). */
+ * (16 + SH4(d) [+ cond] -> hidden -> hidden -> RGB). With cond_dim > 0 the colour MLP also reads
+ * f->aux->cond [n][cond_dim] (per-image appearance, field/appearance.h; no aux or no cond: a zero
+ * code), and backward writes f->aux->d_cond when asked; backward then also takes d_params NULL:
+ * the field frozen, only d_cond is computed (through the colour MLP alone). */
 typedef struct {
     int n_levels, n_feat, log2_table, base_res, finest_res;
     int hidden;    /* 64 */
     float aabb[6]; /* min xyz, max xyz of the region the grid covers */
     int contract;  /* 1: aabb is the inner box of a contracted unbounded space (scene/space.h) */
+    int cond_dim;  /* conditioning inputs of the colour MLP (0: none; at most 64) */
 } nrf_ngp_shape;
 nrf_field *nrf_ngp_create(const nrf_ngp_shape *s);
 /* Parameter ranges for per-group optimiser settings: [0, grid_params) is the hash table. */

@@ -1,5 +1,6 @@
 /* The instant-ngp field: hash encoding + tiny MLPs, on the dense-layer kernels. Parameter
- * layout: [hash tables | density MLP (W, b per layer) | colour MLP]. */
+ * layout: [hash tables | density MLP (W, b per layer) | colour MLP]. The colour MLP reads
+ * [16 density-MLP outputs | SH4(d) | cond_dim conditioning values (appearance codes)]. */
 #include "core/mem.h"
 #include "field/field.h"
 #include "field/hashgrid.h"
@@ -24,12 +25,15 @@ typedef struct {
     nrf_ngp_shape shape;
     nrf_hashgrid grid;
     int enc_dim, H;
-    ngp_layer L[5]; /* d0: enc->H, d1: H->16, c0: 32->H, c1: H->H, c2: H->3 */
+    int C, ldc;     /* conditioning inputs, colour MLP inputs (32 + C) */
+    ngp_layer L[5]; /* d0: enc->H, d1: H->16, c0: ldc->H, c1: H->H, c2: H->3 */
+    float *d_col;   /* frozen backward: scratch gradients of the colour MLP's parameters */
+    size_t col_off; /* the colour MLP's first parameter */
     int cap;
     float *u;         /* [3] positions in the unit cube */
     float *enc;       /* [enc_dim] */
     float *h0;        /* [H] */
-    float *colin;     /* [16 + 16]: density MLP output, then SH(d) */
+    float *colin;     /* [ldc]: density MLP output, SH(d), conditioning */
     float *c0, *c1;   /* [H] */
     float *rgb;       /* [3] */
     float *g_a, *g_b; /* gradient scratch [max(H, enc_dim, 32)] */
@@ -51,12 +55,13 @@ static void ngp_free_buffers(ngp_field *v) {
 
 static void ngp_destroy(nrf_field *f) {
     ngp_free_buffers((ngp_field *)f);
+    nrf_free(((ngp_field *)f)->d_col);
     free(f);
 }
 
 static int gwidth(const ngp_field *v) {
     int w = v->H > v->enc_dim ? v->H : v->enc_dim;
-    return w > 32 ? w : 32;
+    return w > v->ldc ? w : v->ldc;
 }
 
 static nrf_status ngp_reserve(nrf_field *f, int n) {
@@ -69,7 +74,7 @@ static nrf_status ngp_reserve(nrf_field *f, int n) {
     NGP_ALLOC(v->u, 3);
     NGP_ALLOC(v->enc, v->enc_dim);
     NGP_ALLOC(v->h0, v->H);
-    NGP_ALLOC(v->colin, NGP_GEO + NGP_SH);
+    NGP_ALLOC(v->colin, v->ldc);
     NGP_ALLOC(v->c0, v->H);
     NGP_ALLOC(v->c1, v->H);
     NGP_ALLOC(v->rgb, 3);
@@ -131,8 +136,8 @@ static void ngp_density_part(ngp_field *v, const float *P, int n, const float *x
     const ngp_layer *d0 = &v->L[0], *d1 = &v->L[1];
     nrf_dense_forward(v->h0, v->H, v->enc, v->enc_dim, P + d0->w_off, P + d0->b_off, n, d0->k,
                       d0->m, NRF_ACT_RELU);
-    nrf_dense_forward(v->colin, NGP_GEO + NGP_SH, v->h0, v->H, P + d1->w_off, P + d1->b_off, n,
-                      d1->k, d1->m, NRF_ACT_NONE);
+    nrf_dense_forward(v->colin, v->ldc, v->h0, v->H, P + d1->w_off, P + d1->b_off, n, d1->k, d1->m,
+                      NRF_ACT_NONE);
 }
 
 static void ngp_forward(nrf_field *f, const float *P, int n, const float *xyz, const float *dir,
@@ -141,11 +146,17 @@ static void ngp_forward(nrf_field *f, const float *P, int n, const float *xyz, c
     ngp_field *v = (ngp_field *)f;
     NRF_ASSERT(n <= v->cap);
     ngp_density_part(v, P, n, xyz);
-    int ldc = NGP_GEO + NGP_SH;
+    int ldc = v->ldc, C = v->C;
+    const float *cond = f->aux ? f->aux->cond : NULL;
 #pragma omp parallel for schedule(static) if (n >= 16384)
     for (int i = 0; i < n; i++) {
         sigma[i] = trunc_exp(v->colin[(size_t)i * ldc]);
         nrf_sh4_encode(v->colin + (size_t)i * ldc + NGP_GEO, NGP_SH, dir + 3 * (size_t)i, 1);
+        float *ci = v->colin + (size_t)i * ldc + NGP_GEO + NGP_SH;
+        if (C > 0 && cond)
+            memcpy(ci, cond + (size_t)i * C, sizeof(float) * (size_t)C);
+        else if (C > 0)
+            memset(ci, 0, sizeof(float) * (size_t)C);
     }
     const ngp_layer *c0 = &v->L[2], *c1 = &v->L[3], *c2 = &v->L[4];
     nrf_dense_forward(v->c0, v->H, v->colin, ldc, P + c0->w_off, P + c0->b_off, n, c0->k, c0->m,
@@ -166,7 +177,7 @@ static void ngp_density(nrf_field *f, const float *P, int n, const float *xyz, f
     ngp_field *v = (ngp_field *)f;
     NRF_ASSERT(n <= v->cap);
     ngp_density_part(v, P, n, xyz);
-    int ldc = NGP_GEO + NGP_SH;
+    int ldc = v->ldc;
     for (int i = 0; i < n; i++) sigma[i] = trunc_exp(v->colin[(size_t)i * ldc]);
 }
 
@@ -174,24 +185,38 @@ static void ngp_backward(nrf_field *f, const float *P, float *dP, int n, const f
                          const float *d_rgb) {
     /* d_sigma [n], d_rgb [n][3] -> dP += */
     ngp_field *v = (ngp_field *)f;
-    int H = v->H, ldc = NGP_GEO + NGP_SH;
+    int H = v->H, ldc = v->ldc, C = v->C;
     const ngp_layer *d0 = &v->L[0], *d1 = &v->L[1], *c0 = &v->L[2], *c1 = &v->L[3], *c2 = &v->L[4];
+    float *d_cond = C > 0 && f->aux ? f->aux->d_cond : NULL;
+    int frozen = dP == NULL; /* only d_cond: the colour MLP's parameter gradients are scratch */
+    NRF_ASSERT(!frozen || (C > 0 && v->d_col));
+    if (frozen) memset(v->d_col, 0, sizeof(float) * (f->n_params - v->col_off));
+#define NGP_DW(l) (frozen ? v->d_col + ((l)->w_off - v->col_off) : dP + (l)->w_off)
+#define NGP_DB(l) (frozen ? v->d_col + ((l)->b_off - v->col_off) : dP + (l)->b_off)
     float *g3 = v->g_a;
     memcpy(g3, d_rgb, sizeof(float) * 3 * (size_t)n);
     float *g_c1 = v->g_b;
-    nrf_dense_backward(g_c1, H, H, dP + c2->w_off, dP + c2->b_off, g3, 3, v->rgb, 3, v->c1, H,
+    nrf_dense_backward(g_c1, H, H, NGP_DW(c2), NGP_DB(c2), g3, 3, v->rgb, 3, v->c1, H,
                        P + c2->w_off, n, c2->k, 3, NRF_ACT_SIGMOID);
     float *g_c0 = v->g_a;
-    nrf_dense_backward(g_c0, H, H, dP + c1->w_off, dP + c1->b_off, g_c1, H, v->c1, H, v->c0, H,
+    nrf_dense_backward(g_c0, H, H, NGP_DW(c1), NGP_DB(c1), g_c1, H, v->c1, H, v->c0, H,
                        P + c1->w_off, n, c1->k, c1->m, NRF_ACT_RELU);
-    /* input gradients (camera refinement): the colour MLP's input gradient also over the SH
-     * columns, so g_geo is [n][32] then */
+    /* [n][ldg]: gradient of the density MLP outputs, and of the whole colour input when the
+     * codes' gradient (appearance) or the direction's (camera refinement) is asked for */
     const nrf_field_aux *ax = f->aux;
     int want_in = ax && (ax->d_xyz || ax->d_dir);
-    int ldg = want_in ? ldc : NGP_GEO;
-    float *g_geo = v->g_b; /* [n][ldg]: gradient of the density MLP outputs (then SH(d)) */
-    nrf_dense_backward(g_geo, ldg, ldg, dP + c0->w_off, dP + c0->b_off, g_c0, H, v->c0, H, v->colin,
-                       ldc, P + c0->w_off, n, c0->k, c0->m, NRF_ACT_RELU);
+    int ldg = d_cond || want_in ? ldc : NGP_GEO;
+    float *g_geo = v->g_b;
+    nrf_dense_backward(g_geo, ldg, ldg, NGP_DW(c0), NGP_DB(c0), g_c0, H, v->c0, H, v->colin, ldc,
+                       P + c0->w_off, n, c0->k, c0->m, NRF_ACT_RELU);
+    if (d_cond)
+#pragma omp parallel for schedule(static) if (n >= 16384)
+        for (int i = 0; i < n; i++)
+            memcpy(d_cond + (size_t)i * C, g_geo + (size_t)i * ldg + NGP_GEO + NGP_SH,
+                   sizeof(float) * (size_t)C);
+#undef NGP_DW
+#undef NGP_DB
+    if (frozen) return;
     if (want_in && ax->d_dir) nrf_sh4_backward(ax->d_dir, v->din, g_geo + NGP_GEO, ldg, n);
     /* sigma = exp(raw) (clamped at 15: no gradient past the clamp) */
     for (int i = 0; i < n; i++) {
@@ -237,9 +262,11 @@ nrf_field *nrf_ngp_create(const nrf_ngp_shape *s) {
         return NULL;
     }
     if (s->hidden < 8 || s->hidden > 1024 || !(s->aabb[3] > s->aabb[0]) ||
-        !(s->aabb[4] > s->aabb[1]) || !(s->aabb[5] > s->aabb[2])) {
+        !(s->aabb[4] > s->aabb[1]) || !(s->aabb[5] > s->aabb[2]) || s->cond_dim < 0 ||
+        s->cond_dim > 64) {
         free(v);
-        nrf_fail(NRF_ERR_ARG, "ngp field: bad shape (hidden %d)", s->hidden);
+        nrf_fail(NRF_ERR_ARG, "ngp field: bad shape (hidden %d, conditioning %d)", s->hidden,
+                 s->cond_dim);
         return NULL;
     }
     if (nrf_hashgrid_init(&v->grid, s->n_levels, s->n_feat, s->log2_table, s->base_res,
@@ -252,10 +279,13 @@ nrf_field *nrf_ngp_create(const nrf_ngp_shape *s) {
     v->shape = *s;
     v->enc_dim = nrf_hashgrid_dim(&v->grid);
     v->H = s->hidden;
+    v->C = s->cond_dim;
+    v->ldc = NGP_GEO + NGP_SH + v->C;
+    v->base.cond_dim = v->C;
     int H = v->H;
     v->L[0] = (ngp_layer){v->enc_dim, H, 0, 0};
     v->L[1] = (ngp_layer){H, NGP_GEO, 0, 0};
-    v->L[2] = (ngp_layer){NGP_GEO + NGP_SH, H, 0, 0};
+    v->L[2] = (ngp_layer){v->ldc, H, 0, 0};
     v->L[3] = (ngp_layer){H, H, 0, 0};
     v->L[4] = (ngp_layer){H, 3, 0, 0};
     size_t off = v->grid.n_params;
@@ -266,5 +296,14 @@ nrf_field *nrf_ngp_create(const nrf_ngp_shape *s) {
         off += (size_t)v->L[i].m;
     }
     v->base.n_params = off;
+    v->col_off = v->L[2].w_off;
+    if (v->C > 0) {
+        v->d_col = nrf_alloc(sizeof(float) * (off - v->col_off));
+        if (!v->d_col) {
+            free(v);
+            nrf_fail(NRF_ERR_NOMEM, "out of memory");
+            return NULL;
+        }
+    }
     return &v->base;
 }
