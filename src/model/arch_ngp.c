@@ -1,5 +1,7 @@
 /* The hash-grid architecture (instant-ngp): one field, marched through an occupancy grid with a
- * fixed (or cone-proportional) step; batches are sized in samples and their ray count adapts. */
+ * fixed (or cone-proportional) step; batches are sized in samples and their ray count adapts.
+ * With cfg.appearance > 0 a code per training image conditions the colour MLP (parameters:
+ * [field | codes], field/appearance.h). */
 #include "core/mem.h"
 #include "io/nrf.h"
 #include "model/model.h"
@@ -16,6 +18,8 @@ typedef struct {
     size_t grid_params; /* [0, grid_params) of the parameters are hash tables */
     int last_samples;   /* samples in the last batch */
     int max_rays;
+    nrf_appearance app; /* dim 0: no codes */
+    size_t field_params;
 } ngp_impl;
 
 static ngp_impl *impl(const nrf_model *m) {
@@ -35,8 +39,8 @@ static void ngp_config_default(nrf_config *c) {
 }
 
 static nrf_ngp_shape shape_of(const nrf_config *c, const float aabb[6]) {
-    nrf_ngp_shape sh = {c->levels,     c->feat,   c->log2_table, c->base_res,
-                        c->finest_res, c->hidden, {0},           c->contract != 0};
+    nrf_ngp_shape sh = {c->levels, c->feat, c->log2_table,    c->base_res,  c->finest_res,
+                        c->hidden, {0},     c->contract != 0, c->appearance};
     memcpy(sh.aabb, aabb, sizeof sh.aabb);
     return sh;
 }
@@ -46,6 +50,9 @@ static nrf_status ngp_check_config(const nrf_config *c, int training) {
         return nrf_fail(NRF_ERR_FORMAT, "target_samples %d out of range", c->target_samples);
     if (c->grid_res < 8 || c->grid_res > 512 || c->grid_res % 8)
         return nrf_fail(NRF_ERR_FORMAT, "grid_res %d not a multiple of 8 in [8, 512]", c->grid_res);
+    if (c->appearance < 0 || c->appearance > NRF_APPEARANCE_MAX_DIM)
+        return nrf_fail(NRF_ERR_FORMAT, "appearance %d out of [0, %d]", c->appearance,
+                        NRF_APPEARANCE_MAX_DIM);
     return NRF_OK;
 }
 
@@ -62,6 +69,12 @@ static nrf_status ngp_check_file(const nrf_mf *r, const nrf_config *c) {
     size_t n = probe->n_params;
     nrf_field_destroy(probe);
     NRF_TRY(nrf_model_expect_tensor(r, "coarse.params", n));
+    if (c->appearance > 0) {
+        int64_t ni = 0;
+        if (nrf_mf_get_i64(r, "train.n_images", &ni) != NRF_OK || ni < 1 || ni > NRF_MAX_IMAGES)
+            return nrf_fail(NRF_ERR_FORMAT, "appearance codes without a count of training images");
+        NRF_TRY(nrf_model_expect_tensor(r, "appearance.codes", (size_t)ni * c->appearance));
+    }
     size_t g = (size_t)c->grid_res * c->grid_res * c->grid_res;
     return nrf_model_expect_tensor(r, "occ.density", g);
 }
@@ -78,6 +91,7 @@ static void ngp_destroy(nrf_model *m) {
     ngp_impl *v = impl(m);
     if (!v) return;
     nrf_march_free(&v->march);
+    nrf_appearance_free(&v->app);
     nrf_field_destroy(v->field);
     free(v);
     m->impl = NULL;
@@ -100,11 +114,17 @@ static nrf_status ngp_create(nrf_model *m, const nrf_model_geom *g) {
     if (!v->field) return NRF_ERR_ARG;
     v->grid_params = nrf_ngp_grid_params(v->field);
     v->max_rays = max_rays;
-    m->n_params = v->field->n_params;
+    m->n_params = v->field_params = v->field->n_params;
+    if (cfg->appearance > 0) {
+        NRF_TRY(
+            nrf_appearance_init(&v->app, cfg->appearance, g->n_images, v->field_params, max_rays));
+        m->n_params += nrf_appearance_params(&v->app);
+    }
     NRF_TRY(nrf_march_init(&v->march, v->field, g->aabb, cfg->grid_res, cfg->contract != 0, g->near,
                            g->far, march_step(g->aabb), (float)cfg->cone, max_rays, max_samples));
     v->march.compact = !cfg->no_compact;
     v->march.w_dist = (float)cfg->distortion;
+    if (v->app.dim) v->march.app = &v->app;
     m->rays_next = cfg->rays_per_batch < max_rays ? cfg->rays_per_batch : max_rays;
     return NRF_OK;
 }
@@ -112,13 +132,17 @@ static nrf_status ngp_create(nrf_model *m, const nrf_model_geom *g) {
 static void ngp_init_params(nrf_model *m, nrf_rng *rng) {
     nrf_field *f = impl(m)->field;
     f->ops->init_params(f, m->params, rng);
+    if (impl(m)->app.dim) nrf_appearance_init_params(&impl(m)->app, m->params, rng);
 }
 
 static int ngp_param_groups(const nrf_model *m, nrf_param_group *g) {
-    size_t ng = impl(m)->grid_params;
-    g[0] = (nrf_param_group){0, ng, 0.0};                                      /* hash tables */
-    g[1] = (nrf_param_group){ng, m->n_field_params - ng, m->cfg.weight_decay}; /* MLPs */
-    return 2;
+    const ngp_impl *v = impl(m);
+    size_t ng = v->grid_params;
+    g[0] = (nrf_param_group){0, ng, 0.0};                                    /* hash tables */
+    g[1] = (nrf_param_group){ng, v->field_params - ng, m->cfg.weight_decay}; /* MLPs */
+    if (!v->app.dim) return 2;
+    g[2] = (nrf_param_group){v->app.offset, nrf_appearance_params(&v->app), 0.0}; /* codes */
+    return 3;
 }
 
 static int ngp_batch_rays(const nrf_model *m) {
@@ -158,6 +182,7 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     /* camera refinement asks for dL/d(ray origin, direction) */
     if (nrf_march_input_grads(mr, b->d_o || b->d_d) != NRF_OK) return NAN;
     nrf_ngp_set_level_window(v->field, m->level_window);
+    mr->cam = b->cam; /* the rays' images pick their codes */
     v->last_samples = nrf_march_forward_train(mr, m->params, n, b->o, b->d, b->bg, b->seed);
     float *g = mr->d_ray;
     double sse = 0;
@@ -167,9 +192,52 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
         g[i] = scale * e;
         sse += (double)e * e;
     }
-    if (!isfinite(sse)) return NAN; /* skipped: nothing reaches the gradients */
+    if (!isfinite(sse)) {
+        mr->cam = NULL;
+        return NAN; /* skipped: nothing reaches the gradients */
+    }
     nrf_march_backward_rays(mr, m->params, m->grads, g, b->d_o, b->d_d);
+    mr->cam = NULL;
     return sse / (3.0 * n);
+}
+
+/* The field frozen, every ray with the render code: its gradient into app.d_code. Rays the
+ * sample capacity cannot hold are marched again in smaller groups (no ray goes without its
+ * samples, which would read as background). */
+static double ngp_code_batch(nrf_model *m, const nrf_ray_batch *b) {
+    ngp_impl *v = impl(m);
+    nrf_march *mr = &v->march;
+    if (!v->app.dim) return NAN;
+    int n = b->n, group = n < v->max_rays ? n : v->max_rays;
+    float scale = 2.0f / (3.0f * (float)n);
+    double sse = 0;
+    mr->cam = NULL;
+    for (int r0 = 0; r0 < n;) {
+        int cnt = n - r0 < group ? n - r0 : group;
+        nrf_march_forward_train(mr, m->params, cnt, b->o + 3 * (size_t)r0, b->d + 3 * (size_t)r0,
+                                b->bg + 3 * (size_t)r0, b->seed + (uint64_t)r0);
+        if (mr->n_dropped > 0 && cnt > 1) {
+            group = cnt / 2;
+            continue;
+        }
+        float *g = mr->d_ray;
+        double part = 0;
+        for (int i = 0; i < 3 * cnt; i++) {
+            float e = mr->rgb[i] - b->target[3 * (size_t)r0 + i];
+            g[i] = scale * e;
+            part += (double)e * e;
+        }
+        if (!isfinite(part)) return NAN;
+        sse += part;
+        nrf_march_backward(mr, m->params, NULL, g);
+        r0 += cnt;
+    }
+    return sse / (3.0 * n);
+}
+
+static nrf_appearance *ngp_appearance(const nrf_model *m) {
+    ngp_impl *v = impl(m);
+    return v->app.dim ? &v->app : NULL;
 }
 
 /* Rays per batch follow the sample budget. */
@@ -210,10 +278,15 @@ static nrf_field *ngp_geometry(const nrf_model *m, const float **params) {
 
 static nrf_status ngp_save(const nrf_model *m, nrf_mf_writer *w) {
     const ngp_impl *v = impl(m);
-    int64_t gr = v->march.grid.res, shape[3] = {gr, gr, gr}, nc = (int64_t)m->n_field_params;
+    int64_t gr = v->march.grid.res, shape[3] = {gr, gr, gr}, nc = (int64_t)v->field_params;
     NRF_TRY(nrf_mf_set_i64(w, "field.grid_params", (int64_t)v->grid_params));
     NRF_TRY(nrf_mf_set_f64(w, "occ.threshold", v->march.grid.threshold));
     NRF_TRY(nrf_mf_add_tensor(w, "occ.density", NRF_DTYPE_F32, 3, shape, v->march.grid.density));
+    if (v->app.dim) {
+        int64_t cs[2] = {v->app.n_images, v->app.dim};
+        NRF_TRY(nrf_mf_add_tensor(w, "appearance.codes", NRF_DTYPE_F32, 2, cs,
+                                  m->params + v->app.offset));
+    }
     return nrf_mf_add_tensor(w, "coarse.params", NRF_DTYPE_F32, 1, &nc, m->params);
 }
 
@@ -227,9 +300,14 @@ static nrf_status ngp_load(nrf_model *m, const nrf_mf *r) {
     NRF_TRY(nrf_mf_get_f64(r, "occ.threshold", &thr));
     memcpy(v->march.grid.density, data, sizeof(float) * (size_t)(gr * gr * gr));
     nrf_occgrid_rebuild_bits(&v->march.grid, (float)thr);
-    NRF_TRY(nrf_mf_tensor(r, "coarse.params", NRF_DTYPE_F32, (int64_t)m->n_field_params, &data, &nd,
-                          sh));
-    memcpy(m->params, data, sizeof(float) * m->n_field_params);
+    NRF_TRY(
+        nrf_mf_tensor(r, "coarse.params", NRF_DTYPE_F32, (int64_t)v->field_params, &data, &nd, sh));
+    memcpy(m->params, data, sizeof(float) * v->field_params);
+    if (v->app.dim) {
+        size_t nc = nrf_appearance_params(&v->app);
+        NRF_TRY(nrf_mf_tensor(r, "appearance.codes", NRF_DTYPE_F32, (int64_t)nc, &data, &nd, sh));
+        memcpy(m->params + v->app.offset, data, sizeof(float) * nc);
+    }
     return NRF_OK;
 }
 
@@ -249,10 +327,13 @@ static void ngp_demo_config(nrf_config *c) {
 
 static void ngp_describe(const nrf_model *m, char *buf, size_t cap) {
     const nrf_config *c = &m->cfg;
-    snprintf(buf, cap,
-             "hash grid %d levels x %d features, 2^%d entries; %d samples/batch, occupancy grid "
-             "%d^3",
-             c->levels, c->feat, c->log2_table, c->target_samples, c->grid_res);
+    int len = snprintf(buf, cap,
+                       "hash grid %d levels x %d features, 2^%d entries; %d samples/batch, "
+                       "occupancy grid %d^3",
+                       c->levels, c->feat, c->log2_table, c->target_samples, c->grid_res);
+    if (impl(m)->app.dim && len >= 0 && (size_t)len < cap)
+        snprintf(buf + len, cap - (size_t)len, "; appearance codes %d x %d", impl(m)->app.n_images,
+                 impl(m)->app.dim);
 }
 
 const nrf_model_ops nrf_arch_ngp = {
@@ -283,4 +364,6 @@ const nrf_model_ops nrf_arch_ngp = {
     .query_batch = 1 << 16,
     .preview_side = 48,
     .log_density = 1,
+    .appearance = ngp_appearance,
+    .code_batch = ngp_code_batch,
 };

@@ -102,6 +102,7 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "contract", c->contract);
     cJSON_AddNumberToObject(o, "cone", c->cone);
     cJSON_AddNumberToObject(o, "no_compact", c->no_compact);
+    cJSON_AddNumberToObject(o, "appearance", c->appearance);
     cJSON_AddNumberToObject(o, "ndc", c->ndc);
     cJSON_AddNumberToObject(o, "ndc_w", c->ndc_w);
     cJSON_AddNumberToObject(o, "ndc_h", c->ndc_h);
@@ -198,6 +199,7 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("contract", contract, int);
     GETN("cone", cone, double);
     GETN("no_compact", no_compact, int);
+    GETN("appearance", appearance, int);
     GETN("ndc", ndc, int);
     GETN("ndc_w", ndc_w, double);
     GETN("ndc_h", ndc_h, double);
@@ -308,6 +310,16 @@ nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, const nrf_model
     m->n_images = g->n_images;
     if (cfg->optimize_cameras && g->n_images < 1)
         return nrf_fail(NRF_ERR_ARG, "camera refinement needs the number of training images");
+    if (cfg->appearance != 0 && !ops->appearance)
+        return nrf_fail(NRF_ERR_ARG,
+                        "--appearance: the %s architecture has no appearance codes (use --field "
+                        "ngp)",
+                        ops->name);
+    if (cfg->appearance < 0 || cfg->appearance > NRF_APPEARANCE_MAX_DIM)
+        return nrf_fail(NRF_ERR_ARG, "appearance codes of %d floats: 0 to %d", cfg->appearance,
+                        NRF_APPEARANCE_MAX_DIM);
+    if (cfg->appearance > 0 && g->n_images < 1)
+        return nrf_fail(NRF_ERR_ARG, "appearance codes need the number of training images");
     nrf_status s = ops->create(m, g);
     if (s == NRF_OK) {
         /* per-image parameters after the architecture's: camera corrections */
@@ -378,6 +390,10 @@ nrf_field *nrf_model_geometry_field(const nrf_model *m, const float **params) {
     return m->ops->geometry(m, params);
 }
 
+nrf_appearance *nrf_model_appearance(const nrf_model *m) {
+    return m->ops->appearance ? m->ops->appearance(m) : NULL;
+}
+
 static float clean_sigma(float s) {
     if (!(s >= 0.0f)) return 0.0f; /* NaN, negative */
     return s < 1e30f ? s : 1e30f;
@@ -419,13 +435,31 @@ nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const fl
     if (batch <= 0) batch = m->ops->query_batch;
     NRF_TRY(f->ops->reserve(f, batch));
     float *sig = nrf_alloc(sizeof(float) * (size_t)batch);
-    if (!sig) return nrf_fail(NRF_ERR_NOMEM, "out of memory for a batch of %d samples", batch);
+    /* appearance codes: every point takes the render code (the mean of the training codes) */
+    const nrf_appearance *app = nrf_model_appearance(m);
+    int D = app && f->cond_dim == app->dim ? app->dim : 0;
+    float *cond = D ? nrf_alloc(sizeof(float) * (size_t)batch * D) : NULL;
+    if (!sig || (D && !cond)) {
+        nrf_free(sig);
+        nrf_free(cond);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for a batch of %d samples", batch);
+    }
+    nrf_field_aux aux;
+    memset(&aux, 0, sizeof aux);
+    if (D) {
+        nrf_appearance_render_code(app, m->params, cond);
+        for (int i = 1; i < batch; i++) memcpy(cond + (size_t)i * D, cond, sizeof(float) * D);
+        aux.cond = cond;
+    }
     for (int i0 = 0; i0 < n; i0 += batch) {
         int cnt = n - i0 < batch ? n - i0 : batch;
+        f->aux = D ? &aux : NULL;
         f->ops->forward(f, P, cnt, xyz + 3 * (size_t)i0, dir + 3 * (size_t)i0, sig,
                         rgb + 3 * (size_t)i0);
+        f->aux = NULL;
     }
     nrf_free(sig);
+    nrf_free(cond);
     return NRF_OK;
 }
 

@@ -4,6 +4,7 @@
 #ifndef NRF_MODEL_MODEL_H
 #define NRF_MODEL_MODEL_H
 
+#include "field/appearance.h"
 #include "field/field.h"
 #include "scene/dataset.h"
 
@@ -44,6 +45,7 @@ typedef struct {
     double distortion;          /* distortion loss weight */
     double interlevel;          /* interlevel loss weight (1) */
     int anneal_steps;           /* steps over which proposal weights anneal from flat (1000) */
+    int appearance;             /* floats per per-image appearance code (0: none; at most 64) */
     int ndc;                    /* rays are mapped to NDC (forward-facing scenes), with: */
     double ndc_w, ndc_h, ndc_f; /* the training images' width, height and focal */
     /* how the training data was loaded (scene/load.h), reused by eval and render */
@@ -165,6 +167,13 @@ typedef struct {
     int query_batch;        /* points per field call for density and colour queries */
     int preview_side;       /* side of the small views export renders to calibrate (cost per ray) */
     int log_density;        /* density is exp of the network output: iso-surfaces in log space */
+    /* Per-image appearance (field/appearance.h); NULL where the architecture has none (then
+     * cfg.appearance must be 0). appearance: the model's code table, or NULL when it was made
+     * without codes. code_batch: the parameters frozen, one batch rendered with the render code
+     * (b->cam is not used); adds dMSE/d(render code) to the table's d_code and returns the
+     * batch's MSE (the fit of eval --appearance-fit). */
+    nrf_appearance *(*appearance)(const nrf_model *m);
+    double (*code_batch)(nrf_model *m, const nrf_ray_batch *b);
 } nrf_model_ops;
 
 /* For architectures: NRF_OK when the file's tensor `name` holds exactly `want` values. */
@@ -243,13 +252,17 @@ void nrf_model_map_rays(const nrf_model *m, int n, float *o, float *d);
 nrf_status nrf_model_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
                             float *rgb, float *depth, float *opacity);
 
+/* The model's appearance codes (NULL: none). */
+nrf_appearance *nrf_model_appearance(const nrf_model *m);
+
 /* The field that carries a model's geometry (ngp: its one field; vanilla: the fine field when
  * there is one) and its parameters. */
 nrf_field *nrf_model_geometry_field(const nrf_model *m, const float **params);
 /* Density sigma [n] at points xyz [n][3] of the model's space, any n (batches of up to
  * `batch`; 0: the architecture's query_batch). Non-finite or negative outputs read as 0. */
 nrf_status nrf_model_density(const nrf_model *m, int n, const float *xyz, float *sigma, int batch);
-/* Colour rgb [n][3] at xyz [n][3] seen along unit directions dir [n][3]. */
+/* Colour rgb [n][3] at xyz [n][3] seen along unit directions dir [n][3] (with the render code
+ * of a model with appearance codes). */
 nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const float *dir,
                            float *rgb, int batch);
 

@@ -11,10 +11,10 @@
 
 void nrf_march_free(nrf_march *m) {
     nrf_occgrid_free(&m->grid);
-    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,  m->depth, m->opacity, m->bg,
-                 m->d_ray,   m->t,        m->xyz,     m->dir,  m->sigma, m->col,     m->delta,
-                 m->d_sig,   m->d_col,    m->s_t,     m->s_T,  m->s_acc, m->alive,   m->s_ray,
-                 m->scratch, m->dscratch, m->d_xyz,   m->d_dir};
+    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,   m->depth, m->opacity, m->bg,
+                 m->d_ray,   m->t,        m->xyz,     m->dir,   m->sigma, m->col,     m->delta,
+                 m->d_sig,   m->d_col,    m->s_t,     m->s_T,   m->s_acc, m->alive,   m->s_ray,
+                 m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -58,6 +58,10 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     m->scratch_threads = omp_get_max_threads();
     M_ALLOC(m->scratch, sizeof(float) * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
     M_ALLOC(m->dscratch, sizeof(float) * 4 * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
+    if (f->cond_dim > 0) {
+        M_ALLOC(m->cond, sizeof(float) * S * (size_t)f->cond_dim);
+        M_ALLOC(m->d_cond, sizeof(float) * S * (size_t)f->cond_dim);
+    }
 #undef M_ALLOC
     if (!ok) {
         nrf_march_free(m);
@@ -66,6 +70,22 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     nrf_status s = f->ops->reserve(f, max_samples);
     if (s != NRF_OK) nrf_march_free(m);
     return s;
+}
+
+/* The field on the first `total` samples, the codes of `n_rays` rays (laid out by ray_off and
+ * ray_cnt; cam: their images, NULL: the render code) as its conditioning. */
+static void field_forward(nrf_march *m, const float *P, int n_rays, const int *cam, int total) {
+    nrf_field *f = m->field;
+    nrf_field_aux aux;
+    memset(&aux, 0, sizeof aux);
+    if (m->app && m->cond) {
+        nrf_appearance_fill(m->app, P, cam, n_rays, m->ray_off, m->ray_cnt, m->cond);
+        aux.cond = m->cond;
+    }
+    if (m->input_grads) aux.d_xyz = m->d_xyz, aux.d_dir = m->d_dir; /* kept for backward */
+    f->aux = aux.cond || aux.d_xyz ? &aux : NULL;
+    f->ops->forward(f, P, total, m->xyz, m->dir, m->sigma, m->col);
+    f->aux = NULL;
 }
 
 /* Where the march of a ray starts and ends: [near, far] clipped to the aabb. */
@@ -104,8 +124,9 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
         }
     }
     int total = 0;
+    m->n_dropped = 0;
     for (int r = 0; r < n; r++) {
-        if (total + m->ray_cnt[r] > m->max_samples) m->ray_cnt[r] = 0;
+        if (total + m->ray_cnt[r] > m->max_samples) m->ray_cnt[r] = 0, m->n_dropped++;
         m->ray_off[r] = total;
         total += m->ray_cnt[r];
     }
@@ -133,8 +154,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     m->n_rays = n;
     m->n_samples = total;
     memcpy(m->bg, bg, sizeof(float) * 3 * (size_t)n);
-    if (m->input_grads) m->field->aux = &m->aux;
-    if (total > 0) m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
+    if (total > 0) field_forward(m, P, n, m->cam, total);
     m->n_marched = total;
     m->n_live = total;
     if (m->compact && total > 0) {
@@ -171,8 +191,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
             }
             total = o2;
             m->n_samples = total;
-            if (total > 0)
-                m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
+            if (total > 0) field_forward(m, P, n, m->cam, total);
         }
     }
     m->field->aux = NULL;
@@ -230,8 +249,19 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
         }
     }
     m->loss_dist = n > 0 ? ld / n : 0;
-    if (m->n_samples > 0)
-        m->field->ops->backward(m->field, P, dP, m->n_samples, m->d_sig, m->d_col);
+    if (m->n_samples <= 0) return;
+    nrf_field *f = m->field;
+    nrf_field_aux aux;
+    memset(&aux, 0, sizeof aux);
+    int codes = m->app && m->d_cond;
+    NRF_ASSERT(dP || codes);
+    if (codes) aux.d_cond = m->d_cond;
+    if (m->input_grads) aux.d_xyz = m->d_xyz, aux.d_dir = m->d_dir;
+    f->aux = aux.d_cond || aux.d_xyz ? &aux : NULL;
+    f->ops->backward(f, P, dP, m->n_samples, m->d_sig, m->d_col);
+    f->aux = NULL;
+    if (codes)
+        nrf_appearance_scatter(m->app, dP, m->cam, m->n_rays, m->ray_off, m->ray_cnt, m->d_cond);
 }
 
 nrf_status nrf_march_input_grads(nrf_march *m, int on) {
@@ -281,9 +311,7 @@ void nrf_march_backward_rays(nrf_march *m, const float *P, float *dP, const floa
         if (d_d) memset(d_d, 0, sizeof(float) * 3 * (size_t)m->n_rays);
         return;
     }
-    m->field->aux = &m->aux;
     nrf_march_backward(m, P, dP, d_rgb);
-    m->field->aux = NULL;
     nrf_rays_input_grads(m->n_rays, m->ray_off, m->ray_cnt, m->t,
                          m->n_samples > 0 ? m->d_xyz : NULL, m->n_samples > 0 ? m->d_dir : NULL,
                          d_o, d_d);
@@ -357,7 +385,7 @@ nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o,
                 m->dir[3 * (size_t)s + k] = d[3 * r + k];
             }
         }
-        if (total > 0) m->field->ops->forward(m->field, P, total, m->xyz, m->dir, m->sigma, m->col);
+        if (total > 0) field_forward(m, P, rays_now, NULL, total);
         int kept = 0;
         for (int i = 0; i < rays_now; i++) {
             int r = m->alive[i];

@@ -5,6 +5,7 @@
 #ifndef NRF_RENDER_MARCH_H
 #define NRF_RENDER_MARCH_H
 
+#include "field/appearance.h"
 #include "field/field.h"
 #include "render/occgrid.h"
 
@@ -18,6 +19,7 @@ typedef struct {
     int *ray_off, *ray_cnt, *ray_live;
     int compact;   /* training: drop samples past the transmittance floor before backward */
     int n_marched; /* samples marched in the last training forward (before compaction) */
+    int n_dropped; /* rays of the last training forward left without samples (capacity) */
     int n_live;    /* of those, samples before their ray's transmittance floor */
     float *rgb, *depth, *opacity, *bg, *d_ray;
     /* per sample */
@@ -38,6 +40,12 @@ typedef struct {
     int input_grads;
     float *d_xyz, *d_dir; /* [max_samples][3] */
     nrf_field_aux aux;
+    /* per-image appearance (a field with cond_dim > 0, field/appearance.h): the code table
+     * (NULL: the field's zero code), the images of the training rays (set before each training
+     * forward; NULL: the render code) and the per-sample codes and their gradients */
+    nrf_appearance *app;
+    const int *cam;
+    float *cond, *d_cond; /* [max_samples][cond_dim] */
 } nrf_march;
 
 /* contract: the grid covers all of space in contracted coordinates around the inner box aabb
@@ -53,7 +61,9 @@ void nrf_march_free(nrf_march *m);
  * again for the backward pass (m->n_samples of them). Returns the number of samples marched. */
 int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o, const float *d,
                             const float *bg, uint64_t seed);
-/* Adds parameter gradients given dL/d(colour) [n][3] for the last training forward. */
+/* Adds parameter gradients given dL/d(colour) [n][3] for the last training forward (and the
+ * codes' gradients, with m->app). dP NULL (only with m->app): the field frozen, only the render
+ * code's gradient (m->app->d_code) is added to. */
 void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb);
 
 /* on = 1: the training forward and backward that follow keep what the field needs for input
