@@ -133,6 +133,13 @@ int nrf_run_train(nrf_train_args *ta) {
     nrf_log("loaded %d training views of %dx%d from %s in %.1fs (%s kernels, %d threads)", ds.n,
             ds.cams[0].w, ds.cams[0].h, ta->data, nrf_now() - t0, nrf_simd_name(nrf_cpu_simd()),
             omp_get_max_threads());
+    if (ta->resume && m.cfg.appearance > 0 && m.n_images != ds.n) {
+        nrf_fail(NRF_ERR_ARG, "%s: %d appearance codes, but the data has %d training views",
+                 resume_path, m.n_images, ds.n);
+        nrf_model_free(&m);
+        nrf_dataset_free(&ds);
+        return nrf_cli_error("train");
+    }
     if (ta->resume) {
         nrf_log("resuming %s at step %lld (%.0fs trained)", resume_path, (long long)m.step,
                 m.train_elapsed);
@@ -302,6 +309,7 @@ static const struct {
     {"--camera-lr", F_DBL, offsetof(nrf_config, camera_lr)},
     {"--camera-warmup", F_INT, offsetof(nrf_config, camera_warmup)},
     {"--camera-barf", F_DBL, offsetof(nrf_config, camera_barf)},
+    {"--appearance", F_INT, offsetof(nrf_config, appearance)},
 };
 
 static void field_text(const nrf_config *c, field_kind k, size_t off, char *out, size_t cap) {
@@ -441,6 +449,10 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "continue the run in folder RUN from its last checkpoint; options\n"
                  "that contradict it are refused (--steps, --time, --threads,\n"
                  "--out, --data, --quiet and --checkpoint-every may change)"},
+        {"--appearance", NRF_OPT_INT, &c->appearance, 0, NRF_APPEARANCE_MAX_DIM, "DIM",
+         .help = "a learned appearance code of DIM floats per training image\n"
+                 "conditions the colour head (NeRF-W; ngp only; default 0: off);\n"
+                 "renders use the mean code, eval --appearance-fit fits one"},
         {"--no-compact", NRF_OPT_FLAG, &c->no_compact,
          .help = "ngp: backward over every marched sample, not just those before\n"
                  "the ray's transmittance falls below 1e-4 (for comparisons)"},
