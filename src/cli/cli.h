@@ -38,6 +38,7 @@ int nrf_run_train(nrf_train_args *ta);
 typedef struct {
     const char *model, *data, *split, *out;
     int downscale, limit, json;
+    int appearance_fit; /* NeRF-W protocol: fit codes on the left halves, score the right */
     nrf_background bg;
     const nrf_scene_args *scene; /* given scene options, checked against the model's (or NULL) */
     double psnr, ssim;           /* results */

@@ -2,6 +2,7 @@
 
 #include "core/fs.h"
 #include "core/log.h"
+#include "eval/appearance_fit.h"
 #include "eval/metrics.h"
 #include "eval/report.h"
 #include "model/view.h"
@@ -81,6 +82,14 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
         if ((size_t)ds.cams[k].w * ds.cams[k].h > maxpix)
             maxpix = (size_t)ds.cams[k].w * ds.cams[k].h;
     float *gt = malloc(sizeof(float) * 3 * maxpix);
+    /* --appearance-fit: codes fitted on the left half of each view, the right half scored */
+    nrf_appearance *app = nrf_model_appearance(&m);
+    int fit = ea->appearance_fit;
+    nrf_fit_opts fo;
+    nrf_fit_opts_default(&fo);
+    fo.seed = m.cfg.seed;
+    float *crop = fit ? malloc(sizeof(float) * 6 * maxpix) : NULL;
+    double fit_seconds = 0;
     size_t nimg = ds.n > 0 ? (size_t)ds.n : 1;
     double *psnr = calloc(nimg, sizeof(double)), *ssim = calloc(nimg, sizeof(double));
     double *secs = calloc(nimg, sizeof(double));
@@ -88,28 +97,46 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
     nrf_report_shots_init(&shots);
     int rc = 0;
     double seconds = 0, sum_p = 0, sum_s = 0;
-    if (!gt || !psnr || !ssim || !secs) {
+    if (!gt || !psnr || !ssim || !secs || (fit && !crop)) {
         nrf_fail(NRF_ERR_NOMEM, "out of memory");
         rc = nrf_cli_error(cmd);
     }
     for (int k = 0; k < ds.n && rc == 0; k++) {
         const nrf_camera *cam = &ds.cams[k];
+        for (int y = 0; y < cam->h; y++)
+            for (int x = 0; x < cam->w; x++)
+                nrf_dataset_pixel(&ds, k, x, y, bg, gt + 3 * ((size_t)y * cam->w + x));
+        if (fit && app) {
+            double tf = nrf_now();
+            if (nrf_appearance_fit(&m, cam, gt, bg, k, &fo, NULL) != NRF_OK) {
+                rc = nrf_cli_error(cmd);
+                break;
+            }
+            fit_seconds += nrf_now() - tf;
+        }
         double t0 = nrf_now();
-        if (nrf_render_view(&m, cam, bg, &vb) != NRF_OK) {
+        nrf_status vs = nrf_render_view(&m, cam, bg, &vb);
+        if (app) nrf_appearance_set_code(app, NULL); /* the next view starts at the mean again */
+        if (vs != NRF_OK) {
             rc = nrf_cli_error(cmd);
             break;
         }
         secs[k] = nrf_now() - t0;
         seconds += secs[k];
-        for (int y = 0; y < cam->h; y++)
-            for (int x = 0; x < cam->w; x++)
-                nrf_dataset_pixel(&ds, k, x, y, bg, gt + 3 * ((size_t)y * cam->w + x));
-        psnr[k] = nrf_psnr(vb.rgb, gt, cam->w, cam->h);
-        ssim[k] = nrf_ssim(vb.rgb, gt, cam->w, cam->h);
+        const float *sr = vb.rgb, *sg = gt;
+        int sw = cam->w;
+        if (fit) { /* the right half only */
+            int x0 = nrf_fit_split(cam->w);
+            sw = cam->w - x0;
+            nrf_image_columns(crop, vb.rgb, cam->w, cam->h, x0);
+            nrf_image_columns(crop + 3 * maxpix, gt, cam->w, cam->h, x0);
+            sr = crop, sg = crop + 3 * maxpix;
+        }
+        psnr[k] = nrf_psnr(sr, sg, sw, cam->h);
+        ssim[k] = nrf_ssim(sr, sg, sw, cam->h);
         sum_p += psnr[k];
         sum_s += ssim[k];
-        if (report &&
-            nrf_report_shots_offer(&shots, k, psnr[k], vb.rgb, gt, cam->w, cam->h) != NRF_OK) {
+        if (report && nrf_report_shots_offer(&shots, k, psnr[k], sr, sg, sw, cam->h) != NRF_OK) {
             rc = nrf_cli_error(cmd);
             break;
         }
@@ -166,6 +193,20 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
             cJSON_AddNumberToObject(o, "n_images", ds.n);
             cJSON_AddNumberToObject(o, "seconds", seconds);
             cJSON_AddNumberToObject(o, "render_seconds_median", median(secs, ds.n));
+            /* which pixels were scored, and how codes were chosen */
+            cJSON_AddStringToObject(o, "protocol", fit ? "appearance-fit" : "full");
+            if (fit) {
+                cJSON *f = cJSON_AddObjectToObject(o, "appearance_fit");
+                cJSON_AddBoolToObject(f, "codes", app != NULL);
+                cJSON_AddStringToObject(f, "fitted_on", "left half: x < floor(W/2)");
+                cJSON_AddStringToObject(f, "scored_on", "right half: x >= floor(W/2)");
+                cJSON_AddNumberToObject(f, "iterations", app ? fo.iterations : 0);
+                cJSON_AddNumberToObject(f, "rays_per_iteration", app ? fo.rays : 0);
+                cJSON_AddNumberToObject(f, "lr", app ? fo.lr : 0);
+                cJSON_AddNumberToObject(f, "seed", (double)fo.seed);
+                cJSON_AddNumberToObject(f, "seconds", fit_seconds);
+            }
+            if (app) cJSON_AddNumberToObject(o, "appearance", app->dim);
             cJSON *arr = cJSON_AddArrayToObject(o, "per_image");
             for (int k = 0; k < ds.n; k++) {
                 cJSON *e = cJSON_CreateObject();
@@ -185,9 +226,14 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                 "s/view)",
                 ea->split, ds.n, ds.cams[0].w, ds.cams[0].h, ea->psnr, ea->ssim, seconds,
                 median(secs, ds.n));
+            if (fit)
+                nrf_log("scored on the right half of each view%s",
+                        app ? " (a code fitted to the left half; NeRF-W protocol)"
+                            : " (the model has no appearance codes: nothing fitted)");
         }
     }
     nrf_report_shots_free(&shots);
+    free(crop);
     free(gt);
     free(psnr);
     free(ssim);
@@ -245,6 +291,11 @@ int nrf_cmd_eval(int argc, char **argv) {
          .help = "print one JSON object on stdout and nothing else"},
         {"--out", NRF_OPT_PATH, &ea.out, .meta = "DIR",
          .help = "also write the rendered views as OUT/NNNN.png (as render --out)"},
+        {"--appearance-fit", NRF_OPT_FLAG, &ea.appearance_fit,
+         .help = "NeRF-W protocol: per view, fit an appearance code (from the mean\n"
+                 "code, the model frozen: 64 Adam steps of 1024 rays, lr 0.02, seeded)\n"
+                 "to the left half of the pixels and score the right half only (a\n"
+                 "model without codes: the right half, nothing fitted)"},
         {"--report", NRF_OPT_PATH, &report,
          .help = "also write a self-contained HTML report: summary, per-view table,\n"
                  "worst and best views with error images, training curves from the\n"
