@@ -20,6 +20,7 @@ typedef struct {
     int max_rays;
     nrf_appearance app; /* dim 0: no codes */
     size_t field_params;
+    int code_group; /* rays per march in code_batch that fit the sample capacity (0: any) */
 } ngp_impl;
 
 static ngp_impl *impl(const nrf_model *m) {
@@ -209,17 +210,26 @@ static double ngp_code_batch(nrf_model *m, const nrf_ray_batch *b) {
     nrf_march *mr = &v->march;
     if (!v->app.dim) return NAN;
     int n = b->n, group = n < v->max_rays ? n : v->max_rays;
+    if (v->code_group > 0 && v->code_group < group) group = v->code_group;
     float scale = 2.0f / (3.0f * (float)n);
     double sse = 0;
     mr->cam = NULL;
+    mr->strict = 1; /* a group that does not fit is halved before the field runs */
     for (int r0 = 0; r0 < n;) {
         int cnt = n - r0 < group ? n - r0 : group;
-        nrf_march_forward_train(mr, m->params, cnt, b->o + 3 * (size_t)r0, b->d + 3 * (size_t)r0,
-                                b->bg + 3 * (size_t)r0, b->seed + (uint64_t)r0);
-        if (mr->n_dropped > 0 && cnt > 1) {
-            group = cnt / 2;
+        int got = nrf_march_forward_train(mr, m->params, cnt, b->o + 3 * (size_t)r0,
+                                          b->d + 3 * (size_t)r0, b->bg + 3 * (size_t)r0,
+                                          b->seed + (uint64_t)r0);
+        if (got < 0 && cnt > 1) {
+            group = v->code_group = cnt / 2;
             continue;
         }
+        mr->strict = 0;
+        if (got < 0) /* one ray alone is too long: marched without its far samples */
+            nrf_march_forward_train(mr, m->params, cnt, b->o + 3 * (size_t)r0,
+                                    b->d + 3 * (size_t)r0, b->bg + 3 * (size_t)r0,
+                                    b->seed + (uint64_t)r0);
+        mr->strict = 1;
         float *g = mr->d_ray;
         double part = 0;
         for (int i = 0; i < 3 * cnt; i++) {
@@ -227,11 +237,15 @@ static double ngp_code_batch(nrf_model *m, const nrf_ray_batch *b) {
             g[i] = scale * e;
             part += (double)e * e;
         }
-        if (!isfinite(part)) return NAN;
+        if (!isfinite(part)) {
+            mr->strict = 0;
+            return NAN;
+        }
         sse += part;
         nrf_march_backward(mr, m->params, NULL, g);
         r0 += cnt;
     }
+    mr->strict = 0;
     return sse / (3.0 * n);
 }
 

@@ -130,7 +130,8 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
         m->ray_off[r] = total;
         total += m->ray_cnt[r];
     }
-    /* pass 2: fill */
+    if (m->strict && m->n_dropped > 0) return -1;
+        /* pass 2: fill */
 #pragma omp parallel for schedule(static)
     for (int r = 0; r < n; r++) {
         if (!m->ray_cnt[r]) continue;

@@ -20,6 +20,7 @@ typedef struct {
     int compact;   /* training: drop samples past the transmittance floor before backward */
     int n_marched; /* samples marched in the last training forward (before compaction) */
     int n_dropped; /* rays of the last training forward left without samples (capacity) */
+    int strict;    /* 1: a training forward that would drop rays evaluates nothing, returns -1 */
     int n_live;    /* of those, samples before their ray's transmittance floor */
     float *rgb, *depth, *opacity, *bg, *d_ray;
     /* per sample */
