@@ -151,7 +151,7 @@ static double field_loss(nrf_field *f, const float *P, int n, const float *x, co
 }
 
 static void field_input_grad(int contract) {
-    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract};
+    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract, 0};
     nrf_field *f = nrf_ngp_create(&sh);
     assert_non_null(f);
     assert_int_equal(f->input_grads, 1);

@@ -11,9 +11,9 @@
 
 void nrf_march_free(nrf_march *m) {
     nrf_occgrid_free(&m->grid);
-    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,   m->depth, m->opacity, m->bg,
-                 m->d_ray,   m->t,        m->xyz,     m->dir,   m->sigma, m->col,     m->delta,
-                 m->d_sig,   m->d_col,    m->s_t,     m->s_T,   m->s_acc, m->alive,   m->s_ray,
+    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,    m->depth, m->opacity, m->bg,
+                 m->d_ray,   m->t,        m->xyz,     m->dir,    m->sigma, m->col,     m->delta,
+                 m->d_sig,   m->d_col,    m->s_t,     m->s_T,    m->s_acc, m->alive,   m->s_ray,
                  m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
