@@ -29,12 +29,30 @@ endif()
 # and are chosen at run time (core/cpu.c), so the binary runs on machines without AVX-512.
 add_compile_options(-Wall -Wextra -Werror -D_GNU_SOURCE -fno-math-errno)
 
+# The viewer's HTTP + WebSocket server (Debian's libcivetweb-dev ships no pkg-config file).
+find_path(CIVETWEB_INCLUDE_DIR civetweb.h)
+find_library(CIVETWEB_LIB civetweb)
+if(NOT CIVETWEB_INCLUDE_DIR OR NOT CIVETWEB_LIB)
+  message(FATAL_ERROR "civetweb not found (the viewer's server): sh scripts/install-deps.sh "
+    "installs libcivetweb-dev")
+endif()
+find_package(Threads REQUIRED)
+
+# The viewer's page (src/view/assets/) is embedded in the binary at build time.
+file(GLOB NRF_VIEW_ASSETS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/view/assets/*)
+add_custom_command(OUTPUT ${CMAKE_BINARY_DIR}/view_assets.c
+  COMMAND ${CMAKE_COMMAND} -DDIR=${CMAKE_SOURCE_DIR}/src/view/assets
+    -DOUT=${CMAKE_BINARY_DIR}/view_assets.c -P ${CMAKE_SOURCE_DIR}/scripts/embed_assets.cmake
+  DEPENDS ${NRF_VIEW_ASSETS} ${CMAKE_SOURCE_DIR}/scripts/embed_assets.cmake
+  COMMENT "Embedding the viewer's page assets" VERBATIM)
+
 file(GLOB NRF_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/*/*.c)
 list(FILTER NRF_SOURCES EXCLUDE REGEX ".*/src/cli/.*")
-add_library(nrf STATIC ${NRF_SOURCES})
+add_library(nrf STATIC ${NRF_SOURCES} ${CMAKE_BINARY_DIR}/view_assets.c)
 target_include_directories(nrf PUBLIC ${CMAKE_SOURCE_DIR}/src ${CJSON_INCLUDE_DIRS})
+target_include_directories(nrf PRIVATE ${CIVETWEB_INCLUDE_DIR})
 target_link_libraries(nrf PUBLIC OpenMP::OpenMP_C ZLIB::ZLIB PNG::PNG JPEG::JPEG ${CJSON_LIBRARIES}
-  m)
+  ${CIVETWEB_LIB} Threads::Threads m)
 
 file(GLOB NRF_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*.c)
 add_executable(nerfc ${NRF_CLI_SOURCES})

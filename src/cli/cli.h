@@ -8,6 +8,7 @@
 #include "export/mesh.h"
 #include "model/model.h"
 #include "scene/dataset.h"
+#include "view/view.h"
 
 int nrf_cmd_train(int argc, char **argv);
 int nrf_cmd_eval(int argc, char **argv);
@@ -16,6 +17,11 @@ int nrf_cmd_info(int argc, char **argv);
 int nrf_cmd_demo(int argc, char **argv);
 int nrf_cmd_export(int argc, char **argv);
 int nrf_cmd_process(int argc, char **argv);
+int nrf_cmd_view(int argc, char **argv);
+
+/* The viewer options view and train --viewer share (cli/cmd_view.c). */
+#define NRF_VIEWER_NOPTS 4
+void nrf_viewer_opt_entries(nrf_opt out[NRF_VIEWER_NOPTS], nrf_viewer_opts *vo);
 
 /* Shared by train and demo. */
 typedef struct {
@@ -32,6 +38,8 @@ typedef struct {
      * checkpoint */
     const nrf_cmd *opts;
     const nrf_scene_args *scene;
+    int viewer;            /* serve the viewer while training */
+    nrf_viewer_opts vopts; /* its options */
 } nrf_train_args;
 int nrf_run_train(nrf_train_args *ta);
 /* Shared by eval and demo: prints a report (or JSON) and returns the exit code. */

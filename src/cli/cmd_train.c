@@ -193,7 +193,25 @@ int nrf_run_train(nrf_train_args *ta) {
     sa.sa_handler = on_sigint;
     sigaction(SIGINT, &sa, &old_int);
     sigaction(SIGTERM, &sa, &old_term);
+    nrf_viewer *viewer = NULL;
+    if (ta->viewer) { /* the page renders snapshots of the model between steps */
+        char url[512];
+        if (nrf_viewer_start(&viewer, &ta->vopts, &m, 1, ds.cams, ds.n, &g_stop, url, sizeof url) !=
+            NRF_OK) {
+            sigaction(SIGINT, &old_int, NULL);
+            sigaction(SIGTERM, &old_term, NULL);
+            nrf_model_free(&m);
+            nrf_dataset_free(&ds);
+            return nrf_cli_error("train");
+        }
+        printf("viewer: %s\n", url);
+        fflush(stdout);
+        job.hook = nrf_viewer_train_hook;
+        job.hook_user = viewer;
+    }
     nrf_status s = nrf_train_run(&m, &ds, &job);
+    nrf_viewer_training_done(viewer);
+    nrf_viewer_stop(viewer);
     sigaction(SIGINT, &old_int, NULL);
     sigaction(SIGTERM, &old_term, NULL);
     nrf_model_free(&m);
@@ -380,6 +398,7 @@ int nrf_cmd_train(int argc, char **argv) {
     memset(&ta, 0, sizeof ta);
     ta.t_start = nrf_now();
     ta.out = "runs/latest";
+    nrf_viewer_opts_default(&ta.vopts);
     /* the field's defaults first, then the options over them */
     const char *field = "ngp";
     for (int i = 0; i + 1 < argc; i++)
@@ -453,6 +472,12 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "a learned appearance code of DIM floats per training image\n"
                  "conditions the colour head (NeRF-W; ngp only; default 0: off);\n"
                  "renders use the mean code, eval --appearance-fit fits one"},
+        {"--viewer", NRF_OPT_FLAG, &ta.viewer,
+         .help = "serve the interactive viewer while training (nerfc view --help); the\n"
+                 "address is printed, and serving ends with the run"},
+        {"--viewer-share", NRF_OPT_DOUBLE, &ta.vopts.share, 0.01, 1, "X",
+         .help = "viewer: share of the cores rendering may take while training\n"
+                 "(default 0.25; a slider in the page changes it)"},
         {"--no-compact", NRF_OPT_FLAG, &c->no_compact,
          .help = "ngp: backward over every marched sample, not just those before\n"
                  "the ray's transmittance falls below 1e-4 (for comparisons)"},
@@ -478,14 +503,25 @@ int nrf_cmd_train(int argc, char **argv) {
                  "render)"},
     };
     nrf_cmd cmd = NRF_CMD("train", train_usage, opts);
-    nrf_opt scene_opts[NRF_SCENE_NOPTS];
+    /* the scene options, then the viewer's (--port, --host, --max-res, --target-fps) */
+    nrf_opt scene_opts[NRF_SCENE_NOPTS + NRF_VIEWER_NOPTS];
     nrf_scene_opts(scene_opts, &sc);
+    nrf_viewer_opt_entries(scene_opts + NRF_SCENE_NOPTS, &ta.vopts);
     cmd.extra = scene_opts;
-    cmd.n_extra = NRF_SCENE_NOPTS;
-    cmd.extra_heading = "scene options (how a capture is loaded; stored in the model):";
+    cmd.n_extra = NRF_SCENE_NOPTS + NRF_VIEWER_NOPTS;
+    cmd.extra_heading = "scene options (how a capture is loaded; stored in the model), and the "
+                        "viewer's (with --viewer):";
     int rc = nrf_opts_parse(&cmd, argc, argv);
     if (rc >= 0) return rc;
     ta.out_given = nrf_opts_seen(&cmd, "--out");
+    static const char *vflags[] = {"--port", "--host", "--max-res", "--target-fps",
+                                   "--viewer-share"};
+    for (size_t i = 0; i < sizeof vflags / sizeof *vflags && !ta.viewer; i++)
+        if (nrf_opts_seen(&cmd, vflags[i])) {
+            fprintf(stderr, "nerfc train: %s goes with --viewer (see nerfc train --help)\n",
+                    vflags[i]);
+            return 2;
+        }
     nrf_scene_args_apply(&sc, c);
     if ((nrf_opts_seen(&cmd, "--camera-lr") || nrf_opts_seen(&cmd, "--camera-warmup") ||
          nrf_opts_seen(&cmd, "--camera-barf")) &&

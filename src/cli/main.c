@@ -22,7 +22,8 @@ static const char *usage =
     "mesh.ply\n"
     "  info    describe a model file                   nerfc info RUN/model.nrf\n"
     "  demo    make a scene, train, evaluate, render   nerfc demo --out demo_out\n"
-    "  process photos or a video to a posed dataset    nerfc process IMAGES --out DATASET\n";
+    "  process photos or a video to a posed dataset    nerfc process IMAGES --out DATASET\n"
+    "  view    the interactive viewer in a browser     nerfc view --model FILE\n";
 
 int main(int argc, char **argv) {
     if (argc < 2) {
@@ -49,6 +50,7 @@ int main(int argc, char **argv) {
     if (!strcmp(cmd, "demo")) return nrf_cmd_demo(argc - 2, argv + 2);
     if (!strcmp(cmd, "export")) return nrf_cmd_export(argc - 2, argv + 2);
     if (!strcmp(cmd, "process")) return nrf_cmd_process(argc - 2, argv + 2);
+    if (!strcmp(cmd, "view")) return nrf_cmd_view(argc - 2, argv + 2);
     fprintf(stderr, "nerfc: unknown command '%s' (see nerfc --help)\n", cmd);
     return 2;
 }

@@ -320,6 +320,11 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                     B > 0 ? (double)ms.samples / B : 0.0, ms.live, ms.occupied);
             fflush(mf);
         }
+        if (job->hook) {
+            nrf_train_progress pr = {m->step, loss, psnr, lr, rps, el, eta};
+            double paused = job->hook(job->hook_user, m, &pr);
+            if (paused > 0) t_train0 += paused, last_ckpt += paused;
+        }
         int due = job->ckpt_steps > 0 ? m->step % job->ckpt_steps == 0
                                       : nrf_now() - last_ckpt > ckpt_every;
         if (due) {

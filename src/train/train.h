@@ -7,6 +7,20 @@
 
 #include <stdint.h>
 
+/* What a step reached, for a hook that watches training (the viewer). */
+typedef struct {
+    int64_t step;
+    double loss, psnr, lr, rays_per_sec;
+    double elapsed; /* training seconds in this process (paused time excluded) */
+    double eta;     /* seconds left by --steps or --time, < 0: unknown */
+} nrf_train_progress;
+
+/* Called on the training thread after every step that reached the parameters, with the model in
+ * a consistent state (between steps). It must not change the model; it may read it (copy a
+ * snapshot) and may block (pause). Returns the seconds it blocked, which the time budget leaves
+ * out. */
+typedef double (*nrf_train_hook)(void *user, const nrf_model *m, const nrf_train_progress *p);
+
 typedef struct {
     double t_start; /* nrf_now() at command start: --time covers the whole command */
     const char *data_dir;
@@ -16,6 +30,8 @@ typedef struct {
     double ckpt_seconds; /* checkpoint period in seconds (0: 300 s) */
     int64_t ckpt_steps;  /* > 0: checkpoint every this many steps instead */
     int resume;          /* append to metrics.jsonl instead of starting it */
+    nrf_train_hook hook; /* NULL: none (training is the same either way) */
+    void *hook_user;
     /* results */
     int64_t steps_done;
     int64_t skipped_steps; /* steps left out by the numerical guard */
