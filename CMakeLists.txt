@@ -103,6 +103,16 @@ if(BUILD_TESTING)
   add_test(NAME test_report_chromium COMMAND ${NRF_PYTHON}
     ${CMAKE_SOURCE_DIR}/tests/test_report_chromium.py $<TARGET_FILE:test_report>)
   set_tests_properties(test_report_chromium PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+  # The viewer: raw-socket protocol test, and the page in headless Chromium through Selenium
+  # (skipped without chromium, chromium-driver or python3-selenium); the browser test writes the
+  # README's screenshot to the build folder.
+  add_test(NAME test_viewer_protocol COMMAND ${NRF_PYTHON}
+    ${CMAKE_SOURCE_DIR}/tests/test_viewer_protocol.py $<TARGET_FILE:nerfc>)
+  add_test(NAME test_viewer COMMAND ${NRF_PYTHON} ${CMAKE_SOURCE_DIR}/tests/test_viewer.py
+    $<TARGET_FILE:nerfc>)
+  set_tests_properties(test_viewer_protocol test_viewer PROPERTIES TIMEOUT 1200)
+  set_tests_properties(test_viewer PROPERTIES ENVIRONMENT
+    "NRF_VIEWER_SCREENSHOT=${CMAKE_BINARY_DIR}/viewer_screenshot.png")
   # The fuzz targets' entry points over the seed corpus and past findings (fuzz/regress/).
   foreach(t image npy nrf transforms blender camera_path colmap_text colmap_bin)
     set(src ${CMAKE_SOURCE_DIR}/fuzz/fuzz_${t}.c)

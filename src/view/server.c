@@ -58,7 +58,7 @@ struct nrf_viewer {
     pthread_mutex_t mu;
     pthread_cond_t cv;
     pthread_t worker;
-    int worker_on, quit;
+    int worker_on, quit, lib_on;
     session s[NRF_VIEWER_MAX_CLIENTS];
     int n_clients, rr;
     uint64_t gen;
@@ -539,15 +539,26 @@ static int token_ok(struct mg_connection *c, const nrf_viewer *v) {
     return 0;
 }
 
+/* An error response written by hand (civetweb's own one is not sent on WebSocket upgrades). */
+static void send_error(struct mg_connection *c, int code, const char *text) {
+    const char *reason = code == 403   ? "Forbidden"
+                         : code == 404 ? "Not Found"
+                         : code == 405 ? "Method Not Allowed"
+                                       : "Service Unavailable";
+    mg_printf(c,
+              "HTTP/1.1 %d %s\r\nContent-Type: text/plain; charset=utf-8\r\n"
+              "Content-Length: %zu\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n%s\n",
+              code, reason, strlen(text) + 1, text);
+}
+
 static int begin_request(struct mg_connection *c) {
     nrf_viewer *v = viewer_of(c);
     if (v->loopback && !host_ok(mg_get_header(c, "Host"))) {
-        mg_send_http_error(c, 403, "%s", "Forbidden: the Host header must name 127.0.0.1");
+        send_error(c, 403, "Forbidden: the Host header must name 127.0.0.1");
         return 403;
     }
     if (v->need_token && !token_ok(c, v)) {
-        mg_send_http_error(c, 403, "%s",
-                           "Forbidden: open the address nerfc printed (with its token)");
+        send_error(c, 403, "Forbidden: open the address nerfc printed (with its token)");
         return 403;
     }
     return 0;
@@ -563,16 +574,17 @@ static int http_handler(struct mg_connection *c, void *data) {
     const struct mg_request_info *ri = mg_get_request_info(c);
     int head = !strcmp(ri->request_method, "HEAD");
     if (strcmp(ri->request_method, "GET") && !head) {
-        mg_send_http_error(c, 405, "%s", "Method Not Allowed");
+        send_error(c, 405, "Method Not Allowed");
         return 405;
     }
     const char *uri = ri->local_uri ? ri->local_uri : "";
+    if (ri->request_uri && strstr(ri->request_uri, "%00")) uri = ""; /* a NUL is no asset name */
     if (!strcmp(uri, "/")) uri = "/index.html";
     const nrf_view_asset *a = NULL;
     for (int i = 0; i < nrf_view_n_assets; i++)
         if (!strcmp(uri, nrf_view_assets[i].path)) a = &nrf_view_assets[i];
     if (!a) {
-        mg_send_http_error(c, 404, "%s", "Not Found");
+        send_error(c, 404, "Not Found");
         return 404;
     }
     char cookie[128] = "";
@@ -596,6 +608,10 @@ static int http_handler(struct mg_connection *c, void *data) {
 static int ws_connect(const struct mg_connection *cc, void *data) {
     nrf_viewer *v = data;
     struct mg_connection *c = (struct mg_connection *)cc;
+    if (v->need_token && !token_ok(c, v)) {
+        send_error(c, 403, "Forbidden: open the address nerfc printed (with its token)");
+        return 1;
+    }
     pthread_mutex_lock(&v->mu);
     int k = -1;
     for (int i = 0; i < NRF_VIEWER_MAX_CLIENTS && k < 0 && !v->quit; i++)
@@ -611,7 +627,7 @@ static int ws_connect(const struct mg_connection *cc, void *data) {
     }
     pthread_mutex_unlock(&v->mu);
     if (k < 0) {
-        mg_send_http_error(c, 503, "%s", "Too many viewers are connected (8)");
+        send_error(c, 503, "Too many viewers are connected (8)");
         return 1;
     }
     return 0;
@@ -839,6 +855,7 @@ void nrf_viewer_stop(nrf_viewer *v) {
     pthread_mutex_unlock(&v->mu);
     if (v->worker_on) pthread_join(v->worker, NULL);
     if (v->ctx) mg_stop(v->ctx);
+    if (v->lib_on) mg_exit_library();
     for (int i = 0; i < v->n_snap; i++) nrf_model_free(&v->snap[i]);
     pthread_mutex_destroy(&v->mu);
     pthread_cond_destroy(&v->cv);
@@ -920,7 +937,7 @@ nrf_status nrf_viewer_start(nrf_viewer **out, const nrf_viewer_opts *o, nrf_mode
         memset(&cb, 0, sizeof cb);
         cb.begin_request = begin_request;
         cb.log_message = log_message;
-        mg_init_library(MG_FEATURES_WEBSOCKET);
+        v->lib_on = mg_init_library(MG_FEATURES_WEBSOCKET) != 0;
         v->ctx = mg_start(&cb, v, options);
         if (!v->ctx)
             st = nrf_fail(NRF_ERR_IO,

@@ -1,0 +1,249 @@
+#!/usr/bin/env python3
+"""The viewer in a real browser: headless Chromium driven by Selenium (Debian's chromium,
+chromium-driver and python3-selenium).
+- `nerfc view`: the page loads with no console error and the first frame arrives; a mouse drag
+  changes the camera and the picture; the full-resolution still of a given camera, asked for
+  losslessly (PNG), matches `nerfc render --camera-path` of that camera (PSNR >= 45 dB); a camera
+  path made in the page (keyframes from the training cameras, downloaded as camera_path.json)
+  renders with `nerfc render --camera-path`, its end frames matching the page's stills of the
+  keyframes; a screenshot of the page is written (NRF_VIEWER_SCREENSHOT, for the README).
+- `nerfc train --viewer`: the stats advance (step, loss, chart history), pause holds the step,
+  resume lets it go on, and frames of the model in training arrive.
+Skipped (exit 77) without chromium, chromedriver or selenium.
+Usage: test_viewer.py PATH_TO_NERFC"""
+import base64
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import viewer_util as U  # noqa: E402
+
+NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
+passed = failed = 0
+
+
+def report(ok, name, detail=""):
+    global passed, failed
+    if ok:
+        passed += 1
+    else:
+        failed += 1
+        print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
+    return ok
+
+
+def browser(tmp):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    o = webdriver.ChromeOptions()
+    for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=900,600",
+              "--no-first-run", "--no-default-browser-check", "--hide-scrollbars",
+              "--user-data-dir=" + os.path.join(tmp, "profile")):
+        o.add_argument(a)
+    o.add_experimental_option("prefs", {"download.default_directory": tmp,
+                                        "download.prompt_for_download": False})
+    o.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    drv = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=o)
+    drv.set_script_timeout(300)
+    return drv
+
+
+def state(drv):
+    return drv.execute_script("return window.nerfc ? window.nerfc.state() : null")
+
+
+def wait_for(drv, cond, timeout, what):
+    t0, st = time.time(), None
+    while time.time() - t0 < timeout:
+        st = state(drv)
+        if st and cond(st):
+            return st
+        time.sleep(0.2)
+    raise TimeoutError("%s: not within %d s (state %s)" % (what, timeout, json.dumps(st)[:400]))
+
+
+def still(drv, c2w, fov, w, h):
+    b64 = drv.execute_async_script(
+        "const done = arguments[arguments.length - 1];"
+        "window.nerfc.still({c2w: arguments[0], fov: arguments[1], w: arguments[2], h: arguments[3],"
+        " format: 'png', mode: 'rgb', bg: [1, 1, 1]}).then(done);", c2w, fov, w, h)
+    return base64.b64decode(b64)
+
+
+def console_errors(drv):
+    return [e for e in drv.get_log("browser") if e.get("level") == "SEVERE"]
+
+
+def write_path(path, cams, w, h):
+    """A camera_path.json with the given (c2w 3x4 row-major, fov) entries."""
+    with open(path, "w") as f:
+        json.dump({"camera_type": "perspective", "render_width": w, "render_height": h, "fps": 1,
+                   "seconds": len(cams),
+                   "camera_path": [{"camera_to_world": list(c) + [0, 0, 0, 1], "fov": fov,
+                                    "aspect": w / h} for c, fov in cams]}, f)
+
+
+def view_tests(drv, tmp, model):
+    port = U.free_port()
+    # refined frames of 192 pixels at most: the test runs on a busy two-core machine
+    p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--threads", "2",
+                      "--max-res", "192"])
+    try:
+        t0 = time.time()
+        drv.get(url)
+        st = wait_for(drv, lambda s: s["frames"] > 0, 120, "first frame")
+        print("first frame after %.1f s: %r" % (time.time() - t0, st["lastFrame"]))
+        report(True, "the first frame arrives")
+        st = wait_for(drv, lambda s: s["lastFrame"]["full"] == 1, 120, "full-size frame")
+        errs = console_errors(drv)
+        report(not errs, "the page loads with no console error", "%r" % errs)
+
+        # a drag changes the camera and the picture
+        from selenium.webdriver.common.action_chains import ActionChains
+        from selenium.webdriver.common.by import By
+        d0, c0, seq0 = drv.execute_script("return window.nerfc.digest()"), st["c2w"], \
+            st["lastFrame"]["seq"]
+        canvas = drv.find_element(By.ID, "view")
+        ActionChains(drv).move_to_element(canvas).click_and_hold().move_by_offset(40, 10) \
+            .move_by_offset(60, 15).move_by_offset(40, 5).release().perform()
+        st = wait_for(drv, lambda s: s["lastFrame"]["seq"] > seq0 and s["lastFrame"]["full"] == 1,
+                      120, "a frame after the drag")
+        d1 = drv.execute_script("return window.nerfc.digest()")
+        moved = max(abs(a - b) for a, b in zip(c0, st["c2w"]))
+        report(moved > 0.05, "a drag changes the camera", "largest pose change %.3g" % moved)
+        report(d1 != d0, "a drag changes the picture")
+
+        # the lossless still of a camera matches nerfc render of it
+        w, h, fov, c2w = 96, 72, st["fov"], st["c2w"]
+        png = still(drv, c2w, fov, w, h)
+        a = U.png_decode(png)
+        cp = os.path.join(tmp, "one_camera.json")
+        write_path(cp, [(c2w, fov)], w, h)
+        b = U.render_camera_path(NERFC, model, cp, os.path.join(tmp, "render_one"))[0]
+        q = U.psnr(a, b)
+        print("still vs nerfc render: %.2f dB" % q)
+        report(q >= 45, "the lossless still matches nerfc render (>= 45 dB)", "%.2f dB" % q)
+
+        # a camera path made in the page: two training cameras as keyframes, downloaded
+        drv.find_element(By.ID, "kf-w").clear()
+        drv.find_element(By.ID, "kf-w").send_keys("64")
+        drv.find_element(By.ID, "kf-h").clear()
+        drv.find_element(By.ID, "kf-h").send_keys("48")
+        drv.find_element(By.ID, "kf-sec").clear()
+        drv.find_element(By.ID, "kf-sec").send_keys("1")
+        drv.find_element(By.ID, "kf-fps").clear()
+        drv.find_element(By.ID, "kf-fps").send_keys("5")
+        hello = drv.execute_script("return window.nerfc.hello()")
+        report(len(hello["cameras"]) == 8, "the training cameras are sent for the frustums",
+               "%d cameras" % len(hello["cameras"]))
+        keys = []
+        for k in (0, 2):
+            drv.execute_script("window.nerfc.jumpTo(arguments[0])", k)
+            time.sleep(0.3)
+            drv.find_element(By.ID, "kf-add").click()
+            s = state(drv)
+            keys.append((s["c2w"], s["fov"]))
+        dl = os.path.join(tmp, "camera_path.json")
+        drv.find_element(By.ID, "kf-save").click()
+        t0 = time.time()
+        while not os.path.exists(dl) and time.time() - t0 < 30:
+            time.sleep(0.2)
+        time.sleep(0.5)
+        if report(os.path.exists(dl), "the page downloads camera_path.json"):
+            with open(dl) as f:
+                path = json.load(f)
+            report(len(path["camera_path"]) == 5 and path["render_width"] == 64,
+                   "the path has seconds x fps entries at the size asked for",
+                   "%d entries, %r wide" % (len(path["camera_path"]), path["render_width"]))
+            frames = U.render_camera_path(NERFC, model, dl, os.path.join(tmp, "render_path"))
+            report(len(frames) == 5, "nerfc render --camera-path renders the page's path",
+                   "%d frames" % len(frames))
+            for name, (c2w, fov), fr in (("first", keys[0], frames[0]),
+                                         ("last", keys[1], frames[-1])):
+                q = U.psnr(U.png_decode(still(drv, c2w, fov, 64, 48)), fr)
+                report(q >= 45, "the path's %s frame is its keyframe (>= 45 dB)" % name,
+                       "%.2f dB" % q)
+        # a screenshot for the README
+        drv.execute_script("window.nerfc.setPose(arguments[0], arguments[1])", keys[0][0],
+                           keys[0][1])
+        time.sleep(0.3)
+        seq = state(drv)["lastFrame"]["seq"]
+        wait_for(drv, lambda s: s["lastFrame"]["seq"] > seq and s["lastFrame"]["full"] == 1, 120,
+                 "a frame for the screenshot")
+        shot = os.environ.get("NRF_VIEWER_SCREENSHOT") or os.path.join(tmp, "viewer.png")
+        drv.save_screenshot(shot)
+        report(os.path.getsize(shot) > 10000, "a screenshot of the page is written", shot)
+        errs = console_errors(drv)
+        report(not errs, "no console error after all of it", "%r" % errs)
+    finally:
+        rc = U.stop(p)
+        report(rc == 0, "nerfc view stops on Ctrl-C", "rc %r" % rc)
+
+
+def train_tests(drv, tmp, data):
+    port = U.free_port()
+    run = os.path.join(tmp, "run_viewer")
+    p, url = U.start([NERFC, "train", "--data", data, "--out", run, "--time", "600", "--viewer",
+                      "--port", str(port), "--viewer-share", "0.5", "--max-res", "96"] + U.TINY)
+    try:
+        drv.get(url)
+        st = wait_for(drv, lambda s: s["stats"] and s["stats"]["training"] and
+                      s["stats"]["step"] > 0, 120, "training stats")
+        s1 = st["stats"]["step"]
+        st = wait_for(drv, lambda s: s["stats"]["step"] > s1 + 5, 60, "the step advancing")
+        report(True, "the stats advance during train --viewer")
+        report(st["stats"]["loss"] > 0 and st["history"] > 1, "loss and the chart's history",
+               "%r" % st["stats"])
+        st = wait_for(drv, lambda s: s["frames"] > 0, 120, "a frame while training")
+        report(st["lastFrame"]["step"] > 0, "frames come from the model in training",
+               "%r" % st["lastFrame"])
+        from selenium.webdriver.common.by import By
+        drv.find_element(By.ID, "pause").click()
+        st = wait_for(drv, lambda s: s["stats"]["paused"], 30, "paused")
+        time.sleep(1.5)
+        a = state(drv)["stats"]["step"]
+        time.sleep(2)
+        b = state(drv)["stats"]["step"]
+        report(a == b, "pause holds the step", "%d -> %d" % (a, b))
+        drv.find_element(By.ID, "pause").click()
+        wait_for(drv, lambda s: s["stats"]["step"] > b + 3, 60, "the step after resume")
+        report(True, "resume lets training go on")
+        errs = console_errors(drv)
+        report(not errs, "no console error while training", "%r" % errs)
+    finally:
+        rc = U.stop(p)
+        report(rc == 130, "Ctrl-C stops train --viewer with 130 (model saved)", "rc %r" % rc)
+        report(os.path.exists(os.path.join(run, "model.nrf")), "the model is saved")
+
+
+def main():
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        print("SKIPPED: python3-selenium is not installed (sh scripts/install-deps.sh)")
+        return U.SKIP
+    if not shutil.which("chromedriver") or not (shutil.which("chromium") or
+                                               shutil.which("chromium-browser")):
+        print("SKIPPED: chromium or chromedriver is not installed (sh scripts/install-deps.sh)")
+        return U.SKIP
+    with tempfile.TemporaryDirectory(prefix="nrf_viewer_") as tmp:
+        data, model = U.train_tiny(NERFC, tmp)
+        drv = browser(tmp)
+        try:
+            for t in (view_tests, train_tests):
+                try:
+                    t(drv, tmp, model if t is view_tests else data)
+                except (TimeoutError, RuntimeError) as e:
+                    report(False, t.__name__, str(e))
+        finally:
+            drv.quit()
+    print("%d passed, %d failed" % (passed, failed))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,299 @@
+"""Helpers of the viewer tests (test_viewer.py, test_viewer_protocol.py): a small trained model,
+a nerfc view process, a raw WebSocket client, PNG decoding and PSNR. Standard library only."""
+import base64
+import json
+import math
+import os
+import socket
+import struct
+import subprocess
+import sys
+import time
+import zlib
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import test_cli_errors as T  # noqa: E402  (the PNG writer)
+
+SKIP = 77
+# a model that trains in seconds and renders fast: 4 hash levels of 2^12 entries, a 16^3 grid
+TINY = ["--levels", "4", "--log2-table", "12", "--grid-res", "16", "--batch-samples", "8192",
+        "--threads", "2", "--quiet"]
+
+
+def look_at(eye, target=(0, 0, 0), up=(0, 0, 1)):
+    """4x4 camera-to-world rows (OpenGL: looks down -z)."""
+    z = [eye[i] - target[i] for i in range(3)]
+    n = math.sqrt(sum(v * v for v in z))
+    z = [v / n for v in z]
+    x = [up[1] * z[2] - up[2] * z[1], up[2] * z[0] - up[0] * z[2], up[0] * z[1] - up[1] * z[0]]
+    n = math.sqrt(sum(v * v for v in x))
+    x = [v / n for v in x]
+    y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]]
+    return [[x[0], y[0], z[0], eye[0]], [x[1], y[1], z[1], eye[1]], [x[2], y[2], z[2], eye[2]],
+            [0, 0, 0, 1]]
+
+
+def make_dataset(d, side=32, n_train=8):
+    """A Blender-format dataset: a colour-graded disk seen from a ring of cameras."""
+    for split, n, off in (("train", n_train, 0.0), ("test", 2, 0.3)):
+        os.makedirs(os.path.join(d, split), exist_ok=True)
+        frames = []
+        for k in range(n):
+            a, el = 2 * math.pi * k / n + off, 0.5
+            eye = [4 * math.cos(a) * math.cos(el), 4 * math.sin(a) * math.cos(el),
+                   4 * math.sin(el)]
+            rows = []
+            for y in range(side):
+                row = []
+                for x in range(side):
+                    r2 = (x - side / 2 + 0.5) ** 2 + (y - side / 2 + 0.5) ** 2
+                    row.append((int(100 + 150 * x / side), int(60 + 150 * y / side), 120, 255)
+                               if r2 < (side / 3) ** 2 else (0, 0, 0, 0))
+                rows.append(row)
+            T.png_rgba(os.path.join(d, split, "r_%d.png" % k), side, side, rows)
+            frames.append({"file_path": "./%s/r_%d" % (split, k), "transform_matrix": look_at(eye)})
+        with open(os.path.join(d, "transforms_%s.json" % split), "w") as f:
+            json.dump({"camera_angle_x": 0.6911112070083618, "frames": frames}, f)
+
+
+def train_tiny(nerfc, tmp, steps=60):
+    data, run = os.path.join(tmp, "data"), os.path.join(tmp, "run")
+    make_dataset(data)
+    subprocess.run([nerfc, "train", "--data", data, "--out", run, "--steps", str(steps)] + TINY,
+                   check=True, timeout=300)
+    return data, os.path.join(run, "model.nrf")
+
+
+def free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def start(args, prefix="http://", timeout=60):
+    """Starts nerfc with args; returns (process, url) once it printed its address."""
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ, OMP_WAIT_POLICY="passive"))
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        line = p.stdout.readline()
+        if not line:
+            break
+        i = line.find(prefix)
+        if i >= 0:
+            return p, line[i:].strip()
+    p.kill()
+    raise RuntimeError("nerfc printed no address: %s" % p.stderr.read()[-2000:])
+
+
+def stop(p):
+    if p.poll() is None:
+        p.send_signal(2)
+        try:
+            p.wait(30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    return p.returncode
+
+
+def rss_kb(pid):
+    with open("/proc/%d/status" % pid) as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    return 0
+
+
+def http(port, raw, timeout=10):
+    """Sends raw bytes, returns what came back before the server closed (or timeout)."""
+    s = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+    try:
+        s.sendall(raw)
+        out = b""
+        while True:
+            try:
+                b = s.recv(65536)
+            except (socket.timeout, ConnectionResetError):
+                break
+            if not b:
+                break
+            out += b
+        return out
+    finally:
+        s.close()
+
+
+def status_of(resp):
+    try:
+        return int(resp.split(b" ", 2)[1])
+    except (IndexError, ValueError):
+        return None
+
+
+def get(port, path, headers=""):
+    return http(port, ("GET %s HTTP/1.1\r\nHost: 127.0.0.1:%d\r\n%sConnection: close\r\n\r\n"
+                       % (path, port, headers)).encode())
+
+
+class WS:
+    """A minimal WebSocket client over a raw socket (frames built by hand, so tests can break
+    them)."""
+
+    def __init__(self, port, path="/ws", headers="", timeout=20):
+        self.s = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.s.sendall(("GET %s HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nUpgrade: websocket\r\n"
+                        "Connection: Upgrade\r\nSec-WebSocket-Key: %s\r\n"
+                        "Sec-WebSocket-Version: 13\r\n%s\r\n" % (path, port, key, headers)).encode())
+        self.buf = b""
+        while b"\r\n\r\n" not in self.buf:
+            b = self.s.recv(4096)
+            if not b:
+                break
+            self.buf += b
+        head, _, self.buf = self.buf.partition(b"\r\n\r\n")
+        self.status = status_of(head)
+
+    def send_frame(self, payload, opcode=1, fin=True, mask=True, length=None):
+        n = len(payload) if length is None else length
+        b0 = (0x80 if fin else 0) | opcode
+        m = 0x80 if mask else 0
+        if n < 126:
+            head = struct.pack("!BB", b0, m | n)
+        elif n < 65536:
+            head = struct.pack("!BBH", b0, m | 126, n)
+        else:
+            head = struct.pack("!BBQ", b0, m | 127, n)
+        if mask:
+            k = os.urandom(4)
+            head += k
+            payload = bytes(c ^ k[i % 4] for i, c in enumerate(payload))
+        self.s.sendall(head + payload)
+
+    def send_json(self, o):
+        self.send_frame(json.dumps(o).encode())
+
+    def _need(self, n):
+        while len(self.buf) < n:
+            b = self.s.recv(65536)
+            if not b:
+                raise EOFError("closed")
+            self.buf += b
+
+    def recv(self):
+        """(opcode, payload) of the next frame; EOFError when the server closed."""
+        self._need(2)
+        b0, b1 = self.buf[0], self.buf[1]
+        n, off = b1 & 0x7F, 2
+        if n == 126:
+            self._need(4)
+            n, off = struct.unpack("!H", self.buf[2:4])[0], 4
+        elif n == 127:
+            self._need(10)
+            n, off = struct.unpack("!Q", self.buf[2:10])[0], 10
+        self._need(off + n)
+        payload, self.buf = self.buf[off:off + n], self.buf[off + n:]
+        return b0 & 0x0F, payload
+
+    def recv_until(self, want, timeout=60):
+        """The next message for which want(opcode, payload) holds (pings answered)."""
+        t0 = time.time()
+        while time.time() - t0 < timeout:
+            op, p = self.recv()
+            if op == 9:
+                self.send_frame(p, opcode=10)
+                continue
+            if op == 8:
+                raise EOFError("closed by the server")
+            if want(op, p):
+                return op, p
+        raise TimeoutError("no such message in %d s" % timeout)
+
+    def closed_soon(self, timeout=10):
+        """True when the server closes the connection within timeout."""
+        self.s.settimeout(timeout)
+        try:
+            while True:
+                op, _ = self.recv()
+                if op == 8:
+                    return True
+        except (EOFError, ConnectionResetError, BrokenPipeError):
+            return True
+        except socket.timeout:
+            return False
+
+    def close(self):
+        try:
+            self.s.close()
+        except OSError:
+            pass
+
+
+def frame_header(payload):
+    hl = struct.unpack("<I", payload[:4])[0]
+    return json.loads(payload[4:4 + hl]), payload[4 + hl:]
+
+
+def png_decode(data):
+    """8-bit RGB or RGBA PNG (non-interlaced) -> (w, h, channels, bytes)."""
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG"
+    pos, idat, w = 8, b"", 0
+    while pos < len(data):
+        n, tag = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + n]
+        if tag == b"IHDR":
+            w, h, depth, ctype, _, _, inter = struct.unpack(">IIBBBBB", body)
+            assert depth == 8 and ctype in (2, 6) and inter == 0, "unsupported PNG"
+            c = 3 if ctype == 2 else 4
+        elif tag == b"IDAT":
+            idat += body
+        pos += 12 + n
+    raw, stride = zlib.decompress(idat), w * c
+    out, prev = bytearray(), bytearray(stride)
+    for y in range(h):
+        f, line = raw[y * (stride + 1)], bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
+        for i in range(stride):
+            a = line[i - c] if i >= c else 0
+            b, cc = prev[i], prev[i - c] if i >= c else 0
+            if f == 1:
+                line[i] = (line[i] + a) & 255
+            elif f == 2:
+                line[i] = (line[i] + b) & 255
+            elif f == 3:
+                line[i] = (line[i] + (a + b) // 2) & 255
+            elif f == 4:
+                p = a + b - cc
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - cc)
+                line[i] = (line[i] + (a if pa <= pb and pa <= pc else b if pb <= pc else cc)) & 255
+        out += line
+        prev = line
+    return w, h, c, bytes(out)
+
+
+def psnr(a, b):
+    """PSNR in dB of two decoded PNGs of the same size (RGB only)."""
+    (wa, ha, ca, pa), (wb, hb, cb, pb) = a, b
+    assert (wa, ha) == (wb, hb), "sizes %dx%d and %dx%d" % (wa, ha, wb, hb)
+    se, n = 0, 0
+    for i in range(wa * ha):
+        for k in range(3):
+            d = pa[i * ca + k] - pb[i * cb + k]
+            se += d * d
+            n += 1
+    mse = se / n / (255.0 * 255.0)
+    return float("inf") if mse == 0 else -10 * math.log10(mse)
+
+
+def render_camera_path(nerfc, model, path_json, out):
+    """nerfc render --camera-path; returns the decoded frames."""
+    subprocess.run([nerfc, "render", "--model", model, "--camera-path", path_json, "--out", out,
+                    "--threads", "2"], check=True, timeout=600, capture_output=True)
+    names = sorted(n for n in os.listdir(out) if n.endswith(".png"))
+    frames = []
+    for n in names:
+        with open(os.path.join(out, n), "rb") as f:
+            frames.append(png_decode(f.read()))
+    return frames
