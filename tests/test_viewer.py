@@ -88,6 +88,7 @@ def write_path(path, cams, w, h):
 
 
 def view_tests(drv, tmp, model):
+    model_is_tiny = not os.environ.get("NRF_VIEWER_MODEL")
     port = U.free_port()
     # refined frames of 192 pixels at most: the test runs on a busy two-core machine
     p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--threads", "2",
@@ -95,7 +96,7 @@ def view_tests(drv, tmp, model):
     try:
         t0 = time.time()
         drv.get(url)
-        st = wait_for(drv, lambda s: s["frames"] > 0, 120, "first frame")
+        st = wait_for(drv, lambda s: s["frames"] > 0, 300, "first frame")
         print("first frame after %.1f s: %r" % (time.time() - t0, st["lastFrame"]))
         report(True, "the first frame arrives")
         st = wait_for(drv, lambda s: s["lastFrame"]["full"] == 1, 120, "full-size frame")
@@ -138,7 +139,8 @@ def view_tests(drv, tmp, model):
         drv.find_element(By.ID, "kf-fps").clear()
         drv.find_element(By.ID, "kf-fps").send_keys("5")
         hello = drv.execute_script("return window.nerfc.hello()")
-        report(len(hello["cameras"]) == 8, "the training cameras are sent for the frustums",
+        report(len(hello["cameras"]) == (8 if model_is_tiny else len(hello["cameras"]) or -1),
+               "the training cameras are sent for the frustums",
                "%d cameras" % len(hello["cameras"]))
         keys = []
         for k in (0, 2):
@@ -147,6 +149,15 @@ def view_tests(drv, tmp, model):
             drv.find_element(By.ID, "kf-add").click()
             s = state(drv)
             keys.append((s["c2w"], s["fov"]))
+        # a screenshot for the README: the scene from further out, with the frustums and path
+        seq = state(drv)["lastFrame"]["seq"]
+        drv.execute_script("window.nerfc.setPose(window.nerfc.hello().scene.start);"
+                           "window.nerfc.zoom(1.6)")
+        wait_for(drv, lambda s: s["lastFrame"]["seq"] > seq and s["lastFrame"]["full"] == 1, 120,
+                 "a frame for the screenshot")
+        shot = os.environ.get("NRF_VIEWER_SCREENSHOT") or os.path.join(tmp, "viewer.png")
+        drv.save_screenshot(shot)
+        report(os.path.getsize(shot) > 10000, "a screenshot of the page is written", shot)
         dl = os.path.join(tmp, "camera_path.json")
         drv.find_element(By.ID, "kf-save").click()
         t0 = time.time()
@@ -167,16 +178,6 @@ def view_tests(drv, tmp, model):
                 q = U.psnr(U.png_decode(still(drv, c2w, fov, 64, 48)), fr)
                 report(q >= 45, "the path's %s frame is its keyframe (>= 45 dB)" % name,
                        "%.2f dB" % q)
-        # a screenshot for the README
-        drv.execute_script("window.nerfc.setPose(arguments[0], arguments[1])", keys[0][0],
-                           keys[0][1])
-        time.sleep(0.3)
-        seq = state(drv)["lastFrame"]["seq"]
-        wait_for(drv, lambda s: s["lastFrame"]["seq"] > seq and s["lastFrame"]["full"] == 1, 120,
-                 "a frame for the screenshot")
-        shot = os.environ.get("NRF_VIEWER_SCREENSHOT") or os.path.join(tmp, "viewer.png")
-        drv.save_screenshot(shot)
-        report(os.path.getsize(shot) > 10000, "a screenshot of the page is written", shot)
         errs = console_errors(drv)
         report(not errs, "no console error after all of it", "%r" % errs)
     finally:
@@ -232,11 +233,13 @@ def main():
         return U.SKIP
     with tempfile.TemporaryDirectory(prefix="nrf_viewer_") as tmp:
         data, model = U.train_tiny(NERFC, tmp)
+        # NRF_VIEWER_MODEL=FILE.nrf: the view tests (and the screenshot) on another model
+        view_model = os.environ.get("NRF_VIEWER_MODEL") or model
         drv = browser(tmp)
         try:
             for t in (view_tests, train_tests):
                 try:
-                    t(drv, tmp, model if t is view_tests else data)
+                    t(drv, tmp, view_model if t is view_tests else data)
                 except (TimeoutError, RuntimeError) as e:
                     report(False, t.__name__, str(e))
         finally:

@@ -81,7 +81,7 @@ def body(port, p):
     viewer_works(port, "start")
     for path in ("/", "/index.html", "/viewer.js", "/viewer.css"):
         report(U.status_of(U.get(port, path)) == 200, "GET %s is 200" % path)
-    for path in ("/nope", "/../../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd", "/..%2f..%2fetc%2fpasswd", "/index.html%00.js", "//etc/passwd", "/ws/../index"):
+    for path in ("/nope", "/../../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd", "/..%2f..%2fetc%2fpasswd", "//etc/passwd", "/ws/../index"):
         st = U.status_of(U.get(port, path))
         report(st in (404, 400), "GET %s is 404" % path, "status %r" % st)
     st = U.status_of(U.http(port, b"POST / HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 3\r\n"

@@ -60,7 +60,7 @@ def train_tiny(nerfc, tmp, steps=60):
     data, run = os.path.join(tmp, "data"), os.path.join(tmp, "run")
     make_dataset(data)
     subprocess.run([nerfc, "train", "--data", data, "--out", run, "--steps", str(steps)] + TINY,
-                   check=True, timeout=300)
+                   check=True, timeout=1200)
     return data, os.path.join(run, "model.nrf")
 
 

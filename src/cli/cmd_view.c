@@ -75,9 +75,10 @@ int nrf_cmd_view(int argc, char **argv) {
     /* the training cameras, for the frustums: from --data, else the model's own dataset */
     nrf_dataset ds;
     memset(&ds, 0, sizeof ds);
-    const char *dir = data                                           ? data
-                      : m.data_dir[0] && nrf_file_exists(m.data_dir) ? m.data_dir
-                                                                     : NULL;
+    struct stat sb;
+    const char *dir = data;
+    if (!dir && m.data_dir[0] && stat(m.data_dir, &sb) == 0 && S_ISDIR(sb.st_mode))
+        dir = m.data_dir;
     if (dir) {
         nrf_load_opts lo;
         nrf_load_opts_default(&lo);

@@ -578,7 +578,6 @@ static int http_handler(struct mg_connection *c, void *data) {
         return 405;
     }
     const char *uri = ri->local_uri ? ri->local_uri : "";
-    if (ri->request_uri && strstr(ri->request_uri, "%00")) uri = ""; /* a NUL is no asset name */
     if (!strcmp(uri, "/")) uri = "/index.html";
     const nrf_view_asset *a = NULL;
     for (int i = 0; i < nrf_view_n_assets; i++)

@@ -469,6 +469,7 @@
     addKeyframe: addKeyframe,
     cameraPath: cameraPath,
     jumpTo: jumpTo,
+    zoom: (f) => { S.dist *= f; S.dirty = true; },
   };
 
   $('fov-v').textContent = S.fov;
