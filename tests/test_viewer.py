@@ -152,7 +152,8 @@ def view_tests(drv, tmp, model):
         # a screenshot for the README: the scene from further out, with the frustums and path
         seq = state(drv)["lastFrame"]["seq"]
         drv.execute_script("window.nerfc.setPose(window.nerfc.hello().scene.start);"
-                           "window.nerfc.zoom(1.6)")
+                           "window.nerfc.zoom(1.6); window.scrollTo(0, 0);"
+                           "document.getElementById('panel').scrollTop = 0")
         wait_for(drv, lambda s: s["lastFrame"]["seq"] > seq and s["lastFrame"]["full"] == 1, 120,
                  "a frame for the screenshot")
         shot = os.environ.get("NRF_VIEWER_SCREENSHOT") or os.path.join(tmp, "viewer.png")
