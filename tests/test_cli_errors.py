@@ -140,7 +140,7 @@ def body(tmp):
     report(rc == 0 and out and not err, "info on the good model", "rc %d %r" % (rc, err[:300]))
 
     # --help: exit 0, usage on stdout, nothing on stderr
-    for cmd in ["train", "eval", "render", "info", "demo"]:
+    for cmd in ["train", "eval", "render", "info", "demo", "view"]:
         rc, out, err = run([cmd, "--help"])
         report(rc == 0 and out.startswith("usage: nerfc %s" % cmd) and not err,
                "%s --help" % cmd, "rc %d stdout %r stderr %r" % (rc, out[:100], err[:200]))
@@ -153,12 +153,19 @@ def body(tmp):
     # unknown subcommand / options
     expect_error("unknown subcommand", ["frobnicate"], "'frobnicate'")
     expect_error("unknown subcommand like an option", ["--frobnicate"], "'--frobnicate'")
-    for cmd in ["train", "eval", "render", "demo"]:
+    for cmd in ["train", "eval", "render", "demo", "view"]:
         expect_error("%s: unknown option" % cmd, [cmd, "--bogus-option"], "--bogus-option")
         expect_error("%s: stray argument" % cmd, [cmd, "stray"], "stray")
     expect_error("train: unknown option after good ones",
                  ["train", "--data", good, "--out", os.path.join(tmp, "x"), "--colour", "red"],
                  "--colour")
+    expect_error("view: no model", ["view"], "--model")
+    expect_error("view: a missing model", ["view", "--model", os.path.join(tmp, "none.nrf")],
+                 "none.nrf")
+    expect_error("view: a bad port", ["view", "--model", model, "--port", "70000"], "--port")
+    expect_error("train: a viewer option without --viewer",
+                 ["train", "--data", good, "--out", os.path.join(tmp, "x"), "--port", "7008"],
+                 "--viewer")
     expect_error("info: option instead of file", ["info", "--bogus-option"], "--bogus-option")
     expect_error("info: two files", ["info", model, model], "FILE")
 
