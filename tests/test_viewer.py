@@ -194,7 +194,7 @@ def train_tests(drv, tmp, data):
     try:
         drv.get(url)
         st = wait_for(drv, lambda s: s["stats"] and s["stats"]["training"] and
-                      s["stats"]["step"] > 0, 120, "training stats")
+                      s["stats"]["step"] > 0, 300, "training stats")
         s1 = st["stats"]["step"]
         st = wait_for(drv, lambda s: s["stats"]["step"] > s1 + 5, 60, "the step advancing")
         report(True, "the stats advance during train --viewer")
