@@ -102,8 +102,7 @@ static void df_backward(nrf_field *f, const float *P, float *dP, int n, const fl
                        v->h0, v->H, v->enc, v->enc_dim, P + v->w0, n, v->enc_dim, v->H,
                        NRF_ACT_RELU);
     if (v->H >= v->enc_dim) /* g_h0 and h0 are free by now: they hold the gathered rows */
-        nrf_hashgrid_backward_compact(&v->grid, dP, n, v->u, v->g_enc, v->enc_dim, v->g_h0,
-                                      v->h0);
+        nrf_hashgrid_backward_compact(&v->grid, dP, n, v->u, v->g_enc, v->enc_dim, v->g_h0, v->h0);
     else
         nrf_hashgrid_backward(&v->grid, dP, n, v->u, v->g_enc, v->enc_dim);
 }

@@ -38,7 +38,7 @@ typedef struct {
     float *delta[NRF_PROP_MAX_LEVELS + 1], *sigma[NRF_PROP_MAX_LEVELS + 1];
     float *w[NRF_PROP_MAX_LEVELS + 1], *d_sig[NRF_PROP_MAX_LEVELS + 1];
     float *xyz, *dir;                  /* sample positions of the level being evaluated */
-    float *xyz_c, *sig_c; /* inference: the samples kept, gathered */
+    float *xyz_c, *sig_c;              /* inference: the samples kept, gathered */
     float *col, *d_col;                /* the field's colours [R ns_f][3] and their gradient */
     float *rgb, *depth, *opacity, *bg; /* per ray */
     float *scratch;                    /* [threads][stride] */
