@@ -5,7 +5,6 @@ camera moves (an orbit sent at 30 Hz), and the time from a still camera to its c
 Usage: python3 scripts/viewer_bench.py build/nerfc MODEL.nrf [--seconds 10] [--side 512]"""
 import argparse
 import json
-import math
 import os
 import sys
 import threading
@@ -13,13 +12,6 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 import viewer_util as U  # noqa: E402
-
-
-def orbit_pose(centre, up, radius, elev, az):
-    e = [centre[0] + radius * math.cos(elev) * math.cos(az),
-         centre[1] + radius * math.cos(elev) * math.sin(az), centre[2] + radius * math.sin(elev)]
-    m = U.look_at(e, centre, up)
-    return [v for row in m[:3] for v in row]
 
 
 def main():
@@ -56,7 +48,7 @@ def main():
         t0, az = time.time(), 0.0
         while time.time() - t0 < a.seconds:
             az += 0.03
-            ws.send_json(dict(cam, c2w=orbit_pose(centre, up, radius, elev, az)))
+            ws.send_json(dict(cam, c2w=U.orbit_pose(centre, up, radius, elev, az)))
             time.sleep(1 / 30)
         moving = [g for g in got if t0 + 1 <= g[0] <= t0 + a.seconds]  # after the first second
         frames = len(moving)
@@ -68,7 +60,7 @@ def main():
         n0 = len(got)
         az += 0.5
         t1 = time.time()
-        ws.send_json(dict(cam, c2w=orbit_pose(centre, up, radius, elev, az), moving=False))
+        ws.send_json(dict(cam, c2w=U.orbit_pose(centre, up, radius, elev, az), moving=False))
         still_s = None
         while time.time() - t1 < 300 and still_s is None:
             for g in got[n0:]:

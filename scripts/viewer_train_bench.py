@@ -6,7 +6,6 @@ without --viewer (bench/e2e.sh lego300).
 Usage: python3 scripts/viewer_train_bench.py build/nerfc DATA OUT [--time 300] [--share 0.25]"""
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -15,13 +14,6 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 import viewer_util as U  # noqa: E402
-
-
-def orbit_pose(centre, up, radius, elev, az):
-    e = [centre[0] + radius * math.cos(elev) * math.cos(az),
-         centre[1] + radius * math.cos(elev) * math.sin(az), centre[2] + radius * math.sin(elev)]
-    m = U.look_at(e, centre, up)
-    return [v for row in m[:3] for v in row]
 
 
 def main():
@@ -57,7 +49,7 @@ def main():
         while p.poll() is None:
             az += 0.03
             try:
-                ws.send_json(dict(cam, c2w=orbit_pose(sc["centre"], sc["up"], sc["radius"], 0.5,
+                ws.send_json(dict(cam, c2w=U.orbit_pose(sc["centre"], sc["up"], sc["radius"], 0.5,
                                                       az)))
             except OSError:
                 break

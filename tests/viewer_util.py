@@ -33,6 +33,14 @@ def look_at(eye, target=(0, 0, 0), up=(0, 0, 1)):
             [0, 0, 0, 1]]
 
 
+def orbit_pose(centre, up, radius, elev, az):
+    """Camera-to-world [3][4], row-major, on a circle around centre, looking at it."""
+    e = [centre[0] + radius * math.cos(elev) * math.cos(az),
+         centre[1] + radius * math.cos(elev) * math.sin(az), centre[2] + radius * math.sin(elev)]
+    m = look_at(e, centre, up)
+    return [v for row in m[:3] for v in row]
+
+
 def make_dataset(d, side=32, n_train=8):
     """A Blender-format dataset: a colour-graded disk seen from a ring of cameras."""
     for split, n, off in (("train", n_train, 0.0), ("test", 2, 0.3)):

@@ -206,19 +206,17 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     return m->n_marched;
 }
 
-/* Normalised distance of ray distance t (render/proposal.h's spacing). */
-static float s_of(const nrf_march *m, float t) {
-    if (!m->grid.contract) return (t - m->near) / (m->far - m->near);
-    float g = t < 1.0f ? 0.5f * t : 1.0f - 0.5f / t;
-    float g0 = m->near < 1.0f ? 0.5f * m->near : 1.0f - 0.5f / m->near;
-    float g1 = m->far < 1.0f ? 0.5f * m->far : 1.0f - 0.5f / m->far;
-    return (g - g0) / (g1 - g0);
+/* Normalised distance of ray distance t (render/proposal.h's spacing): with g0, g1 the
+ * spacing of near and far. */
+static float s_of(int contract, float g0, float g1, float t) {
+    return (nrf_spacing_g(contract, t) - g0) / (g1 - g0);
 }
 
 void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb) {
     /* d_rgb [n_rays][3] -> dP += */
     double ld = 0;
-    int n = m->n_rays;
+    int n = m->n_rays, ct = m->grid.contract;
+    float g0 = nrf_spacing_g(ct, m->near), g1 = nrf_spacing_g(ct, m->far);
 #pragma omp parallel reduction(+ : ld)
     {
         float *sc = m->dscratch + (size_t)omp_get_thread_num() * 4 * (size_t)m->max_per_ray;
@@ -235,7 +233,7 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
                 float T = 1.0f;
                 for (int j = 0; j < c; j++) {
                     float t = m->t[off + j], dl = m->delta[off + j];
-                    float a = s_of(m, t - 0.5f * dl), b = s_of(m, t + 0.5f * dl);
+                    float a = s_of(ct, g0, g1, t - 0.5f * dl), b = s_of(ct, g0, g1, t + 0.5f * dl);
                     mid[j] = 0.5f * (a + b);
                     wd[j] = b - a;
                     float al = 1.0f - expf(-m->sigma[off + j] * dl);

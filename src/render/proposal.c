@@ -15,24 +15,12 @@ const char *const nrf_proposal_stage_names[NRF_PROP_STAGES] = {
     "sampling",       "proposal forward",  "field forward", "composite + losses",
     "field backward", "proposal backward", "other"};
 
-static float g_of_t(int contract, float t) {
-    if (!contract) return t;
-    return t < 1.0f ? 0.5f * t : 1.0f - 0.5f / t;
-}
-
-static float t_of_g(int contract, float y) {
-    if (!contract) return y;
-    if (y < 0.5f) return 2.0f * y;
-    float q = 1.0f - y;
-    return q > 1e-7f ? 0.5f / q : 5e6f;
-}
-
 float nrf_proposal_s_of_t(const nrf_proposal *p, float t) {
-    return (g_of_t(p->contract, t) - p->g0) / (p->g1 - p->g0);
+    return (nrf_spacing_g(p->contract, t) - p->g0) / (p->g1 - p->g0);
 }
 
 float nrf_proposal_t_of_s(const nrf_proposal *p, float s) {
-    return t_of_g(p->contract, p->g0 + s * (p->g1 - p->g0));
+    return nrf_spacing_t(p->contract, p->g0 + s * (p->g1 - p->g0));
 }
 
 void nrf_proposal_free(nrf_proposal *p) {
@@ -74,8 +62,8 @@ nrf_status nrf_proposal_init(nrf_proposal *p, nrf_field *field, nrf_field *const
     p->contract = contract;
     memcpy(p->aabb, aabb, sizeof p->aabb);
     memcpy(p->aabb, aabb, sizeof p->aabb);
-    p->g0 = g_of_t(contract, near);
-    p->g1 = g_of_t(contract, far);
+    p->g0 = nrf_spacing_g(contract, near);
+    p->g1 = nrf_spacing_g(contract, far);
     p->max_rays = max_rays;
     p->anneal = 1.0f;
     p->pad = 0.01f;

@@ -85,6 +85,21 @@ static inline void nrf_space_from_unit(const float aabb[6], int contract, const 
     }
 }
 
+/* The ray-distance spacing of samplers and of the distortion loss: g(t) = t for bounded scenes;
+ * for unbounded ones t/2 up to distance 1, then 1 - 1/(2t) (even in distance, then in disparity),
+ * and its inverse. */
+static inline float nrf_spacing_g(int contract, float t) {
+    if (!contract) return t;
+    return t < 1.0f ? 0.5f * t : 1.0f - 0.5f / t;
+}
+
+static inline float nrf_spacing_t(int contract, float y) {
+    if (!contract) return y;
+    if (y < 0.5f) return 2.0f * y;
+    float q = 1.0f - y;
+    return q > 1e-7f ? 0.5f / q : 5e6f;
+}
+
 /* Normalised device coordinates for forward-facing captures (NeRF's ndc_rays): the frustum of
  * a camera of w x h pixels and focal f looking down -z, from the plane z = -near to infinity,
  * becomes [-1,1]^3 with straight rays. o, d (unit) are replaced by the NDC origin on the near
