@@ -117,14 +117,14 @@ int nrf_run_train(nrf_train_args *ta) {
     if (ds.unbounded && !ta->resume) {
         /* real capture: contracted space, cone-proportional steps (instant-ngp: 1/256) */
         cfg->contract = 1;
-        cfg->cone = 1.0 / 256.0;
+        if (!(ta->opts && nrf_opts_seen(ta->opts, "--cone-angle"))) cfg->cone = 1.0 / 256.0;
         /* smaller batches, more steps: on the fox at 120 s, 2^16 samples per batch give
          * 26.7 dB against 26.5 (2^17) and 25.2 (2^18, the synthetic scenes' default) */
         if (!strcmp(cfg->arch, "ngp") && !(ta->opts && nrf_opts_seen(ta->opts, "--batch-samples")))
             cfg->target_samples = 1 << 16;
         if (!strcmp(cfg->arch, "ngp"))
-            nrf_log("real capture: contracted space, steps growing as t/256, %d samples per batch",
-                    cfg->target_samples);
+            nrf_log("real capture: contracted space, steps growing as t*%g, %d samples per batch",
+                    cfg->cone, cfg->target_samples);
     }
     if (ds.ndc) {
         cfg->ndc = 1;
@@ -438,6 +438,9 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--feat", NRF_OPT_INT, &c->feat, 1, 8, "F", .help = "ngp features per level (default 2)"},
         {"--log2-table", NRF_OPT_INT, &c->log2_table, 8, 24, "T",
          .help = "ngp hash table entries per level, log2 (default 19)"},
+        {"--cone-angle", NRF_OPT_DOUBLE, &c->cone, 0, 0.25, "X",
+         .help = "ngp: march steps grow as t*X (0: a fixed step; default 1/256 on\n"
+                 "real captures, 0 on bounded scenes)"},
         {"--grid-res", NRF_OPT_INT, &c->grid_res, 8, 512, .multiple = 8,
          .help = "ngp occupancy grid cells per side, a multiple of 8 (default 128)"},
         {"--mlp-width", NRF_OPT_INT, &c->width, 2, 4096, .multiple = 2,

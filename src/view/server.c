@@ -75,8 +75,15 @@ struct nrf_viewer {
     int hn;
     double hist_every, hist_last;
     /* rendering */
-    double rps;       /* measured rays per second of this renderer */
-    double next_work; /* duty cycle while training: no frame before this time */
+    double rps; /* measured rays per second of this renderer */
+    /* Sharing the cores with training: the training thread opens the gate for a step (and runs
+     * that step on fewer threads) when the renderer has work and the time it held the gate stays
+     * within its duty; the renderer renders only inside an open gate. Frames then take cores
+     * from training, never a core training is using, and training never waits for a frame. */
+    int gate_open, in_band, want;         /* open for this step; rendering inside it; has a job */
+    int render_threads, train_full;       /* threads of a shared frame, of training alone */
+    double duty;                          /* share of the time the gate may be open */
+    double gate_t0, gate_time, gate_last; /* accounting since the first frame */
 };
 
 void nrf_viewer_opts_default(nrf_viewer_opts *o) {
@@ -216,10 +223,35 @@ static void release_model(nrf_viewer *v) {
     v->reading = -1;
 }
 
+/* While training: waits for the gate and enters it (1), or gives up when the viewer quits (0).
+ * Without training (or once it is done) the cores are the renderer's. mu not held. */
+static int gate_enter(nrf_viewer *v) {
+    if (!v->training) return 1;
+    pthread_mutex_lock(&v->mu);
+    while (!v->gate_open && !v->done && !v->quit) {
+        struct timespec ts;
+        clock_gettime(CLOCK_REALTIME, &ts);
+        ts.tv_nsec += 50 * 1000000L;
+        if (ts.tv_nsec >= 1000000000L) ts.tv_sec++, ts.tv_nsec -= 1000000000L;
+        pthread_cond_timedwait(&v->cv, &v->mu, &ts);
+    }
+    int ok = !v->quit;
+    if (ok) v->in_band = 1;
+    pthread_mutex_unlock(&v->mu);
+    return ok;
+}
+
+static void gate_exit(nrf_viewer *v) {
+    if (!v->training) return;
+    pthread_mutex_lock(&v->mu);
+    v->in_band = 0;
+    pthread_mutex_unlock(&v->mu);
+}
+
 /* Renders cam into b in bands of rows; between bands (when interruptible) gives up if session
  * k got a newer camera. Returns 1 done, 0 interrupted, -1 failed. mu not held. */
 static int render_bands(nrf_viewer *v, nrf_model *m, const nrf_camera *cam, const float bg[3],
-                        frame_buf *b, int k, uint64_t seq, int interruptible) {
+                        frame_buf *b, int k, uint64_t seq, int interruptible, double *secs) {
     int w = cam->w, h = cam->h;
     double band_rays = v->rps * 0.05;
     if (band_rays < 4096) band_rays = 4096;
@@ -227,6 +259,8 @@ static int render_bands(nrf_viewer *v, nrf_model *m, const nrf_camera *cam, cons
     if (rows < 1) rows = 1;
     for (int y0 = 0; y0 < h; y0 += rows) {
         int y1 = y0 + rows < h ? y0 + rows : h;
+        if (!gate_enter(v)) return 0;
+        double t0 = nrf_now();
 #pragma omp parallel for schedule(static)
         for (int y = y0; y < y1; y++)
             for (int x = 0; x < w; x++) {
@@ -235,9 +269,11 @@ static int render_bands(nrf_viewer *v, nrf_model *m, const nrf_camera *cam, cons
             }
         size_t i0 = (size_t)y0 * w;
         int n = (y1 - y0) * w;
-        if (nrf_model_render(m, n, b->o + 3 * i0, b->d + 3 * i0, bg, b->rgb + 3 * i0, b->depth + i0,
-                             b->opacity + i0) != NRF_OK)
-            return -1;
+        nrf_status st = nrf_model_render(m, n, b->o + 3 * i0, b->d + 3 * i0, bg, b->rgb + 3 * i0,
+                                         b->depth + i0, b->opacity + i0);
+        *secs += nrf_now() - t0;
+        gate_exit(v);
+        if (st != NRF_OK) return -1;
         if (interruptible && y1 < h) {
             pthread_mutex_lock(&v->mu);
             int stale = v->quit || !v->s[k].used || v->s[k].seq != seq;
@@ -305,11 +341,13 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     nrf_model *m = acquire_model(v, &step);
     if (!m) return; /* no snapshot yet: the session keeps its request */
     int threads = v->o.threads > 0 ? v->o.threads : v->ncores;
-    double duty = 1.0;
-    if (v->training) {
-        threads = clampi((int)lround(v->share * v->ncores), 1, v->ncores);
-        duty = v->share * v->ncores / threads;
-        if (duty > 1) duty = 1;
+    int shared = v->training && !v->done;
+    if (shared) {
+        threads = v->ncores > 1 ? clampi((int)lround(v->share * v->ncores), 1, v->ncores - 1) : 1;
+        v->render_threads = threads;
+        v->duty = v->share * v->ncores / threads;
+        if (v->duty > 1) v->duty = 1;
+        v->want = 1;
     }
     double rps = v->rps;
     int max_res = v->o.max_res;
@@ -342,19 +380,21 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     }
     nrf_camera cam;
     make_camera(v, r, w, h, &cam);
-    double t0 = nrf_now();
+    double secs = 0;
     int done = -1;
     if (frame_buf_reserve(b, (size_t)w * h))
-        done = render_bands(v, m, &cam, r->bg, b, j->k, j->seq, j->kind == 1);
-    double secs = nrf_now() - t0;
+        done = render_bands(v, m, &cam, r->bg, b, j->k, j->seq, j->kind == 1, &secs);
     unsigned char *img = NULL;
     size_t img_n = 0;
-    if (done == 1) {
+    if (done == 1 && gate_enter(v)) {
         nrf_view_to_rgb8(r->mode, w * h, b->rgb, b->depth, b->opacity, near, far, b->rgb8);
         nrf_status es = j->png ? nrf_view_encode_png(b->rgb8, w, h, &img, &img_n)
                                : nrf_view_encode_jpeg(
                                      b->rgb8, w, h, full ? JPEG_STILL : JPEG_MOVING, &img, &img_n);
         if (es != NRF_OK) done = -1;
+        gate_exit(v);
+    } else if (done == 1) {
+        done = 0; /* stopped while waiting */
     }
     char head[512];
     int hn = 0;
@@ -386,7 +426,7 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
         double x = rays / secs;
         v->rps = v->rps <= 0 ? x : 0.5 * v->rps + 0.5 * x;
     }
-    if (v->training && duty < 1) v->next_work = nrf_now() + secs * (1.0 / duty - 1.0);
+    v->want = 0;
     session *s = &v->s[j->k];
     if (done == 1 && s->used && s->gen == j->gen && j->kind != 2) {
         s->done_seq = j->seq;
@@ -415,7 +455,7 @@ static void *worker_main(void *arg) {
             continue;
         }
         job j;
-        if (now >= v->next_work && !(v->training && v->front < 0) && pick_job(v, now, &j)) {
+        if (!(v->training && v->front < 0) && pick_job(v, now, &j)) {
             run_job(v, &j, &b);
             continue;
         }
@@ -479,6 +519,8 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
     pthread_mutex_lock(&v->mu);
     if (v->paused) {
         double tp = nrf_now();
+        v->gate_open = 1; /* training is idle: frames may render meanwhile */
+        pthread_cond_broadcast(&v->cv);
         while (v->paused && !v->quit && !(v->stop && *v->stop)) {
             struct timespec ts;
             clock_gettime(CLOCK_REALTIME, &ts);
@@ -487,8 +529,26 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
             pthread_cond_timedwait(&v->cv, &v->mu, &ts);
         }
         paused = nrf_now() - tp;
+        v->gate_t0 += paused; /* the pause is not the renderer's time */
+        v->gate_time -= nrf_now() - tp;
     }
     pthread_mutex_unlock(&v->mu);
+    /* the gate for the next step: open while a band is being rendered (training does not wait
+     * for it), or when the renderer has a job and its time stays within its duty (at most a
+     * second of credit is kept) */
+    pthread_mutex_lock(&v->mu);
+    double now = nrf_now();
+    if (v->gate_open) v->gate_time += now - v->gate_last;
+    if (v->gate_t0 <= 0) v->gate_t0 = now;
+    double allowed = v->duty * (now - v->gate_t0);
+    if (v->gate_time < allowed - 1.0) v->gate_time = allowed - 1.0;
+    int open = v->in_band || (v->want && v->gate_time < allowed);
+    v->gate_open = open;
+    v->gate_last = now;
+    int nthreads = open ? v->train_full - v->render_threads : v->train_full;
+    if (open) pthread_cond_broadcast(&v->cv);
+    pthread_mutex_unlock(&v->mu);
+    omp_set_num_threads(nthreads > 0 ? nthreads : 1);
     return paused;
 }
 
@@ -497,7 +557,10 @@ void nrf_viewer_training_done(nrf_viewer *v) {
     pthread_mutex_lock(&v->mu);
     v->done = 1;
     v->paused = 0;
+    v->gate_open = 0;
+    pthread_cond_broadcast(&v->cv);
     pthread_mutex_unlock(&v->mu);
+    omp_set_num_threads(v->train_full); /* what follows training has every core again */
 }
 
 /* ---- HTTP ---- */
@@ -880,6 +943,9 @@ nrf_status nrf_viewer_start(nrf_viewer **out, const nrf_viewer_opts *o, nrf_mode
     v->share = o->share;
     v->front = v->reading = v->writing = -1;
     v->ncores = omp_get_max_threads();
+    v->train_full = v->ncores;
+    v->render_threads = 1;
+    v->duty = 0.5;
     v->rps = 0;
     v->hist_every = 0.2;
     v->hist_last = -1e9;
