@@ -384,17 +384,12 @@ static int occupied(const nrf_proposal *p, const float *x) {
  * [s_i, s_{i+1}] (outer bound, as the interlevel loss) reach eps. Returns the count. */
 static int bound_keep(int n, const float *s, int np, const float *sp, const float *wp, float eps,
                       int *keep) {
-    double acc_lo = 0, acc_hi = 0;
-    int a = 0, b = 0, lo_c = 0, hi_c = -1, kept = 0;
+    nrf_outer_walk it;
+    nrf_outer_begin(&it);
+    int kept = 0;
     for (int j = 0; j < n; j++) {
-        while (a <= np && sp[a] <= s[j]) a++;
-        while (b <= np && sp[b] <= s[j + 1]) b++;
-        int lo = a - 1, hi = b;
-        lo = lo < 0 ? 0 : lo > np - 1 ? np - 1 : lo;
-        hi = hi < 0 ? 0 : hi > np - 1 ? np - 1 : hi;
-        while (lo_c < lo) acc_lo += wp[lo_c++];
-        while (hi_c < hi) acc_hi += wp[++hi_c];
-        keep[j] = acc_hi - acc_lo >= eps;
+        int lo, hi;
+        keep[j] = nrf_outer_next(&it, s[j], s[j + 1], np, sp, wp, &lo, &hi) >= eps;
         kept += keep[j];
     }
     return kept;

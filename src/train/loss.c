@@ -1,6 +1,7 @@
 #include "train/loss.h"
 
 #include <math.h>
+#include <stddef.h>
 
 void nrf_weights_backward(int n, const float *sigma, const float *delta, const float *g,
                           float *d_sigma) {
@@ -23,25 +24,40 @@ void nrf_weights_backward(int n, const float *sigma, const float *delta, const f
     }
 }
 
-double nrf_distortion_loss(int n, const float *s, const float *w, float *g) {
-    /* pairwise term 2 sum_i w_i (m_i W_<i - S_<i); gradient
-     * dL/dw_k = 2 sum_j w_j |m_k - m_j| + 2/3 w_k (s_{k+1} - s_k) */
-    double W = 0, S = 0, pair = 0, uni = 0, Wall = 0, Sall = 0;
+/* Interval i of a ray: from the edges s when given, else from midpoints and widths. */
+static inline void interval_at(const float *s, const float *mid, const float *width, int i,
+                               double *m, double *ds) {
+    if (s) {
+        *m = 0.5 * ((double)s[i] + s[i + 1]);
+        *ds = (double)s[i + 1] - s[i];
+    } else {
+        *m = mid[i];
+        *ds = width[i];
+    }
+}
+
+/* The distortion loss on either form of intervals: the pairwise term
+ * 2 sum_i w_i (m_i W_<i - S_<i) with prefix sums W, S; gradient
+ * dL/dw_k = 2 sum_j w_j |m_k - m_j| + 2/3 w_k ds_k. */
+static double distortion(int n, const float *s, const float *mid, const float *width,
+                         const float *w, float *g) {
+    double W = 0, S = 0, pair = 0, uni = 0;
     for (int i = 0; i < n; i++) {
-        double m = 0.5 * ((double)s[i] + s[i + 1]), ds = (double)s[i + 1] - s[i];
+        double m, ds;
+        interval_at(s, mid, width, i, &m, &ds);
         pair += 2.0 * w[i] * (m * W - S);
         W += w[i];
         S += (double)w[i] * m;
         uni += (double)w[i] * w[i] * ds / 3.0;
     }
     if (g) {
-        Wall = W, Sall = S;
+        double Wall = W, Sall = S;
         W = 0, S = 0;
         for (int k = 0; k < n; k++) {
-            double m = 0.5 * ((double)s[k] + s[k + 1]), ds = (double)s[k + 1] - s[k];
+            double m, ds;
+            interval_at(s, mid, width, k, &m, &ds);
             double Wa = Wall - W - w[k], Sa = Sall - S - (double)w[k] * m; /* j > k */
-            double absum = (m * W - S) + (Sa - m * Wa);
-            g[k] = (float)(2.0 * absum + 2.0 / 3.0 * w[k] * ds);
+            g[k] = (float)(2.0 * ((m * W - S) + (Sa - m * Wa)) + 2.0 / 3.0 * w[k] * ds);
             W += w[k];
             S += (double)w[k] * m;
         }
@@ -49,31 +65,22 @@ double nrf_distortion_loss(int n, const float *s, const float *w, float *g) {
     return pair + uni;
 }
 
+double nrf_distortion_loss(int n, const float *s, const float *w, float *g) {
+    return distortion(n, s, NULL, NULL, w, g);
+}
+
 double nrf_interlevel_loss(int n, const float *s, const float *w, int np, const float *sp,
                            const float *wp, float *gp) {
-    /* outer_j = C[hi_j + 1] - C[lo_j], C the prefix sums of wp, lo_j = the last proposal edge
-     * <= s_j (clamped to [0, np-1]), hi_j = the first proposal edge > s_{j+1}, less one... as
-     * searchsorted(side=right): lo = #(sp <= s_j) - 1, hi = #(sp <= s_{j+1}), both clamped to
-     * [0, np-1]. Both walk forward with j (s and sp are sorted). */
     double loss = 0;
     if (gp)
         for (int m = 0; m < np; m++) gp[m] = 0.0f;
-    double acc_lo = 0, acc_hi = 0; /* sum_{m < lo_c} wp[m], sum_{m <= hi_c} wp[m] */
-    int a = 0, b = 0;              /* #(sp <= s_j), #(sp <= s_{j+1}) */
-    int lo_c = 0, hi_c = -1;
-    /* diff[m] accumulates gradient of outer_j over m in [lo_j, hi_j]: kept in gp as a
-     * difference array, prefix-summed at the end */
+    nrf_outer_walk it;
+    nrf_outer_begin(&it);
+    /* gp accumulates the gradient of outer_j over m in [lo_j, hi_j] as a difference array,
+     * prefix-summed at the end */
     for (int j = 0; j < n; j++) {
-        while (a <= np && sp[a] <= s[j]) a++;
-        while (b <= np && sp[b] <= s[j + 1]) b++;
-        int lo = a - 1, hi = b;
-        if (lo < 0) lo = 0;
-        if (lo > np - 1) lo = np - 1;
-        if (hi < 0) hi = 0;
-        if (hi > np - 1) hi = np - 1;
-        while (lo_c < lo) acc_lo += wp[lo_c++];
-        while (hi_c < hi) acc_hi += wp[++hi_c];
-        double outer = acc_hi - acc_lo;
+        int lo, hi;
+        double outer = nrf_outer_next(&it, s[j], s[j + 1], np, sp, wp, &lo, &hi);
         double r = (double)w[j] - outer;
         if (r > 0) {
             loss += r * r / ((double)w[j] + 1e-7);
@@ -91,24 +98,5 @@ double nrf_interlevel_loss(int n, const float *s, const float *w, int np, const 
 
 double nrf_distortion_loss_iv(int n, const float *mid, const float *width, const float *w,
                               float *g) {
-    double W = 0, S = 0, pair = 0, uni = 0;
-    for (int i = 0; i < n; i++) {
-        double m = mid[i];
-        pair += 2.0 * w[i] * (m * W - S);
-        W += w[i];
-        S += (double)w[i] * m;
-        uni += (double)w[i] * w[i] * width[i] / 3.0;
-    }
-    if (g) {
-        double Wall = W, Sall = S;
-        W = 0, S = 0;
-        for (int k = 0; k < n; k++) {
-            double m = mid[k];
-            double Wa = Wall - W - w[k], Sa = Sall - S - (double)w[k] * m;
-            g[k] = (float)(2.0 * ((m * W - S) + (Sa - m * Wa)) + 2.0 / 3.0 * w[k] * width[k]);
-            W += w[k];
-            S += (double)w[k] * m;
-        }
-    }
-    return pair + uni;
+    return distortion(n, NULL, mid, width, w, g);
 }

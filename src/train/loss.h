@@ -27,4 +27,33 @@ double nrf_distortion_loss_iv(int n, const float *mid, const float *width, const
 double nrf_interlevel_loss(int n, const float *s, const float *w, int np, const float *sp,
                            const float *wp, float *gp);
 
+/* The walk behind outer_j, shared by the interlevel loss and the proposal sampler's inference
+ * skipping: call nrf_outer_next for j = 0, 1, ... n-1 in order with the interval [s0, s1] =
+ * [s_j, s_{j+1}] (s and sp sorted, so the walk is O(n + np)). It returns outer_j and sets
+ * [*lo, *hi], the proposal intervals summed: lo = #(sp <= s0) - 1 and hi = #(sp <= s1)
+ * (searchsorted, side right), both clamped to [0, np-1]. */
+typedef struct {
+    int a, b, lo_c, hi_c;  /* #(sp <= s0), #(sp <= s1); the sums' extents */
+    double acc_lo, acc_hi; /* sum_{m < lo_c} wp[m], sum_{m <= hi_c} wp[m] */
+} nrf_outer_walk;
+
+static inline void nrf_outer_begin(nrf_outer_walk *it) {
+    it->a = it->b = it->lo_c = 0;
+    it->hi_c = -1;
+    it->acc_lo = it->acc_hi = 0;
+}
+
+static inline double nrf_outer_next(nrf_outer_walk *it, float s0, float s1, int np, const float *sp,
+                                    const float *wp, int *lo, int *hi) {
+    while (it->a <= np && sp[it->a] <= s0) it->a++;
+    while (it->b <= np && sp[it->b] <= s1) it->b++;
+    int l = it->a - 1, h = it->b;
+    l = l < 0 ? 0 : l > np - 1 ? np - 1 : l;
+    h = h < 0 ? 0 : h > np - 1 ? np - 1 : h;
+    while (it->lo_c < l) it->acc_lo += wp[it->lo_c++];
+    while (it->hi_c < h) it->acc_hi += wp[++it->hi_c];
+    *lo = l, *hi = h;
+    return it->acc_hi - it->acc_lo;
+}
+
 #endif

@@ -245,6 +245,7 @@ static void gate_exit(nrf_viewer *v) {
     if (!v->training) return;
     pthread_mutex_lock(&v->mu);
     v->in_band = 0;
+    pthread_cond_broadcast(&v->cv);
     pthread_mutex_unlock(&v->mu);
 }
 
@@ -253,8 +254,9 @@ static void gate_exit(nrf_viewer *v) {
 static int render_bands(nrf_viewer *v, nrf_model *m, const nrf_camera *cam, const float bg[3],
                         frame_buf *b, int k, uint64_t seq, int interruptible, double *secs) {
     int w = cam->w, h = cam->h;
-    double band_rays = v->rps * 0.05;
-    if (band_rays < 4096) band_rays = 4096;
+    int sharing = v->training && !v->done; /* bands of about 20 ms then, else 50 ms */
+    double band_rays = v->rps * (sharing ? 0.02 : 0.05);
+    if (band_rays < (sharing ? 1024 : 4096)) band_rays = sharing ? 1024 : 4096;
     int rows = interruptible ? (int)(band_rays / w) : h;
     if (rows < 1) rows = 1;
     for (int y0 = 0; y0 < h; y0 += rows) {
@@ -533,17 +535,30 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
         v->gate_time -= nrf_now() - tp;
     }
     pthread_mutex_unlock(&v->mu);
-    /* the gate for the next step: open while a band is being rendered (training does not wait
-     * for it), or when the renderer has a job and its time stays within its duty (at most a
-     * second of credit is kept) */
+    /* the gate for the next step: open when the renderer has a job and its time stays within
+     * its duty (at most a second of credit is kept) */
     pthread_mutex_lock(&v->mu);
     double now = nrf_now();
     if (v->gate_open) v->gate_time += now - v->gate_last;
     if (v->gate_t0 <= 0) v->gate_t0 = now;
     double allowed = v->duty * (now - v->gate_t0);
     if (v->gate_time < allowed - 1.0) v->gate_time = allowed - 1.0;
-    int open = v->in_band || (v->want && v->gate_time < allowed);
+    int open = v->want && v->gate_time < allowed;
     v->gate_open = open;
+    if (!open && v->in_band) {
+        /* the band in progress ends first (bands are short while training): training takes its
+         * cores back without ever sharing one */
+        while (v->in_band && !v->quit) {
+            struct timespec ts;
+            clock_gettime(CLOCK_REALTIME, &ts);
+            ts.tv_nsec += 2 * 1000000L;
+            if (ts.tv_nsec >= 1000000000L) ts.tv_sec++, ts.tv_nsec -= 1000000000L;
+            pthread_cond_timedwait(&v->cv, &v->mu, &ts);
+        }
+        double t1 = nrf_now();
+        v->gate_time += t1 - now;
+        now = t1;
+    }
     v->gate_last = now;
     int nthreads = open ? v->train_full - v->render_threads : v->train_full;
     if (open) pthread_cond_broadcast(&v->cv);
