@@ -156,7 +156,7 @@ static double psnr_cols(const float *a, const float *b, int w, int h, int x0) {
 static void test_field_code_gradient(void **state) {
     (void)state;
     enum { N = 6, C = 5 };
-    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, 0, C};
+    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, 0, C, 0};
     nrf_field *f = nrf_ngp_create(&sh);
     assert_non_null(f);
     assert_int_equal(f->cond_dim, C);
@@ -178,7 +178,7 @@ static void test_field_code_gradient(void **state) {
         for (int k = 0; k < 3; k++) wc[3 * i + k] = nrf_rng_f32(&rng) - 0.5f;
         for (int k = 0; k < C; k++) cond[C * i + k] = 2.0f * (nrf_rng_f32(&rng) - 0.5f);
     }
-    nrf_field_aux aux = {cond, dcond, NULL, NULL};
+    nrf_field_aux aux = {.cond = cond, .d_cond = dcond};
     f->aux = &aux;
     f->ops->forward(f, P, N, x, d, sg, rgb);
     f->ops->backward(f, P, dP, N, ws, wc);

@@ -151,7 +151,7 @@ static double field_loss(nrf_field *f, const float *P, int n, const float *x, co
 }
 
 static void field_input_grad(int contract) {
-    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract, 0};
+    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract, 0, 0};
     nrf_field *f = nrf_ngp_create(&sh);
     assert_non_null(f);
     assert_int_equal(f->input_grads, 1);
@@ -177,7 +177,7 @@ static void field_input_grad(int contract) {
     /* without aux: the plain backward; with it, the same parameter gradients plus inputs' */
     f->ops->forward(f, P, N, x, d, sg, rgb);
     f->ops->backward(f, P, dP0, N, ws, wc);
-    nrf_field_aux aux = {NULL, NULL, dx, dd};
+    nrf_field_aux aux = {.d_xyz = dx, .d_dir = dd};
     f->aux = &aux;
     f->ops->forward(f, P, N, x, d, sg, rgb);
     f->ops->backward(f, P, dP, N, ws, wc);

@@ -193,8 +193,8 @@ static void test_march_skips_empty_space(void **state) {
 
 /* Whole ngp field: backward against central differences of the float forward (a wiring
  * check across hash grid, both MLPs and the exp/sigmoid heads). */
-static void ngp_field_grad(int contract) {
-    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract, 0};
+static void ngp_field_grad(int contract, int bake) {
+    nrf_ngp_shape sh = {4, 2, 10, 4, 32, 16, {-1, -1, -1, 1, 1, 1}, contract, 0, bake};
     nrf_field *f = nrf_ngp_create(&sh);
     assert_non_null(f);
     enum { N = 6 };
@@ -205,7 +205,11 @@ static void ngp_field_grad(int contract) {
     nrf_rng_init(&rng, 5, 5);
     f->ops->init_params(f, P, &rng);
     for (size_t i = 0; i < ng; i++) P[i] = 0.5f * (nrf_rng_f32(&rng) - 0.5f); /* live grid */
-    float x[3 * N], d[3 * N], sg[N], rgb[3 * N], ws[N], wc[3 * N];
+    float x[3 * N], d[3 * N], sg[N], rgb[3 * N], ws[N], wc[3 * N], dif[3 * N], wd[3 * N];
+    /* bakeable: the loss also reads the diffuse colour (d_diffuse through the aux) */
+    nrf_field_aux aux = {.diffuse = dif, .d_diffuse = wd};
+    f->aux = bake ? &aux : NULL;
+    memset(dif, 0, sizeof dif);
     for (int i = 0; i < N; i++) {
         /* contracted: half the points lie outside the inner box */
         float span = contract ? 4.0f : 1.6f;
@@ -215,6 +219,7 @@ static void ngp_field_grad(int contract) {
         for (int k = 0; k < 3; k++) d[3 * i + k] = v[k] / n;
         ws[i] = 0.01f * (nrf_rng_f32(&rng) - 0.5f);
         for (int k = 0; k < 3; k++) wc[3 * i + k] = nrf_rng_f32(&rng) - 0.5f;
+        for (int k = 0; k < 3; k++) wd[3 * i + k] = bake ? nrf_rng_f32(&rng) - 0.5f : 0.0f;
     }
     f->ops->forward(f, P, N, x, d, sg, rgb);
     f->ops->backward(f, P, dP, N, ws, wc);
@@ -227,13 +232,15 @@ static void ngp_field_grad(int contract) {
         f->ops->forward(f, P, N, x, d, sg, rgb);
         for (int s = 0; s < N; s++) {
             lp += ws[s] * sg[s];
-            for (int k = 0; k < 3; k++) lp += wc[3 * s + k] * rgb[3 * s + k];
+            for (int k = 0; k < 3; k++)
+                lp += wc[3 * s + k] * rgb[3 * s + k] + wd[3 * s + k] * dif[3 * s + k];
         }
         P[i] = sv - h;
         f->ops->forward(f, P, N, x, d, sg, rgb);
         for (int s = 0; s < N; s++) {
             lm += ws[s] * sg[s];
-            for (int k = 0; k < 3; k++) lm += wc[3 * s + k] * rgb[3 * s + k];
+            for (int k = 0; k < 3; k++)
+                lm += wc[3 * s + k] * rgb[3 * s + k] + wd[3 * s + k] * dif[3 * s + k];
         }
         P[i] = sv;
         double fd = (lp - lm) / (2 * h);
@@ -242,6 +249,38 @@ static void ngp_field_grad(int contract) {
         if (fabs(fd) > 1e-4) nonzero++;
     }
     assert_true(checked > 200 && nonzero > 20);
+    if (bake) {
+        /* the diffuse colour and features do not depend on the direction; the view MLP on
+         * one sample's diffuse and features gives that sample's colour */
+        float dif2[3 * N], ft[NRF_BAKE_FEAT * N], ft2[NRF_BAKE_FEAT * N], d2[3 * N];
+        for (int i = 0; i < N; i++)
+            d2[3 * i] = d[3 * i + 2], d2[3 * i + 1] = -d[3 * i], d2[3 * i + 2] = d[3 * i + 1];
+        aux.feat = ft;
+        f->ops->forward(f, P, N, x, d, sg, rgb);
+        aux.diffuse = dif2, aux.feat = ft2;
+        float rgb2[3 * N];
+        f->ops->forward(f, P, N, x, d2, sg, rgb2);
+        assert_memory_equal(dif, dif2, sizeof dif);
+        assert_memory_equal(ft, ft2, sizeof ft);
+        nrf_view_mlp vm;
+        assert_int_equal(nrf_ngp_view_mlp(f, P, NULL, &vm), NRF_OK);
+        double maxe = 0, maxv = 0;
+        for (int i = 0; i < N; i++) {
+            float c[3];
+            nrf_view_mlp_eval(&vm, dif + 3 * i, ft + NRF_BAKE_FEAT * i, d + 3 * i, c);
+            for (int k = 0; k < 3; k++) {
+                maxe = fmax(maxe, fabs(c[k] - rgb[3 * i + k]));
+                maxv = fmax(maxv, fabs(rgb[3 * i + k] - rgb2[3 * i + k]));
+            }
+        }
+        assert_true(maxe < 1e-5);
+        assert_true(maxv > 1e-4); /* the colour itself does depend on the direction */
+        f->aux = NULL;
+    } else {
+        nrf_view_mlp vm;
+        assert_int_equal(nrf_ngp_view_mlp(f, P, NULL, &vm), NRF_ERR_ARG);
+        assert_int_equal(f->diffuse_feat, 0);
+    }
     free(P);
     free(dP);
     nrf_field_destroy(f);
@@ -249,12 +288,20 @@ static void ngp_field_grad(int contract) {
 
 static void test_ngp_field_grad(void **state) {
     (void)state;
-    ngp_field_grad(0);
+    ngp_field_grad(0, 0);
 }
 
 static void test_ngp_field_grad_contracted(void **state) {
     (void)state;
-    ngp_field_grad(1);
+    ngp_field_grad(1, 0);
+}
+
+/* The bake-friendly colour head (train --bakeable): the same check with a loss on the diffuse
+ * colour too, which must be view-independent. */
+static void test_ngp_field_grad_bakeable(void **state) {
+    (void)state;
+    ngp_field_grad(0, 1);
+    ngp_field_grad(1, 1);
 }
 
 /* The contraction maps all of space into the unit cube, is the identity (up to the affine map)
@@ -308,6 +355,7 @@ int main(void) {
         cmocka_unit_test(test_march_skips_empty_space),
         cmocka_unit_test(test_ngp_field_grad),
         cmocka_unit_test(test_ngp_field_grad_contracted),
+        cmocka_unit_test(test_ngp_field_grad_bakeable),
         cmocka_unit_test(test_space_contraction),
         cmocka_unit_test(test_march_cone_steps),
     };

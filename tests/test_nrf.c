@@ -812,7 +812,7 @@ static void test_model_shape_checked_before_allocation(void **state) {
     /* the parameters match a small grid, the occupancy grid (512^3 asked, 8 stored) does not */
     nrf_config cfg;
     nrf_config_default(&cfg, "ngp");
-    nrf_ngp_shape sh = {1, 1, 8, cfg.base_res, 1 << 19, cfg.hidden, {-1, -1, -1, 1, 1, 1}, 0, 0};
+    nrf_ngp_shape sh = {1, 1, 8, cfg.base_res, 1 << 19, cfg.hidden, {-1, -1, -1, 1, 1, 1}, 0, 0, 0};
     nrf_field *f = nrf_ngp_create(&sh);
     assert_non_null(f);
     size_t n = f->n_params;

@@ -328,6 +328,7 @@ static const struct {
     {"--camera-warmup", F_INT, offsetof(nrf_config, camera_warmup)},
     {"--camera-barf", F_DBL, offsetof(nrf_config, camera_barf)},
     {"--appearance", F_INT, offsetof(nrf_config, appearance)},
+    {"--bakeable", F_INT, offsetof(nrf_config, bakeable)},
 };
 
 static void field_text(const nrf_config *c, field_kind k, size_t off, char *out, size_t cap) {
@@ -472,6 +473,9 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "a learned appearance code of DIM floats per training image\n"
                  "conditions the colour head (NeRF-W; ngp only; default 0: off);\n"
                  "renders use the mean code, eval --appearance-fit fits one"},
+        {"--bakeable", NRF_OPT_FLAG, &c->bakeable,
+         .help = "ngp: the bake-friendly colour head (view-independent diffuse colour +\n"
+                 "features decoded with the direction by a tiny MLP), for export baked"},
         {"--viewer", NRF_OPT_FLAG, &ta.viewer,
          .help = "serve the interactive viewer while training (nerfc view --help); the\n"
                  "address is printed, and serving ends with the run"},

@@ -20,6 +20,12 @@ typedef struct {
     const float *cond;    /* forward: [n][cond_dim] per-sample conditioning, or NULL */
     float *d_cond;        /* backward: dL/dcond [n][cond_dim] is written, or NULL */
     float *d_xyz, *d_dir; /* backward: dL/dxyz, dL/ddir [n][3] are written, or NULL */
+    /* fields with a view-independent colour (nrf_field.diffuse_feat > 0, the bake-friendly
+     * head): forward writes diffuse [n][3] in [0,1] and feat [n][diffuse_feat] in [0,1] where
+     * non-NULL; backward adds d_diffuse [n][3] (dL/ddiffuse, or NULL) to the parameters'
+     * gradient on top of the colour's */
+    float *diffuse, *feat;
+    const float *d_diffuse;
 } nrf_field_aux;
 
 typedef struct {
@@ -44,6 +50,8 @@ struct nrf_field {
     int cond_dim;             /* width of the conditioning input (0: none) */
     int input_grads;          /* 1: backward can write d_xyz and d_dir */
     const nrf_field_aux *aux; /* see nrf_field_aux; NULL between calls */
+    int diffuse_feat;         /* > 0: a view-independent diffuse colour and this many features
+                                 decoded with the direction (nrf_field_aux.diffuse, .feat) */
 };
 
 static inline void nrf_field_destroy(nrf_field *f) {
@@ -74,8 +82,31 @@ typedef struct {
     float aabb[6]; /* min xyz, max xyz of the region the grid covers */
     int contract;  /* 1: aabb is the inner box of a contracted unbounded space (scene/space.h) */
     int cond_dim;  /* conditioning inputs of the colour MLP (0: none; at most 64) */
+    int bakeable;  /* 1: the bake-friendly colour head (below) */
 } nrf_ngp_shape;
 nrf_field *nrf_ngp_create(const nrf_ngp_shape *s);
+/* The bake-friendly colour head (bakeable = 1; SNeRG's deferred shading): the density MLP gives
+ * log-density, diffuse logits a [3] and feature logits [NRF_BAKE_FEAT]; diffuse = sigmoid(a)
+ * and feat = sigmoid(.) depend on the position only, and a view MLP of NRF_BAKE_HIDDEN units
+ * reads [diffuse | feat | SH4(d) | cond] -> ReLU -> ReLU -> r [3] (linear), colour =
+ * sigmoid(a + r). A baked asset stores sigma, diffuse and feat per voxel and runs the view MLP
+ * once per pixel on the composited values (nrf_ngp_view_mlp). */
+#define NRF_BAKE_FEAT 4
+#define NRF_BAKE_HIDDEN 16
+#define NRF_BAKE_IN (3 + NRF_BAKE_FEAT + 16) /* view MLP inputs without conditioning */
+typedef struct {
+    float w0[NRF_BAKE_IN][NRF_BAKE_HIDDEN], b0[NRF_BAKE_HIDDEN];
+    float w1[NRF_BAKE_HIDDEN][NRF_BAKE_HIDDEN], b1[NRF_BAKE_HIDDEN];
+    float w2[NRF_BAKE_HIDDEN][3], b2[3];
+} nrf_view_mlp;
+/* The view MLP of a bakeable ngp field with parameters P; cond [cond_dim] (or NULL: zero) is
+ * folded into the first bias. NRF_ERR_ARG for a field without the head. */
+nrf_status nrf_ngp_view_mlp(const nrf_field *f, const float *P, const float *cond,
+                            nrf_view_mlp *out);
+/* The view MLP on one composited sample: diffuse [3], feat [NRF_BAKE_FEAT], unit dir [3] ->
+ * rgb [3] = sigmoid(logit(diffuse) + r) (diffuse clamped to [1/512, 1 - 1/512]). */
+void nrf_view_mlp_eval(const nrf_view_mlp *v, const float *diffuse, const float *feat,
+                       const float *dir, float *rgb);
 /* Parameter ranges for per-group optimiser settings: [0, grid_params) is the hash table. */
 size_t nrf_ngp_grid_params(const nrf_field *f);
 /* Coarse-to-fine (BARF): level l of the encoding is weighted by

@@ -103,6 +103,7 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "cone", c->cone);
     cJSON_AddNumberToObject(o, "no_compact", c->no_compact);
     cJSON_AddNumberToObject(o, "appearance", c->appearance);
+    cJSON_AddNumberToObject(o, "bakeable", c->bakeable);
     cJSON_AddNumberToObject(o, "ndc", c->ndc);
     cJSON_AddNumberToObject(o, "ndc_w", c->ndc_w);
     cJSON_AddNumberToObject(o, "ndc_h", c->ndc_h);
@@ -200,6 +201,7 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("cone", cone, double);
     GETN("no_compact", no_compact, int);
     GETN("appearance", appearance, int);
+    GETN("bakeable", bakeable, int);
     GETN("ndc", ndc, int);
     GETN("ndc_w", ndc_w, double);
     GETN("ndc_h", ndc_h, double);
@@ -320,7 +322,14 @@ nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, const nrf_model
                         NRF_APPEARANCE_MAX_DIM);
     if (cfg->appearance > 0 && g->n_images < 1)
         return nrf_fail(NRF_ERR_ARG, "appearance codes need the number of training images");
+    if (cfg->bakeable < 0 || cfg->bakeable > 1)
+        return nrf_fail(NRF_ERR_ARG, "bakeable %d: 0 or 1", cfg->bakeable);
     nrf_status s = ops->create(m, g);
+    const float *gp;
+    if (s == NRF_OK && cfg->bakeable && !nrf_model_geometry_field(m, &gp)->diffuse_feat)
+        s = nrf_fail(NRF_ERR_ARG, "--bakeable: the %s architecture has no bake-friendly colour "
+                                  "head (use --field ngp)",
+                     ops->name);
     if (s == NRF_OK) {
         /* per-image parameters after the architecture's: camera corrections */
         m->n_field_params = m->n_params;

@@ -46,6 +46,7 @@ typedef struct {
     double interlevel;          /* interlevel loss weight (1) */
     int anneal_steps;           /* steps over which proposal weights anneal from flat (1000) */
     int appearance;             /* floats per per-image appearance code (0: none; at most 64) */
+    int bakeable;               /* 1: the bake-friendly colour head (nrf_ngp_shape.bakeable) */
     int ndc;                    /* rays are mapped to NDC (forward-facing scenes), with: */
     double ndc_w, ndc_h, ndc_f; /* the training images' width, height and focal */
     /* how the training data was loaded (scene/load.h), reused by eval and render */

@@ -277,7 +277,7 @@ nrf_status nrf_march_input_grads(nrf_march *m, int on) {
     if (on && !m->field->input_grads)
         return nrf_fail(NRF_ERR_ARG, "field %s has no input gradients", m->field->ops->name);
     m->input_grads = on;
-    m->aux = (nrf_field_aux){NULL, NULL, on ? m->d_xyz : NULL, on ? m->d_dir : NULL};
+    m->aux = (nrf_field_aux){.d_xyz = on ? m->d_xyz : NULL, .d_dir = on ? m->d_dir : NULL};
     return NRF_OK;
 }
 
