@@ -16,5 +16,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t n) {
     nrf_mf_close(r);
     nrf_model m;
     if (fuzz_verdict("model", nrf_model_load(&m, p, 64, 1)) == NRF_OK) nrf_model_free(&m);
+    /* for inference only (render, eval): the load-only architectures (baked assets) too */
+    if (nrf_model_load(&m, p, 64, 0) == NRF_OK) nrf_model_free(&m);
     return 0;
 }

@@ -2,8 +2,11 @@
 
 #include "core/fs.h"
 #include "core/log.h"
+#include "export/bake.h"
 #include "export/mesh.h"
 #include "export/points.h"
+#include "model/arch_baked.h"
+#include "view/view.h"
 #include "scene/load.h"
 #include "train/cameras.h"
 
@@ -18,12 +21,25 @@ static const char *export_help =
     "usage: nerfc export mesh --model FILE --out mesh.ply|mesh.obj [options]\n"
     "       nerfc export points --model FILE --out points.ply [options]\n"
     "       nerfc export cameras --model FILE --out cameras.json\n"
+    "       nerfc export baked --model FILE --out DIR [options]\n"
     "\n"
     "mesh: the surface at a density threshold (marching cubes), with normals and colours.\n"
     "points: a point cloud of the surfaces seen from a set of views.\n"
     "cameras: the training poses (refined by train --optimize-cameras) as transforms.json.\n"
-    "nerfc export mesh --help, export points --help and export cameras --help list their\n"
-    "options.\n";
+    "baked: a sparse 8-bit lattice for real-time rendering (a model trained with --bakeable).\n"
+    "nerfc export mesh --help, export points --help, export cameras --help and export baked\n"
+    "--help list their options.\n";
+
+static const char *baked_usage =
+    "usage: nerfc export baked --model FILE --out DIR [options]\n"
+    "\n"
+    "Bakes a model trained with --bakeable into DIR/baked.nrf (docs/baked.md): the occupied\n"
+    "blocks of a lattice over the scene box (contracted space for unbounded scenes), each\n"
+    "point holding density, diffuse colour and features in 8 bits, and the tiny view MLP.\n"
+    "nerfc render --baked DIR and nerfc eval --baked DIR render it on the CPU;\n"
+    "DIR/index.html renders it in a browser (WebGL2) when the folder is served over HTTP,\n"
+    "e.g. by nerfc view --baked DIR.\n"
+    "\n";
 
 static const char *cameras_usage =
     "usage: nerfc export cameras --model FILE --out cameras.json\n"
@@ -272,7 +288,82 @@ static int export_cameras(int argc, char **argv) {
     return 0;
 }
 
+/* The page that renders DIR/baked.nrf in a browser (view/assets/baked.html). */
+static nrf_status write_page(const char *dir) {
+    char path[4096];
+    NRF_TRY(nrf_path_join(path, sizeof path, dir, "index.html"));
+    for (int i = 0; i < nrf_view_n_assets; i++)
+        if (!strcmp(nrf_view_assets[i].path, "/baked.html"))
+            return nrf_write_file_atomic(path, nrf_view_assets[i].data, nrf_view_assets[i].size);
+    return nrf_fail(NRF_ERR_STATE, "the baked page is not built in");
+}
+
+static int export_baked(int argc, char **argv) {
+    const char *cmd = "export baked", *model = NULL, *out = NULL;
+    nrf_bake_opts bo = {512, 1.0f};
+    int threads = 0;
+    nrf_opt opts[] = {
+        {"--model", NRF_OPT_PATH, &model, .help = "model file trained with --bakeable (required)"},
+        {"--out", NRF_OPT_PATH, &out, .help = "output folder (required)"},
+        {"--res", NRF_OPT_INT, &bo.res, 8, NRF_BAKED_MAX_RES, .multiple = 8,
+         .help = "lattice cells per side, a multiple of 8 (default 512)"},
+        {"--step", NRF_OPT_FLOAT, &bo.step, 0.05, 8, "CELLS",
+         .help = "ray-march step of the renderers in cells (default 1)"},
+        {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
+    };
+    nrf_cmd c = NRF_CMD(cmd, baked_usage, opts);
+    int prc = nrf_opts_parse(&c, argc, argv);
+    if (prc >= 0) return prc;
+    if (threads > 0) omp_set_num_threads(threads);
+    if (!model || !out) {
+        fprintf(stderr, "nerfc export baked: needs --model FILE and --out DIR\n");
+        return 2;
+    }
+    char asset[4096];
+    if (nrf_mkdirs(out) != NRF_OK ||
+        nrf_path_join(asset, sizeof asset, out, "baked.nrf") != NRF_OK ||
+        probe_output(asset) != NRF_OK)
+        return nrf_cli_error(cmd);
+    nrf_model m;
+    if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
+    double t0 = nrf_now();
+    nrf_baked b;
+    if (nrf_bake(&m, &bo, &b) != NRF_OK) {
+        nrf_model_free(&m);
+        nrf_fail_prefix(NRF_ERR_ARG, "%s", model);
+        return nrf_cli_error(cmd);
+    }
+    /* the baked model keeps the scene (frame, views, range, box) and the loading options */
+    nrf_config cfg = m.cfg;
+    snprintf(cfg.arch, sizeof cfg.arch, "baked");
+    cfg.appearance = 0, cfg.optimize_cameras = 0;
+    nrf_model bm;
+    nrf_status s = nrf_model_create(&bm, &cfg, NRF_GEOM(m.near, m.far, m.aabb, 0, 0), 0);
+    if (s == NRF_OK) {
+        nrf_baked_model_adopt(&bm, &b);
+        bm.views = m.views;
+        memcpy(bm.frame, m.frame, sizeof bm.frame);
+        bm.has_frame = m.has_frame;
+        bm.step = m.step;
+        memcpy(bm.data_dir, m.data_dir, sizeof bm.data_dir);
+        s = nrf_model_save(&bm, asset);
+        if (s == NRF_OK) s = write_page(out);
+        nrf_model_free(&bm);
+    }
+    nrf_baked_free(&b);
+    nrf_model_free(&m);
+    if (s != NRF_OK) return nrf_cli_error(cmd);
+    FILE *fp = fopen(asset, "rb");
+    long size = -1;
+    if (fp && fseek(fp, 0, SEEK_END) == 0) size = ftell(fp);
+    if (fp) fclose(fp);
+    nrf_log("wrote %s (%.1f MB) and %s/index.html in %.1fs", asset, (double)size / 1e6, out,
+            nrf_now() - t0);
+    return 0;
+}
+
 int nrf_cmd_export(int argc, char **argv) {
+    if (argc >= 1 && !strcmp(argv[0], "baked")) return export_baked(argc - 1, argv + 1);
     if (argc >= 1 && !strcmp(argv[0], "mesh")) return export_mesh(argc - 1, argv + 1);
     if (argc >= 1 && !strcmp(argv[0], "points")) return export_points(argc - 1, argv + 1);
     if (argc >= 1 && !strcmp(argv[0], "cameras")) return export_cameras(argc - 1, argv + 1);
@@ -282,11 +373,12 @@ int nrf_cmd_export(int argc, char **argv) {
     }
     if (argc == 0)
         fprintf(stderr,
-                "nerfc export: needs 'mesh', 'points' or 'cameras' (see nerfc export --help)\n");
+                "nerfc export: needs 'mesh', 'points', 'cameras' or 'baked' (see nerfc export "
+                "--help)\n");
     else
         fprintf(stderr,
-                "nerfc export: unknown export '%s': use mesh, points or cameras (see nerfc "
-                "export --help)\n",
+                "nerfc export: unknown export '%s': use mesh, points, cameras or baked (see "
+                "nerfc export --help)\n",
                 argv[0]);
     return 2;
 }

@@ -327,8 +327,9 @@ nrf_status nrf_model_create(nrf_model *m, const nrf_config *cfg, const nrf_model
     nrf_status s = ops->create(m, g);
     const float *gp;
     if (s == NRF_OK && cfg->bakeable && !nrf_model_geometry_field(m, &gp)->diffuse_feat)
-        s = nrf_fail(NRF_ERR_ARG, "--bakeable: the %s architecture has no bake-friendly colour "
-                                  "head (use --field ngp)",
+        s = nrf_fail(NRF_ERR_ARG,
+                     "--bakeable: the %s architecture has no bake-friendly colour "
+                     "head (use --field ngp)",
                      ops->name);
     if (s == NRF_OK) {
         /* per-image parameters after the architecture's: camera corrections */
@@ -469,6 +470,41 @@ nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const fl
     }
     nrf_free(sig);
     nrf_free(cond);
+    return NRF_OK;
+}
+
+nrf_status nrf_model_diffuse(const nrf_model *m, int n, const float *xyz, float *sigma,
+                             float *diffuse, float *feat, int batch) {
+    const float *P;
+    nrf_field *f = nrf_model_geometry_field(m, &P);
+    if (!f->diffuse_feat)
+        return nrf_fail(NRF_ERR_ARG, "the model has no view-independent colour (train --bakeable)");
+    if (batch <= 0) batch = m->ops->query_batch;
+    NRF_TRY(f->ops->reserve(f, batch));
+    float *sig = nrf_alloc(sizeof(float) * (size_t)batch),
+          *dir = nrf_alloc(sizeof(float) * 3 * (size_t)batch),
+          *rgb = nrf_alloc(sizeof(float) * 3 * (size_t)batch);
+    if (!sig || !dir || !rgb) {
+        nrf_free(sig);
+        nrf_free(dir);
+        nrf_free(rgb);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for a batch of %d samples", batch);
+    }
+    for (int i = 0; i < batch; i++) dir[3 * i] = dir[3 * i + 1] = 0, dir[3 * i + 2] = 1;
+    nrf_field_aux aux;
+    memset(&aux, 0, sizeof aux);
+    for (int i0 = 0; i0 < n; i0 += batch) {
+        int cnt = n - i0 < batch ? n - i0 : batch;
+        aux.diffuse = diffuse + 3 * (size_t)i0;
+        aux.feat = feat ? feat + (size_t)f->diffuse_feat * i0 : NULL;
+        f->aux = &aux;
+        f->ops->forward(f, P, cnt, xyz + 3 * (size_t)i0, dir, sig, rgb);
+        f->aux = NULL;
+        for (int i = 0; sigma && i < cnt; i++) sigma[i0 + i] = clean_sigma(sig[i]);
+    }
+    nrf_free(sig);
+    nrf_free(dir);
+    nrf_free(rgb);
     return NRF_OK;
 }
 

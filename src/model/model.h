@@ -180,7 +180,8 @@ typedef struct {
 /* For architectures: NRF_OK when the file's tensor `name` holds exactly `want` values. */
 nrf_status nrf_model_expect_tensor(const nrf_mf *r, const char *name, size_t want);
 
-/* The registered architectures (model/registry.c); NULL for an unknown name. */
+/* The registered architectures (model/registry.c); NULL for an unknown name. nrf_model_arch also
+ * finds the load-only ones (made by export: "baked"), which count/at do not list. */
 const nrf_model_ops *nrf_model_arch(const char *name);
 int nrf_model_arch_count(void);
 const nrf_model_ops *nrf_model_arch_at(int i);
@@ -262,6 +263,11 @@ nrf_field *nrf_model_geometry_field(const nrf_model *m, const float **params);
 /* Density sigma [n] at points xyz [n][3] of the model's space, any n (batches of up to
  * `batch`; 0: the architecture's query_batch). Non-finite or negative outputs read as 0. */
 nrf_status nrf_model_density(const nrf_model *m, int n, const float *xyz, float *sigma, int batch);
+/* The bake-friendly head's view-independent outputs (cfg.bakeable; field/field.h): sigma [n],
+ * diffuse [n][3] and feat [n][NRF_BAKE_FEAT] at xyz [n][3] (sigma or feat may be NULL).
+ * NRF_ERR_ARG for a model without the head. */
+nrf_status nrf_model_diffuse(const nrf_model *m, int n, const float *xyz, float *sigma,
+                             float *diffuse, float *feat, int batch);
 /* Colour rgb [n][3] at xyz [n][3] seen along unit directions dir [n][3] (with the render code
  * of a model with appearance codes). */
 nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const float *dir,

@@ -1,0 +1,19 @@
+/* Baking a model with the bake-friendly colour head (train --bakeable) into a block-sparse
+ * lattice (render/baked.h, docs/baked.md). */
+#ifndef NRF_EXPORT_BAKE_H
+#define NRF_EXPORT_BAKE_H
+
+#include "model/model.h"
+#include "render/baked.h"
+
+typedef struct {
+    int res;    /* lattice cells per side (a multiple of 8; 512) */
+    float step; /* march step in cells the asset is rendered with (1) */
+} nrf_bake_opts;
+
+/* Occupied blocks from density queries on a lattice twice as coarse (dilated by one coarse
+ * cell), then density, diffuse colour and features at every lattice point of those blocks,
+ * quantised to 8 bits; blocks left without density are dropped. out is allocated here. */
+nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out);
+
+#endif

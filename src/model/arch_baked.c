@@ -1,0 +1,295 @@
+/* The baked architecture (model/arch_baked.h; the file format: docs/baked.md). Its parameter
+ * block is the view MLP (so the model file's finiteness checks cover it); the lattice lives in
+ * the architecture's state. */
+#include "model/arch_baked.h"
+
+#include "core/mem.h"
+#include "io/nrf.h"
+#include "scene/space.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define MLP_FLOATS (sizeof(nrf_view_mlp) / sizeof(float))
+
+typedef struct {
+    nrf_field base; /* the geometry: the lattice behind the field interface */
+    nrf_baked b;
+} baked_impl;
+
+static baked_impl *impl(const nrf_model *m) {
+    return (baked_impl *)m->impl;
+}
+
+extern const nrf_model_ops nrf_arch_baked;
+
+const nrf_baked *nrf_baked_of(const nrf_model *m) {
+    return m->ops == &nrf_arch_baked ? &impl(m)->b : NULL;
+}
+
+/* ---- the lattice as a field: trilinear lookups, the view MLP per sample ---- */
+
+static void bf_destroy(nrf_field *f) {
+    (void)f;
+}
+static nrf_status bf_reserve(nrf_field *f, int n) {
+    (void)f, (void)n;
+    return NRF_OK;
+}
+static void bf_init(nrf_field *f, float *p, nrf_rng *r) {
+    (void)f, (void)p, (void)r;
+}
+static float bf_at(const nrf_baked *b, const float *x, float ch[7]) {
+    float u[3], g[3];
+    nrf_space_to_unit(b->aabb, b->contract, x, u);
+    for (int k = 0; k < 3; k++) g[k] = u[k] * (float)b->res;
+    return nrf_baked_lookup_ref(b, g, ch);
+}
+static void bf_forward(nrf_field *f, const float *P, int n, const float *xyz, const float *dir,
+                       float *sigma, float *rgb) {
+    (void)P;
+    const nrf_baked *b = &((baked_impl *)f)->b;
+    const nrf_field_aux *ax = f->aux;
+#pragma omp parallel for schedule(static) if (n >= 4096)
+    for (int i = 0; i < n; i++) {
+        float ch[7];
+        sigma[i] = bf_at(b, xyz + 3 * (size_t)i, ch);
+        nrf_view_mlp_eval(&b->mlp, ch, ch + 3, dir + 3 * (size_t)i, rgb + 3 * (size_t)i);
+        if (ax && ax->diffuse) memcpy(ax->diffuse + 3 * (size_t)i, ch, sizeof(float) * 3);
+        if (ax && ax->feat)
+            memcpy(ax->feat + (size_t)NRF_BAKE_FEAT * i, ch + 3, sizeof(float) * NRF_BAKE_FEAT);
+    }
+}
+static void bf_backward(nrf_field *f, const float *p, float *dp, int n, const float *ds,
+                        const float *dc) {
+    (void)f, (void)p, (void)dp, (void)n, (void)ds, (void)dc; /* not trainable */
+}
+static void bf_density(nrf_field *f, const float *P, int n, const float *xyz, float *sigma) {
+    (void)P;
+    const nrf_baked *b = &((baked_impl *)f)->b;
+#pragma omp parallel for schedule(static) if (n >= 4096)
+    for (int i = 0; i < n; i++) {
+        float ch[7];
+        sigma[i] = bf_at(b, xyz + 3 * (size_t)i, ch);
+    }
+}
+static const nrf_field_ops bf_ops = {"baked",    bf_destroy,  bf_reserve, bf_init,
+                                     bf_forward, bf_backward, bf_density};
+
+/* ---- the architecture ---- */
+
+static void bk_config_default(nrf_config *c) {
+    (void)c;
+}
+
+static nrf_status bk_check_config(const nrf_config *c, int training) {
+    if (training)
+        return nrf_fail(NRF_ERR_ARG, "a baked model is not trainable (nerfc export baked makes "
+                                     "one from a model trained with --bakeable)");
+    if (c->appearance || c->optimize_cameras || c->ndc)
+        return nrf_fail(NRF_ERR_FORMAT, "a baked model has no appearance codes, camera "
+                                        "corrections or NDC");
+    return NRF_OK;
+}
+
+static nrf_status get_shape(const nrf_mf *r, int *res, int64_t *nb) {
+    int64_t ver = 0, rs = 0;
+    NRF_TRY(nrf_mf_get_i64(r, "bake.version", &ver));
+    if (ver != NRF_BAKED_VERSION)
+        return nrf_fail(NRF_ERR_FORMAT, "baked asset version %lld (this nerfc reads version %d)",
+                        (long long)ver, NRF_BAKED_VERSION);
+    NRF_TRY(nrf_mf_get_i64(r, "bake.res", &rs));
+    if (rs < NRF_BAKED_BLOCK || rs > NRF_BAKED_MAX_RES || rs % NRF_BAKED_BLOCK)
+        return nrf_fail(NRF_ERR_FORMAT, "bake.res %lld: a multiple of %d up to %d", (long long)rs,
+                        NRF_BAKED_BLOCK, NRF_BAKED_MAX_RES);
+    *res = (int)rs;
+    int nd;
+    int64_t sh[4];
+    NRF_TRY(nrf_mf_tensor(r, "bake.atlas", NRF_DTYPE_U8, -1, NULL, &nd, sh));
+    if (nd != 2 || sh[1] != (int64_t)NRF_BAKED_BLOCK_BYTES)
+        return nrf_fail(NRF_ERR_FORMAT, "tensor 'bake.atlas' is not [blocks][%zu]",
+                        NRF_BAKED_BLOCK_BYTES);
+    int64_t rb = rs / NRF_BAKED_BLOCK;
+    if (sh[0] > rb * rb * rb)
+        return nrf_fail(NRF_ERR_FORMAT, "tensor 'bake.atlas' has %lld blocks, the grid only %lld",
+                        (long long)sh[0], (long long)(rb * rb * rb));
+    *nb = sh[0];
+    return NRF_OK;
+}
+
+static nrf_status bk_check_file(const nrf_mf *r, const nrf_config *c) {
+    (void)c;
+    int res = 0;
+    int64_t nb = 0;
+    NRF_TRY(get_shape(r, &res, &nb));
+    size_t rb = (size_t)(res / NRF_BAKED_BLOCK);
+    NRF_TRY(nrf_model_expect_tensor(r, "bake.index", rb * rb * rb));
+    NRF_TRY(nrf_model_expect_tensor(r, "bake.mlp", MLP_FLOATS));
+    const double *lr;
+    int n;
+    NRF_TRY(nrf_mf_get_f64s(r, "bake.log_range", &lr, &n));
+    if (n != 2 || !(fabs(lr[0]) < 100 && fabs(lr[1]) < 100 && lr[0] < lr[1]))
+        return nrf_fail(NRF_ERR_FORMAT, "bake.log_range is not two increasing values in "
+                                        "(-100, 100)");
+    double st;
+    NRF_TRY(nrf_mf_get_f64(r, "bake.step", &st));
+    if (!(st >= 0.05 && st <= 8))
+        return nrf_fail(NRF_ERR_FORMAT, "bake.step %g out of [0.05, 8] cells", st);
+    return NRF_OK;
+}
+
+static nrf_status bk_create(nrf_model *m, const nrf_model_geom *g) {
+    if (m->training) return bk_check_config(&m->cfg, 1);
+    baked_impl *v = calloc(1, sizeof *v);
+    if (!v) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    m->impl = v;
+    v->base.ops = &bf_ops;
+    v->base.diffuse_feat = NRF_BAKE_FEAT;
+    v->b.near = g->near;
+    v->b.far = g->far;
+    memcpy(v->b.aabb, g->aabb, sizeof v->b.aabb);
+    v->b.contract = m->cfg.contract != 0;
+    v->b.step = 1;
+    m->n_params = MLP_FLOATS;
+    m->rays_next = 1;
+    return NRF_OK;
+}
+
+static void bk_destroy(nrf_model *m) {
+    baked_impl *v = impl(m);
+    if (!v) return;
+    nrf_baked_free(&v->b);
+    free(v);
+    m->impl = NULL;
+}
+
+static void bk_init_params(nrf_model *m, nrf_rng *rng) {
+    (void)rng;
+    memcpy(m->params, &impl(m)->b.mlp, sizeof(nrf_view_mlp));
+}
+
+static int bk_param_groups(const nrf_model *m, nrf_param_group *g) {
+    g[0] = (nrf_param_group){0, m->n_params, 0.0};
+    return 1;
+}
+
+static int bk_batch_rays(const nrf_model *m) {
+    (void)m;
+    return 1;
+}
+
+static double bk_train_batch(nrf_model *m, const nrf_ray_batch *b) {
+    (void)m, (void)b;
+    return NAN;
+}
+
+static nrf_status bk_render(nrf_model *m, int n, const float *o, const float *d, const float bg[3],
+                            float *rgb, float *depth, float *opacity) {
+    return nrf_baked_render(&impl(m)->b, n, o, d, bg, rgb, depth, opacity);
+}
+
+static nrf_field *bk_geometry(const nrf_model *m, const float **params) {
+    *params = m->params;
+    return &impl(m)->base;
+}
+
+static nrf_status bk_save(const nrf_model *m, nrf_mf_writer *w) {
+    const nrf_baked *b = &impl(m)->b;
+    int64_t rb = b->res / NRF_BAKED_BLOCK, ni = rb * rb * rb, nm = (int64_t)MLP_FLOATS;
+    int64_t as[2] = {b->nb, (int64_t)NRF_BAKED_BLOCK_BYTES};
+    double lr[2] = {b->log_lo, b->log_hi};
+    NRF_TRY(nrf_mf_set_i64(w, "bake.version", NRF_BAKED_VERSION));
+    NRF_TRY(nrf_mf_set_i64(w, "bake.res", b->res));
+    NRF_TRY(nrf_mf_set_f64(w, "bake.step", b->step));
+    NRF_TRY(nrf_mf_set_f64s(w, "bake.log_range", lr, 2));
+    NRF_TRY(nrf_mf_add_tensor(w, "bake.mlp", NRF_DTYPE_F32, 1, &nm, m->params));
+    NRF_TRY(nrf_mf_add_tensor(w, "bake.index", NRF_DTYPE_U32, 1, &ni, b->index));
+    return nrf_mf_add_tensor(w, "bake.atlas", NRF_DTYPE_U8, 2, as, b->atlas);
+}
+
+static nrf_status bk_load(nrf_model *m, const nrf_mf *r) {
+    baked_impl *v = impl(m);
+    int res = 0;
+    int64_t nb = 0;
+    NRF_TRY(get_shape(r, &res, &nb));
+    NRF_TRY(nrf_baked_alloc(&v->b, res, (int)nb));
+    const void *data;
+    size_t rb = (size_t)(res / NRF_BAKED_BLOCK), ni = rb * rb * rb;
+    NRF_TRY(nrf_mf_tensor(r, "bake.index", NRF_DTYPE_U32, (int64_t)ni, &data, NULL, NULL));
+    memcpy(v->b.index, data, sizeof(uint32_t) * ni);
+    for (size_t i = 0; i < ni; i++)
+        if (v->b.index[i] != NRF_BAKED_EMPTY && v->b.index[i] >= (uint32_t)nb)
+            return nrf_fail(NRF_ERR_FORMAT, "bake.index[%zu] = %u: only %lld blocks", i,
+                            v->b.index[i], (long long)nb);
+    NRF_TRY(nrf_mf_tensor(r, "bake.atlas", NRF_DTYPE_U8, nb * (int64_t)NRF_BAKED_BLOCK_BYTES, &data,
+                          NULL, NULL));
+    memcpy(v->b.atlas, data, NRF_BAKED_BLOCK_BYTES * (size_t)nb);
+    NRF_TRY(nrf_mf_tensor(r, "bake.mlp", NRF_DTYPE_F32, (int64_t)MLP_FLOATS, &data, NULL, NULL));
+    memcpy(m->params, data, sizeof(nrf_view_mlp));
+    memcpy(&v->b.mlp, data, sizeof(nrf_view_mlp));
+    const double *lr;
+    int n;
+    double st;
+    NRF_TRY(nrf_mf_get_f64s(r, "bake.log_range", &lr, &n));
+    NRF_TRY(nrf_mf_get_f64(r, "bake.step", &st));
+    v->b.log_lo = (float)lr[0];
+    v->b.log_hi = (float)lr[1];
+    v->b.step = (float)st;
+    nrf_baked_set_lut(&v->b);
+    for (size_t i = 0; i < MLP_FLOATS; i++)
+        if (!isfinite(m->params[i])) return nrf_fail(NRF_ERR_FORMAT, "bake.mlp is not finite");
+    return NRF_OK;
+}
+
+nrf_status nrf_baked_model_adopt(nrf_model *m, nrf_baked *b) {
+    baked_impl *v = impl(m);
+    b->near = m->near, b->far = m->far;
+    nrf_baked_free(&v->b);
+    v->b = *b;
+    memset(b, 0, sizeof *b);
+    memcpy(m->params, &v->b.mlp, sizeof(nrf_view_mlp));
+    return NRF_OK;
+}
+
+static void bk_copy_state(nrf_model *dst, const nrf_model *src) {
+    (void)dst, (void)src;
+}
+
+static void bk_describe(const nrf_model *m, char *buf, size_t cap) {
+    const nrf_baked *b = &impl(m)->b;
+    snprintf(buf, cap, "baked lattice %d^3, %d blocks of %d^3 cells (%.1f MB)", b->res, b->nb,
+             NRF_BAKED_BLOCK, (double)b->nb * NRF_BAKED_BLOCK_BYTES / 1e6);
+}
+
+static void bk_demo_config(nrf_config *c) {
+    (void)c;
+}
+
+const nrf_model_ops nrf_arch_baked = {
+    .name = "baked",
+    .summary = "a baked lattice (nerfc export baked; render and eval only)",
+    .config_default = bk_config_default,
+    .check_config = bk_check_config,
+    .check_file = bk_check_file,
+    .create = bk_create,
+    .destroy = bk_destroy,
+    .init_params = bk_init_params,
+    .param_groups = bk_param_groups,
+    .batch_rays = bk_batch_rays,
+    .max_batch_rays = bk_batch_rays,
+    .train_batch = bk_train_batch,
+    .render = bk_render,
+    .geometry = bk_geometry,
+    .save = bk_save,
+    .load = bk_load,
+    .copy_state = bk_copy_state,
+    .describe = bk_describe,
+    .demo_config = bk_demo_config,
+    .demo_side = 0,
+    .default_seconds = 0,
+    .query_batch = 1 << 16,
+    .preview_side = 48,
+    .log_density = 0,
+};

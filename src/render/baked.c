@@ -1,0 +1,359 @@
+/* The baked renderer (render/baked.h). The lattice is marched in cell coordinates g = R u (u the
+ * field's unit cube): bounded scenes step a fixed fraction of a cell and jump over empty
+ * blocks to where the ray leaves them; contracted scenes grow the step with the contraction's
+ * stretch. Lookups are trilinear over the 8 lattice points of a cell, which all lie in the
+ * cell's block (blocks store 9^3 points: their shared faces are duplicated). */
+#include "render/baked.h"
+
+#include "core/cpu.h"
+#include "core/limits.h"
+#include "core/mem.h"
+#include "field/sh.h"
+#include "scene/space.h"
+
+#include <immintrin.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,fma")))
+#define RAYS_PER_TASK 64
+#define T_FLOOR 1e-3f /* transmittance at which a ray stops */
+
+void nrf_baked_free(nrf_baked *b) {
+    nrf_free(b->index);
+    nrf_free(b->atlas);
+    b->index = NULL;
+    b->atlas = NULL;
+    b->nb = 0;
+}
+
+void nrf_baked_set_lut(nrf_baked *b) {
+    b->lut[0] = 0;
+    for (int q = 1; q < 256; q++)
+        b->lut[q] = expf(b->log_lo + (float)(q - 1) * (b->log_hi - b->log_lo) / 254.0f);
+}
+
+uint8_t nrf_baked_code(const nrf_baked *b, float sigma) {
+    if (!(sigma > 0)) return 0;
+    float l = logf(sigma);
+    if (l < b->log_lo) return 0;
+    float q = 1.0f + 254.0f * (l - b->log_lo) / (b->log_hi - b->log_lo);
+    return (uint8_t)(q > 255.0f ? 255 : (int)(q + 0.5f));
+}
+
+nrf_status nrf_baked_alloc(nrf_baked *b, int res, int nb) {
+    if (res < NRF_BAKED_BLOCK || res > NRF_BAKED_MAX_RES || res % NRF_BAKED_BLOCK)
+        return nrf_fail(NRF_ERR_FORMAT, "baked grid of %d cells: a multiple of %d up to %d", res,
+                        NRF_BAKED_BLOCK, NRF_BAKED_MAX_RES);
+    size_t rb = (size_t)(res / NRF_BAKED_BLOCK), nblk = rb * rb * rb;
+    if (nb < 0 || (size_t)nb > nblk)
+        return nrf_fail(NRF_ERR_FORMAT, "%d baked blocks: at most %zu", nb, nblk);
+    if ((double)nb * NRF_BAKED_BLOCK_BYTES > 4.0 * 1024 * 1024 * 1024)
+        return nrf_fail(NRF_ERR_FORMAT, "%d baked blocks: more than 4 GiB", nb);
+    nrf_baked_free(b);
+    b->res = res;
+    b->index = nrf_alloc(sizeof(uint32_t) * nblk);
+    b->atlas = nrf_alloc(NRF_BAKED_BLOCK_BYTES * (size_t)(nb > 0 ? nb : 1));
+    if (!b->index || !b->atlas) {
+        nrf_baked_free(b);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for %d baked blocks", nb);
+    }
+    for (size_t i = 0; i < nblk; i++) b->index[i] = NRF_BAKED_EMPTY;
+    b->nb = nb;
+    return NRF_OK;
+}
+
+/* The cell of g, its fractions and the first byte of its corner (0,0,0); NULL when empty. */
+static inline const uint8_t *cell_of(const nrf_baked *b, const float g[3], float f[3]) {
+    int R = b->res, c[3];
+    for (int k = 0; k < 3; k++) {
+        float x = g[k] < 0 ? 0 : g[k] > (float)R ? (float)R : g[k];
+        int i = (int)x;
+        if (i >= R) i = R - 1;
+        c[k] = i;
+        f[k] = x - (float)i;
+    }
+    int rb = R / NRF_BAKED_BLOCK;
+    uint32_t blk = b->index[((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3)];
+    if (blk == NRF_BAKED_EMPTY) return NULL;
+    return b->atlas + (size_t)blk * NRF_BAKED_BLOCK_BYTES +
+           ((size_t)(((c[2] & 7) * NRF_BAKED_BP + (c[1] & 7)) * NRF_BAKED_BP + (c[0] & 7))) *
+               NRF_BAKED_CH;
+}
+
+#define ROW (NRF_BAKED_BP * NRF_BAKED_CH)                  /* bytes from y to y + 1 */
+#define SLICE (NRF_BAKED_BP * NRF_BAKED_BP * NRF_BAKED_CH) /* from z to z + 1 */
+
+/* sigma at the cell: 0 without reading colour when every corner is empty. */
+static inline float cell_sigma(const nrf_baked *b, const uint8_t *p, const float f[3]) {
+    const uint8_t *r[4] = {p, p + ROW, p + SLICE, p + SLICE + ROW};
+    if (!(r[0][0] | r[0][8] | r[1][0] | r[1][8] | r[2][0] | r[2][8] | r[3][0] | r[3][8])) return 0;
+    float wy[2] = {1 - f[1], f[1]}, wz[2] = {1 - f[2], f[2]}, s = 0;
+    for (int j = 0; j < 4; j++) {
+        float w = wy[j & 1] * wz[j >> 1];
+        s += w * ((1 - f[0]) * b->lut[r[j][0]] + f[0] * b->lut[r[j][8]]);
+    }
+    return s;
+}
+
+float nrf_baked_lookup_ref(const nrf_baked *b, const float g[3], float ch[7]) {
+    float f[3];
+    const uint8_t *p = cell_of(b, g, f);
+    float s = p ? cell_sigma(b, p, f) : 0;
+    for (int c = 0; c < 7; c++) ch[c] = 0;
+    if (!(s > 0)) return 0;
+    for (int j = 0; j < 8; j++) {
+        int dx = j & 1, dy = (j >> 1) & 1, dz = j >> 2;
+        float w = (dx ? f[0] : 1 - f[0]) * (dy ? f[1] : 1 - f[1]) * (dz ? f[2] : 1 - f[2]);
+        const uint8_t *q = p + dz * SLICE + dy * ROW + dx * NRF_BAKED_CH;
+        for (int c = 0; c < 7; c++) ch[c] += w * (float)q[1 + c];
+    }
+    for (int c = 0; c < 7; c++) ch[c] *= 1.0f / 255.0f;
+    return s;
+}
+
+/* Two x-adjacent corners (16 bytes) per zmm, weighted [1 - fx | fx] * wy wz. */
+T512 static float lookup_avx512(const nrf_baked *b, const float g[3], float ch[7]) {
+    float f[3];
+    const uint8_t *p = cell_of(b, g, f);
+    float s = p ? cell_sigma(b, p, f) : 0;
+    if (!(s > 0)) {
+        for (int c = 0; c < 7; c++) ch[c] = 0;
+        return 0;
+    }
+    __m512 wx = _mm512_insertf32x8(_mm512_set1_ps(1 - f[0]), _mm256_set1_ps(f[0]), 1);
+    float wy[2] = {1 - f[1], f[1]}, wz[2] = {1 - f[2], f[2]};
+    __m512 acc = _mm512_setzero_ps();
+    for (int j = 0; j < 4; j++) {
+        const uint8_t *q = p + (j >> 1) * SLICE + (j & 1) * ROW;
+        __m512 v = _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm_loadu_si128((const __m128i *)q)));
+        acc = _mm512_fmadd_ps(v, _mm512_mul_ps(wx, _mm512_set1_ps(wy[j & 1] * wz[j >> 1])), acc);
+    }
+    __m256 h = _mm256_add_ps(_mm512_castps512_ps256(acc), _mm512_extractf32x8_ps(acc, 1));
+    h = _mm256_mul_ps(h, _mm256_set1_ps(1.0f / 255.0f));
+    float t[8];
+    _mm256_storeu_ps(t, h);
+    memcpy(ch, t + 1, sizeof(float) * 7);
+    return s;
+}
+
+float nrf_baked_lookup(const nrf_baked *b, const float g[3], float ch[7]) {
+    return nrf_cpu_simd() >= NRF_SIMD_AVX512 ? lookup_avx512(b, g, ch)
+                                             : nrf_baked_lookup_ref(b, g, ch);
+}
+
+/* ---- the view MLP over pixels ---- */
+
+static inline float clamp_dif(float d) {
+    return d < 1.0f / 512 ? 1.0f / 512 : d > 511.0f / 512 ? 511.0f / 512 : d;
+}
+
+enum { IN = NRF_BAKE_IN, HB = NRF_BAKE_HIDDEN };
+
+/* 16 samples at a time, inputs transposed to [IN][16]. */
+T512 static void shade16_avx512(const nrf_view_mlp *v, int n, const float *diffuse,
+                                const float *feat, const float *dir, float *rgb) {
+    float x[IN][16], a[3][16], r[3][16];
+    memset(x, 0, sizeof x);
+    for (int i = 0; i < n; i++) {
+        float sh[16];
+        for (int c = 0; c < 3; c++) {
+            float d = clamp_dif(diffuse[3 * i + c]);
+            x[c][i] = d;
+            a[c][i] = logf(d / (1.0f - d));
+        }
+        for (int k = 0; k < NRF_BAKE_FEAT; k++) x[3 + k][i] = feat[NRF_BAKE_FEAT * i + k];
+        nrf_sh4_encode(sh, 16, dir + 3 * i, 1);
+        for (int k = 0; k < 16; k++) x[3 + NRF_BAKE_FEAT + k][i] = sh[k];
+    }
+    __m512 h0[HB], h1[HB], zero = _mm512_setzero_ps();
+    for (int j = 0; j < HB; j++) h0[j] = _mm512_set1_ps(v->b0[j]);
+    for (int k = 0; k < IN; k++) {
+        __m512 xk = _mm512_loadu_ps(x[k]);
+        for (int j = 0; j < HB; j++)
+            h0[j] = _mm512_fmadd_ps(xk, _mm512_set1_ps(v->w0[k][j]), h0[j]);
+    }
+    for (int j = 0; j < HB; j++) h1[j] = _mm512_set1_ps(v->b1[j]);
+    for (int k = 0; k < HB; k++) {
+        __m512 hk = _mm512_max_ps(h0[k], zero);
+        for (int j = 0; j < HB; j++)
+            h1[j] = _mm512_fmadd_ps(hk, _mm512_set1_ps(v->w1[k][j]), h1[j]);
+    }
+    __m512 o[3];
+    for (int c = 0; c < 3; c++) o[c] = _mm512_set1_ps(v->b2[c]);
+    for (int k = 0; k < HB; k++) {
+        __m512 hk = _mm512_max_ps(h1[k], zero);
+        for (int c = 0; c < 3; c++) o[c] = _mm512_fmadd_ps(hk, _mm512_set1_ps(v->w2[k][c]), o[c]);
+    }
+    for (int c = 0; c < 3; c++) _mm512_storeu_ps(r[c], o[c]);
+    for (int i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) rgb[3 * i + c] = 1.0f / (1.0f + expf(-(a[c][i] + r[c][i])));
+}
+
+void nrf_baked_shade(const nrf_view_mlp *v, int n, const float *diffuse, const float *feat,
+                     const float *dir, float *rgb) {
+    if (nrf_cpu_simd() >= NRF_SIMD_AVX512) {
+        for (int i0 = 0; i0 < n; i0 += 16) {
+            int cnt = n - i0 < 16 ? n - i0 : 16;
+            shade16_avx512(v, cnt, diffuse + 3 * i0, feat + NRF_BAKE_FEAT * i0, dir + 3 * i0,
+                           rgb + 3 * i0);
+        }
+        return;
+    }
+    for (int i = 0; i < n; i++)
+        nrf_view_mlp_eval(v, diffuse + 3 * i, feat + NRF_BAKE_FEAT * i, dir + 3 * i, rgb + 3 * i);
+}
+
+/* ---- marching ---- */
+
+typedef float (*lookup_fn)(const nrf_baked *b, const float g[3], float ch[7]);
+
+/* [t0, t1] of the ray inside the lattice box [0, R]^3 (cell coordinates g0 + t gd); 0 if none. */
+static int box_range(const float g0[3], const float gd[3], float R, float *t0, float *t1) {
+    float a = *t0, z = *t1;
+    for (int k = 0; k < 3; k++) {
+        if (gd[k] == 0) {
+            if (g0[k] < 0 || g0[k] > R) return 0;
+            continue;
+        }
+        float inv = 1.0f / gd[k], ta = (0 - g0[k]) * inv, tb = (R - g0[k]) * inv;
+        if (ta > tb) {
+            float s = ta;
+            ta = tb, tb = s;
+        }
+        if (ta > a) a = ta;
+        if (tb < z) z = tb;
+    }
+    *t0 = a, *t1 = z;
+    return a < z;
+}
+
+/* One ray: T (transmittance left), acc [7] (weighted colour channels), depth (weighted t). */
+static void march_bounded(const nrf_baked *b, lookup_fn look, const float o[3], const float d[3],
+                          float *T_out, float acc[7], float *depth) {
+    float R = (float)b->res, g0[3], gd[3], gl = 0;
+    for (int k = 0; k < 3; k++) {
+        float sc = R / (b->aabb[k + 3] - b->aabb[k]);
+        g0[k] = (o[k] - b->aabb[k]) * sc;
+        gd[k] = d[k] * sc;
+        gl += gd[k] * gd[k];
+    }
+    float T = 1, dep = 0, t0 = b->near, t1 = b->far;
+    for (int c = 0; c < 7; c++) acc[c] = 0;
+    if (box_range(g0, gd, R, &t0, &t1)) {
+        float dt = b->step / sqrtf(gl);
+        int rb = b->res / NRF_BAKED_BLOCK;
+        for (float t = t0 + 0.5f * dt; t < t1;) {
+            float g[3] = {g0[0] + t * gd[0], g0[1] + t * gd[1], g0[2] + t * gd[2]};
+            int bc[3];
+            for (int k = 0; k < 3; k++) {
+                int i = (int)(g[k] * (1.0f / NRF_BAKED_BLOCK));
+                bc[k] = i < 0 ? 0 : i >= rb ? rb - 1 : i;
+            }
+            if (b->index[((size_t)bc[2] * rb + bc[1]) * rb + bc[0]] == NRF_BAKED_EMPTY) {
+                /* to where the ray leaves this block, on the lattice of steps */
+                float te = t1;
+                for (int k = 0; k < 3; k++) {
+                    if (gd[k] > 0) {
+                        float e = ((float)(bc[k] + 1) * NRF_BAKED_BLOCK - g0[k]) / gd[k];
+                        if (e < te) te = e;
+                    } else if (gd[k] < 0) {
+                        float e = ((float)bc[k] * NRF_BAKED_BLOCK - g0[k]) / gd[k];
+                        if (e < te) te = e;
+                    }
+                }
+                float nt = t + dt * ceilf((te - t) / dt);
+                t = nt > t ? nt : t + dt;
+                continue;
+            }
+            float ch[7], s = look(b, g, ch);
+            if (s > 0) {
+                float alpha = 1.0f - expf(-s * dt), w = T * alpha;
+                for (int c = 0; c < 7; c++) acc[c] += w * ch[c];
+                dep += w * t;
+                T *= 1.0f - alpha;
+                if (T < T_FLOOR) break;
+            }
+            t += dt;
+        }
+    }
+    *T_out = T;
+    *depth = dep;
+}
+
+/* Contracted space: the step in cells stays about b->step, so it grows in distance with the
+ * contraction's stretch (|y|^2 outside the inner box). */
+static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3], const float d[3],
+                             float *T_out, float acc[7], float *depth) {
+    float R = (float)b->res, hmin = 1e30f;
+    for (int k = 0; k < 3; k++) {
+        float h = 2.0f * (b->aabb[k + 3] - b->aabb[k]) / R; /* a cell of the inner box */
+        if (h < hmin) hmin = h;
+    }
+    float T = 1, dep = 0, dt0 = b->step * hmin;
+    for (int c = 0; c < 7; c++) acc[c] = 0;
+    for (float t = b->near; t < b->far;) {
+        float x[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]}, u[3], m = 0;
+        nrf_space_to_unit(b->aabb, 1, x, u);
+        for (int k = 0; k < 3; k++) {
+            float a = fabsf(4.0f * u[k] - 2.0f);
+            if (a > m) m = a;
+        }
+        /* |y| in the world grows as 1 / (2 - m): the stretch is its square */
+        float yw = m > 1.0f ? 1.0f / (2.0f - (m < NRF_CONTRACT_MAX ? m : NRF_CONTRACT_MAX)) : 1.0f;
+        float dt = dt0 * yw * yw;
+        float g[3] = {u[0] * R, u[1] * R, u[2] * R}, ch[7];
+        float s = look(b, g, ch);
+        if (s > 0) {
+            float alpha = 1.0f - expf(-s * dt), w = T * alpha;
+            for (int c = 0; c < 7; c++) acc[c] += w * ch[c];
+            dep += w * t;
+            T *= 1.0f - alpha;
+            if (T < T_FLOOR) break;
+        }
+        t += dt;
+    }
+    *T_out = T;
+    *depth = dep;
+}
+
+nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const float *d,
+                            const float bg[3], float *rgb, float *depth, float *opacity) {
+    lookup_fn look = nrf_cpu_simd() >= NRF_SIMD_AVX512 ? lookup_avx512 : nrf_baked_lookup_ref;
+    int tasks = (n + RAYS_PER_TASK - 1) / RAYS_PER_TASK;
+#pragma omp parallel for schedule(dynamic, 4)
+    for (int tk = 0; tk < tasks; tk++) {
+        int r0 = tk * RAYS_PER_TASK, cnt = n - r0 < RAYS_PER_TASK ? n - r0 : RAYS_PER_TASK;
+        float dif[3 * RAYS_PER_TASK], ft[NRF_BAKE_FEAT * RAYS_PER_TASK], dr[3 * RAYS_PER_TASK];
+        float sh[3 * RAYS_PER_TASK], op[RAYS_PER_TASK];
+        int idx[RAYS_PER_TASK], m = 0;
+        for (int i = 0; i < cnt; i++) {
+            int r = r0 + i;
+            float T, acc[7], dep;
+            if (b->contract)
+                march_contracted(b, look, o + 3 * (size_t)r, d + 3 * (size_t)r, &T, acc, &dep);
+            else
+                march_bounded(b, look, o + 3 * (size_t)r, d + 3 * (size_t)r, &T, acc, &dep);
+            float a = 1.0f - T;
+            op[i] = a;
+            if (depth) depth[r] = dep;
+            if (opacity) opacity[r] = a;
+            for (int c = 0; c < 3; c++) rgb[3 * (size_t)r + c] = bg[c];
+            if (a < 1e-4f) continue;
+            float inv = 1.0f / a;
+            for (int c = 0; c < 3; c++) dif[3 * m + c] = acc[c] * inv;
+            for (int k = 0; k < NRF_BAKE_FEAT; k++) ft[NRF_BAKE_FEAT * m + k] = acc[3 + k] * inv;
+            memcpy(dr + 3 * m, d + 3 * (size_t)r, sizeof(float) * 3);
+            idx[m++] = i;
+        }
+        nrf_baked_shade(&b->mlp, m, dif, ft, dr, sh);
+        for (int j = 0; j < m; j++) {
+            int i = idx[j];
+            size_t r = (size_t)(r0 + i);
+            for (int c = 0; c < 3; c++)
+                rgb[3 * r + c] = op[i] * sh[3 * j + c] + (1.0f - op[i]) * bg[c];
+        }
+    }
+    return NRF_OK;
+}

@@ -1,0 +1,62 @@
+/* A baked radiance field (docs/baked.md): a block-sparse lattice over the field's unit cube
+ * (scene/space.h: the aabb for bounded scenes, contracted space for unbounded ones) whose
+ * points hold an 8-bit density code, the diffuse colour and NRF_BAKE_FEAT features, and the
+ * view MLP of the bake-friendly head (field/field.h). Rendering marches the lattice with
+ * trilinear lookups, skipping the empty blocks of the index and stopping a ray once its
+ * transmittance is spent, composites diffuse colour and features, and runs the view MLP once
+ * per pixel (SNeRG's deferred shading). */
+#ifndef NRF_RENDER_BAKED_H
+#define NRF_RENDER_BAKED_H
+
+#include "core/status.h"
+#include "field/field.h"
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define NRF_BAKED_BLOCK 8                  /* cells per block side */
+#define NRF_BAKED_BP (NRF_BAKED_BLOCK + 1) /* lattice points per block side */
+#define NRF_BAKED_CH 8                     /* bytes per point: sigma, rgb, features */
+#define NRF_BAKED_PTS (NRF_BAKED_BP * NRF_BAKED_BP * NRF_BAKED_BP) /* 729 */
+#define NRF_BAKED_BLOCK_BYTES ((size_t)NRF_BAKED_PTS * NRF_BAKED_CH)
+#define NRF_BAKED_EMPTY 0xffffffffu
+#define NRF_BAKED_MAX_RES 2048
+
+typedef struct {
+    int res;      /* cells per side of the lattice, a multiple of NRF_BAKED_BLOCK */
+    int nb;       /* blocks in the atlas */
+    int contract; /* 1: the unit cube is contracted space around the aabb */
+    float aabb[6];
+    float log_lo, log_hi; /* density code q in 1..255: sigma = exp(lo + (q - 1) (hi - lo) / 254) */
+    float step;           /* march step in cells (bounded; the first step of contracted) */
+    float near, far;
+    uint32_t *index; /* [(res/8)^3] block of each cell block (x fastest), or NRF_BAKED_EMPTY */
+    uint8_t *atlas;  /* [nb][9][9][9][8] (x fastest) */
+    nrf_view_mlp mlp;
+    float lut[256]; /* sigma of each code */
+} nrf_baked;
+
+void nrf_baked_free(nrf_baked *b);
+/* Allocates index and atlas for res and nb (limits checked first); sets the lut from the
+ * range. */
+nrf_status nrf_baked_alloc(nrf_baked *b, int res, int nb);
+void nrf_baked_set_lut(nrf_baked *b);
+/* 8-bit density code of sigma (0: below exp(log_lo)). */
+uint8_t nrf_baked_code(const nrf_baked *b, float sigma);
+
+/* Lookup at a lattice position g (in cells, [0, res]^3): sigma and 7 colour channels (rgb,
+ * features in [0,1]); 0 when the block is empty. The scalar reference and the SIMD path. */
+float nrf_baked_lookup_ref(const nrf_baked *b, const float g[3], float ch[7]);
+float nrf_baked_lookup(const nrf_baked *b, const float g[3], float ch[7]);
+
+/* The view MLP over n composited samples: diffuse [n][3], feat [n][NRF_BAKE_FEAT], dir [n][3]
+ * -> rgb [n][3]; SIMD (16 at a time) where the CPU has it, else nrf_view_mlp_eval. */
+void nrf_baked_shade(const nrf_view_mlp *v, int n, const float *diffuse, const float *feat,
+                     const float *dir, float *rgb);
+
+/* Renders n rays (o, d unit [n][3], in the field's space) on background bg -> rgb [n][3],
+ * depth [n], opacity [n] (either may be NULL). Parallel over rays. */
+nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const float *d,
+                            const float bg[3], float *rgb, float *depth, float *opacity);
+
+#endif

@@ -1,0 +1,296 @@
+/* Baking (export/bake.c) and the baked renderer (render/baked.c): the lattice against the field
+ * it was baked from at its points, the SIMD lookup and view MLP against their scalar
+ * references, the baked render of a trained model against its neural render, and broken
+ * assets refused. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+
+#include "nrf_test.h"
+
+#include "core/cpu.h"
+#include "core/fs.h"
+#include "core/log.h"
+#include "core/rng.h"
+#include "eval/metrics.h"
+#include "export/bake.h"
+#include "model/arch_baked.h"
+#include "scene/space.h"
+#include "scene/synth.h"
+#include "train/train.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static char g_dir[256];
+static nrf_model g_m; /* a bakeable ngp model trained on the synthetic scene */
+static nrf_dataset g_test;
+
+static void small(nrf_config *c) {
+    nrf_config_default(c, "ngp");
+    c->levels = 8, c->log2_table = 14, c->finest_res = 256, c->target_samples = 16384;
+    c->grid_res = 32;
+    c->steps = 300;
+    c->seed = 3;
+    c->bakeable = 1;
+    c->background = NRF_BG_WHITE;
+}
+
+static int setup(void **state) {
+    (void)state;
+    snprintf(g_dir, sizeof g_dir, "/tmp/nrf_test_baked_XXXXXX");
+    if (!mkdtemp(g_dir)) return -1;
+    nrf_synth_opts so;
+    nrf_synth_opts_default(&so);
+    so.width = so.height = 48;
+    so.n_train = 24;
+    so.n_val = 1;
+    so.n_test = 2;
+    char data[512];
+    snprintf(data, sizeof data, "%s/data", g_dir);
+    if (nrf_mkdirs(data) != NRF_OK || nrf_synth_write(data, &so) != NRF_OK) return -1;
+    nrf_log_set_quiet(1);
+    nrf_load_opts lo;
+    nrf_load_opts_default(&lo);
+    lo.split = "train";
+    nrf_dataset ds;
+    if (nrf_dataset_load_blender(&ds, data, &lo) != NRF_OK) return -1;
+    lo.split = "test";
+    if (nrf_dataset_load_blender(&g_test, data, &lo) != NRF_OK) return -1;
+    nrf_config c;
+    small(&c);
+    if (nrf_model_create(&g_m, &c, NRF_GEOM(ds.near, ds.far, ds.aabb, 0, 0), 1) != NRF_OK)
+        return -1;
+    nrf_model_init_params(&g_m, c.seed);
+    nrf_train_job job;
+    memset(&job, 0, sizeof job);
+    job.t_start = nrf_now();
+    job.quiet = 1;
+    char run[600];
+    snprintf(run, sizeof run, "%s/run", g_dir);
+    job.out_dir = run;
+    nrf_status s = nrf_train_run(&g_m, &ds, &job);
+    nrf_dataset_free(&ds);
+    return s == NRF_OK ? 0 : -1;
+}
+
+static int teardown(void **state) {
+    (void)state;
+    nrf_model_free(&g_m);
+    nrf_dataset_free(&g_test);
+    char cmd[600];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_dir);
+    return system(cmd) == 0 ? 0 : -1;
+}
+
+/* At every point of every kept block the lattice holds the field's values up to the 8-bit
+ * quantisation: colours and features within half a level, density within half a log step. */
+static void test_bake_matches_field_at_lattice_points(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {64, 1.0f};
+    nrf_baked b;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    assert_true(b.nb > 0);
+    int rb = b.res / NRF_BAKED_BLOCK, n = 0;
+    float *x = malloc(sizeof(float) * 3 * NRF_BAKED_PTS),
+          *s = malloc(sizeof(float) * NRF_BAKED_PTS),
+          *dif = malloc(sizeof(float) * 3 * NRF_BAKED_PTS),
+          *ft = malloc(sizeof(float) * NRF_BAKE_FEAT * NRF_BAKED_PTS);
+    double max_c = 0, max_l = 0;
+    int dense = 0;
+    for (int bi = 0; bi < rb * rb * rb; bi++) {
+        if (b.index[bi] == NRF_BAKED_EMPTY) continue;
+        int g0[3] = {bi % rb * 8, bi / rb % rb * 8, bi / rb / rb * 8};
+        for (int p = 0; p < NRF_BAKED_PTS; p++) {
+            float u[3] = {(float)(g0[0] + p % 9) / b.res, (float)(g0[1] + p / 9 % 9) / b.res,
+                          (float)(g0[2] + p / 81) / b.res};
+            nrf_space_from_unit(b.aabb, b.contract, u, x + 3 * p);
+        }
+        assert_int_equal(nrf_model_diffuse(&g_m, NRF_BAKED_PTS, x, s, dif, ft, 0), NRF_OK);
+        for (int p = 0; p < NRF_BAKED_PTS; p++) {
+            float g[3] = {(float)(g0[0] + p % 9), (float)(g0[1] + p / 9 % 9),
+                          (float)(g0[2] + p / 81)},
+                  ch[7];
+            /* the cell's own corner: nudge inside the block so the lookup reads this block */
+            for (int k = 0; k < 3; k++)
+                if (p / (k == 0 ? 1 : k == 1 ? 9 : 81) % 9 == 8) g[k] -= 1e-6f * b.res;
+            float sb = nrf_baked_lookup_ref(&b, g, ch);
+            if (s[p] > expf(b.log_lo) * 1.1f && s[p] < expf(b.log_hi) * 0.9f) {
+                max_l = fmax(max_l, fabs(log(sb) - log(s[p])));
+                for (int c = 0; c < 3; c++) max_c = fmax(max_c, fabs(ch[c] - dif[3 * p + c]));
+                for (int k = 0; k < NRF_BAKE_FEAT; k++)
+                    max_c = fmax(max_c, fabs(ch[3 + k] - ft[NRF_BAKE_FEAT * p + k]));
+                dense++;
+            }
+            n++;
+        }
+    }
+    double half_log = 0.5 * (b.log_hi - b.log_lo) / 254;
+    fprintf(stderr,
+            "bake 64^3: %d blocks, %d points, %d dense; max colour error %.4f (bound "
+            "%.4f), max log-density error %.4f (bound %.4f)\n",
+            b.nb, n, dense, max_c, 0.5 / 255 + 2e-3, max_l, half_log + 2e-2);
+    assert_true(dense > 100);
+    assert_true(max_c <= 0.5 / 255 + 2e-3); /* plus the nudge's interpolation */
+    assert_true(max_l <= half_log + 2e-2);
+    free(x), free(s), free(dif), free(ft);
+    nrf_baked_free(&b);
+}
+
+/* The AVX-512 lookup and view MLP against the scalar references. */
+static void test_simd_matches_reference(void **state) {
+    (void)state;
+    if (nrf_cpu_simd() < NRF_SIMD_AVX512) skip();
+    nrf_bake_opts bo = {32, 1.0f};
+    nrf_baked b;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    nrf_rng rng;
+    nrf_rng_init(&rng, 7, 7);
+    double max_e = 0;
+    int hits = 0;
+    for (int i = 0; i < 20000; i++) {
+        float g[3] = {nrf_rng_f32(&rng) * b.res, nrf_rng_f32(&rng) * b.res,
+                      nrf_rng_f32(&rng) * b.res},
+              c1[7], c2[7];
+        float s1 = nrf_baked_lookup_ref(&b, g, c1), s2 = nrf_baked_lookup(&b, g, c2);
+        assert_true(s1 == s2);
+        for (int c = 0; c < 7; c++) max_e = fmax(max_e, fabs(c1[c] - c2[c]));
+        hits += s1 > 0;
+    }
+    assert_true(hits > 100);
+    assert_true(max_e < 1e-5);
+    enum { N = 37 };
+    float dif[3 * N], ft[NRF_BAKE_FEAT * N], dir[3 * N], r1[3 * N], r2[3 * N];
+    for (int i = 0; i < N; i++) {
+        for (int c = 0; c < 3; c++) dif[3 * i + c] = nrf_rng_f32(&rng);
+        for (int k = 0; k < NRF_BAKE_FEAT; k++) ft[NRF_BAKE_FEAT * i + k] = nrf_rng_f32(&rng);
+        float v[3] = {nrf_rng_f32(&rng) - 0.5f, nrf_rng_f32(&rng) - 0.5f, nrf_rng_f32(&rng) - 0.5f};
+        float l = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        for (int c = 0; c < 3; c++) dir[3 * i + c] = v[c] / l;
+        nrf_view_mlp_eval(&b.mlp, dif + 3 * i, ft + NRF_BAKE_FEAT * i, dir + 3 * i, r1 + 3 * i);
+    }
+    nrf_baked_shade(&b.mlp, N, dif, ft, dir, r2);
+    for (int i = 0; i < 3 * N; i++) assert_float_equal(r1[i], r2[i], 1e-5);
+    nrf_baked_free(&b);
+}
+
+static void render(nrf_model *m, const nrf_camera *cam, float *rgb) {
+    int n = cam->w * cam->h;
+    float *o = malloc(sizeof(float) * 3 * n), *d = malloc(sizeof(float) * 3 * n), bg[3] = {1, 1, 1};
+    for (int y = 0; y < cam->h; y++)
+        for (int x = 0; x < cam->w; x++)
+            nrf_camera_ray(cam, x + 0.5f, y + 0.5f, o + 3 * (y * cam->w + x),
+                           d + 3 * (y * cam->w + x));
+    assert_int_equal(nrf_model_render(m, n, o, d, bg, rgb, NULL, NULL), NRF_OK);
+    free(o);
+    free(d);
+}
+
+/* Test image v on white (the dataset's pixels are premultiplied RGBA). */
+static void truth(int v, float *rgb) {
+    const nrf_camera *c = &g_test.cams[v];
+    const uint8_t *px = g_test.pixels + g_test.offset[v];
+    for (int i = 0; i < c->w * c->h; i++)
+        for (int k = 0; k < 3; k++)
+            rgb[3 * i + k] = px[4 * i + k] / 255.0f + 1.0f - px[4 * i + 3] / 255.0f;
+}
+
+/* The baked asset written and loaded back as a model renders the held-out views close to the
+ * neural model it came from, and close to the ground truth. */
+static void test_baked_render_matches_neural(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {128, 1.0f};
+    nrf_baked b;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    nrf_config c = g_m.cfg;
+    snprintf(c.arch, sizeof c.arch, "baked");
+    nrf_model bm;
+    assert_int_equal(nrf_model_create(&bm, &c, NRF_GEOM(g_m.near, g_m.far, g_m.aabb, 0, 0), 0),
+                     NRF_OK);
+    assert_int_equal(nrf_baked_model_adopt(&bm, &b), NRF_OK);
+    char path[600];
+    snprintf(path, sizeof path, "%s/lattice.nrf", g_dir);
+    assert_int_equal(nrf_model_save(&bm, path), NRF_OK);
+    nrf_model_free(&bm);
+    assert_int_equal(nrf_model_load(&bm, path, 0, 0), NRF_OK);
+    assert_non_null(nrf_baked_of(&bm));
+    const nrf_camera *cam = &g_test.cams[0];
+    int n = cam->w * cam->h;
+    float *a = malloc(sizeof(float) * 3 * n), *bb = malloc(sizeof(float) * 3 * n),
+          *gt = malloc(sizeof(float) * 3 * n);
+    double p_nb = 0, p_ng = 0, p_bg = 0;
+    for (int v = 0; v < g_test.n; v++) {
+        render(&g_m, &g_test.cams[v], a);
+        render(&bm, &g_test.cams[v], bb);
+        truth(v, gt);
+        p_nb += nrf_psnr(a, bb, cam->w, cam->h) / g_test.n;
+        p_ng += nrf_psnr(a, gt, cam->w, cam->h) / g_test.n;
+        p_bg += nrf_psnr(bb, gt, cam->w, cam->h) / g_test.n;
+    }
+    fprintf(stderr,
+            "baked 128^3 vs neural: %.2f dB; neural %.2f dB, baked %.2f dB on the test "
+            "views\n",
+            p_nb, p_ng, p_bg);
+    /* 2026-12-18: 33.66 dB baked vs neural; neural 22.38 dB, baked 22.21 dB */
+    assert_true(p_nb > 31.0);
+    assert_true(p_bg > p_ng - 1.5);
+    free(a);
+    free(bb);
+    free(gt);
+    nrf_model_free(&bm);
+}
+
+/* Broken assets: a block index past the atlas, a flipped byte (checksum), a truncation. */
+static void test_broken_assets_refused(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {16, 1.0f};
+    nrf_baked b;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    int first = -1;
+    for (int i = 0; i < 8 && first < 0; i++)
+        if (b.index[i] != NRF_BAKED_EMPTY) first = i;
+    assert_true(first >= 0);
+    b.index[first] = (uint32_t)b.nb + 5;
+    nrf_config c = g_m.cfg;
+    snprintf(c.arch, sizeof c.arch, "baked");
+    nrf_model bm;
+    assert_int_equal(nrf_model_create(&bm, &c, NRF_GEOM(g_m.near, g_m.far, g_m.aabb, 0, 0), 0),
+                     NRF_OK);
+    nrf_baked_model_adopt(&bm, &b);
+    char path[600];
+    snprintf(path, sizeof path, "%s/broken.nrf", g_dir);
+    assert_int_equal(nrf_model_save(&bm, path), NRF_OK);
+    nrf_model_free(&bm);
+    nrf_model t;
+    assert_int_equal(nrf_model_load(&t, path, 0, 0), NRF_ERR_FORMAT);
+    assert_non_null(strstr(nrf_last_error(), "bake.index"));
+    /* a byte flipped in the atlas: its checksum */
+    char *buf;
+    size_t len;
+    assert_int_equal(nrf_read_file(path, 1 << 26, &buf, &len), NRF_OK);
+    buf[len - 100] ^= 0x20;
+    assert_int_equal(nrf_write_file_atomic(path, buf, len), NRF_OK);
+    assert_int_not_equal(nrf_model_load(&t, path, 0, 0), NRF_OK);
+    fprintf(stderr, "flipped byte: %s\n", nrf_last_error());
+    assert_int_equal(nrf_write_file_atomic(path, buf, len / 2), NRF_OK);
+    assert_int_not_equal(nrf_model_load(&t, path, 0, 0), NRF_OK);
+    fprintf(stderr, "truncated: %s\n", nrf_last_error());
+    free(buf);
+    /* a baked model cannot be trained */
+    assert_int_not_equal(nrf_model_create(&t, &c, NRF_GEOM(g_m.near, g_m.far, g_m.aabb, 0, 0), 1),
+                         NRF_OK);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_bake_matches_field_at_lattice_points),
+        cmocka_unit_test(test_simd_matches_reference),
+        cmocka_unit_test(test_baked_render_matches_neural),
+        cmocka_unit_test(test_broken_assets_refused),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
