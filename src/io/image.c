@@ -87,7 +87,8 @@ static void png_warn_fn(png_structp p, png_const_charp msg) {
 
 /* Low-level libpng: keeps the file's encoded values (no gamma conversion), scales 16-bit
  * samples to 8 with rounding, expands palettes, low bit depths and tRNS. */
-static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c, int info_only) {
+static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c, int info_only,
+                           int keep16) {
     struct png_err perr = {{0}};
     png_structp p = png_create_read_struct(PNG_LIBPNG_VER_STRING, &perr, png_error_fn, png_warn_fn);
     if (!p) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", path);
@@ -141,13 +142,23 @@ static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c
     if (ct == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(p);
     if (ct == PNG_COLOR_TYPE_GRAY && bd < 8) png_set_expand_gray_1_2_4_to_8(p);
     if (png_get_valid(p, info, PNG_INFO_tRNS)) png_set_tRNS_to_alpha(p);
-    if (bd == 16) png_set_scale_16(p);
+    if (keep16 && ct != PNG_COLOR_TYPE_GRAY) {
+        png_destroy_read_struct(&p, &info, NULL);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: a depth PNG must be single-channel greyscale", path);
+    }
+    if (bd == 16 && !keep16) png_set_scale_16(p);
+    if (keep16 && bd < 16) png_set_expand_16(p);
+    if (keep16) {
+        uint16_t one = 1;
+        if (*(uint8_t *)&one) png_set_swap(p); /* host order */
+    }
     png_set_interlace_handling(p);
     png_read_update_info(p, info);
     int file_c = png_get_channels(p, info);
-    if (file_c < 1 || file_c > 4 || png_get_bit_depth(p, info) != 8)
+    if (file_c < 1 || file_c > 4 || png_get_bit_depth(p, info) != (keep16 ? 16 : 8))
         png_error(p, "unsupported pixel layout");
-    if (nrf_image_alloc(&ctx->tmp, (int)w, (int)h, file_c) != NRF_OK) {
+    /* 16-bit samples: two bytes each, stored as a 2-channel image of bytes */
+    if (nrf_image_alloc(&ctx->tmp, (int)w, (int)h, keep16 ? 2 : file_c) != NRF_OK) {
         ctx->st = nrf_fail_prefix(NRF_ERR_NOMEM, "%s", path);
         png_error(p, "alloc");
     }
@@ -156,14 +167,15 @@ static nrf_status read_png(nrf_image *out, const char *path, FILE *f, int want_c
         ctx->st = nrf_fail(NRF_ERR_NOMEM, "%s: out of memory", path);
         png_error(p, "alloc");
     }
-    for (png_uint_32 y = 0; y < h; y++) ctx->rows[y] = ctx->tmp.data + (size_t)y * w * file_c;
+    for (png_uint_32 y = 0; y < h; y++)
+        ctx->rows[y] = ctx->tmp.data + (size_t)y * w * (keep16 ? 2 : file_c);
     png_read_image(p, ctx->rows);
     png_read_end(p, NULL);
     free(ctx->rows);
     png_destroy_read_struct(&p, &info, NULL);
     nrf_image tmp = ctx->tmp;
     int c = want_c ? want_c : file_c;
-    if (c == file_c) {
+    if (keep16 || c == file_c) {
         *out = tmp;
         return NRF_OK;
     }
@@ -250,7 +262,8 @@ static nrf_status read_jpeg(nrf_image *out, const char *path, FILE *f, int want_
     return NRF_OK;
 }
 
-static nrf_status image_read(nrf_image *out, const char *path, int want_c, int info_only) {
+static nrf_status image_read(nrf_image *out, const char *path, int want_c, int info_only,
+                             int keep16) {
     memset(out, 0, sizeof *out);
     if (want_c < 0 || want_c > 4)
         return nrf_fail(NRF_ERR_ARG, "%s: bad channel count %d", path, want_c);
@@ -267,7 +280,9 @@ static nrf_status image_read(nrf_image *out, const char *path, int want_c, int i
     rewind(f);
     nrf_status s;
     if (n == 8 && !png_sig_cmp(sig, 0, 8))
-        s = read_png(out, path, f, want_c, info_only);
+        s = read_png(out, path, f, want_c, info_only, keep16);
+    else if (keep16)
+        s = nrf_fail(NRF_ERR_FORMAT, "%s: not a PNG file", path);
     else if (n >= 3 && sig[0] == 0xFF && sig[1] == 0xD8 && sig[2] == 0xFF)
         s = read_jpeg(out, path, f, want_c, info_only);
     else
@@ -277,12 +292,21 @@ static nrf_status image_read(nrf_image *out, const char *path, int want_c, int i
 }
 
 nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c) {
-    return image_read(out, path, want_c, 0);
+    return image_read(out, path, want_c, 0, 0);
+}
+
+nrf_status nrf_image_read_u16(const char *path, uint16_t **data, int *w, int *h) {
+    nrf_image img;
+    *data = NULL;
+    NRF_TRY(image_read(&img, path, 0, 0, 1));
+    *data = (uint16_t *)img.data; /* 2 bytes per pixel, host order, from nrf_image_alloc */
+    *w = img.w, *h = img.h;
+    return NRF_OK;
 }
 
 nrf_status nrf_image_size(const char *path, int *w, int *h) {
     nrf_image img;
-    NRF_TRY(image_read(&img, path, 0, 1));
+    NRF_TRY(image_read(&img, path, 0, 1, 0));
     *w = img.w, *h = img.h;
     return NRF_OK;
 }

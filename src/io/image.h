@@ -21,6 +21,10 @@ typedef struct {
  * 16-bit samples are rounded to 8 bits. want_c = 0 keeps the file's channels (palette -> RGB(A));
  * want_c = 3 or 4 converts (grey is replicated, missing alpha is 255). */
 nrf_status nrf_image_read(nrf_image *out, const char *path, int want_c);
+/* Reads a single-channel greyscale PNG keeping 16-bit samples exactly (8-bit and lower depths
+ * are widened to 16 bits by libpng's expansion: v * 257) into *data [w*h] (host order; caller
+ * frees with free()). Anything else is an error naming the file. */
+nrf_status nrf_image_read_u16(const char *path, uint16_t **data, int *w, int *h);
 /* Width and height from the file's header only (size limits checked, no pixels decoded). */
 nrf_status nrf_image_size(const char *path, int *w, int *h);
 /* Writes an 8-bit PNG with img->c channels, atomically. */

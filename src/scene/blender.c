@@ -7,6 +7,7 @@
 #include "core/log.h"
 #include "core/mem.h"
 #include "io/image.h"
+#include "scene/extras.h"
 
 #include <cjson/cJSON.h>
 #include <math.h>
@@ -16,7 +17,14 @@
 typedef struct {
     char path[4096];
     double m[16];
+    nrf_frame_extras ex; /* mask, depth, inpaintings (scene/extras.h) */
 } frame_info;
+
+static void free_frames(frame_info *fi, int n) {
+    if (!fi) return;
+    for (int i = 0; i < n; i++) nrf_extras_free(&fi[i].ex);
+    free(fi);
+}
 
 static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **out, int *n_out,
                                double *angle_x, int limit) {
@@ -31,6 +39,8 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
         return nrf_fail(NRF_ERR_FORMAT,
                         "%s: \"camera_angle_x\" must be a number in (0, pi) radians", json_path);
     *angle_x = ang->valuedouble;
+    double unit = NRF_DEPTH_UNIT_DEFAULT;
+    if (nrf_extras_unit(json_path, "top level", root, &unit) < 0) return NRF_ERR_FORMAT;
     cJSON *frames = cJSON_GetObjectItemCaseSensitive(root, "frames");
     if (!cJSON_IsArray(frames))
         return nrf_fail(NRF_ERR_FORMAT,
@@ -56,30 +66,30 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
         cJSON *fp = cJSON_GetObjectItemCaseSensitive(fr, "file_path");
         cJSON *tm = cJSON_GetObjectItemCaseSensitive(fr, "transform_matrix");
         if (!cJSON_IsObject(fr)) {
-            free(fi);
+            free_frames(fi, n);
             return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d is not an object", json_path, i);
         }
         if (!cJSON_IsString(fp) || !fp->valuestring[0]) {
-            free(fi);
+            free_frames(fi, n);
             return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d has no \"file_path\" string", json_path,
                             i);
         }
         if (!cJSON_IsArray(tm) || cJSON_GetArraySize(tm) != 4) {
-            free(fi);
+            free_frames(fi, n);
             return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d: \"transform_matrix\" is not 4x4",
                             json_path, i);
         }
         for (int r = 0; r < 4; r++) {
             cJSON *row = cJSON_GetArrayItem(tm, r);
             if (!cJSON_IsArray(row) || cJSON_GetArraySize(row) != 4) {
-                free(fi);
+                free_frames(fi, n);
                 return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d: \"transform_matrix\" is not 4x4",
                                 json_path, i);
             }
             for (int c = 0; c < 4; c++) {
                 cJSON *v = cJSON_GetArrayItem(row, c);
                 if (!cJSON_IsNumber(v)) {
-                    free(fi);
+                    free_frames(fi, n);
                     return nrf_fail(NRF_ERR_FORMAT,
                                     "%s: frame %d: \"transform_matrix\" has a non-number",
                                     json_path, i);
@@ -88,8 +98,17 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
             }
         }
         nrf_status s = nrf_check_rigid(fi[i].m, 1e-3);
+        if (s == NRF_OK) {
+            char where[64];
+            snprintf(where, sizeof where, "frame %d", i);
+            s = nrf_extras_parse(json_path, where, dir, fr, unit, &fi[i].ex);
+            if (s != NRF_OK) {
+                free_frames(fi, n);
+                return s;
+            }
+        }
         if (s != NRF_OK) {
-            free(fi);
+            free_frames(fi, n);
             return nrf_fail_prefix(s, "%s: frame %d (%s)", json_path, i, fp->valuestring);
         }
         const char *rel = fp->valuestring;
@@ -106,7 +125,7 @@ static nrf_status parse_frames(const char *json_path, cJSON *root, frame_info **
             ext && (!sl || ext > sl) &&
             (!strcasecmp(ext, ".png") || !strcasecmp(ext, ".jpg") || !strcasecmp(ext, ".jpeg"));
         if (strlen(base) + 6 >= sizeof fi[i].path) {
-            free(fi);
+            free_frames(fi, n);
             return nrf_fail(NRF_ERR_FORMAT, "%s: frame %d: path too long", json_path, i);
         }
         if (has_ext || nrf_file_exists(base)) {
@@ -165,11 +184,17 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
         n = 0;
         for (int i = 0; i < total; i++) {
             int held = every > 0 && i % every == 0;
-            if (all || held == want_held) fi[n++] = fi[i];
+            if (all || held == want_held)
+                fi[n++] = fi[i];
+            else
+                nrf_extras_free(&fi[i].ex);
         }
-        if (o->limit > 0 && n > o->limit) n = o->limit;
+        if (o->limit > 0 && n > o->limit) {
+            for (int i = o->limit; i < n; i++) nrf_extras_free(&fi[i].ex);
+            n = o->limit;
+        }
         if (n == 0) {
-            free(fi);
+            free_frames(fi, n);
             return nrf_fail(NRF_ERR_ARG,
                             "%s: no %s views (%d frames, no transforms_val.json or "
                             "transforms_test.json: every Nth held out by --holdout-every %d)",
@@ -181,13 +206,13 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     nrf_image first;
     s = nrf_image_read(&first, fi[0].path, 4);
     if (s != NRF_OK) {
-        free(fi);
+        free_frames(fi, n);
         return s;
     }
     int W = first.w, H = first.h, f = o->downscale;
     nrf_image_free(&first);
     if (W % f || H % f) {
-        free(fi);
+        free_frames(fi, n);
         return nrf_fail(NRF_ERR_ARG, "%s: image size %dx%d is not divisible by --downscale %d",
                         json_path, W, H, f);
     }
@@ -196,7 +221,7 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     char what[4300];
     snprintf(what, sizeof what, "%s: %d images of %dx%d", json_path, n, w, h);
     if (nrf_check_ram(per * n, what) != NRF_OK) {
-        free(fi);
+        free_frames(fi, n);
         return NRF_ERR_LIMIT;
     }
     ds->n = n;
@@ -204,7 +229,7 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
     ds->offset = calloc((size_t)n, sizeof *ds->offset);
     ds->pixels = malloc(per * n);
     if (!ds->cams || !ds->offset || !ds->pixels) {
-        free(fi);
+        free_frames(fi, n);
         nrf_dataset_free(ds);
         return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory for %d images of %dx%d", json_path, n, w,
                         h);
@@ -249,7 +274,17 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
         c->h = h;
         ds->offset[i] = per * i;
     }
-    free(fi);
+    ds->n_pixels = (size_t)w * h * n;
+    if (first_err == NRF_OK) {
+        first_err = nrf_extras_alloc(ds, &fi[0].ex, n, sizeof *fi);
+        if (first_err != NRF_OK) snprintf(err_msg, sizeof err_msg, "%s", nrf_last_error());
+    }
+    ds->depth_scale = 1.0f;
+    for (int i = 0; i < n && first_err == NRF_OK; i++) {
+        nrf_status si = nrf_extras_load_view(ds, i, &fi[i].ex, 1.0);
+        if (si != NRF_OK) first_err = si, snprintf(err_msg, sizeof err_msg, "%s", nrf_last_error());
+    }
+    free_frames(fi, n);
     if (first_err != NRF_OK) {
         nrf_dataset_free(ds);
         return nrf_fail(first_err, "%s", err_msg);

@@ -23,6 +23,9 @@ void nrf_load_opts_default(nrf_load_opts *o) {
 
 void nrf_dataset_free(nrf_dataset *ds) {
     free(ds->mask);
+    free(ds->depth);
+    free(ds->inpaint);
+    free(ds->inpaint_depth);
     free(ds->cams);
     free(ds->pixels);
     free(ds->offset);

@@ -30,6 +30,11 @@ typedef struct {
     int ndc;          /* forward-facing capture rendered in NDC (scene/space.h) */
     float ndc_whf[3]; /* width, height and focal that define the NDC space */
     char name[64];    /* split name */
+    /* per-frame extras (scene/extras.h), indexed as mask; NULL when no frame has them */
+    float *depth;         /* expected ray distance in model units, 0 = no depth */
+    uint8_t *inpaint;     /* [pixel][3] RGB: the user's inpaintings of the masked region */
+    float *inpaint_depth; /* as depth: their depth */
+    float depth_scale;    /* model units per dataset unit (the normalisation's scale) */
 } nrf_dataset;
 
 typedef struct {

@@ -14,6 +14,7 @@ void nrf_scene_desc_free(nrf_scene_desc *d) {
     for (int i = 0; i < d->n; i++) {
         free(d->frames[i].image);
         free(d->frames[i].mask);
+        nrf_extras_free(&d->frames[i].ex);
     }
     free(d->frames);
     free(d->points);

@@ -9,6 +9,7 @@
 
 #include "core/limits.h"
 #include "core/status.h"
+#include "scene/extras.h"
 
 #include <stddef.h>
 
@@ -32,6 +33,7 @@ typedef enum {
 typedef struct {
     char *image;             /* resolved path of the image file (malloc'ed) */
     char *mask;              /* resolved path of a mask image, or NULL (malloc'ed) */
+    nrf_frame_extras ex;     /* depth and inpaintings (scene/extras.h; its mask is in mask) */
     double c2w[16];          /* camera-to-world, row-major 4x4, OpenGL convention
                                 (docs/conventions.md: looks down -z, +y up); rigid */
     double fx, fy, cx, cy;   /* pixels, for an image of w x h */

@@ -329,17 +329,6 @@ static int downscaled_path(const char *path, int f, char *out, size_t cap) {
     return nrf_file_exists(out);
 }
 
-static void mask_area(uint8_t *dst, const nrf_image *src, int f, int w, int h) {
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++) {
-            unsigned acc = 0;
-            for (int dy = 0; dy < f; dy++)
-                for (int dx = 0; dx < f; dx++)
-                    acc += src->data[(size_t)(y * f + dy) * src->w + x * f + dx] >= 128;
-            dst[(size_t)y * w + x] = (uint8_t)(2 * acc >= (unsigned)(f * f));
-        }
-}
-
 typedef struct {
     int src_w, src_h;   /* the file's size */
     int full_w, full_h; /* the size the frame's intrinsics refer to */
@@ -478,6 +467,9 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
     }
     size_t total = 0;
     int any_mask = 0;
+    /* each view's extras, its mask included (views without: all NULL) */
+    nrf_frame_extras *ex = calloc((size_t)n, sizeof *ex);
+    if (!ex) st = nrf_fail(NRF_ERR_NOMEM, "out of memory");
     for (int j = 0; j < n && st == NRF_OK; j++) {
         ds->offset[j] = total * 4;
         size_t px = (size_t)plan[j].w * plan[j].h;
@@ -488,29 +480,34 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
             break;
         }
         total += px;
-        any_mask |= d->frames[pick[j]].mask != NULL;
+        ex[j] = d->frames[pick[j]].ex;
+        ex[j].mask = d->frames[pick[j]].mask;
+        any_mask |= nrf_extras_any(&ex[j]);
     }
     char what[4300];
     snprintf(what, sizeof what, "%s: the %d images (%zu pixels)", n ? plan[0].path : "dataset", n,
              total);
-    if (st == NRF_OK) st = nrf_check_ram(total * (any_mask ? 5 : 4), what);
+    if (st == NRF_OK) st = nrf_check_ram(total * (any_mask ? 16 : 4), what);
     if (st == NRF_OK) {
         ds->pixels = malloc(total * 4);
-        if (any_mask) ds->mask = malloc(total);
-        if (!ds->pixels || (any_mask && !ds->mask))
+        ds->n_pixels = total;
+        if (!ds->pixels)
             st = nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu pixels", total);
+        else
+            st = nrf_extras_alloc(ds, ex, n, sizeof *ex);
     }
+    double per_unit = nrf_xform_scale(ds->xform);
+    ds->depth_scale = (float)per_unit;
     /* errors of this serial part are in this thread's message; the parallel passes keep the
      * first frame's in err */
     if (st != NRF_OK && !err[0]) snprintf(err, sizeof err, "%s", nrf_last_error());
     int any_alpha = 0;
     if (st == NRF_OK) {
-        if (ds->mask) memset(ds->mask, 1, total);
 #pragma omp parallel for schedule(dynamic) reduction(| : any_alpha)
         for (int j = 0; j < n; j++) {
             const nrf_frame *fr = &d->frames[pick[j]];
             image_plan *p = &plan[j];
-            nrf_image img, mk;
+            nrf_image img;
             nrf_status s = nrf_image_read(&img, p->path, 4);
             if (s == NRF_OK && (img.w != p->src_w || img.h != p->src_h)) {
                 s = nrf_fail(NRF_ERR_FORMAT, "%s: image changed size while loading", p->path);
@@ -526,18 +523,7 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
                 nrf_image_free(&img);
             }
             if (s == NRF_OK) s = frame_camera(fr, p, &ds->cams[j]);
-            if (s == NRF_OK && fr->mask) {
-                s = nrf_image_read(&mk, fr->mask, 1);
-                if (s == NRF_OK) {
-                    int mf = mk.w / p->w;
-                    if (mf < 1 || mk.h / mf < p->h || mk.w * p->src_h != mk.h * p->src_w)
-                        s = nrf_fail(NRF_ERR_FORMAT, "%s: mask is %dx%d, image is %dx%d", fr->mask,
-                                     mk.w, mk.h, p->src_w, p->src_h);
-                    else
-                        mask_area(ds->mask + ds->offset[j] / 4, &mk, mf, p->w, p->h);
-                    nrf_image_free(&mk);
-                }
-            }
+            if (s == NRF_OK) s = nrf_extras_load_view(ds, j, &ex[j], per_unit);
             if (s != NRF_OK) {
 #pragma omp critical(nrf_load_err)
                 if (j < err_idx)
@@ -547,6 +533,7 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
     }
     free(pick);
     free(plan);
+    free(ex);
     if (st != NRF_OK) return nrf_fail(st, "%s", err);
     ds->n_pixels = total;
     ds->has_alpha = any_alpha;
@@ -556,9 +543,9 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
         ds->ndc_whf[2] = ds->cams[0].fx;
     }
     double el = nrf_now() - t0;
-    nrf_log("%s: %d %s views of %dx%d in %.1fs (%.0f images/s)%s", d->format, n, split,
+    nrf_log("%s: %d %s views of %dx%d in %.1fs (%.0f images/s)%s%s", d->format, n, split,
             ds->cams[0].w, ds->cams[0].h, el, el > 0 ? n / el : 0.0,
-            ds->mask ? ", with masks" : "");
+            ds->mask ? ", with masks" : "", ds->depth ? ", with depth" : "");
     return NRF_OK;
 }
 

@@ -1,6 +1,7 @@
 /* nerfstudio / instant-ngp transforms.json: global intrinsics (fl_x fl_y cx cy w h, or
  * camera_angle_x/y), OpenCV distortion (k1 k2 k3 k4 p1 p2, camera_model OPENCV or
- * OPENCV_FISHEYE), per-frame overrides of all of these, aabb_scale, scale/offset, mask_path.
+ * OPENCV_FISHEYE), per-frame overrides of all of these, aabb_scale, scale/offset, mask_path and the
+ * other per-frame extras of scene/extras.h (depth_file_path, inpaint_path, ...).
  * Frames whose image is missing are skipped and counted. */
 #include "scene/transforms.h"
 
@@ -128,6 +129,11 @@ static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int
     intrinsics glob;
     memset(&glob, 0, sizeof glob);
     if ((s = read_intrinsics(path, "top level", root, &glob)) != NRF_OK) goto out;
+    double depth_unit = NRF_DEPTH_UNIT_DEFAULT;
+    if (nrf_extras_unit(path, "top level", root, &depth_unit) < 0) {
+        s = NRF_ERR_FORMAT;
+        goto out;
+    }
     if (!*top_done) {
         double v;
         int r = get_num(path, "top level", root, "aabb_scale", &v);
@@ -272,32 +278,24 @@ static nrf_status parse_file(nrf_scene_desc *d, const char *path, int split, int
             free(img);
             continue;
         }
-        char *mask = NULL;
-        cJSON *mp = cJSON_GetObjectItemCaseSensitive(fr, "mask_path");
-        if (mp) {
-            if (!cJSON_IsString(mp) || !mp->valuestring[0]) {
-                free(img);
-                s = nrf_fail(NRF_ERR_FORMAT, "%s: %s: \"mask_path\" is not a string", path, where);
-                goto out;
-            }
-            mask = resolve(dir, mp->valuestring);
-            if (!mask || !nrf_file_exists(mask)) {
-                free(img);
-                free(mask);
-                s = nrf_fail(NRF_ERR_IO, "%s: %s: mask \"%s\" does not exist", path, where,
-                             mp->valuestring);
-                goto out;
-            }
+        nrf_frame_extras ex;
+        if ((s = nrf_extras_parse(path, where, dir, fr, depth_unit, &ex)) != NRF_OK) {
+            free(img);
+            goto out;
         }
+        char *mask = ex.mask;
+        ex.mask = NULL;
         nrf_frame *f = nrf_scene_desc_add(d);
         if (!f) {
             free(img);
             free(mask);
+            nrf_extras_free(&ex);
             s = nrf_fail_prefix(NRF_ERR_LIMIT, "%s", path);
             goto out;
         }
         f->image = img;
         f->mask = mask;
+        f->ex = ex;
         memcpy(f->c2w, m, sizeof m);
         f->fx = in.fx, f->fy = in.fy, f->cx = in.cx, f->cy = in.cy;
         f->angle_x = in.ax, f->angle_y = in.ay;
