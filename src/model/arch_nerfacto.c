@@ -6,6 +6,7 @@
 #include "core/mem.h"
 #include "io/nrf.h"
 #include "model/model.h"
+#include "train/loss.h"
 #include "render/proposal.h"
 
 #include <math.h>
@@ -200,17 +201,11 @@ static double nfa_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     nrf_proposal_forward(ps, m->params, PP, n, b->o, b->d, b->bg, 1, b->seed);
     v->last_rays = n;
     float *g = ps->rgb; /* dL/dcolour, in place of the colours once the loss is taken */
-    double sse = 0;
-    float scale = 2.0f / (3.0f * (float)n);
-    for (int i = 0; i < 3 * n; i++) {
-        float e = ps->rgb[i] - b->target[i];
-        g[i] = scale * e;
-        sse += (double)e * e;
-    }
-    if (!isfinite(sse)) return NAN;
+    double mse = nrf_ray_loss(b, ps->rgb, NULL, g, NULL);
+    if (!isfinite(mse)) return NAN;
     nrf_proposal_backward(ps, m->params, PP, m->grads, dPP, g, (float)m->cfg.distortion,
                           (float)m->cfg.interlevel);
-    return sse / (3.0 * n);
+    return mse;
 }
 
 static void nfa_stats(const nrf_model *m, nrf_model_stats *s) {

@@ -6,6 +6,7 @@
 #include "io/nrf.h"
 #include "model/model.h"
 #include "render/march.h"
+#include "train/loss.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -21,6 +22,7 @@ typedef struct {
     nrf_appearance app; /* dim 0: no codes */
     size_t field_params;
     int code_group; /* rays per march in code_batch that fit the sample capacity (0: any) */
+    float *g_depth; /* [max_rays] dL/d(ray distance) of a batch with depth supervision */
 } ngp_impl;
 
 static ngp_impl *impl(const nrf_model *m) {
@@ -92,6 +94,7 @@ static void ngp_destroy(nrf_model *m) {
     ngp_impl *v = impl(m);
     if (!v) return;
     nrf_march_free(&v->march);
+    nrf_free(v->g_depth);
     nrf_appearance_free(&v->app);
     nrf_field_destroy(v->field);
     free(v);
@@ -115,6 +118,8 @@ static nrf_status ngp_create(nrf_model *m, const nrf_model_geom *g) {
     if (!v->field) return NRF_ERR_ARG;
     v->grid_params = nrf_ngp_grid_params(v->field);
     v->max_rays = max_rays;
+    if (m->training && !(v->g_depth = nrf_alloc(sizeof(float) * (size_t)max_rays)))
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory");
     m->n_params = v->field_params = v->field->n_params;
     if (cfg->appearance > 0) {
         NRF_TRY(
@@ -179,27 +184,23 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     ngp_impl *v = impl(m);
     nrf_march *mr = &v->march;
     int n = b->n;
-    const float *target = b->target;
     /* camera refinement asks for dL/d(ray origin, direction) */
     if (nrf_march_input_grads(mr, b->d_o || b->d_d) != NRF_OK) return NAN;
     nrf_ngp_set_level_window(v->field, m->level_window);
     mr->cam = b->cam; /* the rays' images pick their codes */
     v->last_samples = nrf_march_forward_train(mr, m->params, n, b->o, b->d, b->bg, b->seed);
     float *g = mr->d_ray;
-    double sse = 0;
-    float scale = 2.0f / (3.0f * (float)n);
-    for (int i = 0; i < 3 * n; i++) {
-        float e = mr->rgb[i] - target[i];
-        g[i] = scale * e;
-        sse += (double)e * e;
-    }
-    if (!isfinite(sse)) {
+    int with_depth = b->depth && b->w_depth > 0;
+    double mse = nrf_ray_loss(b, mr->rgb, mr->depth, g, with_depth ? v->g_depth : NULL);
+    if (!isfinite(mse)) {
         mr->cam = NULL;
         return NAN; /* skipped: nothing reaches the gradients */
     }
+    mr->d_depth = with_depth ? v->g_depth : NULL;
     nrf_march_backward_rays(mr, m->params, m->grads, g, b->d_o, b->d_d);
+    mr->d_depth = NULL;
     mr->cam = NULL;
-    return sse / (3.0 * n);
+    return mse;
 }
 
 /* The field frozen, every ray with the render code: its gradient into app.d_code. Rays the
@@ -378,6 +379,7 @@ const nrf_model_ops nrf_arch_ngp = {
     .query_batch = 1 << 16,
     .preview_side = 48,
     .log_density = 1,
+    .depth_loss = 1,
     .appearance = ngp_appearance,
     .code_batch = ngp_code_batch,
 };

@@ -124,9 +124,11 @@ static double vanilla_train_batch(nrf_model *m, const nrf_ray_batch *b) {
         for (int i = 0; i < 3 * cnt; i++) {
             float ec = v->hier.rgb_c[i] - tg[i];
             float ef = v->hier.rgb_f[i] - tg[i];
-            dc[i] = scale * ec;
-            df[i] = scale * ef;
+            float w = b->weight ? b->weight[r0 + i / 3] : 1.0f; /* train/loss.h nrf_ray_loss */
+            dc[i] = w * scale * ec;
+            df[i] = w * scale * ef;
             sse_f += (double)ef * ef;
+            if (b->err) b->err[r0 + i / 3] = (i % 3 ? b->err[r0 + i / 3] : 0.0f) + ef * ef;
         }
         nrf_hier_backward(&v->hier, pc, pf, gc, gf, dc, df);
     }

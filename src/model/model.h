@@ -91,6 +91,13 @@ typedef struct {
     const int *cam;      /* [n] training image of each ray, or NULL (unknown: the mean code) */
     float *d_o, *d_d;    /* NULL, or [n][3]: dL/d origin and dL/d direction are written */
     uint64_t seed;
+    /* optional supervision (train/loss.h nrf_ray_loss); zero/NULL: plain colour MSE */
+    const float *depth;      /* [n] target expected ray distance (model units), 0: none */
+    double w_depth;          /* weight of the depth loss (architectures with depth_loss) */
+    const float *weight;     /* [n] weight of each ray's colour and depth loss (NULL: 1) */
+    const uint8_t *diffuse;  /* [n] 1: the ray's colour loss is on the view-independent colour
+                                (architectures with a diffuse head; else on the colour) */
+    float *err;              /* NULL, or [n]: each ray's squared colour error is written */
 } nrf_ray_batch;
 
 /* A range of parameters with its own optimiser setting. */
@@ -167,6 +174,7 @@ typedef struct {
     int query_batch;        /* points per field call for density and colour queries */
     int preview_side;       /* side of the small views export renders to calibrate (cost per ray) */
     int log_density;        /* density is exp of the network output: iso-surfaces in log space */
+    int depth_loss;         /* train_batch applies nrf_ray_batch's depth supervision */
     /* Per-image appearance (field/appearance.h); NULL where the architecture has none (then
      * cfg.appearance must be 0). appearance: the model's code table, or NULL when it was made
      * without codes. code_batch: the parameters frozen, one batch rendered with the render code

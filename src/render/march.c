@@ -57,7 +57,7 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     M_ALLOC(m->s_ray, sizeof(int) * S);
     m->scratch_threads = omp_get_max_threads();
     M_ALLOC(m->scratch, sizeof(float) * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
-    M_ALLOC(m->dscratch, sizeof(float) * 4 * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
+    M_ALLOC(m->dscratch, sizeof(float) * 5 * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
     if (f->cond_dim > 0) {
         M_ALLOC(m->cond, sizeof(float) * S * (size_t)f->cond_dim);
         M_ALLOC(m->d_cond, sizeof(float) * S * (size_t)f->cond_dim);
@@ -219,7 +219,7 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
     float g0 = nrf_spacing_g(ct, m->near), g1 = nrf_spacing_g(ct, m->far);
 #pragma omp parallel reduction(+ : ld)
     {
-        float *sc = m->dscratch + (size_t)omp_get_thread_num() * 4 * (size_t)m->max_per_ray;
+        float *sc = m->dscratch + (size_t)omp_get_thread_num() * 5 * (size_t)m->max_per_ray;
 #pragma omp for schedule(static)
         for (int r = 0; r < n; r++) {
             size_t off = (size_t)m->ray_off[r];
@@ -243,6 +243,12 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
                 ld += nrf_distortion_loss_iv(c, mid, wd, w, g);
                 float sc2 = m->w_dist / (float)n;
                 for (int j = 0; j < c; j++) g[j] *= sc2;
+                nrf_weights_backward(c, m->sigma + off, m->delta + off, g, m->d_sig + off);
+            }
+            if (m->d_depth && m->d_depth[r] != 0.0f && c > 0 && c <= m->max_per_ray) {
+                /* depth = sum_j w_j t_j: dL/dw_j = dL/ddepth t_j */
+                float *g = sc + 4 * (size_t)m->max_per_ray;
+                for (int j = 0; j < c; j++) g[j] = m->d_depth[r] * m->t[off + j];
                 nrf_weights_backward(c, m->sigma + off, m->delta + off, g, m->d_sig + off);
             }
         }

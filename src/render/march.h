@@ -36,6 +36,9 @@ typedef struct {
      * (0: off), in the normalised distance s of render/proposal.h; its last mean value */
     float w_dist;
     double loss_dist;
+    /* dL/d(expected ray distance) [n_rays] of the last training forward, added by the backward
+     * (a depth loss); NULL: none */
+    const float *d_depth;
     float *dscratch; /* [threads][4 max_per_ray] */
     /* input gradients (camera refinement; see nrf_march_input_grads) */
     int input_grads;

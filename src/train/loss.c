@@ -112,3 +112,24 @@ double nrf_distortion_loss_iv(int n, const float *mid, const float *width, const
     }
     return pair + uni;
 }
+
+double nrf_ray_loss(const nrf_ray_batch *b, const float *rgb, const float *depth, float *g_rgb,
+                    float *g_depth) {
+    int n = b->n;
+    double sse = 0;
+    float scale = 2.0f / (3.0f * (float)n);
+    int dl = depth && g_depth && b->depth && b->w_depth > 0;
+    float dscale = dl ? (float)(2.0 * b->w_depth / n) : 0.0f;
+    for (int i = 0; i < n; i++) {
+        float w = b->weight ? b->weight[i] : 1.0f, e2 = 0;
+        for (int c = 0; c < 3; c++) {
+            float e = rgb[3 * i + c] - b->target[3 * i + c];
+            g_rgb[3 * i + c] = w * scale * e;
+            e2 += e * e;
+        }
+        sse += e2;
+        if (b->err) b->err[i] = e2;
+        if (g_depth) g_depth[i] = dl && b->depth[i] > 0 ? w * dscale * (depth[i] - b->depth[i]) : 0;
+    }
+    return isfinite(sse) ? sse / (3.0 * n) : NAN;
+}

@@ -4,6 +4,8 @@
 #ifndef NRF_TRAIN_LOSS_H
 #define NRF_TRAIN_LOSS_H
 
+#include "model/model.h"
+
 /* Gradient of the weights with respect to the densities: given g = dL/dw [n], adds dL/dsigma
  * [n] (dw_i/dsigma_k = -delta_k w_i for k < i, delta_i T_{i+1} for k = i, 0 for k > i). */
 void nrf_weights_backward(int n, const float *sigma, const float *delta, const float *g,
@@ -26,5 +28,15 @@ double nrf_distortion_loss_iv(int n, const float *mid, const float *width, const
  * constants; if gp is not NULL, writes dL/dwp [np]. Returns L. */
 double nrf_interlevel_loss(int n, const float *s, const float *w, int np, const float *sp,
                            const float *wp, float *gp);
+
+/* The per-ray losses of a training batch b given its rendered colours rgb [n][3] and expected
+ * ray distances depth [n] (NULL: no depth loss):
+ *   L = 1/(3n) sum_i w_i |rgb_i - target_i|^2 + w_depth / n sum_{i: depth*_i > 0} w_i
+ *       (depth_i - depth*_i)^2,   w_i = b->weight[i] (1 without weights).
+ * Writes dL/drgb into g_rgb [n][3] (which may alias rgb) and, when g_depth is not NULL, dL/ddepth
+ * into g_depth [n] (0 for rays without depth); b->err gets each ray's squared colour error.
+ * Returns the unweighted colour MSE (NaN when a value is not finite). */
+double nrf_ray_loss(const nrf_ray_batch *b, const float *rgb, const float *depth, float *g_rgb,
+                    float *g_depth);
 
 #endif

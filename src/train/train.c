@@ -24,7 +24,7 @@ static int all_finite(const float *v, size_t n) {
 
 double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
                       const float *bg, uint64_t seed, double lr) {
-    nrf_ray_batch b = {n, o, d, target, bg, NULL, NULL, NULL, seed};
+    nrf_ray_batch b = {.n = n, .o = o, .d = d, .target = target, .bg = bg, .seed = seed};
     return nrf_train_step_batch(m, &b, lr);
 }
 
@@ -255,8 +255,13 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         }
         nrf_model_map_rays(m, B, o, d);
         double ts = nrf_now();
-        nrf_ray_batch rb = {
-            B, o, d, tgt, bg, cam, NULL, NULL, c->seed * 1000003ull + (uint64_t)m->step};
+        nrf_ray_batch rb = {.n = B,
+                            .o = o,
+                            .d = d,
+                            .target = tgt,
+                            .bg = bg,
+                            .cam = cam,
+                            .seed = c->seed * 1000003ull + (uint64_t)m->step};
         double mse;
         if (cams_on) { /* the model's ray gradients become the corrections' (no NDC: d is world) */
             rb.d_o = g_od, rb.d_d = g_od + 3 * (size_t)B;
