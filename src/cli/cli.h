@@ -8,6 +8,7 @@
 #include "export/mesh.h"
 #include "model/model.h"
 #include "scene/dataset.h"
+#include "train/train.h"
 #include "view/view.h"
 
 int nrf_cmd_train(int argc, char **argv);
@@ -40,6 +41,11 @@ typedef struct {
     const nrf_scene_args *scene;
     int viewer;            /* serve the viewer while training */
     nrf_viewer_opts vopts; /* its options */
+    nrf_supervision sup;   /* depth and inpainting supervision (train/removal.h) */
+    /* results (for demo) */
+    double train_seconds, inpaint_seconds;
+    int64_t steps_done;
+    int frames_filtered;
 } nrf_train_args;
 int nrf_run_train(nrf_train_args *ta);
 /* Shared by eval and demo: prints a report (or JSON) and returns the exit code. */
@@ -50,6 +56,10 @@ typedef struct {
     nrf_background bg;
     const nrf_scene_args *scene; /* given scene options, checked against the model's (or NULL) */
     double psnr, ssim;           /* results */
+    int mask_region; /* score inside each view's mask (where the object was) and outside it */
+    /* results of the mask region (NAN: not measured) and of depth (where the data has it) */
+    double psnr_in, ssim_in, psnr_out, ssim_out, mask_frac;
+    double depth_l1, depth_l2, depth_l1_in, depth_l2_in;
 } nrf_eval_args;
 /* Fails (message set, naming the model) when a given scene option contradicts the model's. */
 nrf_status nrf_cli_check_scene(const nrf_scene_args *sc, const nrf_model *m, const char *path);

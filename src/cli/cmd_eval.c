@@ -6,9 +6,11 @@
 #include "eval/metrics.h"
 #include "eval/report.h"
 #include "model/view.h"
+#include "scene/extras.h"
 #include "scene/load.h"
 
 #include <cjson/cJSON.h>
+#include <math.h>
 #include <omp.h>
 #include <stdlib.h>
 #include <string.h>
@@ -93,11 +95,20 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
     size_t nimg = ds.n > 0 ? (size_t)ds.n : 1;
     double *psnr = calloc(nimg, sizeof(double)), *ssim = calloc(nimg, sizeof(double));
     double *secs = calloc(nimg, sizeof(double));
+    /* per view: inside and outside the mask, depth over the whole view and inside the mask */
+    enum { R_PIN, R_SIN, R_POUT, R_SOUT, R_FRAC, R_L1, R_L2, R_L1IN, R_L2IN, R_N };
+    double *reg = malloc(sizeof(double) * R_N * nimg);
+    uint8_t *sel = malloc(2 * maxpix + 1);
+    int regions = ea->mask_region && ds.mask, depths = ds.depth != NULL;
+    if (ea->mask_region && !ds.mask)
+        nrf_log("warning: --mask-region: the %s views have no masks (mask_path): scoring whole "
+                "views",
+                ea->split);
     nrf_report_shots shots;
     nrf_report_shots_init(&shots);
     int rc = 0;
     double seconds = 0, sum_p = 0, sum_s = 0;
-    if (!gt || !psnr || !ssim || !secs || (fit && !crop)) {
+    if (!gt || !psnr || !ssim || !secs || !reg || !sel || (fit && !crop)) {
         nrf_fail(NRF_ERR_NOMEM, "out of memory");
         rc = nrf_cli_error(cmd);
     }
@@ -134,6 +145,39 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
         }
         psnr[k] = nrf_psnr(sr, sg, sw, cam->h);
         ssim[k] = nrf_ssim(sr, sg, sw, cam->h);
+        size_t np = (size_t)cam->w * cam->h, b0 = ds.offset[k] / 4;
+        double *rk = reg + R_N * (size_t)k;
+        for (int q = 0; q < R_N; q++) rk[q] = NAN;
+        uint8_t *in = sel, *outside = sel + maxpix;
+        size_t n_in = 0;
+        for (size_t i = 0; i < np; i++) {
+            in[i] = regions && ds.mask[b0 + i] == 0;
+            outside[i] = !in[i];
+            n_in += in[i];
+        }
+        if (regions && !fit) { /* the thesis's protocol: metrics inside the mask only */
+            rk[R_FRAC] = (double)n_in / (double)np;
+            if (n_in) rk[R_PIN] = nrf_psnr_region(vb.rgb, gt, cam->w, cam->h, in);
+            if (n_in) rk[R_SIN] = nrf_ssim_region(vb.rgb, gt, cam->w, cam->h, in);
+            if (n_in < np) rk[R_POUT] = nrf_psnr_region(vb.rgb, gt, cam->w, cam->h, outside);
+            if (n_in < np) rk[R_SOUT] = nrf_ssim_region(vb.rgb, gt, cam->w, cam->h, outside);
+        }
+        if (depths) { /* z-depth errors in the dataset's units where the data has depth */
+            double s1 = 0, s2 = 0, i1 = 0, i2 = 0;
+            size_t c_all = 0, c_in = 0;
+            float per = ds.depth_scale > 0 ? ds.depth_scale : 1.0f;
+            for (int y = 0; y < cam->h; y++)
+                for (int x = 0; x < cam->w; x++) {
+                    size_t i = (size_t)y * cam->w + x;
+                    float t = ds.depth[b0 + i];
+                    if (!(t > 0)) continue;
+                    double e = (vb.depth[i] - t) / (nrf_camera_ray_len(cam, x + 0.5f, y + 0.5f) * per);
+                    s1 += fabs(e), s2 += e * e, c_all++;
+                    if (in[i]) i1 += fabs(e), i2 += e * e, c_in++;
+                }
+            if (c_all) rk[R_L1] = s1 / c_all, rk[R_L2] = s2 / c_all;
+            if (c_in) rk[R_L1IN] = i1 / c_in, rk[R_L2IN] = i2 / c_in;
+        }
         sum_p += psnr[k];
         sum_s += ssim[k];
         if (report && nrf_report_shots_offer(&shots, k, psnr[k], sr, sg, sw, cam->h) != NRF_OK) {
@@ -154,9 +198,21 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                          ds.n, psnr[k], ssim[k], sum_p / (k + 1));
     }
     nrf_progress_end();
+    double rmean[R_N];
+    for (int q = 0; q < R_N; q++) { /* the mean over the views that have the figure */
+        double acc = 0;
+        int cnt = 0;
+        for (int k = 0; k < ds.n && rc == 0; k++)
+            if (!isnan(reg[R_N * (size_t)k + q])) acc += reg[R_N * (size_t)k + q], cnt++;
+        rmean[q] = cnt ? acc / cnt : NAN;
+    }
     if (rc == 0) {
         ea->psnr = sum_p / ds.n;
         ea->ssim = sum_s / ds.n;
+        ea->psnr_in = rmean[R_PIN], ea->ssim_in = rmean[R_SIN];
+        ea->psnr_out = rmean[R_POUT], ea->ssim_out = rmean[R_SOUT], ea->mask_frac = rmean[R_FRAC];
+        ea->depth_l1 = rmean[R_L1], ea->depth_l2 = rmean[R_L2];
+        ea->depth_l1_in = rmean[R_L1IN], ea->depth_l2_in = rmean[R_L2IN];
     }
     if (rc == 0 && report) {
         nrf_report_view *views = malloc(sizeof(nrf_report_view) * nimg);
@@ -207,6 +263,22 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                 cJSON_AddNumberToObject(f, "seconds", fit_seconds);
             }
             if (app) cJSON_AddNumberToObject(o, "appearance", app->dim);
+            if (depths) {
+                cJSON_AddNumberToObject(o, "depth_l1", ea->depth_l1);
+                cJSON_AddNumberToObject(o, "depth_l2", ea->depth_l2);
+            }
+            if (regions && !fit) {
+                cJSON *r = cJSON_AddObjectToObject(o, "mask_region");
+                cJSON_AddNumberToObject(r, "psnr", ea->psnr_in);
+                cJSON_AddNumberToObject(r, "ssim", ea->ssim_in);
+                cJSON_AddNumberToObject(r, "psnr_outside", ea->psnr_out);
+                cJSON_AddNumberToObject(r, "ssim_outside", ea->ssim_out);
+                cJSON_AddNumberToObject(r, "pixel_fraction", ea->mask_frac);
+                if (depths) {
+                    cJSON_AddNumberToObject(r, "depth_l1", ea->depth_l1_in);
+                    cJSON_AddNumberToObject(r, "depth_l2", ea->depth_l2_in);
+                }
+            }
             cJSON *arr = cJSON_AddArrayToObject(o, "per_image");
             for (int k = 0; k < ds.n; k++) {
                 cJSON *e = cJSON_CreateObject();
@@ -214,6 +286,10 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                 cJSON_AddNumberToObject(e, "psnr", psnr[k]);
                 cJSON_AddNumberToObject(e, "ssim", ssim[k]);
                 cJSON_AddNumberToObject(e, "render_seconds", secs[k]);
+                const double *rk = reg + R_N * (size_t)k;
+                if (regions && !fit && !isnan(rk[R_PIN]))
+                    cJSON_AddNumberToObject(e, "psnr_mask_region", rk[R_PIN]);
+                if (depths && !isnan(rk[R_L1])) cJSON_AddNumberToObject(e, "depth_l1", rk[R_L1]);
                 cJSON_AddItemToArray(arr, e);
             }
             char *txt = cJSON_PrintUnformatted(o);
@@ -226,6 +302,17 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                 "s/view)",
                 ea->split, ds.n, ds.cams[0].w, ds.cams[0].h, ea->psnr, ea->ssim, seconds,
                 median(secs, ds.n));
+            if (regions && !fit)
+                nrf_log("inside the masks (%.1f%% of the pixels): PSNR %.2f dB  SSIM %.4f%s; "
+                        "outside: PSNR %.2f dB  SSIM %.4f",
+                        100 * ea->mask_frac, ea->psnr_in, ea->ssim_in, "", ea->psnr_out,
+                        ea->ssim_out);
+            if (depths)
+                nrf_log("depth (z, dataset units): L1 %.4f  L2 %.5f%s", ea->depth_l1, ea->depth_l2,
+                        "");
+            if (regions && depths)
+                nrf_log("depth inside the masks: L1 %.4f  L2 %.5f", ea->depth_l1_in,
+                        ea->depth_l2_in);
             if (fit)
                 nrf_log("scored on the right half of each view%s",
                         app ? " (a code fitted to the left half; NeRF-W protocol)"
@@ -238,6 +325,8 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
     free(psnr);
     free(ssim);
     free(secs);
+    free(reg);
+    free(sel);
     nrf_view_buffers_free(&vb);
     nrf_dataset_free(&ds);
     nrf_model_free(&m);
@@ -296,6 +385,9 @@ int nrf_cmd_eval(int argc, char **argv) {
                  "code, the model frozen: 64 Adam steps of 1024 rays, lr 0.02, seeded)\n"
                  "to the left half of the pixels and score the right half only (a\n"
                  "model without codes: the right half, nothing fitted)"},
+        {"--mask-region", NRF_OPT_FLAG, &ea.mask_region,
+         .help = "also score inside each view's mask only (mask_path: where a removed\n"
+                 "object was; PSNR, SSIM and depth L1/L2 there) and outside it"},
         {"--report", NRF_OPT_PATH, &report,
          .help = "also write a self-contained HTML report: summary, per-view table,\n"
                  "worst and best views with error images, training curves from the\n"

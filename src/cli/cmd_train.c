@@ -188,6 +188,7 @@ int nrf_run_train(nrf_train_args *ta) {
     job.resume = ta->resume != NULL;
     job.ckpt_seconds = ta->ckpt_seconds;
     job.ckpt_steps = ta->ckpt_steps;
+    job.sup = ta->sup;
     struct sigaction sa, old_int, old_term;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_sigint;
@@ -217,6 +218,8 @@ int nrf_run_train(nrf_train_args *ta) {
     nrf_model_free(&m);
     nrf_dataset_free(&ds);
     if (s != NRF_OK) return nrf_cli_error("train");
+    ta->train_seconds = job.train_seconds, ta->inpaint_seconds = job.inpaint_seconds;
+    ta->steps_done = job.steps_done, ta->frames_filtered = job.frames_filtered;
     nrf_log("trained %lld steps in %.1fs (%.0f rays/s, %.1fs in occupancy updates); final "
             "train loss %.5f (%.2f dB); model in %s/model.nrf",
             (long long)job.steps_done, job.train_seconds, job.rays_per_sec, job.grid_seconds,
@@ -399,6 +402,7 @@ int nrf_cmd_train(int argc, char **argv) {
     ta.t_start = nrf_now();
     ta.out = "runs/latest";
     nrf_viewer_opts_default(&ta.vopts);
+    ta.sup.filter_rounds = -1;
     /* the field's defaults first, then the options over them */
     const char *field = "ngp";
     for (int i = 0; i + 1 < argc; i++)
@@ -493,6 +497,29 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--camera-barf", NRF_OPT_DOUBLE, &c->camera_barf, 0, 1, "F",
          .help = "with --optimize-cameras: coarse-to-fine over the hash levels (BARF)\n"
                  "during the first fraction F of the run (default 0: off)"},
+        {"--depth-loss", NRF_OPT_DOUBLE, &ta.sup.depth_loss, 0, 1e4, "W",
+         .help = "weight of a depth loss on the expected ray distance where the data\n"
+                 "has depth (depth_file_path; default 0: off; ngp)"},
+        {"--remove-masked", NRF_OPT_FLAG, &ta.sup.remove_masked,
+         .help = "remove what the masks mark: their pixels are supervised by 2D\n"
+                 "inpaintings (computed, or inpaint_path), weighted by a learned\n"
+                 "confidence per frame (without it masked pixels are left out)"},
+        {"--mask-dilate", NRF_OPT_INT, &ta.sup.mask_dilate, 0, 256, "PX",
+         .help = "grow the masks by PX pixels before use (default 0)"},
+        {"--filter-rounds", NRF_OPT_INT, &ta.sup.filter_rounds, 0, 100, "N",
+         .help = "with --remove-masked: N times in the run the least confident frames\n"
+                 "stop supervising their masked region (default 4)"},
+        {"--filter-drop", NRF_OPT_DOUBLE, &ta.sup.filter_drop, 1e-3, 1, "F",
+         .help = "the fraction of the frames still supervising dropped each round\n"
+                 "(default 0.15)"},
+        {"--no-confidence", NRF_OPT_FLAG, &ta.sup.no_confidence,
+         .help = "with --remove-masked: every inpainting weighs 1 (no confidence, no\n"
+                 "filtering)"},
+        {"--confidence-reg", NRF_OPT_DOUBLE, &ta.sup.conf_reg, 1e-6, 10, "X",
+         .help = "the confidences' regulariser weight (default 0.005)"},
+        {"--inpaint-dir", NRF_OPT_PATH, &ta.sup.inpaint_dir, .meta = "DIR",
+         .help = "where the computed inpaintings are cached (default OUT/inpaint);\n"
+                 "runs on the same data may share it"},
         {"--model", NRF_OPT_RENAMED,
          .help = "the field architecture is now --field ngp|vanilla (--model names a model "
                  "file, as in eval and render; --resume RUN continues a run)"},
@@ -532,6 +559,14 @@ int nrf_cmd_train(int argc, char **argv) {
     }
     if (c->optimize_cameras && strcmp(c->arch, "ngp") != 0) {
         fprintf(stderr, "nerfc train: --optimize-cameras needs --field ngp\n");
+        return 2;
+    }
+    if ((nrf_opts_seen(&cmd, "--filter-rounds") || nrf_opts_seen(&cmd, "--no-confidence") ||
+         nrf_opts_seen(&cmd, "--filter-drop") || nrf_opts_seen(&cmd, "--confidence-reg") ||
+         nrf_opts_seen(&cmd, "--inpaint-dir")) &&
+        !ta.sup.remove_masked) {
+        fprintf(stderr, "nerfc train: --filter-rounds, --filter-drop, --no-confidence, "
+                        "--confidence-reg and --inpaint-dir go with --remove-masked\n");
         return 2;
     }
     if (!ta.data && !ta.resume) {

@@ -35,7 +35,30 @@ typedef struct {
     double *x, *y, *xx, *yy, *xy;
 } ssim_rows;
 
-double nrf_ssim(const float *a, const float *b, int w, int h) {
+double nrf_mse_region(const float *a, const float *b, int w, int h, const uint8_t *sel) {
+    NRF_ASSERT(a && b && sel && w > 0 && h > 0);
+    size_t n = (size_t)w * (size_t)h, cnt = 0;
+    double sum = 0.0;
+    for (size_t i = 0; i < n; i++) {
+        if (!sel[i]) continue;
+        cnt++;
+        for (int c = 0; c < 3; c++) {
+            double d = (double)a[3 * i + c] - (double)b[3 * i + c];
+            sum += d * d;
+        }
+    }
+    return cnt ? sum / (3.0 * (double)cnt) : NAN;
+}
+
+double nrf_psnr_region(const float *a, const float *b, int w, int h, const uint8_t *sel) {
+    double mse = nrf_mse_region(a, b, w, h, sel);
+    if (!(mse == mse)) return NAN;
+    if (mse == 0.0) return NRF_PSNR_MAX;
+    return 10.0 * log10(1.0 / mse);
+}
+
+/* The mean SSIM over the window positions whose centre pixel sel selects (NULL: all). */
+static double ssim_core(const float *a, const float *b, int w, int h, const uint8_t *sel) {
     NRF_ASSERT(a && b && w > 0 && h > 0);
     const int k = nrf_ssim_window(w, h);
     const int ow = w - k + 1, oh = h - k + 1;
@@ -50,14 +73,15 @@ double nrf_ssim(const float *a, const float *b, int w, int h) {
     const double c1 = NRF_SSIM_K1 * NRF_SSIM_K1, c2 = NRF_SSIM_K2 * NRF_SSIM_K2;
 
     size_t plane = (size_t)h * (size_t)ow;
-    double *mem = malloc(sizeof(double) * (5 * plane + (size_t)oh));
+    double *mem = malloc(sizeof(double) * (5 * plane + 2 * (size_t)oh));
     if (!mem) {
         nrf_fail(NRF_ERR_NOMEM, "out of memory computing SSIM of a %dx%d image", w, h);
         return NAN;
     }
     ssim_rows H = {mem, mem + plane, mem + 2 * plane, mem + 3 * plane, mem + 4 * plane};
-    double *rowsum = mem + 5 * plane;
-    double total = 0.0;
+    double *rowsum = mem + 5 * plane, *rowcnt = rowsum + oh;
+    double total = 0.0, count = 0.0;
+    const int half = (k - 1) / 2;
 
     for (int c = 0; c < 3; c++) {
         /* Horizontal pass: each row, valid columns only. */
@@ -87,8 +111,10 @@ double nrf_ssim(const float *a, const float *b, int w, int h) {
         /* Vertical pass and the SSIM map, one sum per output row. */
 #pragma omp parallel for schedule(static)
         for (int y = 0; y < oh; y++) {
-            double acc = 0.0;
+            double acc = 0.0, cnt = 0.0;
             for (int x = 0; x < ow; x++) {
+                if (sel && !sel[(size_t)(y + half) * (size_t)w + (size_t)(x + half)]) continue;
+                cnt += 1.0;
                 double mx = 0, my = 0, mxx = 0, myy = 0, mxy = 0;
                 for (int t = 0; t < k; t++) {
                     size_t o = (size_t)(y + t) * (size_t)ow + (size_t)x;
@@ -109,9 +135,19 @@ double nrf_ssim(const float *a, const float *b, int w, int h) {
                 acc += num / den;
             }
             rowsum[y] = acc;
+            rowcnt[y] = cnt;
         }
-        for (int y = 0; y < oh; y++) total += rowsum[y];
+        for (int y = 0; y < oh; y++) total += rowsum[y], count += rowcnt[y];
     }
     free(mem);
-    return total / (3.0 * (double)oh * (double)ow);
+    return count > 0 ? total / count : NAN;
+}
+
+double nrf_ssim(const float *a, const float *b, int w, int h) {
+    return ssim_core(a, b, w, h, NULL);
+}
+
+double nrf_ssim_region(const float *a, const float *b, int w, int h, const uint8_t *sel) {
+    NRF_ASSERT(sel);
+    return ssim_core(a, b, w, h, sel);
 }

@@ -6,6 +6,8 @@
 #ifndef NRF_EVAL_METRICS_H
 #define NRF_EVAL_METRICS_H
 
+#include <stdint.h>
+
 /* PSNR reported for identical images (MSE == 0), where the true value is infinite. */
 #define NRF_PSNR_MAX 100.0
 
@@ -33,5 +35,13 @@ double nrf_ssim(const float *a, const float *b, int w, int h);
 
 /* Window size nrf_ssim uses for a w x h image: min(NRF_SSIM_WINDOW, w, h), made odd. */
 int nrf_ssim_window(int w, int h);
+
+/* The same inside a region: sel [w*h] non-zero selects a pixel. MSE and PSNR over the selected
+ * pixels' 3 channels; SSIM the mean of nrf_ssim's map over the window positions whose centre
+ * pixel is selected (the region as the thesis scores it: metrics inside the object's mask
+ * only). NAN when nothing is selected. */
+double nrf_mse_region(const float *a, const float *b, int w, int h, const uint8_t *sel);
+double nrf_psnr_region(const float *a, const float *b, int w, int h, const uint8_t *sel);
+double nrf_ssim_region(const float *a, const float *b, int w, int h, const uint8_t *sel);
 
 #endif

@@ -26,6 +26,7 @@ void nrf_dataset_free(nrf_dataset *ds) {
     free(ds->depth);
     free(ds->inpaint);
     free(ds->inpaint_depth);
+    free(ds->given);
     free(ds->cams);
     free(ds->pixels);
     free(ds->offset);

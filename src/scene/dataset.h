@@ -35,6 +35,7 @@ typedef struct {
     uint8_t *inpaint;     /* [pixel][3] RGB: the user's inpaintings of the masked region */
     float *inpaint_depth; /* as depth: their depth */
     float depth_scale;    /* model units per dataset unit (the normalisation's scale) */
+    uint8_t *given;       /* NULL, or [n]: bit 0 frame k has a given inpainting, bit 1 its depth */
 } nrf_dataset;
 
 typedef struct {

@@ -88,6 +88,8 @@ nrf_status nrf_extras_alloc(nrf_dataset *ds, const nrf_frame_extras *ex, int n, 
         cd |= e->inpaint_depth != NULL;
     }
     size_t np = ds->n_pixels;
+    if ((c || cd) && !(ds->given = calloc((size_t)(ds->n > 0 ? ds->n : 1), 1)))
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory");
     if ((m && !ds->mask && !(ds->mask = malloc(np))) ||
         (d && !(ds->depth = calloc(np, sizeof(float)))) || (c && !(ds->inpaint = calloc(np, 3))) ||
         (cd && !(ds->inpaint_depth = calloc(np, sizeof(float)))))
@@ -210,10 +212,14 @@ nrf_status nrf_extras_load_view(nrf_dataset *ds, int k, const nrf_frame_extras *
     if (ex->mask && ds->mask) NRF_TRY(read_mask(ex->mask, c->w, c->h, ds->mask + base));
     if (ex->depth && ds->depth)
         NRF_TRY(nrf_depth_read(ex->depth, ex->depth_unit, c, model_per_unit, ds->depth + base));
-    if (ex->inpaint && ds->inpaint)
+    if (ex->inpaint && ds->inpaint) {
         NRF_TRY(read_rgb(ex->inpaint, c->w, c->h, ds->inpaint + 3 * base));
-    if (ex->inpaint_depth && ds->inpaint_depth)
+        ds->given[k] |= 1;
+    }
+    if (ex->inpaint_depth && ds->inpaint_depth) {
         NRF_TRY(nrf_depth_read(ex->inpaint_depth, ex->depth_unit, c, model_per_unit,
                                ds->inpaint_depth + base));
+        ds->given[k] |= 2;
+    }
     return NRF_OK;
 }

@@ -36,7 +36,7 @@ void nrf_extras_free(nrf_frame_extras *ex);
 int nrf_extras_any(const nrf_frame_extras *ex);
 
 /* Allocates the per-pixel arrays of ds (ds->n_pixels pixels) that any of the n extras need
- * (mask set to 1 = kept, depths to 0 = none, inpaintings to 0). */
+ * (mask set to 1 = kept, depths to 0 = none, inpaintings to 0; ds->given with inpaintings). */
 nrf_status nrf_extras_alloc(nrf_dataset *ds, const nrf_frame_extras *ex, int n, size_t stride);
 /* Reads frame k's extras into ds (its arrays allocated by nrf_extras_alloc) for the view's camera
  * (w x h after downscaling). Files may be at the view's size or any integer multiple of it (the

@@ -6,6 +6,7 @@
 
 #include <cjson/cJSON.h>
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 /* ---------------------------------------------------------------- scene description */
@@ -41,6 +42,15 @@
 #define CONE_Z0 GROUND_Z /* base */
 #define CONE_ZA 0.3f     /* apex */
 
+/* the removable object (nrf_synth_opts.extra_object): a banded column between the others */
+#define OBJ_X 0.0f
+#define OBJ_Y 0.1f
+#define OBJ_R 0.2f
+#define OBJ_Z0 GROUND_Z
+#define OBJ_Z1 0.85f
+#define OBJ_BAND 0.2f
+#define DEPTH_UNIT 1e-4 /* metres per step of the 16-bit depth maps */
+
 #define AMBIENT 0.3f
 #define DIFFUSE 0.7f
 #define SPEC 0.04f
@@ -49,7 +59,17 @@
 #define TWO_PI 6.28318530717958647692f
 #define PI_F 3.14159265358979323846f
 
-enum { M_NONE = 0, M_GROUND, M_SPHERE, M_BOX, M_CYL_SIDE, M_CYL_CAP, M_CONE, M_CONE_BASE };
+enum {
+    M_NONE = 0,
+    M_GROUND,
+    M_SPHERE,
+    M_BOX,
+    M_CYL_SIDE,
+    M_CYL_CAP,
+    M_CONE,
+    M_CONE_BASE,
+    M_OBJ
+};
 
 /* Unit vector towards the light: normalize(-0.4, -0.45, 0.75). */
 static const float LIGHT[3] = {-0.41590020f, -0.46788772f, 0.77981287f};
@@ -212,14 +232,39 @@ static void isect_cone(const float o[3], const float d[3], float tmin, hit *h) {
     isect_disk(o, d, CONE_X, CONE_Y, CONE_Z0, CONE_R, M_CONE_BASE, tmin, h);
 }
 
-static void isect_scene(const float o[3], const float d[3], float tmin, float tmax, hit *h) {
+/* The removable object: a capped vertical cylinder. */
+static void isect_object(const float o[3], const float d[3], float tmin, hit *h) {
+    float px = o[0] - OBJ_X, py = o[1] - OBJ_Y;
+    float r[2];
+    int n = quad_roots(d[0] * d[0] + d[1] * d[1], px * d[0] + py * d[1],
+                       px * px + py * py - OBJ_R * OBJ_R, r);
+    for (int i = 0; i < n; i++) {
+        float t = r[i];
+        if (!(t > tmin && t < h->t)) continue;
+        float z = o[2] + t * d[2];
+        if (z < OBJ_Z0 || z > OBJ_Z1) continue;
+        float nx = (px + t * d[0]) / OBJ_R, ny = (py + t * d[1]) / OBJ_R;
+        if (nx * d[0] + ny * d[1] > 0.0f) nx = -nx, ny = -ny;
+        set_hit(h, t, nx, ny, 0.0f, M_OBJ);
+        break;
+    }
+    isect_disk(o, d, OBJ_X, OBJ_Y, OBJ_Z1, OBJ_R, M_OBJ, tmin, h);
+}
+
+static void isect_scene_obj(const float o[3], const float d[3], float tmin, float tmax, hit *h,
+                            int with_obj) {
     h->t = tmax;
     h->m = M_NONE;
+    if (with_obj) isect_object(o, d, tmin, h);
     isect_disk(o, d, 0.0f, 0.0f, GROUND_Z, GROUND_R, M_GROUND, tmin, h);
     isect_sphere(o, d, tmin, h);
     isect_box(o, d, tmin, h);
     isect_cylinder(o, d, tmin, h);
     isect_cone(o, d, tmin, h);
+}
+
+static void isect_scene(const float o[3], const float d[3], float tmin, float tmax, hit *h) {
+    isect_scene_obj(o, d, tmin, tmax, h, 0);
 }
 
 /* ---------------------------------------------------------------- textures (linear RGB) */
@@ -285,6 +330,14 @@ static void albedo(int m, const float p[3], float c[3]) {
             rgb_set(c, 0.02f, 0.60f, 0.70f); /* cyan */
         break;
     }
+    case M_OBJ: {
+        float a = (atan2f(p[1] - OBJ_Y, p[0] - OBJ_X) + PI_F) / TWO_PI * 6.0f;
+        if (parity((p[2] - OBJ_Z0) / (0.5f * OBJ_BAND) + a))
+            rgb_set(c, 0.45f, 0.05f, 0.60f); /* purple */
+        else
+            rgb_set(c, 0.95f, 0.90f, 0.10f); /* lemon */
+        break;
+    }
     default:
         rgb_set(c, 0.0f, 0.0f, 0.0f);
     }
@@ -295,9 +348,14 @@ static inline float srgb_encode(float v) {
     return v <= 0.0031308f ? 12.92f * v : 1.055f * powf(v, 1.0f / 2.4f) - 0.055f;
 }
 
-float nrf_synth_trace(const float o[3], const float d[3], float rgb[3]) {
+/* The traced colour; *t_hit the distance of the first hit (INFINITY: none), *obj whether it is
+ * the removable object. The object casts no shadow, so removing it changes nothing else. */
+static float trace(const float o[3], const float d[3], float rgb[3], int with_obj, float *t_hit,
+                   int *obj) {
     hit h;
-    isect_scene(o, d, 0.0f, INFINITY, &h);
+    isect_scene_obj(o, d, 0.0f, INFINITY, &h, with_obj);
+    *t_hit = h.m == M_NONE ? INFINITY : h.t;
+    *obj = h.m == M_OBJ;
     if (h.m == M_NONE) {
         rgb[0] = rgb[1] = rgb[2] = 0.0f;
         return 0.0f;
@@ -325,6 +383,12 @@ float nrf_synth_trace(const float o[3], const float d[3], float rgb[3]) {
     float s = AMBIENT + DIFFUSE * lit;
     for (int i = 0; i < 3; i++) rgb[i] = srgb_encode(c[i] * s + spec);
     return 1.0f;
+}
+
+float nrf_synth_trace(const float o[3], const float d[3], float rgb[3]) {
+    float t;
+    int obj;
+    return trace(o, d, rgb, 0, &t, &obj);
 }
 
 /* ---------------------------------------------------------------- cameras */
@@ -397,7 +461,12 @@ nrf_status nrf_synth_camera(const char *split, int k, int n, uint64_t seed, doub
 
 /* ---------------------------------------------------------------- rendering and output */
 
-static void render_view(const nrf_synth_opts *o, const double c2w[16], int view, uint8_t *px) {
+/* px [h][w][4]; with the removable object when with_obj; mask [h][w] (or NULL): 0 where any
+ * sample of the pixel sees the object first (counted with the object whatever with_obj says),
+ * 255 elsewhere; depth [h][w] (or NULL): z-depth of the pixel centre's ray in DEPTH_UNIT steps,
+ * 0 on a miss. */
+static void render_view(const nrf_synth_opts *o, const double c2w[16], int view, uint8_t *px,
+                        int with_obj, uint8_t *mask, uint16_t *depth) {
     const int W = o->width, H = o->height, S = o->samples_per_pixel;
     const float f = (float)(0.5 * W / tan(0.5 * NRF_SYNTH_CAMERA_ANGLE_X));
     float R[9], org[3];
@@ -412,7 +481,7 @@ static void render_view(const nrf_synth_opts *o, const double c2w[16], int view,
             nrf_rng rng;
             nrf_rng_init(&rng, splitmix64(vkey ^ (uint64_t)((int64_t)y * W + x)), 77u);
             float acc[3] = {0.0f, 0.0f, 0.0f};
-            int hits = 0;
+            int hits = 0, on_obj = 0;
             for (int sy = 0; sy < S; sy++) {
                 for (int sx = 0; sx < S; sx++) {
                     float jx = 0.5f, jy = 0.5f;
@@ -428,12 +497,32 @@ static void render_view(const nrf_synth_opts *o, const double c2w[16], int view,
                     for (int i = 0; i < 3; i++)
                         d[i] = R[i * 3 + 0] * dc[0] + R[i * 3 + 1] * dc[1] + R[i * 3 + 2] * dc[2];
                     norm3(d);
-                    float rgb[3];
-                    if (nrf_synth_trace(org, d, rgb) > 0.0f) {
+                    float rgb[3], th;
+                    int ob;
+                    if (trace(org, d, rgb, with_obj, &th, &ob) > 0.0f) {
                         hits++;
                         for (int i = 0; i < 3; i++) acc[i] += rgb[i];
                     }
+                    if (mask && !with_obj) { /* where the object would be */
+                        float junk[3];
+                        trace(org, d, junk, 1, &th, &ob);
+                    }
+                    on_obj |= ob;
                 }
+            }
+            if (mask) mask[(size_t)y * W + x] = on_obj ? 0 : 255;
+            if (depth) {
+                float dc[3] = {((float)x + 0.5f - 0.5f * (float)W) / f,
+                               -((float)y + 0.5f - 0.5f * (float)H) / f, -1.0f};
+                float d[3], rgb[3], th;
+                int ob;
+                for (int i = 0; i < 3; i++)
+                    d[i] = R[i * 3 + 0] * dc[0] + R[i * 3 + 1] * dc[1] + R[i * 3 + 2] * dc[2];
+                float len = sqrtf(dot3(d, d));
+                norm3(d);
+                trace(org, d, rgb, with_obj, &th, &ob);
+                double z = isfinite(th) ? th / len / DEPTH_UNIT : 0.0;
+                depth[(size_t)y * W + x] = (uint16_t)(z > 65535 ? 65535 : lrint(z));
             }
             uint8_t *q = px + ((size_t)y * W + x) * 4;
             int a = (int)lrintf(255.0f * (float)hits / (float)(S * S));
@@ -465,7 +554,14 @@ static cJSON *matrix_json(const double m[16]) {
 }
 
 static nrf_status write_split(const char *dir, const char *split, int n, int view_base,
-                              const nrf_synth_opts *o, nrf_image *img) {
+                              const nrf_synth_opts *o, nrf_image *img, uint8_t *mask,
+                              uint16_t *depth) {
+    /* the removal scene: the object in the training views of mode 1 only; masks where it is
+     * (train, mode 1) or would be (val and test); depth everywhere */
+    int train = !strcmp(split, "train");
+    int with_obj = o->extra_object == 1 && train;
+    int masks = o->extra_object && (!train || o->extra_object == 1);
+    int depths = o->extra_object != 0;
     char sub[4096], path[4096], name[64];
     NRF_TRY(nrf_path_join(sub, sizeof sub, dir, split));
     NRF_TRY(nrf_mkdirs(sub));
@@ -478,6 +574,7 @@ static nrf_status write_split(const char *dir, const char *split, int n, int vie
         return nrf_fail(NRF_ERR_NOMEM, "synth: out of memory building JSON");
     }
     cJSON_AddNumberToObject(root, "camera_angle_x", NRF_SYNTH_CAMERA_ANGLE_X);
+    if (depths) cJSON_AddNumberToObject(root, "depth_unit_scale_factor", DEPTH_UNIT);
     cJSON_AddItemToObject(root, "frames", frames);
 
     nrf_status st = NRF_OK;
@@ -485,10 +582,22 @@ static nrf_status write_split(const char *dir, const char *split, int n, int vie
         double c2w[16];
         st = nrf_synth_camera(split, k, n, o->seed, c2w);
         if (st != NRF_OK) break;
-        render_view(o, c2w, view_base + k, img->data);
+        render_view(o, c2w, view_base + k, img->data, with_obj, masks ? mask : NULL,
+                    depths ? depth : NULL);
         snprintf(name, sizeof name, "r_%d.png", k);
         st = nrf_path_join(path, sizeof path, sub, name);
         if (st == NRF_OK) st = nrf_image_write_png(path, img);
+        if (st == NRF_OK && masks) {
+            nrf_image mi = {o->width, o->height, 1, mask};
+            snprintf(name, sizeof name, "r_%d_mask.png", k);
+            st = nrf_path_join(path, sizeof path, sub, name);
+            if (st == NRF_OK) st = nrf_image_write_png(path, &mi);
+        }
+        if (st == NRF_OK && depths) {
+            snprintf(name, sizeof name, "r_%d_depth.png", k);
+            st = nrf_path_join(path, sizeof path, sub, name);
+            if (st == NRF_OK) st = nrf_image_write_png16(path, depth, o->width, o->height, 1);
+        }
         if (st != NRF_OK) break;
 
         cJSON *fr = cJSON_CreateObject();
@@ -503,6 +612,14 @@ static nrf_status write_split(const char *dir, const char *split, int n, int vie
         }
         cJSON_AddItemToObject(fr, "transform_matrix", mj);
         cJSON_AddItemToArray(frames, fr);
+        if (masks) {
+            snprintf(name, sizeof name, "./%s/r_%d_mask.png", split, k);
+            cJSON_AddStringToObject(fr, "mask_path", name);
+        }
+        if (depths) {
+            snprintf(name, sizeof name, "./%s/r_%d_depth.png", split, k);
+            cJSON_AddStringToObject(fr, "depth_file_path", name);
+        }
     }
     if (st == NRF_OK) {
         char *text = cJSON_Print(root);
@@ -546,11 +663,21 @@ nrf_status nrf_synth_write(const char *dir, const nrf_synth_opts *o) {
                         o->samples_per_pixel, NRF_SYNTH_MAX_SPP);
     NRF_TRY(nrf_mkdirs(dir));
 
+    if (o->extra_object < 0 || o->extra_object > 2)
+        return nrf_fail(NRF_ERR_ARG, "synth: extra_object %d not 0, 1 or 2", o->extra_object);
     nrf_image img = {0};
     NRF_TRY(nrf_image_alloc(&img, o->width, o->height, 4));
-    nrf_status st = write_split(dir, "train", o->n_train, 0, o, &img);
-    if (st == NRF_OK) st = write_split(dir, "val", o->n_val, NRF_SYNTH_MAX_VIEWS, o, &img);
-    if (st == NRF_OK) st = write_split(dir, "test", o->n_test, 2 * NRF_SYNTH_MAX_VIEWS, o, &img);
+    size_t np = (size_t)o->width * o->height;
+    uint8_t *mask = malloc(np);
+    uint16_t *depth = malloc(sizeof(uint16_t) * np);
+    nrf_status st = mask && depth ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "synth: out of memory");
+    if (st == NRF_OK) st = write_split(dir, "train", o->n_train, 0, o, &img, mask, depth);
+    if (st == NRF_OK)
+        st = write_split(dir, "val", o->n_val, NRF_SYNTH_MAX_VIEWS, o, &img, mask, depth);
+    if (st == NRF_OK)
+        st = write_split(dir, "test", o->n_test, 2 * NRF_SYNTH_MAX_VIEWS, o, &img, mask, depth);
+    free(mask);
+    free(depth);
     nrf_image_free(&img);
     if (st != NRF_OK) return nrf_fail_prefix(st, "synth: %s", dir);
     return NRF_OK;

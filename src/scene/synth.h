@@ -37,6 +37,14 @@ typedef struct {
     int samples_per_pixel;      /* supersampling per axis: s -> s*s stratified jittered samples
                                    (default 2); 1 = one sample at the pixel centre, no jitter */
     uint64_t seed;              /* camera placement and jitter; default 0 */
+    /* The object-removal scene (nerfc demo --removal): a banded column (radius 0.2, from the
+     * disk up to z = 0.85, at (0, 0.1), casting no shadow) stands between the others.
+     * 0: no column, and none of the files below (the default); 1: the training views show it,
+     * each with "mask_path" (0 where any sample of a pixel sees the column) and the val and test
+     * views do not, with masks of where it would be; 2: no view shows it (the reference run),
+     * the val and test views with the same masks. With 1 or 2 every view has "depth_file_path"
+     * (16-bit z-depth of the pixel centre's ray, "depth_unit_scale_factor" 1e-4; 0: a miss). */
+    int extra_object;
 } nrf_synth_opts;
 
 void nrf_synth_opts_default(nrf_synth_opts *o);

@@ -5,6 +5,7 @@
 #include "core/mem.h"
 #include "train/adam.h"
 #include "train/cameras.h"
+#include "train/removal.h"
 
 #include <errno.h>
 #include <stdint.h>
@@ -182,22 +183,43 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         fclose(mf);
         return cst;
     }
-    nrf_pixel_sampler ps;
-    nrf_status pst = nrf_pixel_sampler_init(&ps, ds);
+    /* depth and inpainting supervision (train/removal.h); the pixels drawn are those its mask
+     * keeps */
+    const nrf_supervision *sup = &job->sup;
+    if (sup->depth_loss > 0 && !m->ops->depth_loss) {
+        fclose(mf);
+        return nrf_fail(NRF_ERR_ARG, "--depth-loss: the %s field has no depth loss yet",
+                        m->ops->name);
+    }
+    nrf_removal rm;
+    double t_inp = nrf_now();
+    nrf_status pst = nrf_removal_init(&rm, ds, sup, job->out_dir);
+    job->inpaint_seconds = rm.inp ? nrf_now() - t_inp : 0;
     if (pst != NRF_OK) {
         fclose(mf);
         return pst;
     }
-    float *o = nrf_alloc(sizeof(float) * 12 * (size_t)B);
+    int supervised = rm.hole || (sup->depth_loss > 0 && ds->depth);
+    nrf_pixel_sampler ps;
+    pst = nrf_pixel_sampler_init(&ps, nrf_removal_draw_set(&rm));
+    if (pst != NRF_OK) {
+        nrf_removal_free(&rm);
+        fclose(mf);
+        return pst;
+    }
+    float *o = nrf_alloc(sizeof(float) * 15 * (size_t)B);
     int *cam = nrf_alloc(sizeof(int) * (size_t)B);
+    uint8_t *inp_ray = nrf_alloc((size_t)B);
     /* camera refinement: the corrected cameras, dL/d(origin, direction) of the rays, and the
      * per-image sums */
     nrf_camera *cc = cams_on ? malloc(sizeof(nrf_camera) * (size_t)ds->n) : NULL;
     float *g_od = cams_on ? nrf_alloc(sizeof(float) * 6 * (size_t)B) : NULL;
     double *c_scr = cams_on ? malloc(sizeof(double) * NRF_CAM_PARAMS * (size_t)ds->n) : NULL;
-    if (!o || !cam || (cams_on && (!cc || !g_od || !c_scr))) {
+    if (!o || !cam || !inp_ray || (cams_on && (!cc || !g_od || !c_scr))) {
         nrf_free(o);
         nrf_free(cam);
+        nrf_free(inp_ray);
+        nrf_removal_free(&rm);
         free(cc);
         nrf_free(g_od);
         free(c_scr);
@@ -206,10 +228,14 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         return nrf_fail(NRF_ERR_NOMEM, "out of memory for the ray batch");
     }
     float *d = o + 3 * (size_t)B, *tgt = o + 6 * (size_t)B, *bg = o + 9 * (size_t)B;
+    float *r_depth = o + 12 * (size_t)B, *r_weight = o + 13 * (size_t)B, *r_err = o + 14 * (size_t)B;
 
     double t_train0 = nrf_now();
     double base = m->train_elapsed; /* seconds trained before a resume */
-    double budget = c->time_budget > 0 ? c->time_budget - (t_train0 - job->t_start) - base : 0;
+    /* the inpainting (a preprocessing step, cached) is left out of the budget */
+    double budget = c->time_budget > 0
+                        ? c->time_budget - (t_train0 - job->t_start) - base + job->inpaint_seconds
+                        : 0;
     double ckpt_every = job->ckpt_seconds > 0 ? job->ckpt_seconds : 300.0;
     double save_reserve = 2.0; /* seconds kept for writing the model at the end */
     double step_time = 0, last_ckpt = t_train0, loss = 0, psnr = 0, rays_total = 0;
@@ -251,7 +277,11 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             else
                 nrf_background_rgb(c->background, b);
             memcpy(bg + 3 * i, b, sizeof b);
-            nrf_dataset_pixel(ds, k, x, y, b, tgt + 3 * i);
+            if (supervised)
+                nrf_removal_target(&rm, k, x, y, b, tgt + 3 * i, r_depth + i, r_weight + i,
+                                   inp_ray + i);
+            else
+                nrf_dataset_pixel(ds, k, x, y, b, tgt + 3 * i);
         }
         nrf_model_map_rays(m, B, o, d);
         double ts = nrf_now();
@@ -262,6 +292,13 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                             .bg = bg,
                             .cam = cam,
                             .seed = c->seed * 1000003ull + (uint64_t)m->step};
+        if (supervised) {
+            rb.depth = sup->depth_loss > 0 && ds->depth ? r_depth : NULL;
+            rb.w_depth = sup->depth_loss;
+            rb.weight = rm.inp ? r_weight : NULL;
+            rb.diffuse = rm.inp ? inp_ray : NULL;
+            rb.err = rm.inp ? r_err : NULL;
+        }
         double mse;
         if (cams_on) { /* the model's ray gradients become the corrections' (no NDC: d is world) */
             rb.d_o = g_od, rb.d_d = g_od + 3 * (size_t)B;
@@ -298,6 +335,13 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             continue;
         }
         consec_bad = 0;
+        if (rm.inp) {
+            nrf_removal_update(&rm, B, cam, inp_ray, r_err);
+            if (nrf_removal_filter(&rm, progress)) {
+                nrf_pixel_sampler_free(&ps);
+                if ((st = nrf_pixel_sampler_init(&ps, nrf_removal_draw_set(&rm))) != NRF_OK) break;
+            }
+        }
         done = m->step - step0;
         el = nrf_now() - t_train0;
         rays_total += B;
@@ -369,10 +413,18 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     fclose(mf);
     nrf_free(o);
     nrf_free(cam);
+    nrf_free(inp_ray);
     free(cc);
     nrf_free(g_od);
     free(c_scr);
     nrf_pixel_sampler_free(&ps);
+    if (rm.inp) {
+        int kept = 0;
+        for (int k = 0; k < ds->n; k++) kept += rm.active[k];
+        job->frames_filtered = ds->n - kept;
+        if (st == NRF_OK) st = nrf_removal_save(&rm, job->out_dir);
+    }
+    nrf_removal_free(&rm);
     if (st != NRF_OK) return st;
     m->train_elapsed = base + job->train_seconds;
     return nrf_model_save(m, model_path);

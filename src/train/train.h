@@ -21,6 +21,20 @@ typedef struct {
  * out. */
 typedef double (*nrf_train_hook)(void *user, const nrf_model *m, const nrf_train_progress *p);
 
+/* Supervision beyond the colour of the kept pixels (train/removal.h). Zeroed: none. */
+typedef struct {
+    double depth_loss;   /* weight of the depth loss on pixels with depth (0: off) */
+    int remove_masked;   /* masked pixels are supervised by inpaintings of them */
+    int mask_dilate;     /* pixels the masks grow by before use (0) */
+    int no_confidence;   /* 1: inpaintings weigh 1 (no learned confidence, no filtering) */
+    double conf_reg;     /* the confidences' regulariser weight (0: 0.005, the thesis's) */
+    double conf_lr;      /* their learning rate (0: 0.01) */
+    int filter_rounds;   /* times the least confident frames stop supervising the masked region
+                            (-1: the default, 4) */
+    double filter_drop;  /* fraction of the frames still supervising dropped each round (0: 0.15) */
+    const char *inpaint_dir; /* cache of the computed inpaintings (NULL: OUT/inpaint) */
+} nrf_supervision;
+
 typedef struct {
     double t_start; /* nrf_now() at command start: --time covers the whole command */
     const char *data_dir;
@@ -32,10 +46,13 @@ typedef struct {
     int resume;          /* append to metrics.jsonl instead of starting it */
     nrf_train_hook hook; /* NULL: none (training is the same either way) */
     void *hook_user;
+    nrf_supervision sup; /* depth and inpainting supervision (zeroed: none) */
     /* results */
     int64_t steps_done;
     int64_t skipped_steps; /* steps left out by the numerical guard */
     double final_loss, final_psnr, rays_per_sec, train_seconds, grid_seconds;
+    double inpaint_seconds; /* computing the inpaintings (left out of the time budget) */
+    int frames_filtered;    /* frames whose masked region stopped supervising */
 } nrf_train_job;
 
 /* Draws training pixels uniformly over the pixels a mask keeps (all of them without masks). */
