@@ -86,11 +86,14 @@ static int removal_demo(const char *out, double budget, long long steps, const c
         ta.out = run;
         ta.t_start = nrf_now();
         nrf_config_default(&ta.cfg, arch);
+        const nrf_model_ops *ops = nrf_model_arch(arch);
+        if (ops && side <= 2 * ops->demo_side) ops->demo_config(&ta.cfg); /* small views */
         if (steps > 0)
             ta.cfg.steps = steps;
         else
             ta.cfg.time_budget = budget;
         ta.cfg.threads = threads;
+        ta.cfg.bakeable = 1; /* every variant on the same field: the full method's */
         ta.force = 1;
         ta.sup.depth_loss = depth_w;
         ta.sup.remove_masked = vs[v].remove;

@@ -144,6 +144,8 @@ int nrf_run_train(nrf_train_args *ta) {
         nrf_log("resuming %s at step %lld (%.0fs trained)", resume_path, (long long)m.step,
                 m.train_elapsed);
     } else {
+        /* object removal supervises the masked region on the view-independent colour */
+        if (ta->sup.remove_masked) cfg->bakeable = 1;
         nrf_model_geom g = nrf_model_geom_make(ds.near, ds.far, ds.aabb, 0, 0);
         g.n_images = ds.n;
         nrf_status cs = nrf_model_create(&m, cfg, &g, 1);
@@ -507,7 +509,9 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--remove-masked", NRF_OPT_FLAG, &ta.sup.remove_masked,
          .help = "remove what the masks mark: their pixels are supervised by 2D\n"
                  "inpaintings (computed, or inpaint_path), weighted by a learned\n"
-                 "confidence per frame (without it masked pixels are left out)"},
+                 "confidence per frame, on the view-independent colour of the\n"
+                 "bake-friendly head (implies --bakeable; ngp). Without it masked pixels\n"
+                 "are left out of the loss"},
         {"--mask-dilate", NRF_OPT_INT, &ta.sup.mask_dilate, 0, 256, "PX",
          .help = "grow the masks by PX pixels before use (default 0)"},
         {"--filter-rounds", NRF_OPT_INT, &ta.sup.filter_rounds, 0, 100, "N",

@@ -202,7 +202,7 @@ static double nfa_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     nrf_proposal_forward(ps, m->params, PP, n, b->o, b->d, b->bg, 1, b->seed);
     v->last_rays = n;
     float *g = ps->rgb; /* dL/dcolour, in place of the colours once the loss is taken */
-    double mse = nrf_ray_loss(b, ps->rgb, NULL, g, NULL);
+    double mse = nrf_ray_loss(b, ps->rgb, NULL, NULL, g, NULL, NULL);
     if (!isfinite(mse)) return NAN;
     nrf_proposal_backward(ps, m->params, PP, m->grads, dPP, g, (float)m->cfg.distortion,
                           (float)m->cfg.interlevel);

@@ -23,6 +23,7 @@ typedef struct {
     size_t field_params;
     int code_group; /* rays per march in code_batch that fit the sample capacity (0: any) */
     float *g_depth; /* [max_rays] dL/d(ray distance) of a batch with depth supervision */
+    float *g_dif;   /* [max_rays][3] dL/d(composited diffuse colour) */
 } ngp_impl;
 
 static ngp_impl *impl(const nrf_model *m) {
@@ -95,6 +96,7 @@ static void ngp_destroy(nrf_model *m) {
     if (!v) return;
     nrf_march_free(&v->march);
     nrf_free(v->g_depth);
+    nrf_free(v->g_dif);
     nrf_appearance_free(&v->app);
     nrf_field_destroy(v->field);
     free(v);
@@ -118,7 +120,8 @@ static nrf_status ngp_create(nrf_model *m, const nrf_model_geom *g) {
     if (!v->field) return NRF_ERR_ARG;
     v->grid_params = nrf_ngp_grid_params(v->field);
     v->max_rays = max_rays;
-    if (m->training && !(v->g_depth = nrf_alloc(sizeof(float) * (size_t)max_rays)))
+    if (m->training && (!(v->g_depth = nrf_alloc(sizeof(float) * (size_t)max_rays)) ||
+                        !(v->g_dif = nrf_alloc(sizeof(float) * 3 * (size_t)max_rays))))
         return nrf_fail(NRF_ERR_NOMEM, "out of memory");
     m->n_params = v->field_params = v->field->n_params;
     if (cfg->appearance > 0) {
@@ -186,19 +189,27 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     int n = b->n;
     /* camera refinement asks for dL/d(ray origin, direction) */
     if (nrf_march_input_grads(mr, b->d_o || b->d_d) != NRF_OK) return NAN;
+    /* rays scored on the view-independent colour (inpainted pixels), where the field has it */
+    if (nrf_march_diffuse(mr, b->diffuse != NULL) != NRF_OK) return NAN;
     nrf_ngp_set_level_window(v->field, m->level_window);
     mr->cam = b->cam; /* the rays' images pick their codes */
     v->last_samples = nrf_march_forward_train(mr, m->params, n, b->o, b->d, b->bg, b->seed);
     float *g = mr->d_ray;
     int with_depth = b->depth && b->w_depth > 0;
-    double mse = nrf_ray_loss(b, mr->rgb, mr->depth, g, with_depth ? v->g_depth : NULL);
+    float *g_dif = mr->diffuse_on ? v->g_dif : NULL;
+    double mse = nrf_ray_loss(b, mr->rgb, mr->diffuse_on ? mr->rgb_dif : NULL, mr->depth, g, g_dif,
+                              with_depth ? v->g_depth : NULL);
     if (!isfinite(mse)) {
         mr->cam = NULL;
+        mr->diffuse_on = 0;
         return NAN; /* skipped: nothing reaches the gradients */
     }
     mr->d_depth = with_depth ? v->g_depth : NULL;
+    mr->d_ray_dif = g_dif;
     nrf_march_backward_rays(mr, m->params, m->grads, g, b->d_o, b->d_d);
     mr->d_depth = NULL;
+    mr->d_ray_dif = NULL;
+    mr->diffuse_on = 0;
     mr->cam = NULL;
     return mse;
 }

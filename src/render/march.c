@@ -14,7 +14,8 @@ void nrf_march_free(nrf_march *m) {
     void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,    m->depth, m->opacity, m->bg,
                  m->d_ray,   m->t,        m->xyz,     m->dir,    m->sigma, m->col,     m->delta,
                  m->d_sig,   m->d_col,    m->s_t,     m->s_T,    m->s_acc, m->alive,   m->s_ray,
-                 m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir};
+                 m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir,
+                 m->rgb_dif, m->dif,      m->d_dif};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -57,7 +58,7 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     M_ALLOC(m->s_ray, sizeof(int) * S);
     m->scratch_threads = omp_get_max_threads();
     M_ALLOC(m->scratch, sizeof(float) * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
-    M_ALLOC(m->dscratch, sizeof(float) * 5 * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
+    M_ALLOC(m->dscratch, sizeof(float) * 6 * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
     if (f->cond_dim > 0) {
         M_ALLOC(m->cond, sizeof(float) * S * (size_t)f->cond_dim);
         M_ALLOC(m->d_cond, sizeof(float) * S * (size_t)f->cond_dim);
@@ -73,8 +74,10 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
 }
 
 /* The field on the first `total` samples, the codes of `n_rays` rays (laid out by ray_off and
- * ray_cnt; cam: their images, NULL: the render code) as its conditioning. */
-static void field_forward(nrf_march *m, const float *P, int n_rays, const int *cam, int total) {
+ * ray_cnt; cam: their images, NULL: the render code) as its conditioning; train: a training
+ * forward (the diffuse colours are kept with diffuse_on). */
+static void field_forward(nrf_march *m, const float *P, int n_rays, const int *cam, int total,
+                          int train) {
     nrf_field *f = m->field;
     nrf_field_aux aux;
     memset(&aux, 0, sizeof aux);
@@ -83,7 +86,8 @@ static void field_forward(nrf_march *m, const float *P, int n_rays, const int *c
         aux.cond = m->cond;
     }
     if (m->input_grads) aux.d_xyz = m->d_xyz, aux.d_dir = m->d_dir; /* kept for backward */
-    f->aux = aux.cond || aux.d_xyz ? &aux : NULL;
+    if (m->diffuse_on && train) aux.diffuse = m->dif; /* training forwards only */
+    f->aux = aux.cond || aux.d_xyz || aux.diffuse ? &aux : NULL;
     f->ops->forward(f, P, total, m->xyz, m->dir, m->sigma, m->col);
     f->aux = NULL;
 }
@@ -155,7 +159,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     m->n_rays = n;
     m->n_samples = total;
     memcpy(m->bg, bg, sizeof(float) * 3 * (size_t)n);
-    if (total > 0) field_forward(m, P, n, m->cam, total);
+    if (total > 0) field_forward(m, P, n, m->cam, total, 1);
     m->n_marched = total;
     m->n_live = total;
     if (m->compact && total > 0) {
@@ -192,7 +196,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
             }
             total = o2;
             m->n_samples = total;
-            if (total > 0) field_forward(m, P, n, m->cam, total);
+            if (total > 0) field_forward(m, P, n, m->cam, total, 1);
         }
     }
     m->field->aux = NULL;
@@ -202,6 +206,11 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
         nrf_composite_forward(m->ray_cnt[r], m->sigma + off, m->col + 3 * off, m->t + off,
                               m->delta + off, bg + 3 * r, m->rgb + 3 * r, m->depth + r,
                               m->opacity + r, NULL);
+        if (m->diffuse_on) {
+            float dd, op;
+            nrf_composite_forward(m->ray_cnt[r], m->sigma + off, m->dif + 3 * off, m->t + off,
+                                  m->delta + off, bg + 3 * r, m->rgb_dif + 3 * r, &dd, &op, NULL);
+        }
     }
     return m->n_marched;
 }
@@ -219,7 +228,7 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
     float g0 = nrf_spacing_g(ct, m->near), g1 = nrf_spacing_g(ct, m->far);
 #pragma omp parallel reduction(+ : ld)
     {
-        float *sc = m->dscratch + (size_t)omp_get_thread_num() * 5 * (size_t)m->max_per_ray;
+        float *sc = m->dscratch + (size_t)omp_get_thread_num() * 6 * (size_t)m->max_per_ray;
 #pragma omp for schedule(static)
         for (int r = 0; r < n; r++) {
             size_t off = (size_t)m->ray_off[r];
@@ -245,6 +254,19 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
                 for (int j = 0; j < c; j++) g[j] *= sc2;
                 nrf_weights_backward(c, m->sigma + off, m->delta + off, g, m->d_sig + off);
             }
+            if (m->diffuse_on && m->d_ray_dif && c > 0 && c <= m->max_per_ray) {
+                const float *gd = m->d_ray_dif + 3 * r;
+                if (gd[0] != 0.0f || gd[1] != 0.0f || gd[2] != 0.0f) {
+                    float *ds = sc + 5 * (size_t)m->max_per_ray;
+                    nrf_composite_backward(c, m->sigma + off, m->dif + 3 * off, m->delta + off,
+                                           m->bg + 3 * r, gd, ds, m->d_dif + 3 * off);
+                    for (int j = 0; j < c; j++) m->d_sig[off + j] += ds[j];
+                } else {
+                    memset(m->d_dif + 3 * off, 0, sizeof(float) * 3 * (size_t)c);
+                }
+            } else if (m->diffuse_on) {
+                memset(m->d_dif + 3 * off, 0, sizeof(float) * 3 * (size_t)c);
+            }
             if (m->d_depth && m->d_depth[r] != 0.0f && c > 0 && c <= m->max_per_ray) {
                 /* depth = sum_j w_j t_j: dL/dw_j = dL/ddepth t_j */
                 float *g = sc + 4 * (size_t)m->max_per_ray;
@@ -262,11 +284,30 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
     NRF_ASSERT(dP || codes);
     if (codes) aux.d_cond = m->d_cond;
     if (m->input_grads) aux.d_xyz = m->d_xyz, aux.d_dir = m->d_dir;
-    f->aux = aux.d_cond || aux.d_xyz ? &aux : NULL;
+    if (m->diffuse_on && m->d_ray_dif && dP) aux.d_diffuse = m->d_dif;
+    f->aux = aux.d_cond || aux.d_xyz || aux.d_diffuse ? &aux : NULL;
     f->ops->backward(f, P, dP, m->n_samples, m->d_sig, m->d_col);
     f->aux = NULL;
     if (codes)
         nrf_appearance_scatter(m->app, dP, m->cam, m->n_rays, m->ray_off, m->ray_cnt, m->d_cond);
+}
+
+nrf_status nrf_march_diffuse(nrf_march *m, int on) {
+    if (!m->field->diffuse_feat) on = 0;
+    if (on && !m->dif) {
+        m->rgb_dif = nrf_alloc(sizeof(float) * 3 * (size_t)m->max_rays);
+        m->dif = nrf_alloc(sizeof(float) * 3 * (size_t)m->max_samples);
+        m->d_dif = nrf_alloc(sizeof(float) * 3 * (size_t)m->max_samples);
+        if (!m->rgb_dif || !m->dif || !m->d_dif) {
+            nrf_free(m->rgb_dif);
+            nrf_free(m->dif);
+            nrf_free(m->d_dif);
+            m->rgb_dif = m->dif = m->d_dif = NULL;
+            return nrf_fail(NRF_ERR_NOMEM, "renderer: out of memory for the diffuse colours");
+        }
+    }
+    m->diffuse_on = on;
+    return NRF_OK;
 }
 
 nrf_status nrf_march_input_grads(nrf_march *m, int on) {
@@ -390,7 +431,7 @@ nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o,
                 m->dir[3 * (size_t)s + k] = d[3 * r + k];
             }
         }
-        if (total > 0) field_forward(m, P, rays_now, NULL, total);
+        if (total > 0) field_forward(m, P, rays_now, NULL, total, 0);
         int kept = 0;
         for (int i = 0; i < rays_now; i++) {
             int r = m->alive[i];

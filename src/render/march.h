@@ -39,6 +39,12 @@ typedef struct {
     /* dL/d(expected ray distance) [n_rays] of the last training forward, added by the backward
      * (a depth loss); NULL: none */
     const float *d_depth;
+    /* the view-independent colour of a field that has one (diffuse_feat > 0): with diffuse_on,
+     * the training forward also composites it per ray into rgb_dif [n][3] (same background),
+     * and the backward adds the gradient d_ray_dif [n][3] (dL/d composited diffuse; NULL: none) */
+    int diffuse_on;
+    float *rgb_dif, *dif, *d_dif; /* [max_rays][3], [max_samples][3] x 2 (allocated on first use) */
+    const float *d_ray_dif;
     float *dscratch; /* [threads][4 max_per_ray] */
     /* input gradients (camera refinement; see nrf_march_input_grads) */
     int input_grads;
@@ -69,6 +75,10 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
  * codes' gradients, with m->app). dP NULL (only with m->app): the field frozen, only the render
  * code's gradient (m->app->d_code) is added to. */
 void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb);
+
+/* Allocates the diffuse buffers on first use and sets diffuse_on (0 where the field has no
+ * view-independent colour). */
+nrf_status nrf_march_diffuse(nrf_march *m, int on);
 
 /* on = 1: the training forward and backward that follow keep what the field needs for input
  * gradients, and nrf_march_backward_rays can write dL/d(ray origin, direction); allocates its

@@ -109,11 +109,13 @@ double nrf_xform_scale(const float m[12]) {
 }
 
 /* The block factor of a file of fw x fh for a view of w x h: an integer k >= 1 with
- * fw = k w and fh = k h; 0 when there is none. */
+ * fw = k w and fh = k h (up to k - 1 pixels more); 0 when there is none. */
 static int block_of(int fw, int fh, int w, int h) {
     if (w <= 0 || h <= 0 || fw < w) return 0;
-    int k = fw / w; /* a file one pixel larger (odd full sizes under --downscale) still fits */
-    return fh / k == h ? k : 0;
+    /* k w <= fw < (k + 1) w... a full-size file of an odd size under --downscale k still fits,
+     * with less than k pixels left over on each side */
+    int k = fw / w;
+    return fw / k == w && fh / k == h && fw - k * w < k && fh - k * h < k ? k : 0;
 }
 
 nrf_status nrf_depth_read(const char *path, double unit, const nrf_camera *cam,

@@ -29,14 +29,17 @@ double nrf_distortion_loss_iv(int n, const float *mid, const float *width, const
 double nrf_interlevel_loss(int n, const float *s, const float *w, int np, const float *sp,
                            const float *wp, float *gp);
 
-/* The per-ray losses of a training batch b given its rendered colours rgb [n][3] and expected
- * ray distances depth [n] (NULL: no depth loss):
+/* The per-ray losses of a training batch b given its rendered colours rgb [n][3], its composited
+ * view-independent colours dif [n][3] (NULL: the field has none) and expected ray distances
+ * depth [n] (NULL: no depth loss):
  *   L = 1/(3n) sum_i w_i |rgb_i - target_i|^2 + w_depth / n sum_{i: depth*_i > 0} w_i
  *       (depth_i - depth*_i)^2,   w_i = b->weight[i] (1 without weights).
- * Writes dL/drgb into g_rgb [n][3] (which may alias rgb) and, when g_depth is not NULL, dL/ddepth
- * into g_depth [n] (0 for rays without depth); b->err gets each ray's squared colour error.
- * Returns the unweighted colour MSE (NaN when a value is not finite). */
-double nrf_ray_loss(const nrf_ray_batch *b, const float *rgb, const float *depth, float *g_rgb,
-                    float *g_depth);
+ * where a ray with b->diffuse[i] (and dif given) is scored on dif instead of rgb. Writes dL/drgb
+ * into g_rgb [n][3] (which may alias rgb), dL/ddif into g_dif [n][3] (with dif; 0 for the other
+ * rays) and, when g_depth is not NULL, dL/ddepth into g_depth [n] (0 for rays without depth);
+ * b->err gets each ray's squared colour error (on what it is scored on). Returns the
+ * unweighted MSE of what the rays are scored on (NaN when a value is not finite). */
+double nrf_ray_loss(const nrf_ray_batch *b, const float *rgb, const float *dif, const float *depth,
+                    float *g_rgb, float *g_dif, float *g_depth);
 
 #endif
