@@ -40,6 +40,7 @@ static int removal_demo(const char *out, double budget, long long steps, const c
     nrf_synth_opts_default(&so);
     so.width = so.height = side;
     so.n_train = views, so.n_val = 0, so.n_test = tests;
+    so.arc_deg = 100; /* one side: what the column hides is seen by few views */
     nrf_log("demo --removal: ray-tracing the removal scene (%d train views with the column, %d "
             "test views without, %dx%d) into %s and %s",
             views, tests, side, side, data, empty);

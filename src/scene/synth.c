@@ -424,7 +424,19 @@ static void look_at(double el, double az, double c2w[16]) {
     c2w[15] = 1.0;
 }
 
+/* arc > 0 (degrees): the removal scene's cameras, all on one side, as a hand-held capture in
+ * front of an object: train views spread over azimuths -90 +- arc/2 degrees (a low-discrepancy
+ * sequence), elevations as the full-circle ones; val and test views on their rings within the
+ * same arc. */
+static nrf_status camera_arc(const char *split, int k, int n, uint64_t seed, double arc,
+                             double c2w[16]);
+
 nrf_status nrf_synth_camera(const char *split, int k, int n, uint64_t seed, double c2w[16]) {
+    return camera_arc(split, k, n, seed, 0.0, c2w);
+}
+
+static nrf_status camera_arc(const char *split, int k, int n, uint64_t seed, double arc,
+                             double c2w[16]) {
     if (!split || n < 1 || k < 0 || k >= n)
         return nrf_fail(NRF_ERR_ARG, "synth camera: bad view %d of %d", k, n);
     int which;
@@ -451,9 +463,14 @@ nrf_status nrf_synth_camera(const char *split, int k, int n, uint64_t seed, doub
         double z = zlo + (k + u) / n * (zhi - zlo);
         el = asin(z);
         az = az0 + k * 2.39996322972865332; /* golden angle */
+        if (arc > 0) {
+            double f = fmod(k * 0.61803398874989485 + 0.5 * u, 1.0);
+            az = (-90.0 + arc * (f - 0.5)) * DEG;
+        }
     } else {
         el = (which == 1 ? 45.0 : 30.0) * DEG;
         az = az0 + 2.0 * 3.14159265358979323846 * k / n;
+        if (arc > 0) az = (-90.0 + arc * ((k + 0.5) / n - 0.5)) * DEG;
     }
     look_at(el, az, c2w);
     return NRF_OK;
@@ -580,7 +597,7 @@ static nrf_status write_split(const char *dir, const char *split, int n, int vie
     nrf_status st = NRF_OK;
     for (int k = 0; k < n && st == NRF_OK; k++) {
         double c2w[16];
-        st = nrf_synth_camera(split, k, n, o->seed, c2w);
+        st = camera_arc(split, k, n, o->seed, o->extra_object ? o->arc_deg : 0.0, c2w);
         if (st != NRF_OK) break;
         render_view(o, c2w, view_base + k, img->data, with_obj, masks ? mask : NULL,
                     depths ? depth : NULL);

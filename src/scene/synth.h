@@ -45,6 +45,9 @@ typedef struct {
      * the val and test views with the same masks. With 1 or 2 every view has "depth_file_path"
      * (16-bit z-depth of the pixel centre's ray, "depth_unit_scale_factor" 1e-4; 0: a miss). */
     int extra_object;
+    /* With extra_object: the cameras' azimuths span this many degrees around -90 (a capture
+     * from one side, which leaves what the column hides unseen; 0: the full circle). */
+    double arc_deg;
 } nrf_synth_opts;
 
 void nrf_synth_opts_default(nrf_synth_opts *o);
