@@ -45,9 +45,9 @@
 /* the removable object (nrf_synth_opts.extra_object): a banded column between the others */
 #define OBJ_X 0.0f
 #define OBJ_Y 0.1f
-#define OBJ_R 0.2f
+#define OBJ_R 0.22f
 #define OBJ_Z0 GROUND_Z
-#define OBJ_Z1 0.85f
+#define OBJ_Z1 0.95f
 #define OBJ_BAND 0.2f
 #define DEPTH_UNIT 1e-4 /* metres per step of the 16-bit depth maps */
 

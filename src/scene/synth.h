@@ -37,8 +37,8 @@ typedef struct {
     int samples_per_pixel;      /* supersampling per axis: s -> s*s stratified jittered samples
                                    (default 2); 1 = one sample at the pixel centre, no jitter */
     uint64_t seed;              /* camera placement and jitter; default 0 */
-    /* The object-removal scene (nerfc demo --removal): a banded column (radius 0.2, from the
-     * disk up to z = 0.85, at (0, 0.1), casting no shadow) stands between the others.
+    /* The object-removal scene (nerfc demo --removal): a banded column (radius 0.22, from the
+     * disk up to z = 0.95, at (0, 0.1), casting no shadow) stands between the others.
      * 0: no column, and none of the files below (the default); 1: the training views show it,
      * each with "mask_path" (0 where any sample of a pixel sees the column) and the val and test
      * views do not, with masks of where it would be; 2: no view shows it (the reference run),
