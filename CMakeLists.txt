@@ -38,6 +38,23 @@ if(NOT CIVETWEB_INCLUDE_DIR OR NOT CIVETWEB_LIB)
 endif()
 find_package(Threads REQUIRED)
 
+# MPI (Debian's OpenMPI: libopenmpi-dev, openmpi-bin) for training, rendering and evaluation over
+# several processes (src/core/dist.c). AUTO: compiled in when found; OFF: never; ON: required.
+set(NRF_MPI AUTO CACHE STRING "MPI support: ON, OFF or AUTO")
+set_property(CACHE NRF_MPI PROPERTY STRINGS ON OFF AUTO)
+if(NOT NRF_MPI STREQUAL "OFF")
+  if(NRF_MPI STREQUAL "ON")
+    find_package(MPI REQUIRED COMPONENTS C)
+  else()
+    find_package(MPI QUIET COMPONENTS C)
+  endif()
+endif()
+if(MPI_C_FOUND)
+  message(STATUS "MPI: ${MPI_C_LIBRARIES} (mpirun: ${MPIEXEC_EXECUTABLE})")
+else()
+  message(STATUS "MPI: not compiled in")
+endif()
+
 # The viewer's page (src/view/assets/) is embedded in the binary at build time.
 file(GLOB NRF_VIEW_ASSETS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/view/assets/*)
 add_custom_command(OUTPUT ${CMAKE_BINARY_DIR}/view_assets.c
@@ -53,6 +70,10 @@ target_include_directories(nrf PUBLIC ${CMAKE_SOURCE_DIR}/src ${CJSON_INCLUDE_DI
 target_include_directories(nrf PRIVATE ${CIVETWEB_INCLUDE_DIR})
 target_link_libraries(nrf PUBLIC OpenMP::OpenMP_C ZLIB::ZLIB PNG::PNG JPEG::JPEG ${CJSON_LIBRARIES}
   ${CIVETWEB_LIB} Threads::Threads m)
+if(MPI_C_FOUND)
+  target_compile_definitions(nrf PUBLIC NRF_HAVE_MPI)
+  target_link_libraries(nrf PUBLIC MPI::MPI_C)
+endif()
 
 file(GLOB NRF_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*.c)
 add_executable(nerfc ${NRF_CLI_SOURCES})

@@ -252,7 +252,7 @@ static void test_batch_code_gradient(void **state) {
         for (int k = 0; k < 3; k++) bg[3 * i + k] = 1.0f;
         nrf_dataset_pixel(&ds, cam[i], x, y, bg + 3 * i, tg + 3 * i);
     }
-    nrf_ray_batch b = {R, o, d, tg, bg, cam, NULL, NULL, 11};
+    nrf_ray_batch b = {R, o, d, tg, bg, cam, NULL, NULL, 11, 0, 0};
     float grad[12], grad1[12];
     for (int t = 1; t <= 2; t++) {
         omp_set_num_threads(t);

@@ -132,9 +132,9 @@ static nrf_status counted_update(nrf_model *m, int64_t step, uint64_t seed) {
     return g_inner->update ? g_inner->update(m, step, seed) : NRF_OK;
 }
 
-static void counted_after(nrf_model *m, int n) {
+static void counted_after(nrf_model *m, int n, int samples) {
     g_after++;
-    if (g_inner->after_step) g_inner->after_step(m, n);
+    if (g_inner->after_step) g_inner->after_step(m, n, samples);
 }
 
 static void test_new_architecture_needs_no_trainer_change(void **state) {

@@ -1,6 +1,7 @@
 #include "cli/cli.h"
 
 #include "core/cpu.h"
+#include "core/dist.h"
 #include "core/fs.h"
 #include "core/log.h"
 #include "scene/load.h"
@@ -91,6 +92,11 @@ int nrf_run_train(nrf_train_args *ta) {
                      existing, ta->out);
             return nrf_cli_error("train");
         }
+    }
+    /* the ranks of a job all look before rank 0 writes anything */
+    if (nrf_dist_barrier() != NRF_OK) {
+        if (ta->resume) nrf_model_free(&m);
+        return nrf_cli_error("train");
     }
     nrf_log_set_quiet(ta->quiet);
     nrf_load_opts lo;

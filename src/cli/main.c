@@ -2,6 +2,7 @@
 #include "core/limits.h"
 
 #include "core/cpu.h"
+#include "core/dist.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -25,7 +26,21 @@ static const char *usage =
     "  process photos or a video to a posed dataset    nerfc process IMAGES --out DATASET\n"
     "  view    the interactive viewer in a browser     nerfc view --model FILE\n";
 
+static int run(int argc, char **argv);
+
+/* Under mpirun/srun every process joins the job first; a rank that fails just exits (the launcher
+ * ends the others), one that succeeds leaves the job in step with the rest. */
 int main(int argc, char **argv) {
+    if (nrf_dist_init(&argc, &argv) != NRF_OK) {
+        fprintf(stderr, "nerfc: %s\n", nrf_last_error());
+        return 2;
+    }
+    int rc = run(argc, argv);
+    if (rc == 0) nrf_dist_finalize();
+    return rc;
+}
+
+static int run(int argc, char **argv) {
     if (argc < 2) {
         fputs(usage, stderr);
         return 2;
@@ -40,7 +55,8 @@ int main(int argc, char **argv) {
         return 0;
     }
     if (!strcmp(cmd, "--version")) {
-        printf("nerfc 0.1.0 (%s kernels)\n", nrf_simd_name(nrf_cpu_simd()));
+        printf("nerfc 0.1.0 (%s kernels%s)\n", nrf_simd_name(nrf_cpu_simd()),
+               nrf_dist_compiled() ? ", MPI" : "");
         return 0;
     }
     if (!strcmp(cmd, "train")) return nrf_cmd_train(argc - 2, argv + 2);

@@ -5,7 +5,7 @@
 #include <time.h>
 #include <unistd.h>
 
-static int quiet;
+static int quiet, muted;
 static int line_open;
 static double last_plain = -1e30;
 
@@ -19,8 +19,12 @@ void nrf_log_set_quiet(int q) {
     quiet = q;
 }
 
+void nrf_log_mute(int m) {
+    muted = m;
+}
+
 void nrf_log(const char *fmt, ...) {
-    if (quiet) return;
+    if (quiet || muted) return;
     if (line_open) nrf_progress_end();
     va_list ap;
     va_start(ap, fmt);
@@ -30,7 +34,7 @@ void nrf_log(const char *fmt, ...) {
 }
 
 void nrf_progress(int force, const char *fmt, ...) {
-    if (quiet) return;
+    if (quiet || muted) return;
     char buf[512];
     va_list ap;
     va_start(ap, fmt);

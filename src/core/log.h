@@ -10,6 +10,8 @@ void nrf_progress(int force, const char *fmt, ...) __attribute__((format(printf,
 /* Ends the progress line (newline on a terminal). */
 void nrf_progress_end(void);
 void nrf_log_set_quiet(int quiet);
+/* Silences log and progress whatever --quiet says (the ranks of a job other than 0). */
+void nrf_log_mute(int muted);
 double nrf_now(void); /* monotonic seconds */
 
 #endif

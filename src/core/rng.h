@@ -34,6 +34,9 @@ static inline uint32_t nrf_rng_below(nrf_rng *r, uint32_t n) {
     return (uint32_t)(((uint64_t)nrf_rng_u32(r) * n) >> 32);
 }
 
+/* Skips delta draws of nrf_rng_u32 in O(log delta) (a rank's place in a shared stream). */
+void nrf_rng_advance(nrf_rng *r, uint64_t delta);
+
 /* Standard normal via Box-Muller. */
 float nrf_rng_normal(nrf_rng *r);
 

@@ -184,6 +184,8 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     if (nrf_march_input_grads(mr, b->d_o || b->d_d) != NRF_OK) return NAN;
     nrf_ngp_set_level_window(v->field, m->level_window);
     mr->cam = b->cam; /* the rays' images pick their codes */
+    mr->ray0 = b->ray0;
+    mr->n_all = b->n_all;
     v->last_samples = nrf_march_forward_train(mr, m->params, n, b->o, b->d, b->bg, b->seed);
     float *g = mr->d_ray;
     double sse = 0;
@@ -195,10 +197,14 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     }
     if (!isfinite(sse)) {
         mr->cam = NULL;
+        mr->ray0 = 0;
+        mr->n_all = 0;
         return NAN; /* skipped: nothing reaches the gradients */
     }
     nrf_march_backward_rays(mr, m->params, m->grads, g, b->d_o, b->d_d);
     mr->cam = NULL;
+    mr->ray0 = 0;
+    mr->n_all = 0;
     return sse / (3.0 * n);
 }
 
@@ -255,8 +261,7 @@ static nrf_appearance *ngp_appearance(const nrf_model *m) {
 }
 
 /* Rays per batch follow the sample budget. */
-static void ngp_after_step(nrf_model *m, int n) {
-    int samples = impl(m)->last_samples;
+static void ngp_after_step(nrf_model *m, int n, int samples) {
     double want = (double)n * m->cfg.target_samples / (samples > 0 ? samples : 1);
     int next = (int)(0.8 * m->rays_next + 0.2 * want);
     if (next < 256) next = 256;

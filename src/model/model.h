@@ -91,6 +91,10 @@ typedef struct {
     const int *cam;      /* [n] training image of each ray, or NULL (unknown: the mean code) */
     float *d_o, *d_d;    /* NULL, or [n][3]: dL/d origin and dL/d direction are written */
     uint64_t seed;
+    /* A rank's share of a batch split over a job (core/dist.h nrf_dist_split): the whole batch's
+     * rays and the index of this share's first ray in it (n_all 0: the batch is all here). */
+    uint64_t ray0;
+    int n_all;
 } nrf_ray_batch;
 
 /* A range of parameters with its own optimiser setting. */
@@ -145,8 +149,9 @@ typedef struct {
     /* One batch: forward, loss and backward; adds dL/dparams to m->grads (zeroed by the
      * caller). Returns the MSE of the batch (NaN when not finite: nothing is added then). */
     double (*train_batch)(nrf_model *m, const nrf_ray_batch *b);
-    /* After a step that reached the parameters (batch-size adaptation); NULL: none. */
-    void (*after_step)(nrf_model *m, int n);
+    /* After a step that reached the parameters (batch-size adaptation): n rays and the field
+     * samples they took, over the whole batch (every rank); NULL: none. */
+    void (*after_step)(nrf_model *m, int n, int samples);
     void (*stats)(const nrf_model *m, nrf_model_stats *s);
     /* Inference over up to any n rays in the field's space. */
     nrf_status (*render)(nrf_model *m, int n, const float *o, const float *d, const float bg[3],

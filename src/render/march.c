@@ -1,5 +1,7 @@
 #include "render/march.h"
 
+#include "core/dist.h"
+
 #include "core/mem.h"
 #include "render/volume.h"
 #include "train/loss.h"
@@ -14,7 +16,7 @@ void nrf_march_free(nrf_march *m) {
     void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,    m->depth, m->opacity, m->bg,
                  m->d_ray,   m->t,        m->xyz,     m->dir,    m->sigma, m->col,     m->delta,
                  m->d_sig,   m->d_col,    m->s_t,     m->s_T,    m->s_acc, m->alive,   m->s_ray,
-                 m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir};
+                 m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir,   m->cnt_all};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -100,6 +102,17 @@ static int ray_range(const nrf_march *m, const float *o, const float *d, float *
     return 1;
 }
 
+/* The sample counts of every ray of the batch, this rank's among them, into m->cnt_all. */
+static nrf_status shared_counts(nrf_march *m, int n) {
+    if (m->n_all > m->max_rays || m->ray0 + (uint64_t)n > (uint64_t)m->n_all)
+        return nrf_fail(NRF_ERR_ARG, "a share of %d rays from %llu in a batch of %d", n,
+                        (unsigned long long)m->ray0, m->n_all);
+    if (!m->cnt_all && !(m->cnt_all = nrf_alloc(sizeof(int) * (size_t)m->max_rays)))
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for the batch's sample counts");
+    memcpy(m->cnt_all + m->ray0, m->ray_cnt, sizeof(int) * (size_t)n);
+    return nrf_dist_allgather_i32(m->cnt_all, (size_t)m->n_all);
+}
+
 int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o, const float *d,
                             const float *bg, uint64_t seed) {
     NRF_ASSERT(n <= m->max_rays);
@@ -117,7 +130,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
             m->ray_cnt[r] = 0;
             if (!ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1)) continue;
             nrf_rng rng;
-            nrf_rng_init(&rng, seed, (uint64_t)r);
+            nrf_rng_init(&rng, seed, m->ray0 + (uint64_t)r);
             float start = t0 + nrf_rng_f32(&rng) * nrf_march_dt(t0, dt, m->cone, m->dt_max);
             m->ray_cnt[r] = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, start, t1, dt,
                                               m->cone, m->dt_max, m->max_per_ray, tmp, NULL, &tn);
@@ -125,10 +138,24 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     }
     int total = 0;
     m->n_dropped = 0;
-    for (int r = 0; r < n; r++) {
-        if (total + m->ray_cnt[r] > m->max_samples) m->ray_cnt[r] = 0, m->n_dropped++;
-        m->ray_off[r] = total;
-        total += m->ray_cnt[r];
+    if (m->n_all > n && shared_counts(m, n) == NRF_OK) {
+        /* a rank's share: rays are dropped as the whole batch on one process would drop them */
+        int all = 0;
+        for (int i = 0; i < m->n_all; i++) {
+            int c = m->cnt_all[i], r = i - (int)m->ray0, mine = r >= 0 && r < n;
+            if (all + c > m->max_samples) {
+                c = 0;
+                if (mine) m->ray_cnt[r] = 0, m->n_dropped++;
+            }
+            all += c;
+            if (mine) m->ray_off[r] = total, total += c;
+        }
+    } else {
+        for (int r = 0; r < n; r++) {
+            if (total + m->ray_cnt[r] > m->max_samples) m->ray_cnt[r] = 0, m->n_dropped++;
+            m->ray_off[r] = total;
+            total += m->ray_cnt[r];
+        }
     }
     if (m->strict && m->n_dropped > 0) return -1;
         /* pass 2: fill */
@@ -138,7 +165,7 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
         float t0 = 0, t1 = 0, tn;
         ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1);
         nrf_rng rng;
-        nrf_rng_init(&rng, seed, (uint64_t)r);
+        nrf_rng_init(&rng, seed, m->ray0 + (uint64_t)r);
         float start = t0 + nrf_rng_f32(&rng) * nrf_march_dt(t0, dt, m->cone, m->dt_max);
         int off = m->ray_off[r];
         int c = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, start, t1, dt, m->cone, m->dt_max,

@@ -20,8 +20,12 @@ typedef struct {
     int compact;   /* training: drop samples past the transmittance floor before backward */
     int n_marched; /* samples marched in the last training forward (before compaction) */
     int n_dropped; /* rays of the last training forward left without samples (capacity) */
-    int strict;    /* 1: a training forward that would drop rays evaluates nothing, returns -1 */
-    int n_live;    /* of those, samples before their ray's transmittance floor */
+    /* a rank's share of a training batch split over a job: the index of its first ray (the
+     * jitter streams) and the whole batch's rays (the capacity rule; 0: all rays are here) */
+    uint64_t ray0;
+    int n_all, *cnt_all; /* cnt_all [max_rays]: the whole batch's sample counts */
+    int strict; /* 1: a training forward that would drop rays evaluates nothing, returns -1 */
+    int n_live; /* of those, samples before their ray's transmittance floor */
     float *rgb, *depth, *opacity, *bg, *d_ray;
     /* per sample */
     float *t, *xyz, *dir, *sigma, *col, *delta, *d_sig, *d_col;

@@ -1,5 +1,6 @@
 #include "train/train.h"
 
+#include "core/dist.h"
 #include "core/fs.h"
 #include "core/log.h"
 #include "core/mem.h"
@@ -24,7 +25,7 @@ static int all_finite(const float *v, size_t n) {
 
 double nrf_train_step(nrf_model *m, int n, const float *o, const float *d, const float *target,
                       const float *bg, uint64_t seed, double lr) {
-    nrf_ray_batch b = {n, o, d, target, bg, NULL, NULL, NULL, seed};
+    nrf_ray_batch b = {n, o, d, target, bg, NULL, NULL, NULL, seed, 0, 0};
     return nrf_train_step_batch(m, &b, lr);
 }
 
@@ -40,24 +41,97 @@ static double step_grads(nrf_model *m, const nrf_ray_batch *b) {
     return mse;
 }
 
-/* The second half: the guard, then Adam over the architecture's groups and the per-image
- * parameters (camera corrections: their own rate). */
-static double step_apply(nrf_model *m, int n, double mse, double lr, double cam_lr) {
-    /* the guard covers every parameter, the hash tables included */
-    if (!isfinite(mse) || !all_finite(m->grads, m->n_params)) return NAN;
+/* Adam on one range of parameters, clipped to [lo, hi). */
+static void adam_part(nrf_model *m, size_t off, size_t cnt, size_t lo, size_t hi, double lr,
+                      double wd) {
+    size_t a = off > lo ? off : lo, b = off + cnt < hi ? off + cnt : hi;
+    if (b <= a) return;
+    nrf_adam_update(m->params + a, m->adam_m + a, m->adam_v + a, m->grads + a, b - a, lr,
+                    m->cfg.adam_b1, m->cfg.adam_b2, m->cfg.adam_eps, wd, m->step);
+}
+
+/* Adam over the architecture's groups and the per-image parameters (camera corrections: their
+ * own rate), for the parameters in [lo, hi) (all of them, or a rank's share). */
+static void adam_range(nrf_model *m, size_t lo, size_t hi, double lr, double cam_lr) {
     nrf_param_group g[NRF_MAX_PARAM_GROUPS];
     int ng = m->ops->param_groups(m, g);
     for (int i = 0; i < ng; i++)
-        nrf_adam_update(m->params + g[i].offset, m->adam_m + g[i].offset, m->adam_v + g[i].offset,
-                        m->grads + g[i].offset, g[i].count, lr, m->cfg.adam_b1, m->cfg.adam_b2,
-                        m->cfg.adam_eps, g[i].weight_decay, m->step);
-    if (m->cam_off < m->n_params) {
-        size_t o = m->cam_off, cnt = NRF_CAM_PARAMS * (size_t)m->n_images;
-        nrf_adam_update(m->params + o, m->adam_m + o, m->adam_v + o, m->grads + o, cnt, cam_lr,
-                        m->cfg.adam_b1, m->cfg.adam_b2, m->cfg.adam_eps, 0.0, m->step);
-    }
-    if (m->ops->after_step) m->ops->after_step(m, n);
+        adam_part(m, g[i].offset, g[i].count, lo, hi, lr, g[i].weight_decay);
+    if (m->cam_off < m->n_params)
+        adam_part(m, m->cam_off, NRF_CAM_PARAMS * (size_t)m->n_images, lo, hi, cam_lr, 0.0);
+}
+
+static void after_step(nrf_model *m, int n, int samples) {
+    if (m->ops->after_step) m->ops->after_step(m, n, samples);
+}
+
+/* The second half: the guard, then Adam. */
+static double step_apply(nrf_model *m, int n, double mse, double lr, double cam_lr) {
+    /* the guard covers every parameter, the hash tables included */
+    if (!isfinite(mse) || !all_finite(m->grads, m->n_params)) return NAN;
+    adam_range(m, 0, m->n_params, lr, cam_lr);
+    nrf_model_stats ms;
+    memset(&ms, 0, sizeof ms);
+    nrf_model_stats_get(m, &ms);
+    after_step(m, n, ms.samples);
     return mse;
+}
+
+/* What the ranks of a job agree on after each step (summed in rank order). */
+enum {
+    SY_SSE,     /* sum of squared errors / 3 over the rays of every rank */
+    SY_SAMPLES, /* field samples */
+    SY_LIVE,
+    SY_BAD,    /* ranks with a non-finite loss or gradient */
+    SY_STOP,   /* ranks asked to stop (SIGINT/SIGTERM) */
+    SY_EL,     /* rank 0's training seconds: the learning rate's progress */
+    SY_TIMEUP, /* rank 0: the time budget is spent */
+    SY_CKPT,   /* rank 0: a checkpoint is due */
+    SY_N
+};
+
+/* A step over a job of several ranks: each has its share [lo, hi) of the batch's rays; the
+ * gradient is summed (weighted by the shares) into each rank's segment of the parameters, the
+ * guard and Adam run on the segment, and the segments are shared again, so every rank ends with
+ * the same parameters. sy gets the agreed values; rank 0 sets its own in sy first. Returns the
+ * MSE over the whole batch (NaN: the step is skipped on every rank). */
+static double dist_step(nrf_model *m, const nrf_ray_batch *rb, int B, double mse_local, double lr,
+                        double cam_lr, double *sy, nrf_status *st) {
+    int N = nrf_dist_size(), rank = nrf_dist_rank();
+    double w[1024];
+    for (int r = 0; r < N && r < 1024; r++) {
+        size_t a, b;
+        nrf_dist_split((size_t)B, r, &a, &b);
+        w[r] = (double)(b - a) / (double)B;
+    }
+    size_t lo, hi;
+    nrf_dist_split(m->n_params, rank, &lo, &hi);
+    if ((*st = nrf_dist_reduce_scatter(m->grads, m->n_params, w)) != NRF_OK) return NAN;
+    nrf_model_stats ms;
+    memset(&ms, 0, sizeof ms);
+    nrf_model_stats_get(m, &ms);
+    int ok = isfinite(mse_local) && all_finite(m->grads + lo, hi - lo);
+    sy[SY_SSE] = ok ? mse_local * rb->n : 0;
+    sy[SY_SAMPLES] = ms.samples;
+    sy[SY_LIVE] = ms.live;
+    sy[SY_BAD] = !ok;
+    if ((*st = nrf_dist_sum(sy, SY_N)) != NRF_OK) return NAN;
+    if (sy[SY_BAD] > 0) return NAN;
+    adam_range(m, lo, hi, lr, cam_lr);
+    if ((*st = nrf_dist_allgather(m->params, m->n_params)) != NRF_OK) return NAN;
+    after_step(m, B, (int)sy[SY_SAMPLES]);
+    return sy[SY_SSE] / B;
+}
+
+/* Rank 0 writes the model: first it collects the optimiser moments every rank kept for its
+ * segment (the parameters are the same everywhere). */
+static nrf_status save_model(nrf_model *m, const char *path) {
+    if (nrf_dist_size() > 1) {
+        NRF_TRY(nrf_dist_gather0(m->adam_m, m->n_params));
+        NRF_TRY(nrf_dist_gather0(m->adam_v, m->n_params));
+        if (nrf_dist_rank() != 0) return NRF_OK;
+    }
+    return nrf_model_save(m, path);
 }
 
 double nrf_train_step_batch(nrf_model *m, const nrf_ray_batch *b, double lr) {
@@ -162,11 +236,18 @@ static double lr_at(const nrf_config *c, double progress) {
 nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job) {
     const nrf_config *c = &m->cfg;
     char model_path[4200], metrics_path[4200];
-    NRF_TRY(nrf_mkdirs(job->out_dir));
+    /* a job of several ranks: each draws its share of every batch, rank 0 writes */
+    int rank = nrf_dist_rank(), N = nrf_dist_size();
+    if (N > 1024) return nrf_fail(NRF_ERR_LIMIT, "%d ranks: at most 1024", N);
     NRF_TRY(nrf_path_join(model_path, sizeof model_path, job->out_dir, "model.nrf"));
     NRF_TRY(nrf_path_join(metrics_path, sizeof metrics_path, job->out_dir, "metrics.jsonl"));
-    FILE *mf = fopen(metrics_path, job->resume ? "a" : "w");
-    if (!mf) return nrf_fail(NRF_ERR_IO, "%s: cannot create: %s", metrics_path, strerror(errno));
+    FILE *mf = NULL;
+    if (rank == 0) {
+        NRF_TRY(nrf_mkdirs(job->out_dir));
+        mf = fopen(metrics_path, job->resume ? "a" : "w");
+        if (!mf)
+            return nrf_fail(NRF_ERR_IO, "%s: cannot create: %s", metrics_path, strerror(errno));
+    }
     int B = nrf_model_max_batch_rays(m);
     /* the training cameras are recorded in the model (export cameras, camera refinement) */
     int cams_on = m->cam_off < m->n_params;
@@ -179,13 +260,13 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     if (cst == NRF_OK && cams_on && (m->cfg.ndc || ds->ndc))
         cst = nrf_fail(NRF_ERR_ARG, "camera refinement does not support NDC rays (pass --no-ndc)");
     if (cst != NRF_OK) {
-        fclose(mf);
+        if (mf) fclose(mf);
         return cst;
     }
     nrf_pixel_sampler ps;
     nrf_status pst = nrf_pixel_sampler_init(&ps, ds);
     if (pst != NRF_OK) {
-        fclose(mf);
+        if (mf) fclose(mf);
         return pst;
     }
     float *o = nrf_alloc(sizeof(float) * 12 * (size_t)B);
@@ -201,7 +282,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         free(cc);
         nrf_free(g_od);
         free(c_scr);
-        fclose(mf);
+        if (mf) fclose(mf);
         nrf_pixel_sampler_free(&ps);
         return nrf_fail(NRF_ERR_NOMEM, "out of memory for the ray batch");
     }
@@ -217,12 +298,15 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     nrf_status st = NRF_OK;
     int consec_bad = 0, rollbacks = 0;
     double lr_scale = 1.0;
+    double sy[SY_N] = {0}; /* the last step's agreed values (several ranks) */
     for (;;) {
         int64_t done = m->step - step0;
-        double now = nrf_now(), el = now - t_train0;
+        double now = nrf_now(), el = N > 1 ? sy[SY_EL] : now - t_train0;
         if (c->steps > 0 && m->step >= c->steps) break;
-        if (c->time_budget > 0 && el + step_time + save_reserve > budget) break;
-        if (job->stop && *job->stop) {
+        if (N > 1 ? sy[SY_TIMEUP] > 0
+                  : c->time_budget > 0 && el + step_time + save_reserve > budget)
+            break;
+        if (N > 1 ? sy[SY_STOP] > 0 : job->stop && *job->stop) {
             nrf_log("interrupted: saving the model at step %lld", (long long)m->step);
             break;
         }
@@ -240,7 +324,13 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         nrf_rng_init(&rng, c->seed, 0x5eed0000ull + (uint64_t)m->step);
         if (cams_on) nrf_cameras_corrected(m, cc);
         const nrf_camera *cams = cams_on ? cc : ds->cams;
-        for (int i = 0; i < B; i++) {
+        /* this rank's rays [r0, r0 + nb) of the batch, from their place in the one stream: every
+         * ray takes 2 draws (pixel), 5 with a random background */
+        size_t r0 = 0, r1 = (size_t)B;
+        if (N > 1) nrf_dist_split((size_t)B, rank, &r0, &r1);
+        int nb = (int)(r1 - r0);
+        nrf_rng_advance(&rng, r0 * (c->background == NRF_BG_RANDOM ? 5u : 2u));
+        for (int i = 0; i < nb; i++) {
             int k, x, y;
             nrf_pixel_sampler_draw(&ps, &rng, &k, &x, &y);
             cam[i] = k;
@@ -253,15 +343,40 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             memcpy(bg + 3 * i, b, sizeof b);
             nrf_dataset_pixel(ds, k, x, y, b, tgt + 3 * i);
         }
-        nrf_model_map_rays(m, B, o, d);
+        nrf_model_map_rays(m, nb, o, d);
         double ts = nrf_now();
-        nrf_ray_batch rb = {
-            B, o, d, tgt, bg, cam, NULL, NULL, c->seed * 1000003ull + (uint64_t)m->step};
+        nrf_ray_batch rb = {nb,
+                            o,
+                            d,
+                            tgt,
+                            bg,
+                            cam,
+                            NULL,
+                            NULL,
+                            c->seed * 1000003ull + (uint64_t)m->step,
+                            r0,
+                            N > 1 ? B : 0};
         double mse;
         if (cams_on) { /* the model's ray gradients become the corrections' (no NDC: d is world) */
             rb.d_o = g_od, rb.d_d = g_od + 3 * (size_t)B;
             mse = step_grads(m, &rb);
-            if (isfinite(mse)) nrf_cameras_backward(m, cc, B, cam, d, rb.d_o, rb.d_d, c_scr);
+            if (isfinite(mse)) nrf_cameras_backward(m, cc, nb, cam, d, rb.d_o, rb.d_d, c_scr);
+        } else if (N > 1) {
+            mse = step_grads(m, &rb);
+        }
+        if (N > 1) {
+            memset(sy, 0, sizeof sy);
+            sy[SY_STOP] = job->stop && *job->stop;
+            if (rank == 0) {
+                double e = nrf_now() - t_train0, dt1 = nrf_now() - ts;
+                double st1 = step_time == 0 ? dt1 : 0.9 * step_time + 0.1 * dt1;
+                sy[SY_EL] = e;
+                sy[SY_TIMEUP] = c->time_budget > 0 && e + st1 + save_reserve > budget;
+                sy[SY_CKPT] = job->ckpt_steps <= 0 && nrf_now() - last_ckpt > ckpt_every;
+            }
+            mse = dist_step(m, &rb, B, mse, lr, nrf_cameras_lr(m, lr), sy, &st);
+            if (st != NRF_OK) break;
+        } else if (cams_on) {
             mse = step_apply(m, B, mse, lr, nrf_cameras_lr(m, lr));
         } else {
             mse = nrf_train_step_batch(m, &rb, lr);
@@ -309,9 +424,10 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                      "step %lld%s  loss %.5f  psnr %.2f dB  %.0f rays/s  lr %.2e  elapsed %.0fs  "
                      "eta %.0fs",
                      (long long)m->step, total, loss, psnr, rps, lr, el, eta > 0 ? eta : 0);
-        if (done == 1 || m->step % 10 == 0) {
+        if (mf && (done == 1 || m->step % 10 == 0)) {
             nrf_model_stats ms;
             nrf_model_stats_get(m, &ms);
+            if (N > 1) ms.samples = (int)sy[SY_SAMPLES], ms.live = (int)sy[SY_LIVE];
             fprintf(mf,
                     "{\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"lr\":%.6g,\"rays_per_sec\":%.1f,"
                     "\"elapsed\":%.3f,\"rays\":%d,\"samples\":%d,\"samples_per_ray\":%.2f,"
@@ -326,10 +442,11 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             if (paused > 0) t_train0 += paused, last_ckpt += paused;
         }
         int due = job->ckpt_steps > 0 ? m->step % job->ckpt_steps == 0
+                  : N > 1             ? sy[SY_CKPT] > 0
                                       : nrf_now() - last_ckpt > ckpt_every;
         if (due) {
             m->train_elapsed = base + (nrf_now() - t_train0);
-            nrf_status cs = nrf_model_save(m, model_path);
+            nrf_status cs = save_model(m, model_path);
             if (cs != NRF_OK) nrf_log("warning: checkpoint failed: %s", nrf_last_error());
             last_ckpt = nrf_now();
         }
@@ -356,12 +473,14 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                                i ? ", " : "", fs.stage_names[i], 100 * share);
     }
     if (fs.n_stages > 0) nrf_log("time per stage: %s", line);
-    fprintf(mf,
+    if (mf)
+        fprintf(
+            mf,
             "{\"event\":\"end\",\"step\":%lld,\"loss\":%.6g,\"psnr\":%.4f,\"rays_per_sec\":%.1f,"
             "\"seconds\":%.3f%s%s%s}\n",
             (long long)m->step, loss, psnr, job->rays_per_sec, job->train_seconds,
             fs.n_stages > 0 ? ",\"stage_seconds\":{" : "", stages, fs.n_stages > 0 ? "}" : "");
-    fclose(mf);
+    if (mf) fclose(mf);
     nrf_free(o);
     nrf_free(cam);
     free(cc);
@@ -370,5 +489,5 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     nrf_pixel_sampler_free(&ps);
     if (st != NRF_OK) return st;
     m->train_elapsed = base + job->train_seconds;
-    return nrf_model_save(m, model_path);
+    return save_model(m, model_path);
 }
