@@ -112,6 +112,8 @@ if(BUILD_TESTING)
   endforeach()
   add_executable(golden_dump ${CMAKE_SOURCE_DIR}/tests/tools/golden_dump.c)
   target_link_libraries(golden_dump PRIVATE nrf)
+  add_executable(model_diff ${CMAKE_SOURCE_DIR}/tests/tools/model_diff.c)
+  target_link_libraries(model_diff PRIVATE nrf)
   # Debian's interpreter (with python3-numpy), not whatever python3 is first on PATH.
   find_program(NRF_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
   if(NOT NRF_PYTHON)
