@@ -1,5 +1,6 @@
 #include "cli/cli.h"
 
+#include "core/dist.h"
 #include "core/fs.h"
 #include "core/log.h"
 #include "eval/appearance_fit.h"
@@ -101,7 +102,15 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
         nrf_fail(NRF_ERR_NOMEM, "out of memory");
         rc = nrf_cli_error(cmd);
     }
+    /* a job of several ranks: view k is rank k mod N's; the scores are summed to every rank
+     * afterwards (each view's on one rank, zero on the others) */
+    int rank = nrf_dist_rank(), N = nrf_dist_size();
+    if (rc == 0 && N > 1 && report) {
+        nrf_fail(NRF_ERR_ARG, "--report: run on one process (the report's images stay local)");
+        rc = nrf_cli_error(cmd);
+    }
     for (int k = 0; k < ds.n && rc == 0; k++) {
+        if (k % N != rank) continue;
         const nrf_camera *cam = &ds.cams[k];
         for (int y = 0; y < cam->h; y++)
             for (int x = 0; x < cam->w; x++)
@@ -154,6 +163,14 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                          ds.n, psnr[k], ssim[k], sum_p / (k + 1));
     }
     nrf_progress_end();
+    if (rc == 0 && N > 1) {
+        if (nrf_dist_sum(psnr, ds.n) != NRF_OK || nrf_dist_sum(ssim, ds.n) != NRF_OK ||
+            nrf_dist_sum(secs, ds.n) != NRF_OK || nrf_dist_sum(&fit_seconds, 1) != NRF_OK)
+            rc = nrf_cli_error(cmd);
+        sum_p = sum_s = seconds = 0;
+        for (int k = 0; k < ds.n; k++) sum_p += psnr[k], sum_s += ssim[k], seconds += secs[k];
+        if (rank > 0) ea->json = 0; /* one answer: rank 0's */
+    }
     if (rc == 0) {
         ea->psnr = sum_p / ds.n;
         ea->ssim = sum_s / ds.n;

@@ -1,5 +1,6 @@
 #include "cli/cli.h"
 
+#include "core/dist.h"
 #include "core/fs.h"
 #include "core/log.h"
 #include "io/nrf.h"
@@ -299,7 +300,7 @@ int nrf_cmd_render(int argc, char **argv) {
     vo.fd = -1;
     struct sigaction sa, old_int, old_term, old_pipe;
     int video_on = 0;
-    if (rc == 0 && video) {
+    if (rc == 0 && video && nrf_dist_rank() == 0) {
         memset(&sa, 0, sizeof sa);
         sa.sa_handler = on_fatal_signal;
         sigaction(SIGINT, &sa, &old_int);
@@ -314,15 +315,35 @@ int nrf_cmd_render(int argc, char **argv) {
     nrf_background_rgb(bgm, bg);
     nrf_view_buffers vb = {0};
     double t0 = nrf_now();
+    /* a job of several ranks: view k is rank k mod N's, which writes its files; the video's
+     * frames travel to rank 0 in order */
+    int rank = nrf_dist_rank(), N = nrf_dist_size();
+    size_t fpix = n > 0 ? (size_t)cams[0].w * cams[0].h : 0;
+    float *vframe = video && N > 1 && rank == 0 ? malloc(sizeof(float) * 3 * fpix) : NULL;
+    if (rc == 0 && video && N > 1 && rank == 0 && !vframe) {
+        nrf_fail(NRF_ERR_NOMEM, "out of memory for a frame of %zu pixels", fpix);
+        rc = nrf_cli_error("render");
+    }
     for (int k = 0; k < n && rc == 0; k++) {
+        if (k % N != rank) {
+            if (vframe && (nrf_dist_recv(vframe, sizeof(float) * 3 * fpix, k % N, 0) != NRF_OK ||
+                          nrf_video_frame(&vo, vframe) != NRF_OK)) {
+                rc = nrf_cli_error("render");
+                break;
+            }
+            continue;
+        }
         if (nrf_render_view(&m, &cams[k], bg, &vb) != NRF_OK ||
             (out && write_outputs(out, k, &cams[k], &vb, depth, opacity, &m, dscale) != NRF_OK) ||
-            (video && nrf_video_frame(&vo, vb.rgb) != NRF_OK)) {
+            (video && rank == 0 && nrf_video_frame(&vo, vb.rgb) != NRF_OK) ||
+            (video && rank > 0 &&
+             nrf_dist_send(vb.rgb, sizeof(float) * 3 * fpix, 0, 0) != NRF_OK)) {
             rc = nrf_cli_error("render");
             break;
         }
         nrf_progress(k + 1 == n, "render %d/%d  %.2f s/view", k + 1, n, (nrf_now() - t0) / (k + 1));
     }
+    free(vframe);
     nrf_progress_end();
     if (video_on) {
         if (rc == 0 && nrf_video_close(&vo) != NRF_OK) rc = nrf_cli_error("render");
