@@ -161,6 +161,10 @@ if(BUILD_TESTING)
     get_filename_component(name ${src} NAME_WE)
     add_test(NAME ${name} COMMAND ${NRF_PYTHON} ${src} $<TARGET_FILE:nerfc>)
   endforeach()
+  # Several processes under mpirun (skipped when MPI is not compiled in or mpirun is missing).
+  add_test(NAME test_mpi COMMAND ${NRF_PYTHON} ${CMAKE_SOURCE_DIR}/tests/test_mpi.py
+    $<TARGET_FILE:nerfc> $<TARGET_FILE:model_diff>)
+  set_tests_properties(test_mpi PROPERTIES TIMEOUT 600)
   # A test that cannot run (data, a program or a CPU feature missing) exits 77 and CTest reports
   # it as skipped, never as passed: every test, C and Python.
   get_property(NRF_ALL_TESTS DIRECTORY PROPERTY TESTS)

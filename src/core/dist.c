@@ -66,6 +66,9 @@ nrf_status nrf_dist_recv(void *buf, size_t bytes, int src, int tag) {
     (void)buf, (void)bytes, (void)tag;
     return nrf_fail(NRF_ERR_STATE, "no rank %d in a job of one", src);
 }
+void nrf_dist_traffic(double *wait_seconds, double *bytes_sent) {
+    *wait_seconds = *bytes_sent = 0;
+}
 
 #else
 
@@ -87,6 +90,20 @@ static MPI_Request *g_req;
 static int *g_peer;
 static float *g_rbuf;
 static size_t g_rcap;
+static double g_wait_s, g_sent; /* seconds waiting on messages, bytes sent */
+
+static int isend(const void *buf, int count, MPI_Datatype type, int dst, int tag, MPI_Comm comm,
+                 MPI_Request *req) {
+    int sz = 0;
+    MPI_Type_size(type, &sz);
+    g_sent += (double)count * sz;
+    return MPI_Isend(buf, count, type, dst, tag, comm, req);
+}
+
+void nrf_dist_traffic(double *wait_seconds, double *bytes_sent) {
+    *wait_seconds = g_wait_s;
+    *bytes_sent = g_sent;
+}
 
 int nrf_dist_rank(void) {
     return g_rank;
@@ -115,12 +132,15 @@ static void die(const char *what, int err) {
 
 /* Waits for n requests, each with a peer, under the deadline. */
 static nrf_status wait_all(int n, const char *what) {
-    double last = nrf_now(), waited = 0;
+    double t0 = nrf_now(), last = t0, waited = 0;
     long spins = 0;
     for (;;) {
         int done = 0, e = MPI_Testall(n, g_req, &done, MPI_STATUSES_IGNORE);
         if (e != MPI_SUCCESS) die(what, e);
-        if (done) return NRF_OK;
+        if (done) {
+            g_wait_s += nrf_now() - t0;
+            return NRF_OK;
+        }
         double now = nrf_now(), gap = now - last;
         last = now;
         if (gap < 1.0) waited += gap; /* a longer gap: this process was stopped itself */
@@ -208,7 +228,7 @@ nrf_status nrf_dist_sum(double *v, int n) {
              MPI_Irecv(all + (size_t)i * n, n, MPI_DOUBLE, i, TAG_SUM, MPI_COMM_WORLD, &g_req[k]),
              i, "a sum");
         k++;
-        post(k, MPI_Isend(v, n, MPI_DOUBLE, i, TAG_SUM, MPI_COMM_WORLD, &g_req[k]), i, "a sum");
+        post(k, isend(v, n, MPI_DOUBLE, i, TAG_SUM, MPI_COMM_WORLD, &g_req[k]), i, "a sum");
         k++;
     }
     nrf_status s = wait_all(k, "a sum");
@@ -238,8 +258,8 @@ nrf_status nrf_dist_bcast(void *buf, size_t bytes, int root) {
             for (int i = 0; i < g_size; i++)
                 if (i != root)
                     post(k,
-                         MPI_Isend((char *)buf + o, c, MPI_BYTE, i, TAG_BCAST, MPI_COMM_WORLD,
-                                   &g_req[k]),
+                         isend((char *)buf + o, c, MPI_BYTE, i, TAG_BCAST, MPI_COMM_WORLD,
+                               &g_req[k]),
                          i, "a broadcast"),
                         k++;
         } else {
@@ -275,9 +295,8 @@ nrf_status nrf_dist_reduce_scatter(float *buf, size_t n, const double *w) {
                        &g_req[k]),
              i, "the gradient sum");
         k++;
-        post(k,
-             MPI_Isend(buf + l2, (int)(h2 - l2), MPI_FLOAT, i, TAG_RS, MPI_COMM_WORLD, &g_req[k]),
-             i, "the gradient sum");
+        post(k, isend(buf + l2, (int)(h2 - l2), MPI_FLOAT, i, TAG_RS, MPI_COMM_WORLD, &g_req[k]), i,
+             "the gradient sum");
         k++;
     }
     NRF_TRY(wait_all(k, "the gradient sum"));
@@ -310,8 +329,8 @@ static nrf_status allgather(void *buf, size_t n, size_t esz, const char *what) {
              i, what);
         k++;
         post(k,
-             MPI_Isend(b + lo * esz, (int)((hi - lo) * esz), MPI_BYTE, i, TAG_AG, MPI_COMM_WORLD,
-                       &g_req[k]),
+             isend(b + lo * esz, (int)((hi - lo) * esz), MPI_BYTE, i, TAG_AG, MPI_COMM_WORLD,
+                   &g_req[k]),
              i, what);
         k++;
     }
@@ -343,9 +362,8 @@ nrf_status nrf_dist_gather0(float *buf, size_t n) {
             k++;
         }
     } else {
-        post(k,
-             MPI_Isend(buf + lo, (int)(hi - lo), MPI_FLOAT, 0, TAG_G0, MPI_COMM_WORLD, &g_req[k]),
-             0, "gathering the optimiser state");
+        post(k, isend(buf + lo, (int)(hi - lo), MPI_FLOAT, 0, TAG_G0, MPI_COMM_WORLD, &g_req[k]), 0,
+             "gathering the optimiser state");
         k++;
     }
     return wait_all(k, "gathering the optimiser state");
@@ -357,8 +375,8 @@ static nrf_status p2p(void *buf, size_t bytes, int peer, int tag, int send) {
     const char *what = send ? "sending results" : "receiving results";
     for (size_t o = 0; o < bytes || (bytes == 0 && o == 0); o += PIECE) {
         int c = (int)(bytes - o < PIECE ? bytes - o : PIECE);
-        int e = send ? MPI_Isend((char *)buf + o, c, MPI_BYTE, peer, TAG_USER + tag, MPI_COMM_WORLD,
-                                 &g_req[0])
+        int e = send ? isend((char *)buf + o, c, MPI_BYTE, peer, TAG_USER + tag, MPI_COMM_WORLD,
+                             &g_req[0])
                      : MPI_Irecv((char *)buf + o, c, MPI_BYTE, peer, TAG_USER + tag, MPI_COMM_WORLD,
                                  &g_req[0]);
         post(0, e, peer, what);

@@ -48,4 +48,7 @@ nrf_status nrf_dist_gather0(float *buf, size_t n);
 nrf_status nrf_dist_send(const void *buf, size_t bytes, int dst, int tag);
 nrf_status nrf_dist_recv(void *buf, size_t bytes, int src, int tag);
 
+/* What this rank's collectives cost so far: seconds spent waiting for messages, bytes sent. */
+void nrf_dist_traffic(double *wait_seconds, double *bytes_sent);
+
 #endif

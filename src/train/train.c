@@ -473,6 +473,15 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                                i ? ", " : "", fs.stage_names[i], 100 * share);
     }
     if (fs.n_stages > 0) nrf_log("time per stage: %s", line);
+    if (N > 1) {
+        double ws, sent;
+        nrf_dist_traffic(&ws, &sent);
+        job->comm_seconds = ws;
+        nrf_log("%d ranks: %.1f MB sent per step by rank 0, %.1f ms per step waiting for the "
+                "others' (%.1f s in all)",
+                N, job->steps_done > 0 ? sent / 1e6 / (double)job->steps_done : 0,
+                job->steps_done > 0 ? 1e3 * ws / (double)job->steps_done : 0, ws);
+    }
     if (mf)
         fprintf(
             mf,

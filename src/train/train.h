@@ -36,6 +36,7 @@ typedef struct {
     int64_t steps_done;
     int64_t skipped_steps; /* steps left out by the numerical guard */
     double final_loss, final_psnr, rays_per_sec, train_seconds, grid_seconds;
+    double comm_seconds; /* a job of several ranks: seconds waiting in collectives */
 } nrf_train_job;
 
 /* Draws training pixels uniformly over the pixels a mask keeps (all of them without masks). */
