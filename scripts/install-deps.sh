@@ -3,10 +3,12 @@
 # Usage: sh scripts/install-deps.sh [fuzz] [valgrind] [bench]
 set -e
 PKGS="build-essential cmake pkg-config libcjson-dev libpng-dev libjpeg62-turbo-dev zlib1g-dev \
-libcivetweb-dev libcmocka-dev python3-numpy chromium chromium-driver python3-selenium ffmpeg"
+libcivetweb-dev libcmocka-dev python3-numpy chromium chromium-driver python3-selenium ffmpeg \
+libopenmpi-dev openmpi-bin"
 # libcivetweb-dev is the viewer's HTTP + WebSocket server; ffmpeg is for the video tests (render
 # --video, JPEG inputs); chromium for the HTML report test, and with chromium-driver and
-# python3-selenium for the viewer's browser test (tests/test_viewer.py).
+# python3-selenium for the viewer's browser test (tests/test_viewer.py); OpenMPI for training,
+# rendering and evaluation over several processes (mpirun; tests/test_mpi.py).
 # Optional groups: `fuzz` (clang and libFuzzer, for fuzz/run.sh), `valgrind` (scripts/memcheck.sh),
 # `bench` (OpenBLAS, which bench/bench_gemm compares the project's SGEMM against; nerfc never links it).
 for g in "$@"; do
