@@ -94,6 +94,12 @@ int nrf_run_train(nrf_train_args *ta) {
         }
     }
     /* the ranks of a job all look before rank 0 writes anything */
+    if (ta->viewer && nrf_dist_size() > 1) {
+        if (ta->resume) nrf_model_free(&m);
+        nrf_fail(NRF_ERR_ARG, "--viewer: train on one process (this job has %d ranks)",
+                 nrf_dist_size());
+        return nrf_cli_error("train");
+    }
     if (nrf_dist_barrier() != NRF_OK) {
         if (ta->resume) nrf_model_free(&m);
         return nrf_cli_error("train");
