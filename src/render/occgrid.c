@@ -1,5 +1,6 @@
 #include "render/occgrid.h"
 
+#include "core/dist.h"
 #include "core/mem.h"
 
 #include <math.h>
@@ -94,7 +95,14 @@ nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int 
                           ((float)cz + nrf_rng_f32(rng)) / (float)R};
             nrf_space_from_unit(g->aabb, g->contract, u, g->pts + 3 * i);
         }
-        fn(ctx, cnt, g->pts, g->sig);
+        if (g->shared && nrf_dist_size() > 1) {
+            size_t lo, hi;
+            nrf_dist_split((size_t)cnt, nrf_dist_rank(), &lo, &hi);
+            if (hi > lo) fn(ctx, (int)(hi - lo), g->pts + 3 * lo, g->sig + lo);
+            NRF_TRY(nrf_dist_allgather(g->sig, (size_t)cnt));
+        } else {
+            fn(ctx, cnt, g->pts, g->sig);
+        }
         for (int i = 0; i < cnt; i++) {
             float s = g->sig[i];
             if (!(s == s)) s = 0; /* NaN guard */

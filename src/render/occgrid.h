@@ -22,6 +22,9 @@ typedef struct {
     float *pts, *sig;
     uint32_t *cells;
     int scratch_cap;
+    /* 1: the ranks of a job update the grid together (training over MPI): every rank draws the
+     * same points, evaluates its share of them, and all apply every value in the same order */
+    int shared;
 } nrf_occgrid;
 
 nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6], int contract);
