@@ -38,6 +38,23 @@ if(NOT CIVETWEB_INCLUDE_DIR OR NOT CIVETWEB_LIB)
 endif()
 find_package(Threads REQUIRED)
 
+# MPI (Debian's OpenMPI: libopenmpi-dev, openmpi-bin) for training, rendering and evaluation over
+# several processes (src/core/dist.c). AUTO: compiled in when found; OFF: never; ON: required.
+set(NRF_MPI AUTO CACHE STRING "MPI support: ON, OFF or AUTO")
+set_property(CACHE NRF_MPI PROPERTY STRINGS ON OFF AUTO)
+if(NOT NRF_MPI STREQUAL "OFF")
+  if(NRF_MPI STREQUAL "ON")
+    find_package(MPI REQUIRED COMPONENTS C)
+  else()
+    find_package(MPI QUIET COMPONENTS C)
+  endif()
+endif()
+if(MPI_C_FOUND)
+  message(STATUS "MPI: ${MPI_C_LIBRARIES} (mpirun: ${MPIEXEC_EXECUTABLE})")
+else()
+  message(STATUS "MPI: not compiled in")
+endif()
+
 # The viewer's page (src/view/assets/) is embedded in the binary at build time.
 file(GLOB NRF_VIEW_ASSETS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/view/assets/*)
 add_custom_command(OUTPUT ${CMAKE_BINARY_DIR}/view_assets.c
@@ -53,6 +70,10 @@ target_include_directories(nrf PUBLIC ${CMAKE_SOURCE_DIR}/src ${CJSON_INCLUDE_DI
 target_include_directories(nrf PRIVATE ${CIVETWEB_INCLUDE_DIR})
 target_link_libraries(nrf PUBLIC OpenMP::OpenMP_C ZLIB::ZLIB PNG::PNG JPEG::JPEG ${CJSON_LIBRARIES}
   ${CIVETWEB_LIB} Threads::Threads m)
+if(MPI_C_FOUND)
+  target_compile_definitions(nrf PUBLIC NRF_HAVE_MPI)
+  target_link_libraries(nrf PUBLIC MPI::MPI_C)
+endif()
 
 file(GLOB NRF_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*.c)
 add_executable(nerfc ${NRF_CLI_SOURCES})
@@ -91,6 +112,8 @@ if(BUILD_TESTING)
   endforeach()
   add_executable(golden_dump ${CMAKE_SOURCE_DIR}/tests/tools/golden_dump.c)
   target_link_libraries(golden_dump PRIVATE nrf)
+  add_executable(model_diff ${CMAKE_SOURCE_DIR}/tests/tools/model_diff.c)
+  target_link_libraries(model_diff PRIVATE nrf)
   # Debian's interpreter (with python3-numpy), not whatever python3 is first on PATH.
   find_program(NRF_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
   if(NOT NRF_PYTHON)
@@ -138,6 +161,10 @@ if(BUILD_TESTING)
     get_filename_component(name ${src} NAME_WE)
     add_test(NAME ${name} COMMAND ${NRF_PYTHON} ${src} $<TARGET_FILE:nerfc>)
   endforeach()
+  # Several processes under mpirun (skipped when MPI is not compiled in or mpirun is missing).
+  add_test(NAME test_mpi COMMAND ${NRF_PYTHON} ${CMAKE_SOURCE_DIR}/tests/test_mpi.py
+    $<TARGET_FILE:nerfc> $<TARGET_FILE:model_diff>)
+  set_tests_properties(test_mpi PROPERTIES TIMEOUT 600)
   # A test that cannot run (data, a program or a CPU feature missing) exits 77 and CTest reports
   # it as skipped, never as passed: every test, C and Python.
   get_property(NRF_ALL_TESTS DIRECTORY PROPERTY TESTS)

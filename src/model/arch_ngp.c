@@ -178,6 +178,7 @@ static nrf_status ngp_update(nrf_model *m, int64_t step, uint64_t seed) {
     size_t cells = (size_t)mr->grid.res * mr->grid.res * mr->grid.res;
     int all = step < 256;
     int batch = mr->max_samples < (1 << 18) ? mr->max_samples : (1 << 18);
+    mr->grid.shared = m->training; /* training in a job of several ranks: a share each */
     float max_thr = 0.01f / mr->dt;
     return nrf_occgrid_update(&mr->grid, density_cb, m, all, (int)(cells / 4), (int)(cells / 4),
                               0.95f, max_thr, batch, &rng);
@@ -193,6 +194,8 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     if (nrf_march_diffuse(mr, b->diffuse != NULL) != NRF_OK) return NAN;
     nrf_ngp_set_level_window(v->field, m->level_window);
     mr->cam = b->cam; /* the rays' images pick their codes */
+    mr->ray0 = b->ray0;
+    mr->n_all = b->n_all;
     v->last_samples = nrf_march_forward_train(mr, m->params, n, b->o, b->d, b->bg, b->seed);
     float *g = mr->d_ray;
     int with_depth = b->depth && b->w_depth > 0;
@@ -202,6 +205,8 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     if (!isfinite(mse)) {
         mr->cam = NULL;
         mr->diffuse_on = 0;
+        mr->ray0 = 0;
+        mr->n_all = 0;
         return NAN; /* skipped: nothing reaches the gradients */
     }
     mr->d_depth = with_depth ? v->g_depth : NULL;
@@ -211,6 +216,8 @@ static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
     mr->d_ray_dif = NULL;
     mr->diffuse_on = 0;
     mr->cam = NULL;
+    mr->ray0 = 0;
+    mr->n_all = 0;
     return mse;
 }
 
@@ -267,8 +274,7 @@ static nrf_appearance *ngp_appearance(const nrf_model *m) {
 }
 
 /* Rays per batch follow the sample budget. */
-static void ngp_after_step(nrf_model *m, int n) {
-    int samples = impl(m)->last_samples;
+static void ngp_after_step(nrf_model *m, int n, int samples) {
     double want = (double)n * m->cfg.target_samples / (samples > 0 ? samples : 1);
     int next = (int)(0.8 * m->rays_next + 0.2 * want);
     if (next < 256) next = 256;

@@ -53,6 +53,7 @@ typedef struct {
     double final_loss, final_psnr, rays_per_sec, train_seconds, grid_seconds;
     double inpaint_seconds; /* computing the inpaintings (left out of the time budget) */
     int frames_filtered;    /* frames whose masked region stopped supervising */
+    double comm_seconds;    /* a job of several ranks: seconds waiting in collectives */
 } nrf_train_job;
 
 /* Draws training pixels uniformly over the pixels a mask keeps (all of them without masks). */
