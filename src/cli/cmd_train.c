@@ -115,9 +115,12 @@ int nrf_run_train(nrf_train_args *ta) {
         return nrf_cli_error("train");
     }
     if (ds.unbounded && !ta->resume) {
-        /* real capture: contracted space, cone-proportional steps (instant-ngp: 1/256) */
+        /* real capture: contracted space, cone-proportional steps. instant-ngp's 1/256 suits
+         * full-resolution images; on the fox at --downscale 2 and 120 s, 1/64 gave 27.65 dB at
+         * 13,528 rays/s and 3.2 s per view, against 27.70 (1/128, 8,546 rays/s, 5.6 s),
+         * 26.46 (1/256, 4,911 rays/s, 10.7 s) and 26.43 (1/32) */
         cfg->contract = 1;
-        if (!(ta->opts && nrf_opts_seen(ta->opts, "--cone-angle"))) cfg->cone = 1.0 / 256.0;
+        if (!(ta->opts && nrf_opts_seen(ta->opts, "--cone-angle"))) cfg->cone = 1.0 / 64.0;
         /* smaller batches, more steps: on the fox at 120 s, 2^16 samples per batch give
          * 26.7 dB against 26.5 (2^17) and 25.2 (2^18, the synthetic scenes' default) */
         if (!strcmp(cfg->arch, "ngp") && !(ta->opts && nrf_opts_seen(ta->opts, "--batch-samples")))
@@ -439,7 +442,7 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--log2-table", NRF_OPT_INT, &c->log2_table, 8, 24, "T",
          .help = "ngp hash table entries per level, log2 (default 19)"},
         {"--cone-angle", NRF_OPT_DOUBLE, &c->cone, 0, 0.25, "X",
-         .help = "ngp: march steps grow as t*X (0: a fixed step; default 1/256 on\n"
+         .help = "ngp: march steps grow as t*X (0: a fixed step; default 1/64 on\n"
                  "real captures, 0 on bounded scenes)"},
         {"--grid-res", NRF_OPT_INT, &c->grid_res, 8, 512, .multiple = 8,
          .help = "ngp occupancy grid cells per side, a multiple of 8 (default 128)"},

@@ -84,6 +84,8 @@ struct nrf_viewer {
     int render_threads, train_full;       /* threads of a shared frame, of training alone */
     double duty;                          /* share of the time the gate may be open */
     double gate_t0, gate_time, gate_last; /* accounting since the first frame */
+    long steps_shared, steps_all, frames_sent;
+    double band_time; /* seconds the renderer spent in bands while training */
 };
 
 void nrf_viewer_opts_default(nrf_viewer_opts *o) {
@@ -241,10 +243,11 @@ static int gate_enter(nrf_viewer *v) {
     return ok;
 }
 
-static void gate_exit(nrf_viewer *v) {
+static void gate_exit(nrf_viewer *v, double secs) {
     if (!v->training) return;
     pthread_mutex_lock(&v->mu);
     v->in_band = 0;
+    if (!v->done) v->band_time += secs;
     pthread_cond_broadcast(&v->cv);
     pthread_mutex_unlock(&v->mu);
 }
@@ -273,8 +276,9 @@ static int render_bands(nrf_viewer *v, nrf_model *m, const nrf_camera *cam, cons
         int n = (y1 - y0) * w;
         nrf_status st = nrf_model_render(m, n, b->o + 3 * i0, b->d + 3 * i0, bg, b->rgb + 3 * i0,
                                          b->depth + i0, b->opacity + i0);
-        *secs += nrf_now() - t0;
-        gate_exit(v);
+        double tb = nrf_now() - t0;
+        *secs += tb;
+        gate_exit(v, tb);
         if (st != NRF_OK) return -1;
         if (interruptible && y1 < h) {
             pthread_mutex_lock(&v->mu);
@@ -389,12 +393,13 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     unsigned char *img = NULL;
     size_t img_n = 0;
     if (done == 1 && gate_enter(v)) {
+        double te = nrf_now();
         nrf_view_to_rgb8(r->mode, w * h, b->rgb, b->depth, b->opacity, near, far, b->rgb8);
         nrf_status es = j->png ? nrf_view_encode_png(b->rgb8, w, h, &img, &img_n)
                                : nrf_view_encode_jpeg(
                                      b->rgb8, w, h, full ? JPEG_STILL : JPEG_MOVING, &img, &img_n);
         if (es != NRF_OK) done = -1;
-        gate_exit(v);
+        gate_exit(v, nrf_now() - te);
     } else if (done == 1) {
         done = 0; /* stopped while waiting */
     }
@@ -437,6 +442,7 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     }
     if (done == -1) nrf_log("viewer: frame of %dx%d failed: %s", w, h, nrf_last_error());
     if (msg) send_locked(v, j->k, j->gen, MG_WEBSOCKET_OPCODE_BINARY, msg, msg_n);
+    if (msg && j->kind != 2) v->frames_sent++;
     free(msg);
 }
 
@@ -545,6 +551,8 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
     if (v->gate_time < allowed - 1.0) v->gate_time = allowed - 1.0;
     int open = v->want && v->gate_time < allowed;
     v->gate_open = open;
+    v->steps_all++;
+    v->steps_shared += open;
     if (!open && v->in_band) {
         /* the band in progress ends first (bands are short while training): training takes its
          * cores back without ever sharing one */
@@ -574,6 +582,12 @@ void nrf_viewer_training_done(nrf_viewer *v) {
     v->paused = 0;
     v->gate_open = 0;
     pthread_cond_broadcast(&v->cv);
+    double span = v->gate_last - v->gate_t0;
+    if (v->frames_sent > 0 && span > 0)
+        nrf_log("viewer: %ld frames while training; the renderer had %.0f%% of the steps and "
+                "worked %.0f%% of the time on %d of %d cores",
+                v->frames_sent, 100.0 * v->steps_shared / (v->steps_all ? v->steps_all : 1),
+                100.0 * v->band_time / span, v->render_threads, v->ncores);
     pthread_mutex_unlock(&v->mu);
     omp_set_num_threads(v->train_full); /* what follows training has every core again */
 }
