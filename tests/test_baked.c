@@ -91,7 +91,7 @@ static int teardown(void **state) {
  * quantisation: colours and features within half a level, density within half a log step. */
 static void test_bake_matches_field_at_lattice_points(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     assert_true(b.nb > 0);
@@ -145,7 +145,7 @@ static void test_bake_matches_field_at_lattice_points(void **state) {
 static void test_simd_matches_reference(void **state) {
     (void)state;
     if (nrf_cpu_simd() < NRF_SIMD_AVX512) skip();
-    nrf_bake_opts bo = {32, 1.0f};
+    nrf_bake_opts bo = {32, 1.0f, 0.01f};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     nrf_rng rng;
@@ -203,7 +203,7 @@ static void truth(int v, float *rgb) {
  * neural model it came from, and close to the ground truth. */
 static void test_baked_render_matches_neural(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f};
+    nrf_bake_opts bo = {128, 1.0f, 0.01f};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     nrf_config c = g_m.cfg;
@@ -247,7 +247,7 @@ static void test_baked_render_matches_neural(void **state) {
 /* Broken assets: a block index past the atlas, a flipped byte (checksum), a truncation. */
 static void test_broken_assets_refused(void **state) {
     (void)state;
-    nrf_bake_opts bo = {16, 1.0f};
+    nrf_bake_opts bo = {16, 1.0f, 0.01f};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     int first = -1;

@@ -68,5 +68,11 @@ nrf_status nrf_cli_load_dataset(nrf_dataset *ds, const char *dir, const nrf_load
 void nrf_cli_use_frame(const nrf_model *m, const char *model_path, nrf_load_opts *lo);
 void nrf_cli_mesh_to_input(const nrf_model *m, nrf_mesh *mesh);
 void nrf_cli_box_to_model(const nrf_model *m, float bb[6]);
+/* --baked X (render, eval, view): X, or X/baked.nrf when X is the folder export baked wrote;
+ * the path is written to buf. */
+const char *nrf_cli_baked_path(const char *arg, char *buf, size_t cap);
+/* With --baked given: *model becomes its path (0), or both were given (an error line, 2). */
+int nrf_cli_model_or_baked(const char *cmd, const char **model, const char *baked, char *buf,
+                           size_t cap);
 
 #endif

@@ -273,10 +273,14 @@ int nrf_cmd_eval(int argc, char **argv) {
     ea.downscale = 0;
     ea.bg = NRF_BG_WHITE;
     int threads = 0;
+    const char *baked = NULL;
     nrf_scene_args sc;
     nrf_scene_args_init(&sc);
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &ea.model, .help = "model file (required)"},
+        {"--baked", NRF_OPT_PATH, &baked,
+         .help = "a baked asset (nerfc export baked: its folder or baked.nrf) instead\n"
+                 "of --model"},
         {"--data", NRF_OPT_DATA, &ea.data,
          .help = "dataset folder, or its transforms.json (required)"},
         {"--split", NRF_OPT_CHOICE, &ea.split, .meta = "S", .choices = NRF_SPLITS,
@@ -310,6 +314,8 @@ int nrf_cmd_eval(int argc, char **argv) {
     int rc = nrf_opts_parse(&cmd, argc, argv);
     if (rc >= 0) return rc;
     if (threads > 0) omp_set_num_threads(threads);
+    char bpath[4096];
+    if (nrf_cli_model_or_baked("eval", &ea.model, baked, bpath, sizeof bpath)) return 2;
     if (!ea.model || !ea.data) {
         fprintf(stderr, "nerfc eval: --model FILE and --data DIR are required\n");
         return 2;

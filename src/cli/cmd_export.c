@@ -38,7 +38,7 @@ static const char *baked_usage =
     "point holding density, diffuse colour and features in 8 bits, and the tiny view MLP.\n"
     "nerfc render --baked DIR and nerfc eval --baked DIR render it on the CPU;\n"
     "DIR/index.html renders it in a browser (WebGL2) when the folder is served over HTTP,\n"
-    "e.g. by nerfc view --baked DIR.\n"
+    "e.g. python3 -m http.server -d DIR (docs/baked.md).\n"
     "\n";
 
 static const char *cameras_usage =
@@ -300,7 +300,7 @@ static nrf_status write_page(const char *dir) {
 
 static int export_baked(int argc, char **argv) {
     const char *cmd = "export baked", *model = NULL, *out = NULL;
-    nrf_bake_opts bo = {512, 1.0f};
+    nrf_bake_opts bo = {512, 1.0f, 0.01f};
     int threads = 0;
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file trained with --bakeable (required)"},
@@ -309,6 +309,9 @@ static int export_baked(int argc, char **argv) {
          .help = "lattice cells per side, a multiple of 8 (default 512)"},
         {"--step", NRF_OPT_FLOAT, &bo.step, 0.05, 8, "CELLS",
          .help = "ray-march step of the renderers in cells (default 1)"},
+        {"--min-alpha", NRF_OPT_FLOAT, &bo.min_alpha, 1e-5, 0.5, "A",
+         .help = "density giving less opacity than A over one step is stored as\n"
+                 "empty space (default 0.01; lower keeps faint matter, costs blocks)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
     nrf_cmd c = NRF_CMD(cmd, baked_usage, opts);

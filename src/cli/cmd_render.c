@@ -63,6 +63,8 @@ int nrf_cmd_render(int argc, char **argv) {
     const char *cam_path = NULL, *video = NULL, *dataparser = NULL, *frame = NULL;
     int orbit = 0, spiral_n = 0, interp = 0, width = 0, height = 0, downscale = 0, limit = 0;
     int threads = 0;
+    const char *baked = NULL;
+    char bpath[4096];
     double radius = 0, elev_deg = 0, fps = 0;
     int depth = 0, opacity = 0;
     nrf_background bgm = NRF_BG_WHITE;
@@ -70,6 +72,9 @@ int nrf_cmd_render(int argc, char **argv) {
     nrf_scene_args_init(&sc);
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
+        {"--baked", NRF_OPT_PATH, &baked,
+         .help = "a baked asset (nerfc export baked: its folder or baked.nrf) instead\n"
+                 "of --model, rendered by the baked CPU renderer"},
         {"cameras (one of):", NRF_OPT_SECTION, .help = "cameras (one of):"},
         {"--data", NRF_OPT_DATA, &data,
          .help = "the cameras of a dataset split (--split, --limit, --downscale)"},
@@ -149,6 +154,7 @@ int nrf_cmd_render(int argc, char **argv) {
             }
             first = i, n_paths++;
         }
+    if (nrf_cli_model_or_baked("render", &model, baked, bpath, sizeof bpath)) return 2;
     const char *err = NULL;
     if (!model)
         err = "needs --model FILE";

@@ -44,12 +44,16 @@ void nrf_viewer_opt_entries(nrf_opt out[NRF_VIEWER_NOPTS], nrf_viewer_opts *vo) 
 }
 
 int nrf_cmd_view(int argc, char **argv) {
-    const char *model = NULL, *data = NULL;
+    const char *model = NULL, *data = NULL, *baked = NULL;
+    char bpath[4096];
     int threads = 0;
     nrf_viewer_opts vo;
     nrf_viewer_opts_default(&vo);
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
+        {"--baked", NRF_OPT_PATH, &baked,
+         .help = "a baked asset (nerfc export baked) instead of --model: frames from\n"
+                 "the baked CPU renderer (its WebGL page is the asset's index.html)"},
         {"--data", NRF_OPT_DATA, &data,
          .help = "dataset whose training cameras are drawn (default: the one the model\n"
                  "was trained on, when it is still there)"},
@@ -64,6 +68,7 @@ int nrf_cmd_view(int argc, char **argv) {
     cmd.extra_heading = "viewer options:";
     int prc = nrf_opts_parse(&cmd, argc, argv);
     if (prc >= 0) return prc;
+    if (nrf_cli_model_or_baked("view", &model, baked, bpath, sizeof bpath)) return 2;
     if (!model) {
         fprintf(stderr, "nerfc view: needs --model FILE (see nerfc view --help)\n");
         return 2;

@@ -9,11 +9,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define QUERY 65536        /* points per coarse query */
-#define FINE_BLOCKS 64     /* blocks per fine query */
-#define ALPHA_LO 1e-3f     /* density code 1: this opacity over one step */
-#define ALPHA_HI 100.0f    /* code 255: sigma * step */
-#define COARSE_ALPHA 2e-3f /* a coarse sample at this opacity per step keeps its blocks */
+#define QUERY 65536     /* points per coarse query */
+#define FINE_BLOCKS 64  /* blocks per fine query */
+#define ALPHA_HI 100.0f /* code 255: sigma * step */
 
 /* The world length of one cell (the inner box's, for contracted space): the smallest axis. */
 static float cell_world(const nrf_model *m, int res, int contract) {
@@ -41,7 +39,8 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     out->far = m->far;
     out->step = o->step > 0 ? o->step : 1.0f;
     float dt = out->step * cell_world(m, R, contract);
-    out->log_lo = logf(ALPHA_LO / dt);
+    float min_alpha = o->min_alpha > 0 ? o->min_alpha : 0.01f;
+    out->log_lo = logf(min_alpha / dt); /* code 1: that opacity over one step */
     out->log_hi = logf(ALPHA_HI / dt);
     nrf_baked_set_lut(out);
     NRF_TRY(nrf_baked_alloc(out, R, 0));
@@ -50,7 +49,7 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     uint8_t *keep = calloc(nblk, 1);
     float *xyz = nrf_alloc(sizeof(float) * 3 * QUERY), *sig = nrf_alloc(sizeof(float) * QUERY);
     nrf_status s = keep && xyz && sig ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory baking");
-    float thr = COARSE_ALPHA / dt;
+    float thr = min_alpha / dt;
     /* coarse pass: cell centres; a dense one marks the blocks within one coarse cell of it */
     for (size_t c0 = 0; s == NRF_OK && c0 < ncoarse; c0 += QUERY) {
         int cnt = ncoarse - c0 < QUERY ? (int)(ncoarse - c0) : QUERY;
@@ -147,6 +146,7 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     nrf_free(out->atlas);
     out->atlas = atlas;
     out->nb = nb;
+    NRF_TRY(nrf_baked_prepare(out));
     nrf_log("bake: %d blocks hold density (%.1f MB)", nb, (double)nb * NRF_BAKED_BLOCK_BYTES / 1e6);
     return NRF_OK;
 }

@@ -7,8 +7,9 @@
 #include "render/baked.h"
 
 typedef struct {
-    int res;    /* lattice cells per side (a multiple of 8; 512) */
-    float step; /* march step in cells the asset is rendered with (1) */
+    int res;         /* lattice cells per side (a multiple of 8; 512) */
+    float step;      /* march step in cells the asset is rendered with (1) */
+    float min_alpha; /* density below this opacity over one step is empty space (0.01) */
 } nrf_bake_opts;
 
 /* Occupied blocks from density queries on a lattice twice as coarse (dilated by one coarse

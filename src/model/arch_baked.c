@@ -237,7 +237,7 @@ static nrf_status bk_load(nrf_model *m, const nrf_mf *r) {
     v->b.log_lo = (float)lr[0];
     v->b.log_hi = (float)lr[1];
     v->b.step = (float)st;
-    nrf_baked_set_lut(&v->b);
+    NRF_TRY(nrf_baked_prepare(&v->b));
     for (size_t i = 0; i < MLP_FLOATS; i++)
         if (!isfinite(m->params[i])) return nrf_fail(NRF_ERR_FORMAT, "bake.mlp is not finite");
     return NRF_OK;

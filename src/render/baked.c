@@ -23,9 +23,39 @@
 void nrf_baked_free(nrf_baked *b) {
     nrf_free(b->index);
     nrf_free(b->atlas);
+    free(b->macro);
     b->index = NULL;
     b->atlas = NULL;
+    b->macro = NULL;
     b->nb = 0;
+}
+
+#define MACRO 4 /* blocks per macro cell side */
+
+nrf_status nrf_baked_prepare(nrf_baked *b) {
+    nrf_baked_set_lut(b);
+    int rb = b->res / NRF_BAKED_BLOCK, mr = (rb + MACRO - 1) / MACRO;
+    free(b->macro);
+    b->macro = calloc((size_t)mr * mr * mr, 1);
+    if (!b->macro) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    b->mres = mr;
+    int lo[3] = {rb, rb, rb}, hi[3] = {-1, -1, -1};
+    for (int z = 0; z < rb; z++)
+        for (int y = 0; y < rb; y++)
+            for (int x = 0; x < rb; x++) {
+                if (b->index[((size_t)z * rb + y) * rb + x] == NRF_BAKED_EMPTY) continue;
+                b->macro[((size_t)(z / MACRO) * mr + y / MACRO) * mr + x / MACRO] = 1;
+                int c[3] = {x, y, z};
+                for (int k = 0; k < 3; k++) {
+                    if (c[k] < lo[k]) lo[k] = c[k];
+                    if (c[k] > hi[k]) hi[k] = c[k];
+                }
+            }
+    for (int k = 0; k < 3; k++) {
+        b->occ_lo[k] = hi[k] < 0 ? 0 : (float)(lo[k] * NRF_BAKED_BLOCK);
+        b->occ_hi[k] = hi[k] < 0 ? 0 : (float)((hi[k] + 1) * NRF_BAKED_BLOCK);
+    }
+    return NRF_OK;
 }
 
 void nrf_baked_set_lut(nrf_baked *b) {
@@ -209,15 +239,16 @@ void nrf_baked_shade(const nrf_view_mlp *v, int n, const float *diffuse, const f
 
 typedef float (*lookup_fn)(const nrf_baked *b, const float g[3], float ch[7]);
 
-/* [t0, t1] of the ray inside the lattice box [0, R]^3 (cell coordinates g0 + t gd); 0 if none. */
-static int box_range(const float g0[3], const float gd[3], float R, float *t0, float *t1) {
+/* [t0, t1] of the ray inside the box [lo, hi] (cell coordinates g0 + t gd); 0 if none. */
+static int box_range(const float g0[3], const float gd[3], const float lo[3], const float hi[3],
+                     float *t0, float *t1) {
     float a = *t0, z = *t1;
     for (int k = 0; k < 3; k++) {
         if (gd[k] == 0) {
-            if (g0[k] < 0 || g0[k] > R) return 0;
+            if (g0[k] < lo[k] || g0[k] > hi[k]) return 0;
             continue;
         }
-        float inv = 1.0f / gd[k], ta = (0 - g0[k]) * inv, tb = (R - g0[k]) * inv;
+        float inv = 1.0f / gd[k], ta = (lo[k] - g0[k]) * inv, tb = (hi[k] - g0[k]) * inv;
         if (ta > tb) {
             float s = ta;
             ta = tb, tb = s;
@@ -239,27 +270,42 @@ static void march_bounded(const nrf_baked *b, lookup_fn look, const float o[3], 
         gd[k] = d[k] * sc;
         gl += gd[k] * gd[k];
     }
-    float T = 1, dep = 0, t0 = b->near, t1 = b->far;
+    float T = 1, dep = 0, t0 = b->near, t1 = b->far, zero[3] = {0, 0, 0}, full[3] = {R, R, R};
     for (int c = 0; c < 7; c++) acc[c] = 0;
-    if (box_range(g0, gd, R, &t0, &t1)) {
-        float dt = b->step / sqrtf(gl);
-        int rb = b->res / NRF_BAKED_BLOCK;
-        for (float t = t0 + 0.5f * dt; t < t1;) {
+    /* samples sit on t0 + (k + 1/2) dt for the whole lattice box (the page's positions), but
+     * start where the box of the occupied blocks begins */
+    float u0 = t0, u1 = t1;
+    if (box_range(g0, gd, zero, full, &t0, &t1) &&
+        box_range(g0, gd, b->occ_lo, b->occ_hi, &u0, &u1)) {
+        float dt = b->step / sqrtf(gl), ts = t0 + 0.5f * dt;
+        int rb = b->res / NRF_BAKED_BLOCK, mr = b->mres;
+        float t = ts;
+        if (u0 > t) t = ts + dt * ceilf((u0 - ts) / dt);
+        if (u1 < t1) t1 = u1;
+        while (t < t1) {
             float g[3] = {g0[0] + t * gd[0], g0[1] + t * gd[1], g0[2] + t * gd[2]};
-            int bc[3];
+            int bc[3], size = NRF_BAKED_BLOCK;
             for (int k = 0; k < 3; k++) {
                 int i = (int)(g[k] * (1.0f / NRF_BAKED_BLOCK));
                 bc[k] = i < 0 ? 0 : i >= rb ? rb - 1 : i;
             }
-            if (b->index[((size_t)bc[2] * rb + bc[1]) * rb + bc[0]] == NRF_BAKED_EMPTY) {
-                /* to where the ray leaves this block, on the lattice of steps */
+            int empty = 0;
+            if (!b->macro[((size_t)(bc[2] / MACRO) * mr + bc[1] / MACRO) * mr + bc[0] / MACRO]) {
+                for (int k = 0; k < 3; k++) bc[k] /= MACRO; /* a whole empty macro cell */
+                size = NRF_BAKED_BLOCK * MACRO;
+                empty = 1;
+            } else {
+                empty = b->index[((size_t)bc[2] * rb + bc[1]) * rb + bc[0]] == NRF_BAKED_EMPTY;
+            }
+            if (empty) {
+                /* to where the ray leaves this cell, on the lattice of steps */
                 float te = t1;
                 for (int k = 0; k < 3; k++) {
                     if (gd[k] > 0) {
-                        float e = ((float)(bc[k] + 1) * NRF_BAKED_BLOCK - g0[k]) / gd[k];
+                        float e = ((float)(bc[k] + 1) * size - g0[k]) / gd[k];
                         if (e < te) te = e;
                     } else if (gd[k] < 0) {
-                        float e = ((float)bc[k] * NRF_BAKED_BLOCK - g0[k]) / gd[k];
+                        float e = ((float)bc[k] * size - g0[k]) / gd[k];
                         if (e < te) te = e;
                     }
                 }

@@ -34,6 +34,11 @@ typedef struct {
     uint8_t *atlas;  /* [nb][9][9][9][8] (x fastest) */
     nrf_view_mlp mlp;
     float lut[256]; /* sigma of each code */
+    /* acceleration (nrf_baked_prepare): macro cells of 4^3 blocks, 1 where any block is
+     * occupied, and the box of the occupied blocks in cells */
+    uint8_t *macro;
+    int mres;
+    float occ_lo[3], occ_hi[3];
 } nrf_baked;
 
 void nrf_baked_free(nrf_baked *b);
@@ -41,6 +46,8 @@ void nrf_baked_free(nrf_baked *b);
  * range. */
 nrf_status nrf_baked_alloc(nrf_baked *b, int res, int nb);
 void nrf_baked_set_lut(nrf_baked *b);
+/* After index and log range are final: the code table and the acceleration structures. */
+nrf_status nrf_baked_prepare(nrf_baked *b);
 /* 8-bit density code of sigma (0: below exp(log_lo)). */
 uint8_t nrf_baked_code(const nrf_baked *b, float sigma);
 

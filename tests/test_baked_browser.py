@@ -1,0 +1,121 @@
+#!/usr/bin/env python3
+"""The baked asset end to end: a tiny model trained with --bakeable, `nerfc export baked`,
+`nerfc render --baked` and `nerfc eval --baked` of it, and its page (DIR/index.html: WebGL2)
+served over HTTP and opened in headless Chromium (SwiftShader), whose frame of a camera must
+match `nerfc render --baked --camera-path` of the same camera (PSNR >= 35 dB).
+The browser part is skipped (exit 77) without chromium, chromedriver or python3-selenium.
+Usage: test_baked_browser.py PATH_TO_NERFC"""
+import base64
+import functools
+import http.server
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import viewer_util as U  # noqa: E402
+
+NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
+
+
+def run(*args):
+    return subprocess.run([NERFC] + list(args), check=True, timeout=600, capture_output=True,
+                          text=True)
+
+
+def page_frame(folder, cam):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=folder)
+    handler.log_message = lambda *a: None
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    o = webdriver.ChromeOptions()
+    for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=300,300",
+              "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-first-run",
+              "--user-data-dir=" + os.path.join(folder, "..", "profile")):
+        o.add_argument(a)
+    o.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    drv = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=o)
+    drv.set_script_timeout(300)
+    try:
+        drv.get("http://127.0.0.1:%d/index.html" % srv.server_address[1])
+        for _ in range(600):
+            st = drv.execute_script("return [window.nrfReady || false, window.nrfError || null]")
+            if st[0] or st[1]:
+                break
+            import time
+            time.sleep(0.1)
+        if not st[0]:
+            raise RuntimeError("the page did not load the asset: %s" % st[1])
+        b64 = drv.execute_script("return window.nrfRender(arguments[0])", cam)
+        errs = [e for e in drv.get_log("browser") if e.get("level") == "SEVERE"]
+        if errs:
+            raise RuntimeError("console errors: %s" % errs[:3])
+        return base64.b64decode(b64)
+    finally:
+        drv.quit()
+        srv.shutdown()
+
+
+def main():
+    with tempfile.TemporaryDirectory(prefix="nrf_baked_") as tmp:
+        data, run_dir = os.path.join(tmp, "data"), os.path.join(tmp, "run")
+        U.make_dataset(data)
+        run("train", "--data", data, "--out", run_dir, "--steps", "80", "--bakeable", *U.TINY)
+        model, folder = os.path.join(run_dir, "model.nrf"), os.path.join(tmp, "scene.baked")
+        out = run("export", "baked", "--model", model, "--out", folder, "--res", "64")
+        assert os.path.exists(os.path.join(folder, "baked.nrf")), out.stderr
+        assert os.path.exists(os.path.join(folder, "index.html")), out.stderr
+        # eval --baked scores the asset like a model; --model and --baked together are refused
+        ev = json.loads(run("eval", "--baked", folder, "--data", data, "--json").stdout)
+        neural = json.loads(run("eval", "--model", model, "--data", data, "--json").stdout)
+        print("eval: baked %.2f dB, neural %.2f dB" % (ev["psnr"], neural["psnr"]))
+        assert ev["psnr"] > neural["psnr"] - 2.0, (ev, neural)
+        r = subprocess.run([NERFC, "eval", "--baked", folder, "--model", model, "--data", data],
+                           capture_output=True, text=True)
+        assert r.returncode == 2 and "--baked" in r.stderr, r.stderr
+        # a camera, rendered on the CPU
+        w = h = 64
+        fov = 40.0
+        c2w = U.orbit_pose((0, 0, 0), (0, 0, 1), 4.0, 0.5, 0.7)
+        path = os.path.join(tmp, "cam.json")
+        with open(path, "w") as f:
+            json.dump({"camera_type": "perspective", "render_width": w, "render_height": h,
+                       "fps": 1, "seconds": 1,
+                       "camera_path": [{"camera_to_world": list(c2w) + [0, 0, 0, 1], "fov": fov,
+                                        "aspect": 1.0}]}, f)
+        cpu_dir = os.path.join(tmp, "cpu")
+        run("render", "--baked", folder, "--camera-path", path, "--out", cpu_dir)
+        names = sorted(n for n in os.listdir(cpu_dir) if n.endswith(".png"))
+        with open(os.path.join(cpu_dir, names[0]), "rb") as f:
+            cpu = U.png_decode(f.read())
+        try:
+            import selenium  # noqa: F401
+        except ImportError:
+            print("SKIPPED (browser part): python3-selenium is not installed")
+            return U.SKIP
+        if not shutil.which("chromedriver") or not (shutil.which("chromium") or
+                                                   shutil.which("chromium-browser")):
+            print("SKIPPED (browser part): chromium or chromedriver is not installed")
+            return U.SKIP
+        foc = 0.5 * h / math.tan(0.5 * fov * math.pi / 180)
+        cam = {"c2w": c2w, "fx": foc, "fy": foc, "cx": 0.5 * w, "cy": 0.5 * h, "w": w, "h": h}
+        rgb = page_frame(folder, cam)
+        p = U.psnr((w, h, 3, rgb), cpu)
+        ink = sum(1 for i in range(w * h) if cpu[3][3 * i] < 200)
+        print("browser vs CPU baked render: %.2f dB (%d of %d pixels on the object)" %
+              (p, ink, w * h))
+        assert ink > 50, "the test camera does not see the object"
+        assert p >= 35.0, p
+    print("passed")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
