@@ -6,8 +6,7 @@
 # OUT/removal.json.
 #   sh bench/removal.sh OUT [more nerfc demo options]
 # The scene and the inpaintings (a preprocessing step, cached in OUT/inpaint and left out of
-# the time budget) are made first at low priority; the timed part runs through /work/quiet.sh
-# when it exists (a shared machine), else directly.
+# the time budget) are made first at low priority; run the timed part on a quiet machine.
 set -e
 out=${1:-removal_bench}
 [ $# -gt 0 ] && shift
@@ -17,8 +16,4 @@ args="--removal --out $out --side 400 --views 80 --test-views 20"
 echo "removal bench: commit $(git -C "$here" rev-parse --short HEAD), $(nproc) cores, $(date -u +%FT%TZ)"
 # the scene and the inpaintings, cached (one training step of the inpainted variant)
 nice -n 19 "$nerfc" demo $args --steps 1 --variants 2 "$@" > "$out.prep.log" 2>&1
-if [ -f /work/quiet.sh ]; then
-    sh /work/quiet.sh "$nerfc" demo $args --time 300 "$@"
-else
-    "$nerfc" demo $args --time 300 "$@"
-fi
+"$nerfc" demo $args --time 300 "$@"
