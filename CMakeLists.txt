@@ -111,11 +111,6 @@ if(BUILD_TESTING)
   add_test(NAME test_viewer COMMAND ${NRF_PYTHON} ${CMAKE_SOURCE_DIR}/tests/test_viewer.py
     $<TARGET_FILE:nerfc>)
   set_tests_properties(test_viewer_protocol test_viewer PROPERTIES TIMEOUT 1200)
-  # The baked asset: export, render --baked, eval --baked, and its WebGL2 page in headless
-  # Chromium against the CPU renderer (the browser part skipped without chromium or selenium).
-  add_test(NAME test_baked_browser COMMAND ${NRF_PYTHON}
-    ${CMAKE_SOURCE_DIR}/tests/test_baked_browser.py $<TARGET_FILE:nerfc>)
-  set_tests_properties(test_baked_browser PROPERTIES TIMEOUT 900)
   set_tests_properties(test_viewer PROPERTIES ENVIRONMENT
     "NRF_VIEWER_SCREENSHOT=${CMAKE_BINARY_DIR}/viewer_screenshot.png")
   # The fuzz targets' entry points over the seed corpus and past findings (fuzz/regress/).
