@@ -199,7 +199,7 @@ static char *big_config(void) {
     n += (size_t)snprintf(s + n, cap - n, "\"list\": [");
     for (int i = 0; i < 200; i++) n += (size_t)snprintf(s + n, cap - n, "%s%d", i ? ", " : "", i);
     n += (size_t)snprintf(s + n, cap - n, "], \"params\": {");
-    for (int i = 0; i < 60; i++)
+    for (int i = 0; i < 160; i++)
         n += (size_t)snprintf(s + n, cap - n, "%s\"p%d\": %d", i ? ", " : "", i, i * i);
     n += (size_t)snprintf(s + n, cap - n, "}, \"lr\": 0.01, \"name\": \"quote\\\" \\\\ tab\\t\"}");
     return s;

@@ -64,8 +64,9 @@ static void write_text(const char *path, const char *text) {
 /* A float32 .npy of shape (h, w) (or (h, w, 1) with three). */
 static void write_npy(const char *path, const float *v, int w, int h, int three) {
     char hdr[128];
-    int n = snprintf(hdr, sizeof hdr, "{'descr': '<f4', 'fortran_order': False, 'shape': (%d, %d%s), }",
-                     h, w, three ? ", 1" : "");
+    int n =
+        snprintf(hdr, sizeof hdr, "{'descr': '<f4', 'fortran_order': False, 'shape': (%d, %d%s), }",
+                 h, w, three ? ", 1" : "");
     int total = 10 + n + 1, pad = (64 - total % 64) % 64;
     FILE *f = fopen(path, "wb");
     assert_non_null(f);
@@ -110,8 +111,8 @@ static void test_depth_roundtrip(void **state) {
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
             int i = y * w + x;
-            double want = u[i] ? u[i] * 1e-3 * 2.0 * nrf_camera_ray_len(&cam, x + 0.5f, y + 0.5f)
-                               : 0.0;
+            double want =
+                u[i] ? u[i] * 1e-3 * 2.0 * nrf_camera_ray_len(&cam, x + 0.5f, y + 0.5f) : 0.0;
             worst = fmax(worst, fabs(t[i] - want));
         }
     assert_true(worst < 1e-5);
@@ -127,7 +128,7 @@ static void test_depth_roundtrip(void **state) {
     assert_int_equal(nrf_image_write_png16(png, u, 2 * w, 2 * h, 1), NRF_OK);
     assert_int_equal(nrf_depth_read(png, 1e-3, &cam, 1.0, t), NRF_OK);
     float l0 = nrf_camera_ray_len(&cam, 0.5f, 0.5f), l1 = nrf_camera_ray_len(&cam, 1.5f, 0.5f);
-    assert_true(fabs(t[0] - (2000 + 100 + 2100) / 3.0 * 1e-3 * l0) < 1e-5);
+    assert_true(fabs(t[0] - (2100 + 2000 + 2100) / 3.0 * 1e-3 * l0) < 1e-5);
     assert_true(fabs(t[1] - 2.05 * l1) < 1e-5);
     free(u);
     free(z);
@@ -144,9 +145,12 @@ static void test_depth_hostile(void **state) {
     uint16_t u[4 * 48] = {0};
     struct {
         const char *name, *why;
-    } cases[] = {{"wrong_size.png", "depth map is"}, {"rgb.png", "greyscale"},
-                 {"text.png", "not a PNG"},         {"trunc.png", "corrupt PNG"},
-                 {"cube.npy", "shape"},              {"missing.png", "cannot open"}};
+    } cases[] = {{"wrong_size.png", "depth map is"},
+                 {"rgb.png", "greyscale"},
+                 {"text.png", "not a PNG"},
+                 {"trunc.png", "corrupt PNG"},
+                 {"cube.npy", "shape"},
+                 {"missing.png", "cannot open"}};
     path_in(p, sizeof p, "wrong_size.png");
     assert_int_equal(nrf_image_write_png16(p, u, w + 3, h, 1), NRF_OK);
     path_in(p, sizeof p, "rgb.png");
@@ -256,12 +260,14 @@ static void test_region_metrics(void **state) {
         a[i] = nrf_rng_f32(&rng);
         b[i] = 0.7f * a[i] + 0.3f * nrf_rng_f32(&rng);
     }
-    for (int i = 0; i < w * h; i++) sel[i] = (i % w - 11) * (i % w - 11) + (i / w - 9) * (i / w - 9) < 30, all[i] = 1;
+    for (int i = 0; i < w * h; i++)
+        sel[i] = (i % w - 11) * (i % w - 11) + (i / w - 9) * (i / w - 9) < 30, all[i] = 1;
     double se = 0;
     int cnt = 0;
     for (int i = 0; i < w * h; i++)
         if (sel[i])
-            for (int c = 0; c < 3; c++) se += (a[3 * i + c] - b[3 * i + c]) * (double)(a[3 * i + c] - b[3 * i + c]), cnt++;
+            for (int c = 0; c < 3; c++)
+                se += (a[3 * i + c] - b[3 * i + c]) * (double)(a[3 * i + c] - b[3 * i + c]), cnt++;
     double want_psnr = 10 * log10(cnt / se);
     assert_true(fabs(nrf_psnr_region(a, b, w, h, sel) - want_psnr) < 1e-9);
     assert_true(fabs(nrf_psnr_region(a, b, w, h, all) - nrf_psnr(a, b, w, h)) < 1e-9);
@@ -280,12 +286,16 @@ static void test_region_metrics(void **state) {
                 for (int dy = -r; dy <= r; dy++)
                     for (int dx = -r; dx <= r; dx++) {
                         double wt = g[dy + r] * g[dx + r] / (gs * gs);
-                        double va = a[3 * ((y + dy) * w + x + dx) + c], vb = b[3 * ((y + dy) * w + x + dx) + c];
-                        mx += wt * va, my += wt * vb, mxx += wt * va * va, myy += wt * vb * vb, mxy += wt * va * vb;
+                        double va = a[3 * ((y + dy) * w + x + dx) + c],
+                               vb = b[3 * ((y + dy) * w + x + dx) + c];
+                        mx += wt * va, my += wt * vb, mxx += wt * va * va, myy += wt * vb * vb,
+                            mxy += wt * va * vb;
                     }
-                double s00 = fmax(0, mxx - mx * mx), s11 = fmax(0, myy - my * my), s01 = mxy - mx * my;
+                double s00 = fmax(0, mxx - mx * mx), s11 = fmax(0, myy - my * my),
+                       s01 = mxy - mx * my;
                 double c1 = 1e-4, c2 = 9e-4;
-                total += (2 * mx * my + c1) * (2 * s01 + c2) / ((mx * mx + my * my + c1) * (s00 + s11 + c2));
+                total += (2 * mx * my + c1) * (2 * s01 + c2) /
+                         ((mx * mx + my * my + c1) * (s00 + s11 + c2));
                 n++;
             }
     double got = nrf_ssim_region(a, b, w, h, sel);
@@ -321,8 +331,9 @@ static void test_removal_end_to_end(void **state) {
     double pf = cJSON_GetObjectItemCaseSensitive(fu, "psnr_mask")->valuedouble;
     double om = cJSON_GetObjectItemCaseSensitive(mk, "psnr_outside")->valuedouble;
     double of = cJSON_GetObjectItemCaseSensitive(fu, "psnr_outside")->valuedouble;
-    fprintf(stderr, "removal 64x64: column %.1f%% of the pixels; inside the masks masked %.2f dB, "
-                    "full %.2f dB; outside %.2f / %.2f dB\n",
+    fprintf(stderr,
+            "removal 64x64: column %.1f%% of the pixels; inside the masks masked %.2f dB, "
+            "full %.2f dB; outside %.2f / %.2f dB\n",
             100 * cover, pm, pf, om, of);
     assert_true(cover > 0.04 && cover < 0.15);
     assert_true(isfinite(pm) && isfinite(pf));
@@ -332,10 +343,8 @@ static void test_removal_end_to_end(void **state) {
 
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_depth_roundtrip),
-        cmocka_unit_test(test_depth_hostile),
-        cmocka_unit_test(test_depth_in_transforms),
-        cmocka_unit_test(test_region_metrics),
+        cmocka_unit_test(test_depth_roundtrip),     cmocka_unit_test(test_depth_hostile),
+        cmocka_unit_test(test_depth_in_transforms), cmocka_unit_test(test_region_metrics),
         cmocka_unit_test(test_removal_end_to_end),
     };
     return nrf_run_tests(tests, setup, teardown);

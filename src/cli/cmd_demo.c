@@ -137,7 +137,8 @@ static int removal_demo(const char *out, double budget, long long steps, const c
     if ((variants_mask & 12) == 12)
         printf("outside the masks: full %.2f dB vs no object %.2f dB (%+.2f; bar: within 0.5)\n",
                fu->psnr_out, em->psnr_out, fu->psnr_out - em->psnr_out);
-    if (variants_mask & 4) printf("full method: %d frames filtered out of %d\n", filtered[2], views);
+    if (variants_mask & 4)
+        printf("full method: %d frames filtered out of %d\n", filtered[2], views);
     /* the table as JSON beside the runs */
     cJSON *root = cJSON_CreateObject();
     if (root) {
@@ -151,12 +152,12 @@ static int removal_demo(const char *out, double budget, long long steps, const c
             if (!(variants_mask & (1 << v))) continue;
             cJSON *o = cJSON_AddObjectToObject(root, vs[v].name);
             const nrf_eval_args *e = &res[v];
-            const double f[] = {e->psnr_in,   e->ssim_in,     e->depth_l1_in, e->depth_l2_in,
-                                e->psnr_out,  e->ssim_out,    e->psnr,        e->ssim,
-                                e->depth_l1,  (double)done[v], secs[v],       filtered[v]};
-            const char *k[] = {"psnr_mask",   "ssim_mask",    "depth_l1_mask", "depth_l2_mask",
+            const double f[] = {e->psnr_in,  e->ssim_in,      e->depth_l1_in, e->depth_l2_in,
+                                e->psnr_out, e->ssim_out,     e->psnr,        e->ssim,
+                                e->depth_l1, (double)done[v], secs[v],        filtered[v]};
+            const char *k[] = {"psnr_mask",    "ssim_mask",    "depth_l1_mask", "depth_l2_mask",
                                "psnr_outside", "ssim_outside", "psnr",          "ssim",
-                               "depth_l1",    "steps",         "train_seconds", "frames_filtered"};
+                               "depth_l1",     "steps",        "train_seconds", "frames_filtered"};
             for (size_t i = 0; i < sizeof f / sizeof *f; i++)
                 if (!isnan(f[i])) cJSON_AddNumberToObject(o, k[i], f[i]);
         }

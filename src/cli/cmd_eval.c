@@ -180,7 +180,8 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                     size_t i = (size_t)y * cam->w + x;
                     float t = ds.depth[b0 + i];
                     if (!(t > 0)) continue;
-                    double e = (vb.depth[i] - t) / (nrf_camera_ray_len(cam, x + 0.5f, y + 0.5f) * per);
+                    double e =
+                        (vb.depth[i] - t) / (nrf_camera_ray_len(cam, x + 0.5f, y + 0.5f) * per);
                     s1 += fabs(e), s2 += e * e, c_all++;
                     if (in[i]) i1 += fabs(e), i2 += e * e, c_in++;
                 }
@@ -223,10 +224,10 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                 else
                     reg[i] = 0;
             }
-        if (has && (nrf_dist_sum(psnr, ds.n) != NRF_OK || nrf_dist_sum(ssim, ds.n) != NRF_OK ||
-                    nrf_dist_sum(secs, ds.n) != NRF_OK || nrf_dist_sum(&fit_seconds, 1) != NRF_OK ||
-                    nrf_dist_sum(reg, R_N * ds.n) != NRF_OK ||
-                    nrf_dist_sum(has, R_N * ds.n) != NRF_OK))
+        if (has &&
+            (nrf_dist_sum(psnr, ds.n) != NRF_OK || nrf_dist_sum(ssim, ds.n) != NRF_OK ||
+             nrf_dist_sum(secs, ds.n) != NRF_OK || nrf_dist_sum(&fit_seconds, 1) != NRF_OK ||
+             nrf_dist_sum(reg, R_N * ds.n) != NRF_OK || nrf_dist_sum(has, R_N * ds.n) != NRF_OK))
             rc = nrf_cli_error(cmd);
         for (size_t i = 0; has && i < R_N * (size_t)ds.n; i++)
             if (!(has[i] > 0)) reg[i] = NAN;

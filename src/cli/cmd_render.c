@@ -333,7 +333,7 @@ int nrf_cmd_render(int argc, char **argv) {
     for (int k = 0; k < n && rc == 0; k++) {
         if (k % N != rank) {
             if (vframe && (nrf_dist_recv(vframe, sizeof(float) * 3 * fpix, k % N, 0) != NRF_OK ||
-                          nrf_video_frame(&vo, vframe) != NRF_OK)) {
+                           nrf_video_frame(&vo, vframe) != NRF_OK)) {
                 rc = nrf_cli_error("render");
                 break;
             }

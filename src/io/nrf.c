@@ -943,7 +943,7 @@ void nrf_mf_tensor_at(const nrf_mf *r, int i, const char **name, nrf_dtype *dt, 
 /* ---- printing ---- */
 
 #define PRINT_STR_INLINE 100 /* strings up to this many bytes, on one line, are shown whole */
-#define PRINT_JSON_LINES 40
+#define PRINT_JSON_LINES 120 /* a whole training configuration */
 #define PRINT_F64S 16
 
 static void print_f64(FILE *out, double v) {

@@ -43,10 +43,8 @@ static void nfa_config_default(nrf_config *c) {
 }
 
 static nrf_ngp_shape field_shape(const nrf_config *c, const float aabb[6]) {
-    nrf_ngp_shape sh = {c->levels,   c->feat,          c->log2_table,
-                        c->base_res, c->finest_res,    c->hidden,
-                        {0},         c->contract != 0, 0,
-                        c->bakeable};
+    nrf_ngp_shape sh = {c->levels, c->feat, c->log2_table,    c->base_res, c->finest_res,
+                        c->hidden, {0},     c->contract != 0, 0,           c->bakeable};
     memcpy(sh.aabb, aabb, sizeof sh.aabb);
     return sh;
 }

@@ -43,7 +43,7 @@ static void ngp_config_default(nrf_config *c) {
 }
 
 static nrf_ngp_shape shape_of(const nrf_config *c, const float aabb[6]) {
-    nrf_ngp_shape sh = {c->levels, c->feat, c->log2_table,    c->base_res,  c->finest_res,
+    nrf_ngp_shape sh = {c->levels, c->feat, c->log2_table,    c->base_res,   c->finest_res,
                         c->hidden, {0},     c->contract != 0, c->appearance, c->bakeable};
     memcpy(sh.aabb, aabb, sizeof sh.aabb);
     return sh;

@@ -93,12 +93,12 @@ typedef struct {
     float *d_o, *d_d;    /* NULL, or [n][3]: dL/d origin and dL/d direction are written */
     uint64_t seed;
     /* optional supervision (train/loss.h nrf_ray_loss); zero/NULL: plain colour MSE */
-    const float *depth;      /* [n] target expected ray distance (model units), 0: none */
-    double w_depth;          /* weight of the depth loss (architectures with depth_loss) */
-    const float *weight;     /* [n] weight of each ray's colour and depth loss (NULL: 1) */
-    const uint8_t *diffuse;  /* [n] 1: the ray's colour loss is on the view-independent colour
-                                (architectures with a diffuse head; else on the colour) */
-    float *err;              /* NULL, or [n]: each ray's squared colour error is written */
+    const float *depth;     /* [n] target expected ray distance (model units), 0: none */
+    double w_depth;         /* weight of the depth loss (architectures with depth_loss) */
+    const float *weight;    /* [n] weight of each ray's colour and depth loss (NULL: 1) */
+    const uint8_t *diffuse; /* [n] 1: the ray's colour loss is on the view-independent colour
+                               (architectures with a diffuse head; else on the colour) */
+    float *err;             /* NULL, or [n]: each ray's squared colour error is written */
     /* A rank's share of a batch split over a job (core/dist.h nrf_dist_split): the whole batch's
      * rays and the index of this share's first ray in it (n_all 0: the batch is all here). */
     uint64_t ray0;

@@ -16,8 +16,8 @@ void nrf_march_free(nrf_march *m) {
     void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,    m->depth, m->opacity, m->bg,
                  m->d_ray,   m->t,        m->xyz,     m->dir,    m->sigma, m->col,     m->delta,
                  m->d_sig,   m->d_col,    m->s_t,     m->s_T,    m->s_acc, m->alive,   m->s_ray,
-                 m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir,
-                 m->rgb_dif, m->dif,      m->d_dif,   m->cnt_all};
+                 m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir,   m->rgb_dif,
+                 m->dif,     m->d_dif,    m->cnt_all};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -88,7 +88,7 @@ static void field_forward(nrf_march *m, const float *P, int n_rays, const int *c
         aux.cond = m->cond;
     }
     if (m->input_grads) aux.d_xyz = m->d_xyz, aux.d_dir = m->d_dir; /* kept for backward */
-    if (m->diffuse_on && train) aux.diffuse = m->dif; /* training forwards only */
+    if (m->diffuse_on && train) aux.diffuse = m->dif;               /* training forwards only */
     f->aux = aux.cond || aux.d_xyz || aux.diffuse ? &aux : NULL;
     f->ops->forward(f, P, total, m->xyz, m->dir, m->sigma, m->col);
     f->aux = NULL;

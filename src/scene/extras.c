@@ -169,9 +169,10 @@ static nrf_status read_mask(const char *path, int w, int h, uint8_t *dst) {
     NRF_TRY(nrf_image_read(&mk, path, 1));
     int f = block_of(mk.w, mk.h, w, h);
     if (!f) {
+        int mw = mk.w, mh = mk.h;
         nrf_image_free(&mk);
-        return nrf_fail(NRF_ERR_FORMAT, "%s: mask is %dx%d, the image is %dx%d", path, mk.w, mk.h,
-                        w, h);
+        return nrf_fail(NRF_ERR_FORMAT, "%s: mask is %dx%d, the image is %dx%d", path, mw, mh, w,
+                        h);
     }
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {

@@ -544,8 +544,8 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
     }
     double el = nrf_now() - t0;
     nrf_log("%s: %d %s views of %dx%d in %.1fs (%.0f images/s)%s%s", d->format, n, split,
-            ds->cams[0].w, ds->cams[0].h, el, el > 0 ? n / el : 0.0,
-            ds->mask ? ", with masks" : "", ds->depth ? ", with depth" : "");
+            ds->cams[0].w, ds->cams[0].h, el, el > 0 ? n / el : 0.0, ds->mask ? ", with masks" : "",
+            ds->depth ? ", with depth" : "");
     return NRF_OK;
 }
 

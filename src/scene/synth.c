@@ -59,17 +59,7 @@
 #define TWO_PI 6.28318530717958647692f
 #define PI_F 3.14159265358979323846f
 
-enum {
-    M_NONE = 0,
-    M_GROUND,
-    M_SPHERE,
-    M_BOX,
-    M_CYL_SIDE,
-    M_CYL_CAP,
-    M_CONE,
-    M_CONE_BASE,
-    M_OBJ
-};
+enum { M_NONE = 0, M_GROUND, M_SPHERE, M_BOX, M_CYL_SIDE, M_CYL_CAP, M_CONE, M_CONE_BASE, M_OBJ };
 
 /* Unit vector towards the light: normalize(-0.4, -0.45, 0.75). */
 static const float LIGHT[3] = {-0.41590020f, -0.46788772f, 0.77981287f};

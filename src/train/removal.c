@@ -123,9 +123,7 @@ static nrf_status inpaint_frame(nrf_removal *r, int k) {
                     float len = nrf_camera_ray_len(c, x + 0.5f, y + 0.5f);
                     /* a hole pixel the colour fill leaves mostly empty gets no depth */
                     int surf = out[4 * i + 3] >= 128;
-                    dst[i] = !hole[i]       ? src[i]
-                             : known && surf && img[i] > 0 ? len / img[i]
-                                                           : 0.0f;
+                    dst[i] = !hole[i] ? src[i] : known && surf && img[i] > 0 ? len / img[i] : 0.0f;
                 }
         }
     }
@@ -324,8 +322,8 @@ const nrf_dataset *nrf_removal_draw_set(const nrf_removal *r) {
     return &r->draw;
 }
 
-void nrf_removal_target(const nrf_removal *r, int k, int x, int y, const float bg[3],
-                        float tgt[3], float *depth, float *weight, uint8_t *diffuse) {
+void nrf_removal_target(const nrf_removal *r, int k, int x, int y, const float bg[3], float tgt[3],
+                        float *depth, float *weight, uint8_t *diffuse) {
     const nrf_dataset *ds = r->ds;
     size_t i = base_of(ds, k) + (size_t)y * ds->cams[k].w + x;
     if (r->hole && r->hole[i] && r->inp) {
@@ -356,8 +354,8 @@ void nrf_removal_update(nrf_removal *r, int n, const int *cam, const uint8_t *di
         r->u_g[k] += (-expf(-r->u[k]) * err[i] / 3.0f + lam) / (float)n;
     }
     r->u_step++;
-    nrf_adam_update(r->u, r->u_m, r->u_v, r->u_g, (size_t)nf, r->sup.conf_lr, 0.9, 0.999, 1e-8,
-                    0.0, r->u_step);
+    nrf_adam_update(r->u, r->u_m, r->u_v, r->u_g, (size_t)nf, r->sup.conf_lr, 0.9, 0.999, 1e-8, 0.0,
+                    r->u_step);
     for (int k = 0; k < nf; k++)
         if (r->u[k] < 0) r->u[k] = 0;
 }
@@ -395,8 +393,8 @@ int nrf_removal_filter(nrf_removal *r, double progress) {
     r->n_active = cand - (drop > 0 ? drop : 0);
     nrf_log("filtering round %d of %d: %d frames with the lowest confidence (<= %.3f) stop "
             "supervising their masked region; %d still do",
-            r->rounds_done, R, drop > 0 ? drop : 0,
-            drop > 0 ? exp(-order[2 * (drop - 1)]) : 1.0, r->n_active);
+            r->rounds_done, R, drop > 0 ? drop : 0, drop > 0 ? exp(-order[2 * (drop - 1)]) : 1.0,
+            r->n_active);
     free(order);
     return drop > 0;
 }

@@ -45,8 +45,8 @@ const nrf_dataset *nrf_removal_draw_set(const nrf_removal *r);
 
 /* Target of the ray through pixel (x, y) of frame k on background bg: colour, depth (0: none),
  * loss weight and whether it supervises the view-independent colour (an inpainted pixel). */
-void nrf_removal_target(const nrf_removal *r, int k, int x, int y, const float bg[3],
-                        float tgt[3], float *depth, float *weight, uint8_t *diffuse);
+void nrf_removal_target(const nrf_removal *r, int k, int x, int y, const float bg[3], float tgt[3],
+                        float *depth, float *weight, uint8_t *diffuse);
 /* After a step whose rays (frames cam [n], inpainted flags diffuse [n], squared colour errors
  * err [n]) reached the parameters: the confidences' gradient and Adam step. */
 void nrf_removal_update(nrf_removal *r, int n, const int *cam, const uint8_t *diffuse,

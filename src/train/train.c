@@ -309,7 +309,8 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         return nrf_fail(NRF_ERR_NOMEM, "out of memory for the ray batch");
     }
     float *d = o + 3 * (size_t)B, *tgt = o + 6 * (size_t)B, *bg = o + 9 * (size_t)B;
-    float *r_depth = o + 12 * (size_t)B, *r_weight = o + 13 * (size_t)B, *r_err = o + 14 * (size_t)B;
+    float *r_depth = o + 12 * (size_t)B, *r_weight = o + 13 * (size_t)B,
+          *r_err = o + 14 * (size_t)B;
 
     double t_train0 = nrf_now();
     double base = m->train_elapsed; /* seconds trained before a resume */
