@@ -144,7 +144,9 @@ static void test_bake_matches_field_at_lattice_points(void **state) {
 /* The AVX-512 lookup and view MLP against the scalar references. */
 static void test_simd_matches_reference(void **state) {
     (void)state;
-    if (nrf_cpu_simd() < NRF_SIMD_AVX512) skip();
+    if (nrf_cpu_simd() < NRF_SIMD_AVX512)
+        NRF_SKIP("the AVX-512 baked kernels were not tested: this CPU (or NRF_SIMD) stops at %s",
+                 nrf_simd_name(nrf_cpu_simd()));
     nrf_bake_opts bo = {32, 1.0f, 0.01f};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
@@ -292,5 +294,5 @@ int main(void) {
         cmocka_unit_test(test_baked_render_matches_neural),
         cmocka_unit_test(test_broken_assets_refused),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return nrf_run_tests(tests, setup, teardown);
 }
