@@ -367,21 +367,22 @@ static void test_codes_absorb_gains(void **state) {
     load_split(&tr, "train");
     load_split(&te, "test");
     nrf_model with, without;
-    train(&without, &tr, 0, 300, "gains_off");
-    train(&with, &tr, 8, 300, "gains_on");
+    const int steps = 500; /* with their own codes, training views gain 0.73 dB at 500 steps */
+    train(&without, &tr, 0, steps, "gains_off");
+    train(&with, &tr, 8, steps, "gains_on");
     double p0, c0, p1, c1, h0m, h0f, h1m, h1f;
     own_code_stats(&without, &tr, &p0, &c0); /* c0: no codes, no ratio (constant 1) */
     own_code_stats(&with, &tr, &p1, &c1);
     heldout_stats(&without, &te, &h0m, &h0f);
     heldout_stats(&with, &te, &h1m, &h1f);
     fprintf(stderr,
-            "gains 0.7..1.3, 300 steps: training views %.2f dB without codes, %.2f dB with their "
+            "gains 0.7..1.3, %d steps: training views %.2f dB without codes, %.2f dB with their "
             "own codes; own/mean colour ratio vs gain correlation %.3f; held-out right halves: "
             "without codes %.2f dB, with codes %.2f dB (mean code) -> %.2f dB (fitted)\n",
-            p0, p1, c1, h0m, h1m, h1f);
-    assert_true(h0m == h0f); /* no codes: nothing fitted */
-    assert_true(p1 > p0 + 0.5);
-    assert_true(c1 > 0.7);
+            steps, p0, p1, c1, h0m, h1m, h1f);
+    assert_true(h0m == h0f);    /* no codes: nothing fitted */
+    assert_true(p1 > p0 + 0.5); /* today +0.73 dB */
+    assert_true(c1 > 0.7);      /* today 0.836 */
     assert_true(h1f > h1m + 0.5);
     assert_true(h1f > h0f + 0.5);
     nrf_model_free(&with);

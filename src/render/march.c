@@ -117,13 +117,120 @@ static nrf_status shared_counts(nrf_march *m, int n) {
     return nrf_dist_allgather_i32(m->cnt_all, (size_t)m->n_all);
 }
 
+/* The per-ray state of rounds of marching (inference, and the training probe) for n rays. */
+static nrf_status reserve_rounds(nrf_march *m, int n) {
+    if (m->inf_cap >= n) return NRF_OK;
+    nrf_free(m->s_t);
+    nrf_free(m->s_T);
+    nrf_free(m->s_acc);
+    nrf_free(m->alive);
+    m->s_t = nrf_alloc(sizeof(float) * 2 * (size_t)n);
+    m->s_T = nrf_alloc(sizeof(float) * (size_t)n);
+    m->s_acc = nrf_alloc(sizeof(float) * (size_t)n);
+    m->alive = nrf_alloc(sizeof(int) * (size_t)n);
+    if (!m->s_t || !m->s_T || !m->s_acc || !m->alive) {
+        m->inf_cap = 0;
+        return nrf_fail(NRF_ERR_NOMEM, "renderer: out of memory for %d rays", n);
+    }
+    m->inf_cap = n;
+    return NRF_OK;
+}
+
+/* One round of marching: up to K steps (and with used, at most max_per_ray - used[r] in all) for
+ * each of the first rays_now rays of m->alive from s_t (advanced past them), laid out ray after ray
+ * in m->t and m->delta (ray i of the round from ray_off[i], cnt[i] samples) with their positions in
+ * m->xyz and, with dirs, directions in m->dir. The steps are marched into the per-sample buffers
+ * of the gradients (unused at that point), then gathered. Returns the round's samples. */
+static int march_round(nrf_march *m, int rays_now, int K, const float *o, const float *d,
+                       const float *t_end, const int *used, int *cnt, int dirs) {
+    float *st = m->d_col, *sd = m->d_col + (size_t)m->max_samples;
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < rays_now; i++) {
+        int r = m->alive[i],
+            k = used && m->max_per_ray - used[r] < K ? m->max_per_ray - used[r] : K;
+        float tn;
+        cnt[i] =
+            nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, m->s_t[r], t_end[r], m->dt, m->cone,
+                              m->dt_max, k, st + (size_t)i * K, sd + (size_t)i * K, &tn);
+        m->s_t[r] = tn;
+    }
+    int total = 0;
+    for (int i = 0; i < rays_now; i++) m->ray_off[i] = total, total += cnt[i];
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < rays_now; i++) {
+        int r = m->alive[i];
+        const float *oi = o + 3 * r, *di = d + 3 * r;
+        for (int j = 0, s = m->ray_off[i]; j < cnt[i]; j++, s++) {
+            float t = m->t[s] = st[(size_t)i * K + j];
+            m->delta[s] = sd[(size_t)i * K + j];
+            for (int k = 0; k < 3; k++) {
+                m->xyz[3 * (size_t)s + k] = oi[k] + t * di[k];
+                if (dirs) m->dir[3 * (size_t)s + k] = di[k];
+            }
+        }
+    }
+    return total;
+}
+
+/* The training march's counting pass with compaction: every ray's samples up to where its
+ * transmittance falls below the floor (instant-ngp's early termination), found by marching in
+ * rounds of a few steps per ray and evaluating only the density; a ray leaves once it stops.
+ * The live counts go to ray_cnt (the fill pass marches those samples again: the same ones, as
+ * a march resumes exactly where it stopped). Returns the samples evaluated, -1 on failure. */
+static long probe_counts(nrf_march *m, const float *P, int n, const float *o, const float *d,
+                         uint64_t seed) {
+    if (reserve_rounds(m, n) != NRF_OK) return -1;
+    float *t_end = m->s_t + n;
+    int n_alive = 0;
+    for (int r = 0; r < n; r++) {
+        float t0, t1;
+        m->ray_cnt[r] = 0;
+        m->s_T[r] = 1.0f;
+        if (!ray_range(m, o + 3 * r, d + 3 * r, &t0, &t1)) continue;
+        nrf_rng rng;
+        nrf_rng_init(&rng, seed, m->ray0 + (uint64_t)r);
+        m->s_t[r] = t0 + nrf_rng_f32(&rng) * nrf_march_dt(t0, m->dt, m->cone, m->dt_max);
+        t_end[r] = t1;
+        m->alive[n_alive++] = r;
+    }
+    long probed = 0;
+    int cap = m->max_samples;
+    while (n_alive > 0) {
+        int K = cap / n_alive;
+        if (K < 1) K = 1;
+        if (K > 16) K = 16;
+        int rays_now = n_alive < cap / K ? n_alive : cap / K;
+        int total = march_round(m, rays_now, K, o, d, t_end, m->ray_cnt, m->ray_live, 0);
+        if (total > 0) m->field->ops->density(m->field, P, total, m->xyz, m->sigma);
+        probed += total;
+#pragma omp parallel for schedule(static)
+        for (int i = 0; i < rays_now; i++) {
+            int r = m->alive[i], c = m->ray_live[i], j = 0;
+            const float *sg = m->sigma + m->ray_off[i], *dl = m->delta + m->ray_off[i];
+            float T = m->s_T[r];
+            for (; j < c && T >= m->t_floor; j++) T *= expf(-sg[j] * dl[j]);
+            m->ray_cnt[r] += j;
+            m->s_T[r] = T;
+            m->ray_live[i] = j == c && T >= m->t_floor && m->s_t[r] < t_end[r] &&
+                             m->ray_cnt[r] < m->max_per_ray; /* goes on */
+        }
+        int kept = 0;
+        for (int i = 0; i < n_alive; i++)
+            if (i >= rays_now || m->ray_live[i]) m->alive[kept++] = m->alive[i];
+        n_alive = kept;
+    }
+    return probed;
+}
+
 int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o, const float *d,
                             const float *bg, uint64_t seed) {
     NRF_ASSERT(n <= m->max_rays);
     float dt = m->dt;
-    /* pass 1: count */
-#pragma omp parallel
-    {
+    long probed = -1;
+    if (m->compact && m->field->ops->density) probed = probe_counts(m, P, n, o, d, seed);
+        /* pass 1: count (what the probe did not) */
+#pragma omp parallel if (probed < 0)
+    if (probed < 0) {
         /* counting pass: positions go to this thread's scratch slice */
         int tid = omp_get_thread_num();
         NRF_ASSERT(tid < m->scratch_threads);
@@ -187,45 +294,8 @@ int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o,
     m->n_samples = total;
     memcpy(m->bg, bg, sizeof(float) * 3 * (size_t)n);
     if (total > 0) field_forward(m, P, n, m->cam, total, 1);
-    m->n_marched = total;
+    m->n_marched = probed >= 0 ? (int)probed : total;
     m->n_live = total;
-    if (m->compact && total > 0) {
-        /* Keep each ray's samples up to where its transmittance falls below the floor: the rest
-         * changes the colour by less than the floor, so only the live samples take the second
-         * (training) forward and the backward pass (instant-ngp's compaction). */
-#pragma omp parallel for schedule(static)
-        for (int r = 0; r < n; r++) {
-            const float *sg = m->sigma + m->ray_off[r], *dl = m->delta + m->ray_off[r];
-            float T = 1.0f;
-            int c = m->ray_cnt[r], j = 0;
-            for (; j < c && T >= m->t_floor; j++) T *= expf(-sg[j] * dl[j]);
-            m->ray_live[r] = j;
-        }
-        int live = 0;
-        for (int r = 0; r < n; r++) live += m->ray_live[r];
-        m->n_live = live;
-        /* the second forward costs about a third of forward + backward: worth it below 60% */
-        if (live < (int)(0.6 * total)) {
-            int o2 = 0;
-            for (int r = 0; r < n; r++) {
-                int src = m->ray_off[r], c = m->ray_live[r];
-                if (src != o2) {
-                    memmove(m->t + o2, m->t + src, sizeof(float) * (size_t)c);
-                    memmove(m->delta + o2, m->delta + src, sizeof(float) * (size_t)c);
-                    memmove(m->xyz + 3 * (size_t)o2, m->xyz + 3 * (size_t)src,
-                            sizeof(float) * 3 * (size_t)c);
-                    memmove(m->dir + 3 * (size_t)o2, m->dir + 3 * (size_t)src,
-                            sizeof(float) * 3 * (size_t)c);
-                }
-                m->ray_off[r] = o2;
-                m->ray_cnt[r] = c;
-                o2 += c;
-            }
-            total = o2;
-            m->n_samples = total;
-            if (total > 0) field_forward(m, P, n, m->cam, total, 1);
-        }
-    }
     m->field->aux = NULL;
 #pragma omp parallel for schedule(static)
     for (int r = 0; r < n; r++) {
@@ -392,21 +462,7 @@ void nrf_march_backward_rays(nrf_march *m, const float *P, float *dP, const floa
 
 nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o, const float *d,
                             const float bg[3], float *rgb, float *depth, float *opacity) {
-    if (m->inf_cap < n) {
-        nrf_free(m->s_t);
-        nrf_free(m->s_T);
-        nrf_free(m->s_acc);
-        nrf_free(m->alive);
-        m->s_t = nrf_alloc(sizeof(float) * 2 * (size_t)n);
-        m->s_T = nrf_alloc(sizeof(float) * (size_t)n);
-        m->s_acc = nrf_alloc(sizeof(float) * (size_t)n);
-        m->alive = nrf_alloc(sizeof(int) * (size_t)n);
-        if (!m->s_t || !m->s_T || !m->s_acc || !m->alive) {
-            m->inf_cap = 0;
-            return nrf_fail(NRF_ERR_NOMEM, "renderer: out of memory for %d rays", n);
-        }
-        m->inf_cap = n;
-    }
+    NRF_TRY(reserve_rounds(m, n));
     float *t_end = m->s_t + n;
     int n_alive = 0;
     for (int r = 0; r < n; r++) {
@@ -428,38 +484,9 @@ nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o,
         if (K > 16) K = 16;
         int rays_now = n_alive < cap ? n_alive : cap;
         if (rays_now > m->max_rays) rays_now = m->max_rays;
-            /* march K steps for each alive ray (serial prefix over counts: cheap) */
-#pragma omp parallel for schedule(static)
-        for (int i = 0; i < rays_now; i++) {
-            int r = m->alive[i];
-            float tn;
-            int c = nrf_occgrid_march(&m->grid, o + 3 * r, d + 3 * r, m->s_t[r], t_end[r], m->dt,
-                                      m->cone, m->dt_max, K, m->t + (size_t)i * K,
-                                      m->delta + (size_t)i * K, &tn);
-            m->ray_cnt[i] = c;
-            m->s_t[r] = tn;
-        }
-        int total = 0;
-        for (int i = 0; i < rays_now; i++) {
-            int c = m->ray_cnt[i];
-            int r = m->alive[i];
-            /* compact in place: the slot of ray i starts at i*K >= total */
-            memmove(m->t + total, m->t + (size_t)i * K, sizeof(float) * (size_t)c);
-            memmove(m->delta + total, m->delta + (size_t)i * K, sizeof(float) * (size_t)c);
-            m->ray_off[i] = total;
-            for (int j = 0; j < c; j++) m->s_ray[total + j] = r;
-            total += c;
-        }
-#pragma omp parallel for schedule(static)
-        for (int s = 0; s < total; s++) {
-            int r = m->s_ray[s];
-            for (int k = 0; k < 3; k++) {
-                m->xyz[3 * (size_t)s + k] = o[3 * r + k] + m->t[s] * d[3 * r + k];
-                m->dir[3 * (size_t)s + k] = d[3 * r + k];
-            }
-        }
+        int total = march_round(m, rays_now, K, o, d, t_end, NULL, m->ray_cnt, 1);
         if (total > 0) field_forward(m, P, rays_now, NULL, total, 0);
-        int kept = 0;
+#pragma omp parallel for schedule(static)
         for (int i = 0; i < rays_now; i++) {
             int r = m->alive[i];
             float T = m->s_T[r];
@@ -474,10 +501,12 @@ nrf_status nrf_march_render(nrf_march *m, const float *P, int n, const float *o,
                 T *= 1.0f - a;
             }
             m->s_T[r] = T;
-            if (T > m->t_floor && m->s_t[r] < t_end[r]) m->alive[kept++] = r;
+            m->ray_live[i] = T > m->t_floor && m->s_t[r] < t_end[r]; /* goes on */
         }
         /* rays not processed this round (beyond capacity) stay alive */
-        for (int i = rays_now; i < n_alive; i++) m->alive[kept++] = m->alive[i];
+        int kept = 0;
+        for (int i = 0; i < n_alive; i++)
+            if (i >= rays_now || m->ray_live[i]) m->alive[kept++] = m->alive[i];
         n_alive = kept;
     }
     for (int r = 0; r < n; r++) {

@@ -1,7 +1,8 @@
 /* The instant-ngp renderer: rays march with a fixed step through the occupied cells of an
- * occupancy grid; only those samples reach the field (compacted, ray by ray). Training
- * evaluates every sample of a ray; inference runs in rounds and stops a ray once its
- * transmittance falls below a floor. */
+ * occupancy grid; only those samples reach the field (compacted, ray by ray). Both training
+ * and inference march in rounds and stop a ray once its transmittance falls below a floor;
+ * training finds those samples from the density alone, then evaluates them in full for the
+ * backward pass. */
 #ifndef NRF_RENDER_MARCH_H
 #define NRF_RENDER_MARCH_H
 
@@ -17,8 +18,9 @@ typedef struct {
     int max_per_ray, max_rays, max_samples;
     /* per ray (last training forward) */
     int *ray_off, *ray_cnt, *ray_live;
-    int compact;   /* training: drop samples past the transmittance floor before backward */
-    int n_marched; /* samples marched in the last training forward (before compaction) */
+    int compact;   /* training: only the samples before the transmittance floor (found from
+                    * the density in rounds) are evaluated in full; 0: every sample is */
+    int n_marched; /* field samples of the last training forward: the density rounds' */
     int n_dropped; /* rays of the last training forward left without samples (capacity) */
     /* a rank's share of a training batch split over a job: the index of its first ray (the
      * jitter streams) and the whole batch's rays (the capacity rule; 0: all rays are here) */
@@ -71,8 +73,9 @@ void nrf_march_free(nrf_march *m);
 
 /* Marches n rays (o, d unit, bg [n][3]) with per-ray jitter from seed, evaluates the field and
  * composites; per-ray colours in m->rgb. Rays beyond the sample capacity get no samples. With
- * m->compact, samples past the transmittance floor are dropped and the live ones evaluated
- * again for the backward pass (m->n_samples of them). Returns the number of samples marched. */
+ * m->compact, the march stops each ray at its transmittance floor (rounds of density-only
+ * samples) and only the samples before it (m->n_samples) are evaluated for the backward pass.
+ * Returns the number of field samples (the density rounds' with m->compact). */
 int nrf_march_forward_train(nrf_march *m, const float *P, int n, const float *o, const float *d,
                             const float *bg, uint64_t seed);
 /* Adds parameter gradients given dL/d(colour) [n][3] for the last training forward (and the

@@ -257,9 +257,11 @@ static void gate_exit(nrf_viewer *v, double secs) {
 static int render_bands(nrf_viewer *v, nrf_model *m, const nrf_camera *cam, const float bg[3],
                         frame_buf *b, int k, uint64_t seq, int interruptible, double *secs) {
     int w = cam->w, h = cam->h;
-    int sharing = v->training && !v->done; /* bands of about 20 ms then, else 50 ms */
-    double band_rays = v->rps * (sharing ? 0.02 : 0.05);
-    if (band_rays < (sharing ? 1024 : 4096)) band_rays = sharing ? 1024 : 4096;
+    /* bands of about 5 ms while training (a step that takes its core back waits for the band
+     * in progress), else 50 ms */
+    int sharing = v->training && !v->done;
+    double band_rays = v->rps * (sharing ? 0.005 : 0.05);
+    if (band_rays < (sharing ? 256 : 4096)) band_rays = sharing ? 256 : 4096;
     int rows = interruptible ? (int)(band_rays / w) : h;
     if (rows < 1) rows = 1;
     for (int y0 = 0; y0 < h; y0 += rows) {
