@@ -347,6 +347,59 @@ static void test_march_cone_steps(void **state) {
     nrf_occgrid_free(&g);
 }
 
+/* The contracted march (the ray in inner-box units, one division a step) keeps the samples of
+ * the reference: a step at a time through nrf_occgrid_cell_of (nrf_space_to_unit). Rounding may
+ * put a point on a cell face into its neighbour: at most 1 in 10^4 of the steps may differ. */
+static void test_march_contracted_matches_reference(void **state) {
+    (void)state;
+    float aabb[6] = {-1, -0.5f, -2, 1, 1.5f, 2};
+    nrf_occgrid g;
+    assert_int_equal(nrf_occgrid_init(&g, 64, aabb, 1), NRF_OK);
+    nrf_rng rng;
+    nrf_rng_init(&rng, 5, 5);
+    int R = g.res, cells = R * R * R;
+    for (int c = 0; c < cells; c++) /* about a third of the cells occupied, in blobs */
+        if (nrf_rng_f32(&rng) > 0.67f || ((c % R) / 8 + (c / R % R) / 8) % 3 == 0)
+            g.bits[c >> 3] |= (uint8_t)(1u << (c & 7));
+        else
+            g.bits[c >> 3] &= (uint8_t) ~(1u << (c & 7));
+    static float t[4096], tr[4096];
+    long steps = 0, differ = 0;
+    float dt = 0.004f, cone = 1.0f / 64, dt_max = 1.0f;
+    for (int r = 0; r < 200; r++) {
+        float o[3], d[3], n2 = 0, tn;
+        for (int k = 0; k < 3; k++) {
+            o[k] = 0.5f * (aabb[k] + aabb[k + 3]) + 1.5f * (nrf_rng_f32(&rng) - 0.5f);
+            d[k] = nrf_rng_f32(&rng) - 0.5f;
+            n2 += d[k] * d[k];
+        }
+        for (int k = 0; k < 3; k++) d[k] /= sqrtf(n2);
+        int n = nrf_occgrid_march(&g, o, d, 0.05f, 150.0f, dt, cone, dt_max, 4096, t, NULL, &tn);
+        int m = 0;
+        for (float x = 0.05f; x < 150.0f; x += nrf_march_dt(x, dt, cone, dt_max), steps++) {
+            float p[3] = {o[0] + x * d[0], o[1] + x * d[1], o[2] + x * d[2]};
+            int cell = nrf_occgrid_cell_of(&g, p);
+            if (cell < 0) break;
+            if (nrf_occgrid_test(&g, cell) && m < 4096) tr[m++] = x;
+        }
+        int i = 0, j = 0;
+        while (i < n || j < m) {
+            if (i < n && j < m && t[i] == tr[j]) {
+                i++, j++;
+            } else if (j >= m || (i < n && t[i] < tr[j])) {
+                i++, differ++;
+            } else {
+                j++, differ++;
+            }
+        }
+    }
+    fprintf(stderr, "contracted march: %ld of %ld steps differ from the reference\n", differ,
+            steps);
+    assert_true(steps > 50000); /* 98,800 */
+    assert_true(differ * 10000 <= steps);
+    nrf_occgrid_free(&g);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_sh_orthonormal),
@@ -358,6 +411,7 @@ int main(void) {
         cmocka_unit_test(test_ngp_field_grad_bakeable),
         cmocka_unit_test(test_space_contraction),
         cmocka_unit_test(test_march_cone_steps),
+        cmocka_unit_test(test_march_contracted_matches_reference),
     };
     return nrf_run_tests(tests, NULL, NULL);
 }

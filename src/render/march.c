@@ -29,7 +29,9 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     NRF_TRY(nrf_occgrid_init(&m->grid, grid_res, aabb, contract));
     m->cone = cone;
     m->compact = 1;
-    m->dt_max = cone > 0 ? 256.0f * dt : dt;
+    /* contracted space: the steps keep growing with t out to far (the contraction packs the
+     * far shell into a few cells); a bounded box: at most 256 base steps */
+    m->dt_max = cone <= 0 ? dt : contract ? 1e30f : 256.0f * dt;
     m->field = f;
     m->near = near;
     m->far = far;

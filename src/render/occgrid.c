@@ -143,10 +143,31 @@ int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], 
     int R = g->res, n = 0;
     float t = t_start;
     if (g->contract || cone > 0) {
-        /* contracted cells are not boxes in world space: test the occupancy at every step */
+        /* contracted cells are not boxes in world space: test the occupancy at every step. The
+         * ray in units of the inner box, y = yo + t yd, costs one division a step (the
+         * contraction's, as nrf_space_to_unit) */
+        float yo[3], yd[3], q = 0.25f * (float)R;
+        for (int k = 0; k < 3 && g->contract; k++) {
+            float h = 0.5f * (g->aabb[k + 3] - g->aabb[k]);
+            yo[k] = (o[k] - (g->aabb[k] + h)) / h;
+            yd[k] = d[k] / h;
+        }
         while (t < far) {
-            float p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
-            int cell = nrf_occgrid_cell_of(g, p);
+            int cell;
+            if (g->contract) {
+                float y0 = yo[0] + t * yd[0], y1 = yo[1] + t * yd[1], y2 = yo[2] + t * yd[2];
+                float a0 = fabsf(y0), a1 = fabsf(y1), a2 = fabsf(y2);
+                float m = a0 > a1 ? a0 : a1;
+                m = m > a2 ? m : a2;
+                float s = m > 1.0f ? (2.0f - 1.0f / m) / m : 1.0f;
+                float u0 = (y0 * s + 2.0f) * q, u1 = (y1 * s + 2.0f) * q, u2 = (y2 * s + 2.0f) * q;
+                int i0 = (int)u0, i1 = (int)u1, i2 = (int)u2;
+                if (u0 < 0.0f || u1 < 0.0f || u2 < 0.0f || i0 >= R || i1 >= R || i2 >= R) break;
+                cell = i0 + R * (i1 + R * i2);
+            } else {
+                float p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
+                cell = nrf_occgrid_cell_of(g, p);
+            }
             if (cell < 0) break;
             float s = nrf_march_dt(t, dt, cone, dt_max);
             if (nrf_occgrid_test(g, cell)) {
