@@ -541,6 +541,9 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--no-confidence", NRF_OPT_FLAG, &ta.sup.no_confidence,
          .help = "with --remove-masked: every inpainting weighs 1 (no confidence, no\n"
                  "filtering)"},
+        {"--no-reproject", NRF_OPT_FLAG, &ta.sup.no_reproject,
+         .help = "with --remove-masked and depth: inpaint in 2D also the masked pixels\n"
+                 "that other frames see (by default those are filled from them)"},
         {"--confidence-reg", NRF_OPT_DOUBLE, &ta.sup.conf_reg, 1e-6, 10, "X",
          .help = "the confidences' regulariser weight (default 0.005)"},
         {"--inpaint-dir", NRF_OPT_PATH, &ta.sup.inpaint_dir, .meta = "DIR",

@@ -14,7 +14,19 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define CACHE_VERSION 1
+#define CACHE_VERSION 3
+
+/* Reprojection (seen_fill): a point carried from another frame lands on a masked pixel when it
+ * lies beyond the masked surface by more than REPROJ_FRONT of its distance; the points within
+ * REPROJ_TOL of the nearest one give the pixel; a pixel needs REPROJ_MIN of them, and one farther
+ * than REPROJ_CRACK beyond the nearest pixel filled around it (a farther surface seen through a
+ * gap between the splats) is left to the 2D inpainting. */
+#define REPROJ_FRONT 0.01f
+#define REPROJ_TOL 0.015f
+#define REPROJ_MIN 2
+#define REPROJ_CRACK 0.04f
+#define REPROJ_RAD 2
+#define REPROJ_SAMPLES 256 /* free-space test: samples along the box's diagonal */
 
 static size_t base_of(const nrf_dataset *ds, int k) {
     return ds->offset[k] / 4;
@@ -59,33 +71,188 @@ static uint64_t cache_key(const nrf_removal *r) {
     h = fnv(h, r->hole, ds->n_pixels);
     if (ds->depth) h = fnv(h, ds->depth, ds->n_pixels * sizeof(float));
     if (ds->given) h = fnv(h, ds->given, (size_t)ds->n);
+    int rep = r->seen != NULL;
+    h = fnv(h, &rep, sizeof rep);
     return h;
 }
 
-/* Inpaints frame k (colour and, with depth, depth) into r->inp and r->inp_depth. */
+/* The masked pixels of frame k that other frames see, from their depth: every opaque pixel with
+ * depth outside another frame's mask is carried to its 3D point and projected into frame k; where
+ * it lands on a masked pixel behind the masked surface (the object), the nearest such points
+ * (a z-buffer with a tolerance) give the pixel's colour (premultiplied RGBA, opaque) and ray
+ * distance. Sets seen [np] to 1 on the pixels filled; zb [np], acc [np][5] are scratch. Pinhole
+ * frames only (a distorted frame neither gives nor takes). Returns the count filled. */
+static size_t seen_fill(const nrf_removal *r, int k, uint8_t *out, float *dst_depth, uint8_t *seen,
+                        float *zb, float *acc) {
+    const nrf_dataset *ds = r->ds;
+    const nrf_camera *ck = &ds->cams[k];
+    int w = ck->w, h = ck->h;
+    size_t np = (size_t)w * h, bk = base_of(ds, k);
+    const uint8_t *hole = r->hole + bk;
+    const float *dk = ds->depth + bk;
+    memset(seen, 0, np);
+    if (ck->model) return 0;
+    for (size_t i = 0; i < np; i++) zb[i] = INFINITY;
+    memset(acc, 0, sizeof(float) * 5 * np);
+    const float *m = ck->c2w;
+    for (int j = 0; j < ds->n; j++) {
+        const nrf_camera *cj = &ds->cams[j];
+        if (j == k || cj->model) continue;
+        size_t bj = base_of(ds, j);
+        const uint8_t *pj = ds->pixels + ds->offset[j];
+        for (int y = 0; y < cj->h; y++)
+            for (int x = 0; x < cj->w; x++) {
+                size_t q = (size_t)y * cj->w + x;
+                float dq = ds->depth[bj + q];
+                if (r->hole[bj + q] || !(dq > 0) || pj[4 * q + 3] != 255) continue;
+                float o[3], d[3];
+                nrf_camera_ray(cj, x + 0.5f, y + 0.5f, o, d);
+                float v[3] = {o[0] + dq * d[0] - m[3], o[1] + dq * d[1] - m[7],
+                              o[2] + dq * d[2] - m[11]};
+                float zc = -(m[2] * v[0] + m[6] * v[1] + m[10] * v[2]);
+                if (!(zc > 1e-6f)) continue;
+                float xc = m[0] * v[0] + m[4] * v[1] + m[8] * v[2];
+                float yc = m[1] * v[0] + m[5] * v[1] + m[9] * v[2];
+                float px = ck->cx + ck->fx * xc / zc, py = ck->cy - ck->fy * yc / zc;
+                if (!(px >= 0 && py >= 0 && px < (float)w && py < (float)h)) continue;
+                size_t p = (size_t)(int)py * w + (size_t)(int)px;
+                if (!hole[p]) continue;
+                float dist = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+                if (dk[p] > 0 && dist < dk[p] * (1.0f - REPROJ_FRONT)) continue;
+                float *a = acc + 5 * p;
+                if (dist < zb[p] * (1.0f - REPROJ_TOL)) {
+                    zb[p] = dist;
+                    a[0] = a[1] = a[2] = a[3] = a[4] = 0;
+                } else if (dist > zb[p] * (1.0f + REPROJ_TOL)) {
+                    continue;
+                } else if (dist < zb[p]) {
+                    zb[p] = dist;
+                }
+                for (int c = 0; c < 3; c++) a[c] += pj[4 * q + c];
+                a[3] += dist, a[4] += 1;
+            }
+    }
+    size_t filled = 0;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            size_t p = (size_t)y * w + x;
+            const float *a = acc + 5 * p;
+            if (!hole[p] || a[4] < REPROJ_MIN) continue;
+            float zn = zb[p];
+            for (int yy = y - REPROJ_RAD; yy <= y + REPROJ_RAD; yy++)
+                for (int xx = x - REPROJ_RAD; xx <= x + REPROJ_RAD; xx++)
+                    if (yy >= 0 && yy < h && xx >= 0 && xx < w &&
+                        acc[5 * ((size_t)yy * w + xx) + 4] >= REPROJ_MIN &&
+                        zb[(size_t)yy * w + xx] < zn)
+                        zn = zb[(size_t)yy * w + xx];
+            if (zb[p] > zn * (1.0f + REPROJ_CRACK)) continue;
+            seen[p] = 1;
+            filled++;
+        }
+    for (size_t p = 0; p < np; p++)
+        if (seen[p]) {
+            const float *a = acc + 5 * p;
+            for (int c = 0; c < 3; c++) out[4 * p + c] = (uint8_t)lrintf(a[c] / a[4]);
+            out[4 * p + 3] = 255;
+            if (dst_depth) dst_depth[p] = a[3] / a[4];
+        }
+    /* the rest: empty when every point of the ray behind the masked surface, within the box of
+     * what the frames saw, is seen through by another frame */
+    float step = 0;
+    for (int a = 0; a < 3; a++) step += (r->box[a + 3] - r->box[a]) * (r->box[a + 3] - r->box[a]);
+    step = sqrtf(step) / REPROJ_SAMPLES;
+    for (int y = 0; y < h && step > 0; y++)
+        for (int x = 0; x < w; x++) {
+            size_t p = (size_t)y * w + x;
+            if (!hole[p] || seen[p]) continue;
+            float o[3], d[3], t0 = 0, t1 = INFINITY;
+            nrf_camera_ray(ck, x + 0.5f, y + 0.5f, o, d);
+            for (int a = 0; a < 3; a++) { /* the ray's span in the box */
+                float inv = 1.0f / d[a];
+                float ta = (r->box[a] - o[a]) * inv, tb = (r->box[a + 3] - o[a]) * inv;
+                if (ta > tb) {
+                    float tt = ta;
+                    ta = tb, tb = tt;
+                }
+                if (ta > t0) t0 = ta;
+                if (tb < t1) t1 = tb;
+            }
+            if (dk[p] > 0 && dk[p] > t0) t0 = dk[p];
+            int free_all = 1;
+            for (float t = t0 + 0.5f * step; t < t1 && free_all; t += step) {
+                float X[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
+                free_all = 0;
+                for (int jj = 0; jj < ds->n && !free_all; jj++) {
+                    int j = (k + ds->n / 2 + jj) % ds->n;
+                    const nrf_camera *cj = &ds->cams[j];
+                    if (j == k || cj->model) continue;
+                    const float *mj = cj->c2w;
+                    float v[3] = {X[0] - mj[3], X[1] - mj[7], X[2] - mj[11]};
+                    float zc = -(mj[2] * v[0] + mj[6] * v[1] + mj[10] * v[2]);
+                    if (!(zc > 1e-6f)) continue;
+                    float xc = mj[0] * v[0] + mj[4] * v[1] + mj[8] * v[2];
+                    float yc = mj[1] * v[0] + mj[5] * v[1] + mj[9] * v[2];
+                    float px = cj->cx + cj->fx * xc / zc, py = cj->cy - cj->fy * yc / zc;
+                    if (!(px >= 0 && py >= 0 && px < (float)cj->w && py < (float)cj->h)) continue;
+                    size_t q = (size_t)(int)py * cj->w + (size_t)(int)px, bj = base_of(ds, j);
+                    if (r->hole[bj + q]) continue;
+                    float dq = ds->depth[bj + q];
+                    float dist = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+                    if (dq > 0 ? dq > dist * (1.0f + REPROJ_TOL) + step
+                               : ds->pixels[ds->offset[j] + 4 * q + 3] == 0)
+                        free_all = 1;
+                }
+            }
+            if (!free_all) continue;
+            seen[p] = 1;
+            filled++;
+            memset(out + 4 * p, 0, 4);
+            if (dst_depth) dst_depth[p] = 0;
+        }
+    return filled;
+}
+
+/* Inpaints frame k (colour and, with depth, depth) into r->inp and r->inp_depth: with depth, the
+ * masked pixels that other frames see first (seen_fill, marked in r->seen), then PatchMatch and
+ * the harmonic fill on the rest. */
 static nrf_status inpaint_frame(nrf_removal *r, int k) {
     const nrf_dataset *ds = r->ds;
     const nrf_camera *c = &ds->cams[k];
     int w = c->w, h = c->h;
     size_t np = (size_t)w * h, b = base_of(ds, k);
-    const uint8_t *hole = r->hole + b;
+    const uint8_t *hole0 = r->hole + b;
     size_t nh = 0;
-    for (size_t i = 0; i < np; i++) nh += hole[i] != 0;
+    for (size_t i = 0; i < np; i++) nh += hole0[i] != 0;
     uint8_t *out = r->inp + 4 * b;
     memcpy(out, ds->pixels + ds->offset[k], np * 4);
+    if (r->seen) memset(r->seen + b, 0, np);
     if (nh == 0) return NRF_OK;
     int given = ds->given ? ds->given[k] : 0;
-    float *img = malloc(sizeof(float) * np * 4);
-    uint8_t *unknown = malloc(np);
+    float *img = malloc(sizeof(float) * np * 6);
+    uint8_t *unknown = malloc(np * 2);
     nrf_status st = img && unknown ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory");
-    if (st == NRF_OK && (given & 1)) {
+    uint8_t *hole = unknown ? unknown + np : NULL; /* what the 2D fills are left with */
+    float *dst = r->inp_depth ? r->inp_depth + b : NULL;
+    if (st == NRF_OK) {
+        memcpy(hole, hole0, np);
+        if (r->seen && !(given & 1)) {
+            /* scratch: img holds [np] z-buffer then [np][5] sums */
+            size_t filled = seen_fill(r, k, out, dst, r->seen + b, img, img + np);
+            for (size_t i = 0; i < np; i++)
+                if (r->seen[b + i]) hole[i] = 0;
+            nh -= filled;
+        }
+    }
+    if (st == NRF_OK && nh == 0) {
+        /* every masked pixel seen elsewhere */
+    } else if (st == NRF_OK && (given & 1)) {
         for (size_t i = 0; i < np; i++)
             if (hole[i]) {
                 memcpy(out + 4 * i, ds->inpaint + 3 * (b + i), 3);
                 out[4 * i + 3] = 255;
             }
     } else if (st == NRF_OK) {
-        for (size_t i = 0; i < np * 4; i++) img[i] = ds->pixels[ds->offset[k] + i] * (1.0f / 255);
+        for (size_t i = 0; i < np * 4; i++) img[i] = out[i] * (1.0f / 255);
         nrf_inpaint_opts o;
         nrf_inpaint_opts_default(&o);
         o.seed = (uint64_t)k;
@@ -100,8 +267,7 @@ static nrf_status inpaint_frame(nrf_removal *r, int k) {
                     }
                 }
     }
-    if (st == NRF_OK && r->inp_depth) {
-        float *dst = r->inp_depth + b;
+    if (st == NRF_OK && dst) {
         const float *src = ds->depth + b;
         if (given & 2) {
             memcpy(dst, ds->inpaint_depth + b, sizeof(float) * np);
@@ -111,19 +277,23 @@ static nrf_status inpaint_frame(nrf_removal *r, int k) {
                 for (int x = 0; x < w; x++) {
                     size_t i = (size_t)y * w + x;
                     float len = nrf_camera_ray_len(c, x + 0.5f, y + 0.5f);
-                    unknown[i] = hole[i] || !(src[i] > 0);
-                    img[i] = unknown[i] ? 0.0f : len / src[i];
+                    float known = hole0[i] ? (hole[i] ? 0.0f : dst[i]) : src[i];
+                    unknown[i] = !(known > 0);
+                    img[i] = unknown[i] ? 0.0f : len / known;
                 }
             size_t known = 0;
             for (size_t i = 0; i < np; i++) known += !unknown[i];
-            if (known) st = nrf_inpaint_smooth(img, unknown, w, h, 1);
+            if (known && nh) st = nrf_inpaint_smooth(img, unknown, w, h, 1);
             for (int y = 0; y < h && st == NRF_OK; y++)
                 for (int x = 0; x < w; x++) {
                     size_t i = (size_t)y * w + x;
                     float len = nrf_camera_ray_len(c, x + 0.5f, y + 0.5f);
                     /* a hole pixel the colour fill leaves mostly empty gets no depth */
                     int surf = out[4 * i + 3] >= 128;
-                    dst[i] = !hole[i] ? src[i] : known && surf && img[i] > 0 ? len / img[i] : 0.0f;
+                    if (!hole0[i])
+                        dst[i] = src[i];
+                    else if (hole[i])
+                        dst[i] = known && surf && img[i] > 0 ? len / img[i] : 0.0f;
                 }
         }
     }
@@ -140,6 +310,13 @@ static nrf_status cache_paths(const nrf_removal *r, const char *dir, int k, char
     NRF_TRY(nrf_path_join(png, cap, dir, name));
     snprintf(name, sizeof name, "%04d_depth.png", k);
     return nrf_path_join(dpng, cap, dir, name);
+}
+
+/* The cache's map of the masked pixels filled from other frames (r->seen). */
+static nrf_status seen_path(const char *dir, int k, char *out, size_t cap) {
+    char name[64];
+    snprintf(name, sizeof name, "%04d_seen.png", k);
+    return nrf_path_join(out, cap, dir, name);
 }
 
 /* Writes frame k's inpainting (straight RGBA, and 16-bit ray distance) to the cache. */
@@ -159,6 +336,16 @@ static nrf_status cache_write(const nrf_removal *r, const char *dir, int k, floa
     }
     nrf_status st = nrf_image_write_png(png, &im);
     nrf_image_free(&im);
+    if (st == NRF_OK && r->seen) {
+        nrf_image sm;
+        st = seen_path(dir, k, png, sizeof png);
+        if (st == NRF_OK) st = nrf_image_alloc(&sm, c->w, c->h, 1);
+        if (st == NRF_OK) {
+            for (size_t i = 0; i < np; i++) sm.data[i] = r->seen[b + i] ? 255 : 0;
+            st = nrf_image_write_png(png, &sm);
+            nrf_image_free(&sm);
+        }
+    }
     if (st != NRF_OK || !r->inp_depth) return st;
     uint16_t *d = malloc(sizeof(uint16_t) * np);
     if (!d) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
@@ -186,6 +373,16 @@ static nrf_status cache_read(nrf_removal *r, const char *dir, int k, float dscal
     }
     nrf_premultiply_area(r->inp + 4 * b, &im, 1, c->w, c->h);
     nrf_image_free(&im);
+    if (r->seen) {
+        NRF_TRY(seen_path(dir, k, png, sizeof png));
+        NRF_TRY(nrf_image_read(&im, png, 1));
+        if (im.w != c->w || im.h != c->h) {
+            nrf_image_free(&im);
+            return nrf_fail(NRF_ERR_FORMAT, "%s: not %dx%d", png, c->w, c->h);
+        }
+        for (size_t i = 0; i < np; i++) r->seen[b + i] = r->hole[b + i] && im.data[i] >= 128;
+        nrf_image_free(&im);
+    }
     if (!r->inp_depth) return NRF_OK;
     uint16_t *d;
     int w, h;
@@ -293,9 +490,29 @@ nrf_status nrf_removal_init(nrf_removal *r, const nrf_dataset *ds, const nrf_sup
     if (!sup->remove_masked) return NRF_OK;
     r->inp = malloc(np * 4);
     if (ds->depth) r->inp_depth = calloc(np, sizeof(float));
-    if (!r->inp || (ds->depth && !r->inp_depth)) {
+    if (ds->depth && !sup->no_reproject) r->seen = calloc(np, 1);
+    if (!r->inp || (ds->depth && !r->inp_depth) || (ds->depth && !sup->no_reproject && !r->seen)) {
         nrf_removal_free(r);
         return nrf_fail(NRF_ERR_NOMEM, "out of memory for the inpaintings");
+    }
+    if (r->seen) { /* the box of the points the frames see outside their masks */
+        for (int a = 0; a < 3; a++) r->box[a] = INFINITY, r->box[a + 3] = -INFINITY;
+        for (int k = 0; k < ds->n; k++) {
+            const nrf_camera *c = &ds->cams[k];
+            size_t b = base_of(ds, k);
+            for (int y = 0; y < c->h; y++)
+                for (int x = 0; x < c->w; x++) {
+                    size_t i = b + (size_t)y * c->w + x;
+                    if (r->hole[i] || !(ds->depth[i] > 0)) continue;
+                    float o[3], d[3];
+                    nrf_camera_ray(c, x + 0.5f, y + 0.5f, o, d);
+                    for (int a = 0; a < 3; a++) {
+                        float v = o[a] + ds->depth[i] * d[a];
+                        r->box[a] = fminf(r->box[a], v), r->box[a + 3] = fmaxf(r->box[a + 3], v);
+                    }
+                }
+        }
+        if (!(r->box[0] <= r->box[3])) memset(r->box, 0, sizeof r->box);
     }
     char dir[4300];
     nrf_status st = NRF_OK;
@@ -313,6 +530,7 @@ void nrf_removal_free(nrf_removal *r) {
     free((void *)r->draw.mask);
     free(r->inp);
     free(r->inp_depth);
+    free(r->seen);
     free(r->active);
     free(r->u);
     memset(r, 0, sizeof *r);
@@ -326,6 +544,16 @@ void nrf_removal_target(const nrf_removal *r, int k, int x, int y, const float b
                         float *depth, float *weight, uint8_t *diffuse) {
     const nrf_dataset *ds = r->ds;
     size_t i = base_of(ds, k) + (size_t)y * ds->cams[k].w + x;
+    if (r->hole && r->hole[i] && r->seen && r->seen[i]) {
+        /* seen by other frames: supervised as an observation */
+        const uint8_t *p = r->inp + 4 * i;
+        float a = p[3] * (1.0f / 255.0f);
+        for (int c = 0; c < 3; c++) tgt[c] = p[c] * (1.0f / 255.0f) + (1.0f - a) * bg[c];
+        *depth = r->inp_depth ? r->inp_depth[i] : 0.0f;
+        *weight = 1.0f;
+        *diffuse = 0;
+        return;
+    }
     if (r->hole && r->hole[i] && r->inp) {
         const uint8_t *p = r->inp + 4 * i;
         float a = p[3] * (1.0f / 255.0f);

@@ -28,6 +28,8 @@ typedef struct {
     uint8_t *hole;    /* [n_pixels] 1: the (dilated) mask removes the pixel; NULL: no masks */
     uint8_t *inp;     /* [n_pixels][4] premultiplied RGBA inpaintings (remove_masked) */
     float *inp_depth; /* [n_pixels] their ray distances (0: none) or NULL */
+    uint8_t *seen;    /* [n_pixels] 1: a masked pixel filled from the other frames' depth, NULL */
+    float box[6];     /* min, max corner of what the frames see outside their masks (seen) */
     uint8_t *active;  /* [n] 1: frame k's masked region supervises */
     float *u, *u_m, *u_v, *u_g; /* [n] confidence parameters, their Adam moments and gradient */
     int64_t u_step;

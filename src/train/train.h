@@ -33,6 +33,8 @@ typedef struct {
                            (-1: the default, 4) */
     double filter_drop; /* fraction of the frames still supervising dropped each round (0: 0.15) */
     const char *inpaint_dir; /* cache of the computed inpaintings (NULL: OUT/inpaint) */
+    int no_reproject; /* 1: masked pixels other frames see (by their depth) are inpainted in 2D
+                         like the rest instead of filled from those frames */
 } nrf_supervision;
 
 typedef struct {
