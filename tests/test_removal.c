@@ -1,6 +1,7 @@
 /* Object removal: depth maps in (16-bit PNG and .npy, round trip through the loaders, hostile
  * files refused with one line naming them), the masked-region metrics against a direct
- * computation, and the removal scene end to end (the full method against a masked NeRF inside
+ * computation, the masked pixels filled from the other frames' depth against the scene without
+ * the object, and the removal scene end to end (the full method against a masked NeRF inside
  * the masks of the test views). */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -18,6 +19,7 @@
 #include "scene/extras.h"
 #include "scene/load.h"
 #include "scene/synth.h"
+#include "train/removal.h"
 
 #include <cjson/cJSON.h>
 #include <ftw.h>
@@ -305,6 +307,84 @@ static void test_region_metrics(void **state) {
     assert_true(isnan(nrf_psnr_region(a, b, w, h, sel)));
 }
 
+/* PSNR (composited on white) of the premultiplied RGBA a against b over the pixels sel marks. */
+static double psnr_sel(const uint8_t *a, const uint8_t *b, const uint8_t *sel, size_t n) {
+    double se = 0;
+    size_t cnt = 0;
+    for (size_t i = 0; i < n; i++) {
+        if (!sel[i]) continue;
+        for (int c = 0; c < 3; c++) {
+            double x = (a[4 * i + c] + 255 - a[4 * i + 3]) / 255.0;
+            double y = (b[4 * i + c] + 255 - b[4 * i + 3]) / 255.0;
+            se += (x - y) * (x - y);
+        }
+        cnt += 3;
+    }
+    return cnt ? -10 * log10(se / (double)cnt) : NAN;
+}
+
+/* The masked pixels that other frames see (train/removal.c seen_fill), on the removal scene at
+ * 64x64 with 24 training views: filled from the other frames' depth, they match the training
+ * views rendered without the column far better than PatchMatch's fill of the same pixels (today
+ * 60% of the masked pixels, 23.9 dB against 10.4 dB), and the cache gives them back as made. */
+static void test_reprojection(void **state) {
+    (void)state;
+    char with[512], without[512], run[512];
+    path_in(with, sizeof with, "rp_with");
+    path_in(without, sizeof without, "rp_without");
+    path_in(run, sizeof run, "rp_run");
+    nrf_synth_opts so;
+    nrf_synth_opts_default(&so);
+    so.width = so.height = 64;
+    so.n_train = 24, so.n_val = 0, so.n_test = 1;
+    so.arc_deg = 100;
+    so.extra_object = 1;
+    assert_int_equal(nrf_mkdirs(with), NRF_OK);
+    assert_int_equal(nrf_synth_write(with, &so), NRF_OK);
+    so.extra_object = 2;
+    assert_int_equal(nrf_mkdirs(without), NRF_OK);
+    assert_int_equal(nrf_synth_write(without, &so), NRF_OK);
+    nrf_load_opts lo;
+    nrf_load_opts_default(&lo);
+    lo.split = "train";
+    nrf_dataset ds, truth;
+    assert_int_equal(nrf_dataset_load(&ds, with, &lo), NRF_OK);
+    assert_int_equal(nrf_dataset_load(&truth, without, &lo), NRF_OK);
+    assert_int_equal(ds.n_pixels, truth.n_pixels);
+    nrf_supervision sup;
+    memset(&sup, 0, sizeof sup);
+    sup.remove_masked = 1;
+    sup.filter_rounds = -1;
+    nrf_removal a, b, c;
+    assert_int_equal(nrf_removal_init(&a, &ds, &sup, run), NRF_OK);
+    assert_non_null(a.seen);
+    size_t np = ds.n_pixels, nh = 0, ns = 0;
+    for (size_t i = 0; i < np; i++) nh += a.hole[i] != 0, ns += a.seen[i] != 0;
+    /* again from the cache: the same fill */
+    assert_int_equal(nrf_removal_init(&c, &ds, &sup, run), NRF_OK);
+    assert_memory_equal(a.seen, c.seen, np);
+    assert_memory_equal(a.inp, c.inp, np * 4);
+    nrf_removal_free(&c);
+    sup.no_reproject = 1;
+    char run2[600];
+    snprintf(run2, sizeof run2, "%s_2d", run);
+    assert_int_equal(nrf_removal_init(&b, &ds, &sup, run2), NRF_OK);
+    assert_null(b.seen);
+    double ps = psnr_sel(a.inp, truth.pixels, a.seen, np);
+    double pb = psnr_sel(b.inp, truth.pixels, a.seen, np);
+    fprintf(stderr,
+            "reprojection: %.1f%% of the %zu masked pixels seen by other frames; there %.2f dB "
+            "against the scene without the column (PatchMatch alone %.2f dB)\n",
+            100.0 * (double)ns / (double)nh, nh, ps, pb);
+    assert_true(ns > nh / 3);
+    assert_true(ps > 20.0);
+    assert_true(ps > pb + 6.0);
+    nrf_removal_free(&a);
+    nrf_removal_free(&b);
+    nrf_dataset_free(&ds);
+    nrf_dataset_free(&truth);
+}
+
 /* The removal scene end to end at 64x64 (nerfc demo --removal, masked NeRF and the full method, a
  * fixed step count): the scene's column covers 5-15% of the training pixels, both variants train
  * and are scored inside and outside the masks. No floor on the full method's advantage yet: on
@@ -345,7 +425,7 @@ int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_depth_roundtrip),     cmocka_unit_test(test_depth_hostile),
         cmocka_unit_test(test_depth_in_transforms), cmocka_unit_test(test_region_metrics),
-        cmocka_unit_test(test_removal_end_to_end),
+        cmocka_unit_test(test_reprojection),        cmocka_unit_test(test_removal_end_to_end),
     };
     return nrf_run_tests(tests, setup, teardown);
 }

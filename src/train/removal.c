@@ -14,7 +14,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define CACHE_VERSION 3
+#define CACHE_VERSION 4
 
 /* Reprojection (seen_fill): a point carried from another frame lands on a masked pixel when it
  * lies beyond the masked surface by more than REPROJ_FRONT of its distance; the points within
@@ -80,10 +80,14 @@ static uint64_t cache_key(const nrf_removal *r) {
  * depth outside another frame's mask is carried to its 3D point and projected into frame k; where
  * it lands on a masked pixel behind the masked surface (the object), the nearest such points
  * (a z-buffer with a tolerance) give the pixel's colour (premultiplied RGBA, opaque) and ray
- * distance. Sets seen [np] to 1 on the pixels filled; zb [np], acc [np][5] are scratch. Pinhole
- * frames only (a distorted frame neither gives nor takes). Returns the count filled. */
+ * distance. A masked pixel whose ray, behind the masked surface and within the box of what the
+ * frames see, is seen through by another frame all along is empty (transparent, no depth); for
+ * the others t_free [np] gets the distance up to which the ray is so seen through (the nearest a
+ * surface there can be). Sets seen [np] to 1 on the pixels filled; zb [np], acc [np][5] are
+ * scratch. Pinhole frames only (a distorted frame neither gives nor takes). Returns the count
+ * filled. */
 static size_t seen_fill(const nrf_removal *r, int k, uint8_t *out, float *dst_depth, uint8_t *seen,
-                        float *zb, float *acc) {
+                        float *zb, float *acc, float *t_free) {
     const nrf_dataset *ds = r->ds;
     const nrf_camera *ck = &ds->cams[k];
     int w = ck->w, h = ck->h;
@@ -91,6 +95,7 @@ static size_t seen_fill(const nrf_removal *r, int k, uint8_t *out, float *dst_de
     const uint8_t *hole = r->hole + bk;
     const float *dk = ds->depth + bk;
     memset(seen, 0, np);
+    memset(t_free, 0, sizeof(float) * np);
     if (ck->model) return 0;
     for (size_t i = 0; i < np; i++) zb[i] = INFINITY;
     memset(acc, 0, sizeof(float) * 5 * np);
@@ -179,7 +184,8 @@ static size_t seen_fill(const nrf_removal *r, int k, uint8_t *out, float *dst_de
             }
             if (dk[p] > 0 && dk[p] > t0) t0 = dk[p];
             int free_all = 1;
-            for (float t = t0 + 0.5f * step; t < t1 && free_all; t += step) {
+            float t = t0 + 0.5f * step;
+            for (; t < t1 && free_all; t += step) {
                 float X[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
                 free_all = 0;
                 for (int jj = 0; jj < ds->n && !free_all; jj++) {
@@ -203,7 +209,10 @@ static size_t seen_fill(const nrf_removal *r, int k, uint8_t *out, float *dst_de
                         free_all = 1;
                 }
             }
-            if (!free_all) continue;
+            if (!free_all) {
+                t_free[p] = t - 1.5f * step; /* the last sample seen through */
+                continue;
+            }
             seen[p] = 1;
             filled++;
             memset(out + 4 * p, 0, 4);
@@ -228,16 +237,19 @@ static nrf_status inpaint_frame(nrf_removal *r, int k) {
     if (r->seen) memset(r->seen + b, 0, np);
     if (nh == 0) return NRF_OK;
     int given = ds->given ? ds->given[k] : 0;
-    float *img = malloc(sizeof(float) * np * 6);
+    float *img = malloc(sizeof(float) * np * 7);
     uint8_t *unknown = malloc(np * 2);
     nrf_status st = img && unknown ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory");
     uint8_t *hole = unknown ? unknown + np : NULL; /* what the 2D fills are left with */
     float *dst = r->inp_depth ? r->inp_depth + b : NULL;
+    /* img [6np, 7np): how far the rays of the pixels left are seen through (kept to the end) */
+    float *t_free = img ? img + 6 * np : NULL;
+    if (t_free) memset(t_free, 0, sizeof(float) * np);
     if (st == NRF_OK) {
         memcpy(hole, hole0, np);
         if (r->seen && !(given & 1)) {
             /* scratch: img holds [np] z-buffer then [np][5] sums */
-            size_t filled = seen_fill(r, k, out, dst, r->seen + b, img, img + np);
+            size_t filled = seen_fill(r, k, out, dst, r->seen + b, img, img + np, t_free);
             for (size_t i = 0; i < np; i++)
                 if (r->seen[b + i]) hole[i] = 0;
             nh -= filled;
@@ -292,8 +304,9 @@ static nrf_status inpaint_frame(nrf_removal *r, int k) {
                     int surf = out[4 * i + 3] >= 128;
                     if (!hole0[i])
                         dst[i] = src[i];
-                    else if (hole[i])
-                        dst[i] = known && surf && img[i] > 0 ? len / img[i] : 0.0f;
+                    else if (hole[i]) /* no nearer than the space other frames see through */
+                        dst[i] =
+                            known && surf && img[i] > 0 ? fmaxf(len / img[i], t_free[i]) : 0.0f;
                 }
         }
     }
@@ -442,8 +455,14 @@ static nrf_status inpaint_all(nrf_removal *r, const char *dir) {
     snprintf(text, sizeof text, "{\"version\":%d,\"key\":\"%s\",\"frames\":%d}\n", CACHE_VERSION,
              key, ds->n);
     NRF_TRY(nrf_write_file_atomic(meta, text, strlen(text)));
-    nrf_log("inpaintings: %d frames in %.1fs (PatchMatch colour%s), cached in %s", done,
-            nrf_now() - t0, r->inp_depth ? ", harmonic inverse depth" : "", dir);
+    size_t nhole = 0, nseen = 0;
+    for (size_t i = 0; i < ds->n_pixels; i++) nhole += r->hole[i] != 0;
+    if (r->seen)
+        for (size_t i = 0; i < ds->n_pixels; i++) nseen += r->seen[i] != 0;
+    nrf_log("inpaintings: %d frames in %.1fs (%.1f%% of the masked pixels from what the other "
+            "frames see, the rest PatchMatch colour%s), cached in %s",
+            done, nrf_now() - t0, nhole ? 100.0 * (double)nseen / (double)nhole : 0.0,
+            r->inp_depth ? ", harmonic inverse depth" : "", dir);
     return NRF_OK;
 }
 
@@ -615,8 +634,8 @@ int nrf_removal_filter(nrf_removal *r, double progress) {
         int k = (int)order[2 * j + 1];
         r->active[k] = 0;
         size_t b = base_of(ds, k), np = (size_t)ds->cams[k].w * ds->cams[k].h;
-        for (size_t i = 0; i < np; i++)
-            if (r->hole[b + i]) drawm[b + i] = 0;
+        for (size_t i = 0; i < np; i++) /* the pixels seen by other frames stay */
+            if (r->hole[b + i] && !(r->seen && r->seen[b + i])) drawm[b + i] = 0;
     }
     r->n_active = cand - (drop > 0 ? drop : 0);
     nrf_log("filtering round %d of %d: %d frames with the lowest confidence (<= %.3f) stop "

@@ -3,7 +3,13 @@
  * (colour with inpaint/inpaint.h's PatchMatch, depth with its harmonic fill of inverse depth;
  * or the user's inpaintings, inpaint_path / inpaint_depth_path), and the masked pixels are
  * supervised by those inpaintings, on the view-independent colour where the field has one,
- * weighted by a learned confidence per frame:
+ * weighted by a learned confidence per frame. With depth, the masked pixels that other frames see
+ * come first (unless no_reproject): the other frames' pixels outside their masks, carried to 3D by
+ * their depth and projected into the frame behind the masked surface, fill them (colour and
+ * distance, a z-buffer), and a masked pixel whose ray the other frames see through everywhere is
+ * empty; those pixels (seen) are supervised as observations, weight 1 on the colour; the 2D
+ * inpainting fills the rest, with its depth kept beyond what other frames see through. The
+ * 2D-inpainted pixels weigh
  *     L_k = c_k mean_masked |C - C_inpaint|^2  +  lambda u_k,    c_k = exp(-u_k), u_k >= 0,
  * (lambda = 0.005, the thesis's lambda_reg): the minimum over u_k is c_k = min(1, lambda / mse_k),
  * so frames whose inpaintings disagree with what the others make of the scene weigh less.
