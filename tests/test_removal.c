@@ -325,8 +325,9 @@ static double psnr_sel(const uint8_t *a, const uint8_t *b, const uint8_t *sel, s
 
 /* The masked pixels that other frames see (train/removal.c seen_fill), on the removal scene at
  * 64x64 with 24 training views: filled from the other frames' depth, they match the training
- * views rendered without the column far better than PatchMatch's fill of the same pixels, and
- * the cache gives them back as made. */
+ * views rendered without the column far better than PatchMatch's fill of the same pixels (today
+ * 57.7% of the 6106 masked pixels, 21.21 dB against 12.10 dB; floors 20%, 18 dB, +3 dB), and the
+ * cache gives them back as made. */
 static void test_reprojection(void **state) {
     (void)state;
     char with[512], without[512], run[512];
