@@ -23,28 +23,80 @@
 void nrf_baked_free(nrf_baked *b) {
     nrf_free(b->index);
     nrf_free(b->atlas);
-    free(b->macro);
+    free(b->dist);
+    free(b->occ);
     b->index = NULL;
     b->atlas = NULL;
-    b->macro = NULL;
+    b->dist = NULL;
+    b->occ = NULL;
     b->nb = 0;
 }
 
-#define MACRO 4 /* blocks per macro cell side */
+/* dst = the minimum of src over each block and its two neighbours along one axis. */
+static void min3(const uint8_t *src, uint8_t *dst, size_t n, size_t stride, int rb) {
+    for (size_t i = 0; i < n; i++) {
+        int c = (int)(i / stride % (size_t)rb);
+        uint8_t m = src[i];
+        if (c > 0 && src[i - stride] < m) m = src[i - stride];
+        if (c < rb - 1 && src[i + stride] < m) m = src[i + stride];
+        dst[i] = m;
+    }
+}
+
+/* Chebyshev distance in blocks to the nearest occupied block, capped at NRF_BAKED_DIST_MAX:
+ * rounds of "one more than the least over the 3^3 neighbourhood" (separable). */
+static void block_distance(const uint32_t *index, int rb, uint8_t *dist, uint8_t *t1, uint8_t *t2) {
+    size_t n = (size_t)rb * rb * rb;
+    for (size_t i = 0; i < n; i++) dist[i] = index[i] == NRF_BAKED_EMPTY ? NRF_BAKED_DIST_MAX : 0;
+    for (int r = 1; r < NRF_BAKED_DIST_MAX; r++) {
+        min3(dist, t1, n, 1, rb);
+        min3(t1, t2, n, (size_t)rb, rb);
+        min3(t2, t1, n, (size_t)rb * rb, rb);
+        int changed = 0;
+        for (size_t i = 0; i < n; i++)
+            if (t1[i] + 1 < dist[i]) dist[i] = (uint8_t)(t1[i] + 1), changed = 1;
+        if (!changed) break;
+    }
+}
+
+/* Bit gx + 4 gy + 16 gz for the group of cells [2g, 2g + 2)^3 whose corners (lattice points
+ * [2g, 2g + 2]^3) hold any density. */
+static uint64_t block_occupancy(const uint8_t *blk) {
+    uint64_t m = 0;
+    for (int g = 0; g < 64; g++) {
+        int gx = 2 * (g & 3), gy = 2 * (g >> 2 & 3), gz = 2 * (g >> 4), any = 0;
+        for (int z = gz; z <= gz + 2 && !any; z++)
+            for (int y = gy; y <= gy + 2 && !any; y++)
+                for (int x = gx; x <= gx + 2; x++)
+                    any |= blk[((z * NRF_BAKED_BP + y) * NRF_BAKED_BP + x) * NRF_BAKED_CH];
+        if (any) m |= (uint64_t)1 << g;
+    }
+    return m;
+}
 
 nrf_status nrf_baked_prepare(nrf_baked *b) {
     nrf_baked_set_lut(b);
-    int rb = b->res / NRF_BAKED_BLOCK, mr = (rb + MACRO - 1) / MACRO;
-    free(b->macro);
-    b->macro = calloc((size_t)mr * mr * mr, 1);
-    if (!b->macro) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
-    b->mres = mr;
+    int rb = b->res / NRF_BAKED_BLOCK;
+    size_t n = (size_t)rb * rb * rb;
+    free(b->dist);
+    free(b->occ);
+    b->dist = malloc(n);
+    b->occ = malloc(sizeof(uint64_t) * (size_t)(b->nb > 0 ? b->nb : 1));
+    uint8_t *t1 = malloc(n), *t2 = malloc(n);
+    if (!b->dist || !b->occ || !t1 || !t2) {
+        free(t1), free(t2);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    }
+    block_distance(b->index, rb, b->dist, t1, t2);
+    free(t1), free(t2);
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < b->nb; i++)
+        b->occ[i] = block_occupancy(b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES);
     int lo[3] = {rb, rb, rb}, hi[3] = {-1, -1, -1};
     for (int z = 0; z < rb; z++)
         for (int y = 0; y < rb; y++)
             for (int x = 0; x < rb; x++) {
                 if (b->index[((size_t)z * rb + y) * rb + x] == NRF_BAKED_EMPTY) continue;
-                b->macro[((size_t)(z / MACRO) * mr + y / MACRO) * mr + x / MACRO] = 1;
                 int c[3] = {x, y, z};
                 for (int k = 0; k < 3; k++) {
                     if (c[k] < lo[k]) lo[k] = c[k];
@@ -127,10 +179,9 @@ static inline float cell_sigma(const nrf_baked *b, const uint8_t *p, const float
     return s;
 }
 
-float nrf_baked_lookup_ref(const nrf_baked *b, const float g[3], float ch[7]) {
-    float f[3];
-    const uint8_t *p = cell_of(b, g, f);
-    float s = p ? cell_sigma(b, p, f) : 0;
+/* The trilinear lookup in the cell whose corner (0,0,0) is p, at fractions f. */
+static float cell_ref(const nrf_baked *b, const uint8_t *p, const float f[3], float ch[7]) {
+    float s = cell_sigma(b, p, f);
     for (int c = 0; c < 7; c++) ch[c] = 0;
     if (!(s > 0)) return 0;
     for (int j = 0; j < 8; j++) {
@@ -143,11 +194,17 @@ float nrf_baked_lookup_ref(const nrf_baked *b, const float g[3], float ch[7]) {
     return s;
 }
 
-/* Two x-adjacent corners (16 bytes) per zmm, weighted [1 - fx | fx] * wy wz. */
-T512 static float lookup_avx512(const nrf_baked *b, const float g[3], float ch[7]) {
+float nrf_baked_lookup_ref(const nrf_baked *b, const float g[3], float ch[7]) {
     float f[3];
     const uint8_t *p = cell_of(b, g, f);
-    float s = p ? cell_sigma(b, p, f) : 0;
+    if (p) return cell_ref(b, p, f, ch);
+    for (int c = 0; c < 7; c++) ch[c] = 0;
+    return 0;
+}
+
+/* Two x-adjacent corners (16 bytes) per zmm, weighted [1 - fx | fx] * wy wz. */
+T512 static float cell_avx512(const nrf_baked *b, const uint8_t *p, const float f[3], float ch[7]) {
+    float s = cell_sigma(b, p, f);
     if (!(s > 0)) {
         for (int c = 0; c < 7; c++) ch[c] = 0;
         return 0;
@@ -166,6 +223,14 @@ T512 static float lookup_avx512(const nrf_baked *b, const float g[3], float ch[7
     _mm256_storeu_ps(t, h);
     memcpy(ch, t + 1, sizeof(float) * 7);
     return s;
+}
+
+T512 static float lookup_avx512(const nrf_baked *b, const float g[3], float ch[7]) {
+    float f[3];
+    const uint8_t *p = cell_of(b, g, f);
+    if (p) return cell_avx512(b, p, f, ch);
+    for (int c = 0; c < 7; c++) ch[c] = 0;
+    return 0;
 }
 
 float nrf_baked_lookup(const nrf_baked *b, const float g[3], float ch[7]) {
@@ -260,78 +325,138 @@ static int box_range(const float g0[3], const float gd[3], const float lo[3], co
     return a < z;
 }
 
-/* One ray: T (transmittance left), acc [7] (weighted colour channels), depth (weighted t). */
-static void march_bounded(const nrf_baked *b, lookup_fn look, const float o[3], const float d[3],
-                          float *T_out, float acc[7], float *depth) {
-    float R = (float)b->res, g0[3], gd[3], gl = 0;
+/* The 8 groups of 2^3 cells of the 4^3-cell quarter at group (0,0,0) of a block's mask. */
+#define QUARTER 0x330033ull
+
+/* A ray of the bounded march in lattice cells: g0 + t gd, samples on t (a step dt apart)
+ * until t1; T (transmittance left), acc [7] (weighted colour channels), dep (weighted t). */
+typedef struct {
+    float g0[3], gd[3], inv[3], t, t1, dt, idt, T, acc[7], dep;
+} ray_state;
+
+/* Sets up the ray from o, d (the field's space); 0 when it misses the occupied blocks. */
+static int ray_begin(const nrf_baked *b, const float o[3], const float d[3], ray_state *r) {
+    float R = (float)b->res, gl = 0;
     for (int k = 0; k < 3; k++) {
         float sc = R / (b->aabb[k + 3] - b->aabb[k]);
-        g0[k] = (o[k] - b->aabb[k]) * sc;
-        gd[k] = d[k] * sc;
-        gl += gd[k] * gd[k];
+        r->g0[k] = (o[k] - b->aabb[k]) * sc;
+        r->gd[k] = d[k] * sc;
+        r->inv[k] = r->gd[k] != 0 ? 1.0f / r->gd[k] : 0;
+        gl += r->gd[k] * r->gd[k];
     }
-    float T = 1, dep = 0, t0 = b->near, t1 = b->far, zero[3] = {0, 0, 0}, full[3] = {R, R, R};
-    for (int c = 0; c < 7; c++) acc[c] = 0;
+    r->T = 1, r->dep = 0;
+    for (int c = 0; c < 7; c++) r->acc[c] = 0;
+    float t0 = b->near, t1 = b->far, zero[3] = {0, 0, 0}, full[3] = {R, R, R};
     /* samples sit on t0 + (k + 1/2) dt for the whole lattice box (the page's positions), but
      * start where the box of the occupied blocks begins */
     float u0 = t0, u1 = t1;
-    if (box_range(g0, gd, zero, full, &t0, &t1) &&
-        box_range(g0, gd, b->occ_lo, b->occ_hi, &u0, &u1)) {
-        float dt = b->step / sqrtf(gl), ts = t0 + 0.5f * dt;
-        int rb = b->res / NRF_BAKED_BLOCK, mr = b->mres;
-        float t = ts;
-        if (u0 > t) t = ts + dt * ceilf((u0 - ts) / dt);
-        if (u1 < t1) t1 = u1;
-        while (t < t1) {
-            float g[3] = {g0[0] + t * gd[0], g0[1] + t * gd[1], g0[2] + t * gd[2]};
-            int bc[3], size = NRF_BAKED_BLOCK;
-            for (int k = 0; k < 3; k++) {
-                int i = (int)(g[k] * (1.0f / NRF_BAKED_BLOCK));
-                bc[k] = i < 0 ? 0 : i >= rb ? rb - 1 : i;
-            }
-            int empty = 0;
-            if (!b->macro[((size_t)(bc[2] / MACRO) * mr + bc[1] / MACRO) * mr + bc[0] / MACRO]) {
-                for (int k = 0; k < 3; k++) bc[k] /= MACRO; /* a whole empty macro cell */
-                size = NRF_BAKED_BLOCK * MACRO;
-                empty = 1;
-            } else {
-                empty = b->index[((size_t)bc[2] * rb + bc[1]) * rb + bc[0]] == NRF_BAKED_EMPTY;
-            }
-            if (empty) {
-                /* to where the ray leaves this cell, on the lattice of steps */
-                float te = t1;
-                for (int k = 0; k < 3; k++) {
-                    if (gd[k] > 0) {
-                        float e = ((float)(bc[k] + 1) * size - g0[k]) / gd[k];
-                        if (e < te) te = e;
-                    } else if (gd[k] < 0) {
-                        float e = ((float)bc[k] * size - g0[k]) / gd[k];
-                        if (e < te) te = e;
-                    }
-                }
-                float nt = t + dt * ceilf((te - t) / dt);
-                t = nt > t ? nt : t + dt;
-                continue;
-            }
-            float ch[7], s = look(b, g, ch);
+    if (!box_range(r->g0, r->gd, zero, full, &t0, &t1) ||
+        !box_range(r->g0, r->gd, b->occ_lo, b->occ_hi, &u0, &u1))
+        return 0;
+    float dt = b->step / sqrtf(gl), ts = t0 + 0.5f * dt;
+    r->dt = dt, r->idt = 1.0f / dt;
+    r->t = u0 > ts ? ts + dt * ceilf((u0 - ts) / dt) : ts;
+    r->t1 = u1 < t1 ? u1 : t1;
+    return r->t < r->t1;
+}
+
+/* The 8 groups of 2^3 cells of the 4^3-cell quarter at group (0,0,0) of a block's mask. */
+#define QUARTER 0x330033ull
+
+/* One step of a ray; 0 once it is done. A step either samples or jumps to the first step past
+ * the largest empty box around the sample: the cube of empty blocks that its block's distance
+ * gives, or an empty block, quarter or group of 2^3 cells of an occupied block (its mask). */
+static inline int ray_step(const nrf_baked *b, int simd, ray_state *r, float *wmax) {
+    float t = r->t, R = (float)b->res;
+    int Ri = b->res, rb = Ri / NRF_BAKED_BLOCK, c[3];
+    float f[3];
+    for (int k = 0; k < 3; k++) {
+        float x = r->g0[k] + t * r->gd[k];
+        x = x < 0 ? 0 : x > R ? R : x;
+        int i = (int)x;
+        if (i >= Ri) i = Ri - 1;
+        c[k] = i;
+        f[k] = x - (float)i;
+    }
+    size_t bi = ((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3);
+    int lo[3], size, dd = b->dist[bi];
+    if (dd) { /* the cube of 2 dd - 1 empty blocks around this one */
+        for (int k = 0; k < 3; k++) lo[k] = ((c[k] >> 3) - (dd - 1)) * NRF_BAKED_BLOCK;
+        size = (2 * dd - 1) * NRF_BAKED_BLOCK;
+    } else {
+        uint32_t blk = b->index[bi];
+        uint64_t m = b->occ[blk];
+        int gx = c[0] >> 1 & 3, gy = c[1] >> 1 & 3, gz = c[2] >> 1 & 3;
+        if (m >> (gx + 4 * gy + 16 * gz) & 1) {
+            const uint8_t *p =
+                b->atlas + (size_t)blk * NRF_BAKED_BLOCK_BYTES +
+                ((size_t)(((c[2] & 7) * NRF_BAKED_BP + (c[1] & 7)) * NRF_BAKED_BP + (c[0] & 7))) *
+                    NRF_BAKED_CH;
+            float ch[7], s = simd ? cell_avx512(b, p, f, ch) : cell_ref(b, p, f, ch);
             if (s > 0) {
-                float alpha = 1.0f - expf(-s * dt), w = T * alpha;
-                for (int c = 0; c < 7; c++) acc[c] += w * ch[c];
-                dep += w * t;
-                T *= 1.0f - alpha;
-                if (T < T_FLOOR) break;
+                float alpha = 1.0f - expf(-s * r->dt), w = r->T * alpha;
+                for (int k = 0; k < 7; k++) r->acc[k] += w * ch[k];
+                r->dep += w * t;
+                r->T *= 1.0f - alpha;
+                if (wmax && w > wmax[blk]) wmax[blk] = w;
+                if (r->T < T_FLOOR) return 0;
             }
-            t += dt;
+            r->t = t + r->dt;
+            return r->t < r->t1;
+        }
+        int sh = (gx >> 1) * 2 + (gy >> 1) * 8 + (gz >> 1) * 32;
+        size = !m ? 8 : !(m & (QUARTER << sh)) ? 4 : 2;
+        for (int k = 0; k < 3; k++) lo[k] = c[k] & ~(size - 1);
+    }
+    /* to where the ray leaves the box, on the lattice of steps */
+    float te = r->t1;
+    for (int k = 0; k < 3; k++) {
+        if (r->gd[k] == 0) continue;
+        float e = ((float)(r->gd[k] > 0 ? lo[k] + size : lo[k]) - r->g0[k]) * r->inv[k];
+        if (e < te) te = e;
+    }
+    float x = (te - t) * r->idt;
+    int k = (int)x;
+    k += (float)k < x; /* ceil */
+    r->t = t + r->dt * (float)(k > 1 ? k : 1);
+    return r->t < r->t1;
+}
+
+#define LANES 8 /* rays marched together: independent steps overlap in the CPU */
+
+/* n rays of a bounded scene -> T [n], acc [n][7], dep [n]; with wmax [nb], the largest
+ * sample weight of each atlas block raised to the rays' weights there. */
+static void march_bounded(const nrf_baked *b, int simd, int n, const float *o, const float *d,
+                          float *T, float (*acc)[7], float *dep, float *wmax) {
+    ray_state lane[LANES];
+    int who[LANES], next = 0, live = 0;
+    for (;;) {
+        /* refill the free lanes; a ray that misses everything is finished at once */
+        while (live < LANES && next < n) {
+            int r = next++;
+            if (ray_begin(b, o + 3 * (size_t)r, d + 3 * (size_t)r, &lane[live])) {
+                who[live++] = r;
+            } else {
+                T[r] = 1, dep[r] = 0;
+                for (int c = 0; c < 7; c++) acc[r][c] = 0;
+            }
+        }
+        if (!live) break;
+        for (int l = 0; l < live; l++) {
+            if (ray_step(b, simd, &lane[l], wmax)) continue;
+            int r = who[l];
+            T[r] = lane[l].T, dep[r] = lane[l].dep;
+            memcpy(acc[r], lane[l].acc, sizeof acc[r]);
+            lane[l] = lane[--live], who[l] = who[live]; /* the last lane takes its place */
+            l--;
         }
     }
-    *T_out = T;
-    *depth = dep;
 }
 
 /* Contracted space: the step in cells stays about b->step, so it grows in distance with the
  * contraction's stretch (|y|^2 outside the inner box). */
 static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3], const float d[3],
-                             float *T_out, float acc[7], float *depth) {
+                             float *T_out, float acc[7], float *depth, float *wmax) {
     float R = (float)b->res, hmin = 1e30f;
     for (int k = 0; k < 3; k++) {
         float h = 2.0f * (b->aabb[k + 3] - b->aabb[k]) / R; /* a cell of the inner box */
@@ -353,6 +478,12 @@ static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3
         float s = look(b, g, ch);
         if (s > 0) {
             float alpha = 1.0f - expf(-s * dt), w = T * alpha;
+            if (wmax) {
+                float f[3];
+                const uint8_t *p = cell_of(b, g, f);
+                size_t blk = (size_t)(p - b->atlas) / NRF_BAKED_BLOCK_BYTES;
+                if (w > wmax[blk]) wmax[blk] = w;
+            }
             for (int c = 0; c < 7; c++) acc[c] += w * ch[c];
             dep += w * t;
             T *= 1.0f - alpha;
@@ -366,7 +497,8 @@ static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3
 
 nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const float *d,
                             const float bg[3], float *rgb, float *depth, float *opacity) {
-    lookup_fn look = nrf_cpu_simd() >= NRF_SIMD_AVX512 ? lookup_avx512 : nrf_baked_lookup_ref;
+    int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512;
+    lookup_fn look = simd ? lookup_avx512 : nrf_baked_lookup_ref;
     int tasks = (n + RAYS_PER_TASK - 1) / RAYS_PER_TASK;
 #pragma omp parallel for schedule(dynamic, 4)
     for (int tk = 0; tk < tasks; tk++) {
@@ -374,13 +506,17 @@ nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const flo
         float dif[3 * RAYS_PER_TASK], ft[NRF_BAKE_FEAT * RAYS_PER_TASK], dr[3 * RAYS_PER_TASK];
         float sh[3 * RAYS_PER_TASK], op[RAYS_PER_TASK];
         int idx[RAYS_PER_TASK], m = 0;
+        float Tr[RAYS_PER_TASK], accr[RAYS_PER_TASK][7], depr[RAYS_PER_TASK];
+        if (b->contract)
+            for (int i = 0; i < cnt; i++)
+                march_contracted(b, look, o + 3 * (size_t)(r0 + i), d + 3 * (size_t)(r0 + i),
+                                 &Tr[i], accr[i], &depr[i], NULL);
+        else
+            march_bounded(b, simd, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0, Tr, accr, depr,
+                          NULL);
         for (int i = 0; i < cnt; i++) {
             int r = r0 + i;
-            float T, acc[7], dep;
-            if (b->contract)
-                march_contracted(b, look, o + 3 * (size_t)r, d + 3 * (size_t)r, &T, acc, &dep);
-            else
-                march_bounded(b, look, o + 3 * (size_t)r, d + 3 * (size_t)r, &T, acc, &dep);
+            float T = Tr[i], *acc = accr[i], dep = depr[i];
             float a = 1.0f - T;
             op[i] = a;
             if (depth) depth[r] = dep;
@@ -402,4 +538,38 @@ nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const flo
         }
     }
     return NRF_OK;
+}
+
+nrf_status nrf_baked_visibility(const nrf_baked *b, int n, const float *o, const float *d,
+                                float *wmax) {
+    int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512, nb = b->nb > 0 ? b->nb : 1, fail = 0;
+    lookup_fn look = simd ? lookup_avx512 : nrf_baked_lookup_ref;
+    for (int i = 0; i < b->nb; i++) wmax[i] = 0;
+    int tasks = (n + RAYS_PER_TASK - 1) / RAYS_PER_TASK;
+#pragma omp parallel
+    {
+        float *mine = calloc((size_t)nb, sizeof(float));
+        if (!mine) {
+#pragma omp atomic write
+            fail = 1;
+        }
+#pragma omp for schedule(dynamic, 4)
+        for (int tk = 0; tk < tasks; tk++) {
+            if (!mine) continue;
+            int r0 = tk * RAYS_PER_TASK, cnt = n - r0 < RAYS_PER_TASK ? n - r0 : RAYS_PER_TASK;
+            float Tr[RAYS_PER_TASK], accr[RAYS_PER_TASK][7], depr[RAYS_PER_TASK];
+            if (b->contract)
+                for (int i = 0; i < cnt; i++)
+                    march_contracted(b, look, o + 3 * (size_t)(r0 + i), d + 3 * (size_t)(r0 + i),
+                                     &Tr[i], accr[i], &depr[i], mine);
+            else
+                march_bounded(b, simd, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0, Tr, accr, depr,
+                              mine);
+        }
+#pragma omp critical
+        for (int i = 0; mine && i < b->nb; i++)
+            if (mine[i] > wmax[i]) wmax[i] = mine[i];
+        free(mine);
+    }
+    return fail ? nrf_fail(NRF_ERR_NOMEM, "out of memory") : NRF_OK;
 }

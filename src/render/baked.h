@@ -21,6 +21,7 @@
 #define NRF_BAKED_BLOCK_BYTES ((size_t)NRF_BAKED_PTS * NRF_BAKED_CH)
 #define NRF_BAKED_EMPTY 0xffffffffu
 #define NRF_BAKED_MAX_RES 2048
+#define NRF_BAKED_DIST_MAX 16
 
 typedef struct {
     int res;      /* cells per side of the lattice, a multiple of NRF_BAKED_BLOCK */
@@ -34,10 +35,13 @@ typedef struct {
     uint8_t *atlas;  /* [nb][9][9][9][8] (x fastest) */
     nrf_view_mlp mlp;
     float lut[256]; /* sigma of each code */
-    /* acceleration (nrf_baked_prepare): macro cells of 4^3 blocks, 1 where any block is
-     * occupied, and the box of the occupied blocks in cells */
-    uint8_t *macro;
-    int mres;
+    /* acceleration (nrf_baked_prepare): per block of the index the Chebyshev distance in
+     * blocks to the nearest occupied one (0: occupied; capped at NRF_BAKED_DIST_MAX), so the
+     * cube of 2 dist - 1 blocks around an empty one is empty; per atlas block a bit for each
+     * of its 4^3 groups of 2^3 cells, set where a corner of a cell in the group has density;
+     * the box of the occupied blocks in cells */
+    uint8_t *dist;
+    uint64_t *occ;
     float occ_lo[3], occ_hi[3];
 } nrf_baked;
 
@@ -65,5 +69,10 @@ void nrf_baked_shade(const nrf_view_mlp *v, int n, const float *diffuse, const f
  * depth [n], opacity [n] (either may be NULL). Parallel over rays. */
 nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const float *d,
                             const float bg[3], float *rgb, float *depth, float *opacity);
+
+/* The visibility of the atlas blocks from n rays (o, d unit [n][3], the field's space): per
+ * block the largest weight T alpha any ray gives a sample in it -> wmax [nb]. Parallel. */
+nrf_status nrf_baked_visibility(const nrf_baked *b, int n, const float *o, const float *d,
+                                float *wmax);
 
 #endif
