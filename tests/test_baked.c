@@ -246,6 +246,88 @@ static void test_baked_render_matches_neural(void **state) {
     nrf_model_free(&bm);
 }
 
+/* The march without any skipping: every step from the lattice box's entry looked up. */
+static void plain_render(const nrf_baked *b, int n, const float *o, const float *d, float *rgb) {
+    float R = (float)b->res;
+    for (int r = 0; r < n; r++) {
+        float g0[3], gd[3], gl = 0, t0 = b->near, t1 = b->far;
+        for (int k = 0; k < 3; k++) {
+            float sc = R / (b->aabb[k + 3] - b->aabb[k]);
+            g0[k] = (o[3 * r + k] - b->aabb[k]) * sc;
+            gd[k] = d[3 * r + k] * sc;
+            gl += gd[k] * gd[k];
+            if (gd[k] == 0) continue;
+            float ta = -g0[k] / gd[k], tb = (R - g0[k]) / gd[k];
+            if (ta > tb) {
+                float x = ta;
+                ta = tb, tb = x;
+            }
+            t0 = ta > t0 ? ta : t0;
+            t1 = tb < t1 ? tb : t1;
+        }
+        float T = 1, acc[7] = {0}, dt = b->step / sqrtf(gl);
+        for (float t = t0 + 0.5f * dt; t0 < t1 && t < t1; t += dt) {
+            float g[3] = {g0[0] + t * gd[0], g0[1] + t * gd[1], g0[2] + t * gd[2]}, ch[7];
+            float s = nrf_baked_lookup_ref(b, g, ch);
+            if (!(s > 0)) continue;
+            float alpha = 1.0f - expf(-s * dt);
+            for (int c = 0; c < 7; c++) acc[c] += T * alpha * ch[c];
+            T *= 1.0f - alpha;
+            if (T < 1e-3f) break;
+        }
+        float a = 1.0f - T, c[3] = {1, 1, 1};
+        if (a >= 1e-4f) {
+            for (int k = 0; k < 7; k++) acc[k] /= a;
+            nrf_view_mlp_eval(&b->mlp, acc, acc + 3, d + 3 * r, c);
+        }
+        for (int k = 0; k < 3; k++) rgb[3 * r + k] = a >= 1e-4f ? a * c[k] + (1 - a) : 1.0f;
+    }
+}
+
+static void camera_rays(const nrf_camera *cam, float *o, float *d) {
+    for (int y = 0; y < cam->h; y++)
+        for (int x = 0; x < cam->w; x++)
+            nrf_camera_ray(cam, x + 0.5f, y + 0.5f, o + 3 * (y * cam->w + x),
+                           d + 3 * (y * cam->w + x));
+}
+
+/* The renderer's empty-space skipping (block distances, occupancy bits, eight rays at once)
+ * changes no pixel against the plain march; visibility culling from the test views drops
+ * blocks and leaves those views' renders nearly unchanged. */
+static void test_skipping_and_culling(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {64, 1.0f, 0.01f};
+    nrf_baked b, c;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    bo.cull = 0.05f, bo.cams = g_test.cams, bo.ncams = g_test.n;
+    assert_int_equal(nrf_bake(&g_m, &bo, &c), NRF_OK);
+    const nrf_camera *cam = &g_test.cams[0];
+    int n = cam->w * cam->h;
+    float *o = malloc(sizeof(float) * 3 * n), *d = malloc(sizeof(float) * 3 * n),
+          *fast = malloc(sizeof(float) * 3 * n), *plain = malloc(sizeof(float) * 3 * n),
+          *culled = malloc(sizeof(float) * 3 * n), bg[3] = {1, 1, 1};
+    double max_e = 0, p_cull = 0;
+    for (int v = 0; v < g_test.n; v++) {
+        camera_rays(&g_test.cams[v], o, d);
+        assert_int_equal(nrf_baked_render(&b, n, o, d, bg, fast, NULL, NULL), NRF_OK);
+        plain_render(&b, n, o, d, plain);
+        for (int i = 0; i < 3 * n; i++) max_e = fmax(max_e, fabs(fast[i] - plain[i]));
+        assert_int_equal(nrf_baked_render(&c, n, o, d, bg, culled, NULL, NULL), NRF_OK);
+        p_cull += nrf_psnr(culled, fast, cam->w, cam->h) / g_test.n;
+    }
+    fprintf(stderr,
+            "skipping vs plain march: max pixel difference %.2e; culling kept %d of %d blocks, "
+            "%.2f dB against the full lattice\n",
+            max_e, c.nb, b.nb, p_cull);
+    /* 2026-12-18: see the line above */
+    assert_true(max_e < 2e-3);
+    assert_true(c.nb <= b.nb);
+    assert_true(p_cull > 35.0);
+    free(o), free(d), free(fast), free(plain), free(culled);
+    nrf_baked_free(&b);
+    nrf_baked_free(&c);
+}
+
 /* Broken assets: a block index past the atlas, a flipped byte (checksum), a truncation. */
 static void test_broken_assets_refused(void **state) {
     (void)state;
@@ -292,6 +374,7 @@ int main(void) {
         cmocka_unit_test(test_bake_matches_field_at_lattice_points),
         cmocka_unit_test(test_simd_matches_reference),
         cmocka_unit_test(test_baked_render_matches_neural),
+        cmocka_unit_test(test_skipping_and_culling),
         cmocka_unit_test(test_broken_assets_refused),
     };
     return nrf_run_tests(tests, setup, teardown);

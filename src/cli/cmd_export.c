@@ -299,8 +299,8 @@ static nrf_status write_page(const char *dir) {
 }
 
 static int export_baked(int argc, char **argv) {
-    const char *cmd = "export baked", *model = NULL, *out = NULL;
-    nrf_bake_opts bo = {512, 1.0f, 0.01f};
+    const char *cmd = "export baked", *model = NULL, *out = NULL, *data = NULL;
+    nrf_bake_opts bo = {512, 1.0f, 0.01f, 0.05f, NULL, 0};
     int threads = 0;
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file trained with --bakeable (required)"},
@@ -312,6 +312,12 @@ static int export_baked(int argc, char **argv) {
         {"--min-alpha", NRF_OPT_FLOAT, &bo.min_alpha, 1e-5, 0.5, "A",
          .help = "density giving less opacity than A over one step is stored as\n"
                  "empty space (default 0.01; lower keeps faint matter, costs blocks)"},
+        {"--data", NRF_OPT_PATH, &data,
+         .help = "the training views for --cull (default: the folder the model was\n"
+                 "trained on)"},
+        {"--cull", NRF_OPT_FLOAT, &bo.cull, 0, 1, "W",
+         .help = "drop the blocks to which no training pixel's ray gives a sample\n"
+                 "weight of W or more (default 0.05; 0: keep every block, no data needed)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
     nrf_cmd c = NRF_CMD(cmd, baked_usage, opts);
@@ -329,9 +335,34 @@ static int export_baked(int argc, char **argv) {
         return nrf_cli_error(cmd);
     nrf_model m;
     if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
+    /* the training views for visibility culling, in the model's frame as eval loads them */
+    nrf_dataset ds = {0};
+    if (bo.cull > 0) {
+        if (!data) data = m.data_dir[0] ? m.data_dir : NULL;
+        nrf_load_opts lo;
+        nrf_load_opts_default(&lo);
+        lo.split = "train";
+        lo.downscale = m.cfg.downscale > 0 ? m.cfg.downscale : 1;
+        lo.near = m.near;
+        lo.far = m.far;
+        nrf_cli_load_opts(&m.cfg, &lo);
+        nrf_cli_use_frame(&m, model, &lo);
+        if (!data || nrf_cli_load_dataset(&ds, data, &lo) != NRF_OK) {
+            if (!data)
+                nrf_fail(NRF_ERR_ARG,
+                         "%s: no training folder recorded: give --data DIR (the "
+                         "training views for --cull) or --cull 0",
+                         model);
+            nrf_model_free(&m);
+            return nrf_cli_error(cmd);
+        }
+        bo.cams = ds.cams, bo.ncams = ds.n;
+    }
     double t0 = nrf_now();
     nrf_baked b;
-    if (nrf_bake(&m, &bo, &b) != NRF_OK) {
+    nrf_status bs = nrf_bake(&m, &bo, &b);
+    nrf_dataset_free(&ds);
+    if (bs != NRF_OK) {
         nrf_model_free(&m);
         nrf_fail_prefix(NRF_ERR_ARG, "%s", model);
         return nrf_cli_error(cmd);

@@ -23,6 +23,58 @@ static float cell_world(const nrf_model *m, int res, int contract) {
     return h;
 }
 
+/* Visibility culling: every pixel ray of the cameras marched through the lattice; the blocks
+ * no ray gives a sample weight of at least o->cull are dropped (the atlas compacted in order,
+ * the index renumbered). */
+static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o) {
+    NRF_TRY(nrf_baked_prepare(b));
+    size_t maxpix = 0;
+    for (int k = 0; k < o->ncams; k++)
+        if ((size_t)o->cams[k].w * o->cams[k].h > maxpix)
+            maxpix = (size_t)o->cams[k].w * o->cams[k].h;
+    float *wmax = calloc((size_t)(b->nb > 0 ? b->nb : 1), sizeof(float));
+    float *ro = nrf_alloc(sizeof(float) * 3 * (maxpix ? maxpix : 1)),
+          *rd = nrf_alloc(sizeof(float) * 3 * (maxpix ? maxpix : 1));
+    nrf_status s = wmax && ro && rd ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory culling");
+    for (int k = 0; s == NRF_OK && k < o->ncams; k++) {
+        const nrf_camera *c = &o->cams[k];
+        int w = c->w;
+#pragma omp parallel for schedule(static)
+        for (int y = 0; y < c->h; y++)
+            for (int x = 0; x < w; x++) {
+                size_t i = (size_t)y * w + x;
+                nrf_camera_ray(c, (float)x + 0.5f, (float)y + 0.5f, ro + 3 * i, rd + 3 * i);
+            }
+        s = nrf_baked_visibility(b, w * c->h, ro, rd, wmax);
+    }
+    nrf_free(ro);
+    nrf_free(rd);
+    int nb = 0;
+    if (s == NRF_OK) {
+        uint32_t *map = malloc(sizeof(uint32_t) * (size_t)(b->nb > 0 ? b->nb : 1));
+        if (!map) s = nrf_fail(NRF_ERR_NOMEM, "out of memory culling");
+        for (int i = 0; map && i < b->nb; i++) {
+            map[i] = NRF_BAKED_EMPTY;
+            if (!(wmax[i] >= o->cull)) continue;
+            if (nb != i)
+                memmove(b->atlas + (size_t)nb * NRF_BAKED_BLOCK_BYTES,
+                        b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES, NRF_BAKED_BLOCK_BYTES);
+            map[i] = (uint32_t)nb++;
+        }
+        size_t rb = (size_t)(b->res / NRF_BAKED_BLOCK), nblk = rb * rb * rb;
+        for (size_t i = 0; map && i < nblk; i++)
+            if (b->index[i] != NRF_BAKED_EMPTY) b->index[i] = map[b->index[i]];
+        if (map) {
+            nrf_log("bake: %d of %d blocks seen by the %d cameras (weight >= %g)", nb, b->nb,
+                    o->ncams, (double)o->cull);
+            b->nb = nb;
+        }
+        free(map);
+    }
+    free(wmax);
+    return s;
+}
+
 nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) {
     const float *P;
     nrf_field *f = nrf_model_geometry_field(m, &P);
@@ -146,7 +198,15 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     nrf_free(out->atlas);
     out->atlas = atlas;
     out->nb = nb;
+    if (o->cull > 0 && o->ncams > 0) {
+        s = cull_blocks(out, o);
+        if (s != NRF_OK) {
+            nrf_baked_free(out);
+            return s;
+        }
+    }
     NRF_TRY(nrf_baked_prepare(out));
-    nrf_log("bake: %d blocks hold density (%.1f MB)", nb, (double)nb * NRF_BAKED_BLOCK_BYTES / 1e6);
+    nrf_log("bake: %d blocks hold density (%.1f MB)", out->nb,
+            (double)out->nb * NRF_BAKED_BLOCK_BYTES / 1e6);
     return NRF_OK;
 }

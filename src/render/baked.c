@@ -544,7 +544,6 @@ nrf_status nrf_baked_visibility(const nrf_baked *b, int n, const float *o, const
                                 float *wmax) {
     int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512, nb = b->nb > 0 ? b->nb : 1, fail = 0;
     lookup_fn look = simd ? lookup_avx512 : nrf_baked_lookup_ref;
-    for (int i = 0; i < b->nb; i++) wmax[i] = 0;
     int tasks = (n + RAYS_PER_TASK - 1) / RAYS_PER_TASK;
 #pragma omp parallel
     {

@@ -70,8 +70,9 @@ void nrf_baked_shade(const nrf_view_mlp *v, int n, const float *diffuse, const f
 nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const float *d,
                             const float bg[3], float *rgb, float *depth, float *opacity);
 
-/* The visibility of the atlas blocks from n rays (o, d unit [n][3], the field's space): per
- * block the largest weight T alpha any ray gives a sample in it -> wmax [nb]. Parallel. */
+/* The visibility of the atlas blocks from n rays (o, d unit [n][3], the field's space): each
+ * wmax [nb] is raised to the largest weight T alpha any of the rays gives a sample in that
+ * block. Parallel. */
 nrf_status nrf_baked_visibility(const nrf_baked *b, int n, const float *o, const float *d,
                                 float *wmax);
 
