@@ -91,7 +91,7 @@ static int teardown(void **state) {
  * quantisation: colours and features within half a level, density within half a log step. */
 static void test_bake_matches_field_at_lattice_points(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     assert_true(b.nb > 0);
@@ -147,7 +147,7 @@ static void test_simd_matches_reference(void **state) {
     if (nrf_cpu_simd() < NRF_SIMD_AVX512)
         NRF_SKIP("the AVX-512 baked kernels were not tested: this CPU (or NRF_SIMD) stops at %s",
                  nrf_simd_name(nrf_cpu_simd()));
-    nrf_bake_opts bo = {32, 1.0f, 0.01f};
+    nrf_bake_opts bo = {32, 1.0f, 0.01f, 0, NULL, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     nrf_rng rng;
@@ -205,7 +205,7 @@ static void truth(int v, float *rgb) {
  * neural model it came from, and close to the ground truth. */
 static void test_baked_render_matches_neural(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f};
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, NULL, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     nrf_config c = g_m.cfg;
@@ -296,7 +296,7 @@ static void camera_rays(const nrf_camera *cam, float *o, float *d) {
  * blocks and leaves those views' renders nearly unchanged. */
 static void test_skipping_and_culling(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0};
     nrf_baked b, c;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     bo.cull = 0.05f, bo.cams = g_test.cams, bo.ncams = g_test.n;
@@ -331,7 +331,7 @@ static void test_skipping_and_culling(void **state) {
 /* Broken assets: a block index past the atlas, a flipped byte (checksum), a truncation. */
 static void test_broken_assets_refused(void **state) {
     (void)state;
-    nrf_bake_opts bo = {16, 1.0f, 0.01f};
+    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     int first = -1;
