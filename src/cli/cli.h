@@ -76,6 +76,11 @@ nrf_status nrf_cli_load_dataset(nrf_dataset *ds, const char *dir, const nrf_load
  * option, NRF_FRAMES. */
 #define NRF_FRAMES "input|model"
 void nrf_cli_use_frame(const nrf_model *m, const char *model_path, nrf_load_opts *lo);
+/* The loading options that show a dataset as model m (file model_path) saw it in training: the
+ * split, downscale (> 0; else the model's), the model's near and far, its stored scene options
+ * and its frame (nrf_cli_use_frame). */
+void nrf_cli_model_load_opts(const nrf_model *m, const char *model_path, const char *split,
+                             int downscale, nrf_load_opts *lo);
 void nrf_cli_mesh_to_input(const nrf_model *m, nrf_mesh *mesh);
 void nrf_cli_box_to_model(const nrf_model *m, float bb[6]);
 /* --baked X (render, eval, view): X, or X/baked.nrf when X is the folder export baked wrote;

@@ -59,14 +59,8 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
         return nrf_cli_error(cmd);
     }
     nrf_load_opts lo;
-    nrf_load_opts_default(&lo);
-    lo.split = ea->split;
-    lo.downscale = ea->downscale > 0 ? ea->downscale : m.cfg.downscale > 0 ? m.cfg.downscale : 1;
+    nrf_cli_model_load_opts(&m, ea->model, ea->split, ea->downscale, &lo);
     lo.limit = ea->limit;
-    lo.near = m.near;
-    lo.far = m.far;
-    nrf_cli_load_opts(&m.cfg, &lo);
-    nrf_cli_use_frame(&m, ea->model, &lo);
     nrf_dataset ds;
     if (nrf_cli_load_dataset(&ds, ea->data, &lo) != NRF_OK) {
         nrf_model_free(&m);

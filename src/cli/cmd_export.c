@@ -218,13 +218,7 @@ static int export_points(int argc, char **argv) {
     if (data) {
         /* any format, loaded as training loaded it: the stored scene options and frame */
         nrf_load_opts lo;
-        nrf_load_opts_default(&lo);
-        lo.split = "train";
-        lo.downscale = downscale > 0 ? downscale : m.cfg.downscale > 0 ? m.cfg.downscale : 1;
-        lo.near = m.near;
-        lo.far = m.far;
-        nrf_cli_load_opts(&m.cfg, &lo);
-        nrf_cli_use_frame(&m, model, &lo);
+        nrf_cli_model_load_opts(&m, model, "train", downscale, &lo);
         if (nrf_dataset_load(&ds, data, &lo) != NRF_OK) {
             nrf_model_free(&m);
             return nrf_cli_error(cmd);
@@ -340,13 +334,7 @@ static int export_baked(int argc, char **argv) {
     if (bo.cull > 0) {
         if (!data) data = m.data_dir[0] ? m.data_dir : NULL;
         nrf_load_opts lo;
-        nrf_load_opts_default(&lo);
-        lo.split = "train";
-        lo.downscale = m.cfg.downscale > 0 ? m.cfg.downscale : 1;
-        lo.near = m.near;
-        lo.far = m.far;
-        nrf_cli_load_opts(&m.cfg, &lo);
-        nrf_cli_use_frame(&m, model, &lo);
+        nrf_cli_model_load_opts(&m, model, "train", 0, &lo);
         if (!data || nrf_cli_load_dataset(&ds, data, &lo) != NRF_OK) {
             if (!data)
                 nrf_fail(NRF_ERR_ARG,

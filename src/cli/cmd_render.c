@@ -225,14 +225,12 @@ int nrf_cmd_render(int argc, char **argv) {
     nrf_dataset ds = {0};
     if (data) {
         nrf_load_opts lo;
-        nrf_load_opts_default(&lo);
-        lo.split = split ? split : (spiral_n || interp) ? "train" : "test";
-        lo.downscale = downscale > 0 ? (int)downscale : m.cfg.downscale > 0 ? m.cfg.downscale : 1;
+        nrf_cli_model_load_opts(&m, model,
+                                split                  ? split
+                                : (spiral_n || interp) ? "train"
+                                                       : "test",
+                                downscale > 0 ? (int)downscale : 0, &lo);
         lo.limit = (int)limit;
-        lo.near = m.near;
-        lo.far = m.far;
-        nrf_cli_load_opts(&m.cfg, &lo);
-        nrf_cli_use_frame(&m, model, &lo);
         if (nrf_cli_load_dataset(&ds, data, &lo) != NRF_OK) {
             nrf_model_free(&m);
             nrf_camera_path_free(&cp);

@@ -86,13 +86,7 @@ int nrf_cmd_view(int argc, char **argv) {
         dir = m.data_dir;
     if (dir) {
         nrf_load_opts lo;
-        nrf_load_opts_default(&lo);
-        lo.split = "train";
-        lo.downscale = m.cfg.downscale > 0 ? m.cfg.downscale : 1;
-        lo.near = m.near;
-        lo.far = m.far;
-        nrf_cli_load_opts(&m.cfg, &lo);
-        nrf_cli_use_frame(&m, model, &lo);
+        nrf_cli_model_load_opts(&m, model, "train", 0, &lo);
         if (nrf_cli_load_dataset(&ds, dir, &lo) != NRF_OK) {
             if (data) {
                 nrf_model_free(&m);

@@ -20,6 +20,17 @@ void nrf_cli_use_frame(const nrf_model *m, const char *model_path, nrf_load_opts
             model_path);
 }
 
+void nrf_cli_model_load_opts(const nrf_model *m, const char *model_path, const char *split,
+                             int downscale, nrf_load_opts *lo) {
+    nrf_load_opts_default(lo);
+    lo->split = split;
+    lo->downscale = downscale > 0 ? downscale : m->cfg.downscale > 0 ? m->cfg.downscale : 1;
+    lo->near = m->near;
+    lo->far = m->far;
+    nrf_cli_load_opts(&m->cfg, lo);
+    nrf_cli_use_frame(m, model_path, lo);
+}
+
 void nrf_cli_mesh_to_input(const nrf_model *m, nrf_mesh *mesh) {
     float inv[12];
     nrf_frame_inverse(m->frame, inv);
