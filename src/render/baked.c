@@ -495,6 +495,18 @@ static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3
     *depth = dep;
 }
 
+/* n rays of a task, marched as the lattice needs (contracted: one at a time; bounded: in
+ * lanes), with the per-block weight maxima in wmax (NULL: none). */
+static void march_task(const nrf_baked *b, lookup_fn look, int simd, int n, const float *o,
+                       const float *d, float *T, float (*acc)[7], float *dep, float *wmax) {
+    if (b->contract)
+        for (int i = 0; i < n; i++)
+            march_contracted(b, look, o + 3 * (size_t)i, d + 3 * (size_t)i, &T[i], acc[i], &dep[i],
+                             wmax);
+    else
+        march_bounded(b, simd, n, o, d, T, acc, dep, wmax);
+}
+
 nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const float *d,
                             const float bg[3], float *rgb, float *depth, float *opacity) {
     int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512;
@@ -507,13 +519,8 @@ nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const flo
         float sh[3 * RAYS_PER_TASK], op[RAYS_PER_TASK];
         int idx[RAYS_PER_TASK], m = 0;
         float Tr[RAYS_PER_TASK], accr[RAYS_PER_TASK][7], depr[RAYS_PER_TASK];
-        if (b->contract)
-            for (int i = 0; i < cnt; i++)
-                march_contracted(b, look, o + 3 * (size_t)(r0 + i), d + 3 * (size_t)(r0 + i),
-                                 &Tr[i], accr[i], &depr[i], NULL);
-        else
-            march_bounded(b, simd, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0, Tr, accr, depr,
-                          NULL);
+        march_task(b, look, simd, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0, Tr, accr, depr,
+                   NULL);
         for (int i = 0; i < cnt; i++) {
             int r = r0 + i;
             float T = Tr[i], *acc = accr[i], dep = depr[i];
@@ -557,13 +564,8 @@ nrf_status nrf_baked_visibility(const nrf_baked *b, int n, const float *o, const
             if (!mine) continue;
             int r0 = tk * RAYS_PER_TASK, cnt = n - r0 < RAYS_PER_TASK ? n - r0 : RAYS_PER_TASK;
             float Tr[RAYS_PER_TASK], accr[RAYS_PER_TASK][7], depr[RAYS_PER_TASK];
-            if (b->contract)
-                for (int i = 0; i < cnt; i++)
-                    march_contracted(b, look, o + 3 * (size_t)(r0 + i), d + 3 * (size_t)(r0 + i),
-                                     &Tr[i], accr[i], &depr[i], mine);
-            else
-                march_bounded(b, simd, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0, Tr, accr, depr,
-                              mine);
+            march_task(b, look, simd, cnt, o + 3 * (size_t)r0, d + 3 * (size_t)r0, Tr, accr, depr,
+                       mine);
         }
 #pragma omp critical
         for (int i = 0; mine && i < b->nb; i++)

@@ -13,11 +13,11 @@
 
 void nrf_march_free(nrf_march *m) {
     nrf_occgrid_free(&m->grid);
-    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,    m->depth, m->opacity, m->bg,
-                 m->d_ray,   m->t,        m->xyz,     m->dir,    m->sigma, m->col,     m->delta,
-                 m->d_sig,   m->d_col,    m->s_t,     m->s_T,    m->s_acc, m->alive,   m->s_ray,
-                 m->scratch, m->dscratch, m->cond,    m->d_cond, m->d_xyz, m->d_dir,   m->rgb_dif,
-                 m->dif,     m->d_dif,    m->cnt_all};
+    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,      m->depth, m->opacity,
+                 m->bg,      m->d_ray,    m->t,       m->xyz,      m->dir,   m->sigma,
+                 m->col,     m->delta,    m->d_sig,   m->d_col,    m->s_t,   m->s_T,
+                 m->alive,   m->s_ray,    m->scratch, m->dscratch, m->cond,  m->d_cond,
+                 m->d_xyz,   m->d_dir,    m->rgb_dif, m->dif,      m->d_dif, m->cnt_all};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -124,13 +124,11 @@ static nrf_status reserve_rounds(nrf_march *m, int n) {
     if (m->inf_cap >= n) return NRF_OK;
     nrf_free(m->s_t);
     nrf_free(m->s_T);
-    nrf_free(m->s_acc);
     nrf_free(m->alive);
     m->s_t = nrf_alloc(sizeof(float) * 2 * (size_t)n);
     m->s_T = nrf_alloc(sizeof(float) * (size_t)n);
-    m->s_acc = nrf_alloc(sizeof(float) * (size_t)n);
     m->alive = nrf_alloc(sizeof(int) * (size_t)n);
-    if (!m->s_t || !m->s_T || !m->s_acc || !m->alive) {
+    if (!m->s_t || !m->s_T || !m->alive) {
         m->inf_cap = 0;
         return nrf_fail(NRF_ERR_NOMEM, "renderer: out of memory for %d rays", n);
     }

@@ -33,7 +33,7 @@ typedef struct {
     float *t, *xyz, *dir, *sigma, *col, *delta, *d_sig, *d_col;
     int n_rays, n_samples;
     /* inference state */
-    float *s_t, *s_T, *s_acc;
+    float *s_t, *s_T;
     int *alive, *s_ray;
     float *scratch; /* [threads][max_per_ray] for the counting pass */
     int scratch_threads;
