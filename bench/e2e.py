@@ -27,6 +27,9 @@ Options:
   --threads N     OpenMP threads (default: every core)
   --limit N       score only the first N test views (quick checks; the line records it)
   --model FILE    the model for mesh and video
+  --train-opts S  more options for `nerfc train` in every case that trains (one string,
+                  split as a shell would: --train-opts "--distortion 0.005"); the lines'
+                  commands show them
   --list          print the cases and exit
 
 Each figure goes to stdout as one JSON line:
@@ -139,7 +142,8 @@ class Bench:
         return d
 
     def train(self, run, args, work):
-        argv = [self.nerfc, "train"] + args + ["--out", run, "--quiet"]
+        argv = [self.nerfc, "train"] + args + shlex.split(self.opt["train-opts"] or "")
+        argv += ["--out", run, "--quiet"]
         if self.opt["threads"]:
             argv += ["--threads", str(self.opt["threads"])]
         _, secs, rss = self.run(argv, os.path.join(work, "train.log"))
@@ -279,7 +283,7 @@ class Bench:
 
 def main(argv):
     opt = {"build": os.path.join(ROOT, "build"), "work": "/tmp/nerfc-e2e", "threads": None,
-           "limit": None, "model": None, "fresh": False,
+           "limit": None, "model": None, "fresh": False, "train-opts": None,
            "data": os.path.normpath(os.environ.get("NRF_SHARED_DATA") or
                                      os.path.join(ROOT, "..", "shared", "data"))}
     cases = []
@@ -294,7 +298,8 @@ def main(argv):
             return 0
         if a == "--fresh":
             opt["fresh"] = True
-        elif a in ("--build", "--data", "--work", "--model", "--threads", "--limit"):
+        elif a in ("--build", "--data", "--work", "--model", "--threads", "--limit",
+                   "--train-opts"):
             if i + 1 >= len(argv):
                 print("bench/e2e.sh: %s needs a value" % a, file=sys.stderr)
                 return 2

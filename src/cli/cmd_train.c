@@ -137,9 +137,18 @@ int nrf_run_train(nrf_train_args *ta) {
          * 26.7 dB against 26.5 (2^17) and 25.2 (2^18, the synthetic scenes' default) */
         if (!strcmp(cfg->arch, "ngp") && !(ta->opts && nrf_opts_seen(ta->opts, "--batch-samples")))
             cfg->target_samples = 1 << 16;
-        if (!strcmp(cfg->arch, "ngp"))
-            nrf_log("real capture: contracted space, steps growing as t*%g, %d samples per batch",
-                    cfg->cone, cfg->target_samples);
+        if (!strcmp(cfg->arch, "ngp")) {
+            /* measured on the fox at 120 s (BENCHMARKS.md): a 96^3 grid of the contracted space
+             * with half of instant-ngp's cells per update spends 5.5 s of the run on the grid,
+             * against 19.7 s at 128^3 with a quarter, and the distortion loss at 0.02
+             * concentrates the density, so rays stop sooner and floaters go */
+            if (!(ta->opts && nrf_opts_seen(ta->opts, "--grid-res"))) cfg->grid_res = 96;
+            cfg->grid_update_div = 8;
+            if (!(ta->opts && nrf_opts_seen(ta->opts, "--distortion"))) cfg->distortion = 0.02;
+            nrf_log("real capture: contracted space, steps growing as t*%g, %d samples per batch, "
+                    "occupancy grid %d^3, distortion loss %g",
+                    cfg->cone, cfg->target_samples, cfg->grid_res, cfg->distortion);
+        }
     }
     if (ds.ndc) {
         cfg->ndc = 1;
@@ -454,7 +463,8 @@ int nrf_cmd_train(int argc, char **argv) {
                  "64,128); nerfacto PROPOSAL[,PROPOSAL],FIELD (default 256,96,48)"},
         {"--distortion", NRF_OPT_DOUBLE, &c->distortion, 0, 10, "W",
          .help = "weight of the distortion loss against floaters (mip-NeRF 360;\n"
-                 "default: nerfacto 0.002, ngp 0)"},
+                 "default: nerfacto 0.002, ngp 0.02 on real captures, 0 on\n"
+                 "bounded scenes)"},
         {"--levels", NRF_OPT_INT, &c->levels, 1, 32, "L",
          .help = "ngp hash grid levels (default 16)"},
         {"--feat", NRF_OPT_INT, &c->feat, 1, 8, "F", .help = "ngp features per level (default 2)"},
@@ -464,7 +474,8 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "ngp: march steps grow as t*X (0: a fixed step; default 1/64 on\n"
                  "real captures, 0 on bounded scenes)"},
         {"--grid-res", NRF_OPT_INT, &c->grid_res, 8, 512, .multiple = 8,
-         .help = "ngp occupancy grid cells per side, a multiple of 8 (default 128)"},
+         .help = "ngp occupancy grid cells per side, a multiple of 8 (default 128;\n"
+                 "96 on real captures)"},
         {"--mlp-width", NRF_OPT_INT, &c->width, 2, 4096, .multiple = 2,
          .help = "vanilla: MLP width, even (default 256)"},
         {"--mlp-depth", NRF_OPT_INT, &c->depth, 1, 16,

@@ -180,7 +180,8 @@ static nrf_status ngp_update(nrf_model *m, int64_t step, uint64_t seed) {
     int batch = mr->max_samples < (1 << 18) ? mr->max_samples : (1 << 18);
     mr->grid.shared = m->training; /* training in a job of several ranks: a share each */
     float max_thr = 0.01f / mr->dt;
-    return nrf_occgrid_update(&mr->grid, density_cb, m, all, (int)(cells / 4), (int)(cells / 4),
+    size_t div = m->cfg.grid_update_div > 0 ? (size_t)m->cfg.grid_update_div : 4;
+    return nrf_occgrid_update(&mr->grid, density_cb, m, all, (int)(cells / div), (int)(cells / div),
                               0.95f, max_thr, batch, &rng);
 }
 

@@ -47,6 +47,7 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->target_samples = 1 << 18;
     c->weight_decay = 0;
     c->grid_interval = 16;
+    c->grid_update_div = 4;
     c->prop_levels = 2;
     c->prop_samples[0] = 256;
     c->prop_samples[1] = 96;
@@ -129,6 +130,7 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "target_samples", c->target_samples);
     cJSON_AddNumberToObject(o, "weight_decay", c->weight_decay);
     cJSON_AddNumberToObject(o, "grid_interval", c->grid_interval);
+    cJSON_AddNumberToObject(o, "grid_update_div", c->grid_update_div);
     cJSON_AddNumberToObject(o, "prop_levels", c->prop_levels);
     cJSON_AddNumberToObject(o, "prop_samples0", c->prop_samples[0]);
     cJSON_AddNumberToObject(o, "prop_samples1", c->prop_samples[1]);
@@ -234,6 +236,7 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("target_samples", target_samples, int);
     GETN("weight_decay", weight_decay, double);
     GETN("grid_interval", grid_interval, int);
+    GETN("grid_update_div", grid_update_div, int);
     GETN("prop_levels", prop_levels, int);
     GETN("prop_samples0", prop_samples[0], int);
     GETN("prop_samples1", prop_samples[1], int);

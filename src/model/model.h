@@ -31,6 +31,8 @@ typedef struct {
     int target_samples;  /* samples per batch; rays per batch adapt to it */
     double weight_decay; /* L2 on MLP weights */
     int grid_interval;   /* occupancy-grid update period in steps */
+    int grid_update_div; /* an update evaluates cells/div random cells and as many occupied
+                            ones (instant-ngp's 4) */
     int contract;        /* 1: unbounded scene, contracted outside the aabb (scene/space.h) */
     double cone;         /* > 0: march steps grow as t * cone (unbounded scenes) */
     int no_compact;      /* 1: backward over every marched sample (for comparisons) */

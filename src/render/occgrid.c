@@ -72,28 +72,38 @@ nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int 
     for (size_t i = 0; i < n_cells; i++) g->density[i] *= decay;
     size_t total = all_cells ? n_cells : (size_t)n_uniform + (size_t)n_occupied;
     size_t done = 0;
+    /* the points are drawn by both cores, in chunks of their own random streams (the same
+     * points whatever the thread count, and on every rank of a job) */
+    enum { CHUNK = 1024 };
+    uint64_t base = (uint64_t)nrf_rng_u32(rng) << 32 | nrf_rng_u32(rng);
     while (done < total) {
         int cnt = (int)(total - done < (size_t)batch ? total - done : (size_t)batch);
-        for (int i = 0; i < cnt; i++) {
-            uint32_t cell;
-            size_t j = done + (size_t)i;
-            if (all_cells)
-                cell = (uint32_t)j;
-            else if (j < (size_t)n_uniform)
-                cell = nrf_rng_below(rng, (uint32_t)n_cells);
-            else {
-                /* a random occupied cell: rejection sampling, bounded tries */
-                cell = nrf_rng_below(rng, (uint32_t)n_cells);
-                for (int t = 0; t < 64 && !nrf_occgrid_test(g, (int)cell); t++)
-                    cell = nrf_rng_below(rng, (uint32_t)n_cells);
+#pragma omp parallel for schedule(static)
+        for (int c0 = 0; c0 < cnt; c0 += CHUNK) {
+            nrf_rng cr;
+            nrf_rng_init(&cr, base, (uint64_t)(done + (size_t)c0));
+            int c1 = cnt - c0 < CHUNK ? cnt : c0 + CHUNK;
+            for (int i = c0; i < c1; i++) {
+                uint32_t cell;
+                size_t j = done + (size_t)i;
+                if (all_cells)
+                    cell = (uint32_t)j;
+                else if (j < (size_t)n_uniform)
+                    cell = nrf_rng_below(&cr, (uint32_t)n_cells);
+                else {
+                    /* a random occupied cell: rejection sampling, bounded tries */
+                    cell = nrf_rng_below(&cr, (uint32_t)n_cells);
+                    for (int t = 0; t < 64 && !nrf_occgrid_test(g, (int)cell); t++)
+                        cell = nrf_rng_below(&cr, (uint32_t)n_cells);
+                }
+                g->cells[i] = cell;
+                int cx = (int)(cell % (uint32_t)R), cy = (int)((cell / (uint32_t)R) % (uint32_t)R),
+                    cz = (int)(cell / ((uint32_t)R * R));
+                float u[3] = {((float)cx + nrf_rng_f32(&cr)) / (float)R,
+                              ((float)cy + nrf_rng_f32(&cr)) / (float)R,
+                              ((float)cz + nrf_rng_f32(&cr)) / (float)R};
+                nrf_space_from_unit(g->aabb, g->contract, u, g->pts + 3 * i);
             }
-            g->cells[i] = cell;
-            int cx = (int)(cell % (uint32_t)R), cy = (int)((cell / (uint32_t)R) % (uint32_t)R),
-                cz = (int)(cell / ((uint32_t)R * R));
-            float u[3] = {((float)cx + nrf_rng_f32(rng)) / (float)R,
-                          ((float)cy + nrf_rng_f32(rng)) / (float)R,
-                          ((float)cz + nrf_rng_f32(rng)) / (float)R};
-            nrf_space_from_unit(g->aabb, g->contract, u, g->pts + 3 * i);
         }
         if (g->shared && nrf_dist_size() > 1) {
             size_t lo, hi;
