@@ -128,11 +128,12 @@ int nrf_run_train(nrf_train_args *ta) {
     }
     if (ds.unbounded && !ta->resume) {
         /* real capture: contracted space, cone-proportional steps. instant-ngp's 1/256 suits
-         * full-resolution images; on the fox at --downscale 2 and 120 s, 1/64 gave 27.65 dB at
-         * 13,528 rays/s and 3.2 s per view, against 27.70 (1/128, 8,546 rays/s, 5.6 s),
-         * 26.46 (1/256, 4,911 rays/s, 10.7 s) and 26.43 (1/32) */
+         * full-resolution images; on the fox at --downscale 2 and 120 s, with the distortion
+         * loss below, 1/128 gives 30.27 dB at 58,875 rays/s and 1.50 s per view against 29.38
+         * (1/64, 94,232 rays/s, 1.00 s); without it 1/128 and 1/64 tied (27.70 and 27.65 dB),
+         * 1/128 at 8,546 rays/s against 13,528 (BENCHMARKS.md) */
         cfg->contract = 1;
-        if (!(ta->opts && nrf_opts_seen(ta->opts, "--cone-angle"))) cfg->cone = 1.0 / 64.0;
+        if (!(ta->opts && nrf_opts_seen(ta->opts, "--cone-angle"))) cfg->cone = 1.0 / 128.0;
         /* smaller batches, more steps: on the fox at 120 s, 2^16 samples per batch give
          * 26.7 dB against 26.5 (2^17) and 25.2 (2^18, the synthetic scenes' default) */
         if (!strcmp(cfg->arch, "ngp") && !(ta->opts && nrf_opts_seen(ta->opts, "--batch-samples")))
@@ -471,7 +472,7 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--log2-table", NRF_OPT_INT, &c->log2_table, 8, 24, "T",
          .help = "ngp hash table entries per level, log2 (default 19)"},
         {"--cone-angle", NRF_OPT_DOUBLE, &c->cone, 0, 0.25, "X",
-         .help = "ngp: march steps grow as t*X (0: a fixed step; default 1/64 on\n"
+         .help = "ngp: march steps grow as t*X (0: a fixed step; default 1/128 on\n"
                  "real captures, 0 on bounded scenes)"},
         {"--grid-res", NRF_OPT_INT, &c->grid_res, 8, 512, .multiple = 8,
          .help = "ngp occupancy grid cells per side, a multiple of 8 (default 128;\n"
