@@ -11,9 +11,10 @@ import sys
 import tempfile
 import zlib
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from check import report, summary  # noqa: E402
+
 NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
-passed = 0
-failed = 0
 
 
 def run(args, timeout=60):
@@ -22,15 +23,6 @@ def run(args, timeout=60):
     p = subprocess.run([NERFC] + args, capture_output=True, text=True, errors="replace",
                        timeout=timeout, env=env)
     return p.returncode, p.stdout, p.stderr
-
-
-def report(ok, name, detail=""):
-    global passed, failed
-    if ok:
-        passed += 1
-    else:
-        failed += 1
-        print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
 
 
 def crashed(rc):
@@ -134,7 +126,7 @@ def body(tmp):
     ok = rc == 0 and os.path.isfile(model)
     report(ok, "tiny training run", "rc %d, stderr %r" % (rc, err[:400]))
     if not ok:
-        print("%d passed, %d failed" % (passed, failed))
+        summary()
         return 1
     rc, out, err = run(["info", model])
     report(rc == 0 and out and not err, "info on the good model", "rc %d %r" % (rc, err[:300]))
@@ -471,8 +463,7 @@ def body(tmp):
         left = os.listdir(vdir) if os.path.isdir(vdir) else []
         report(left == [], "failed video leaves no file", str(left))
 
-    print("%d passed, %d failed" % (passed, failed))
-    if failed:
+    if summary():
         return 1
     if not shutil.which("ffmpeg"):
         # exit 77: ctest reports the test as skipped (SKIP_RETURN_CODE), not as passed

@@ -22,11 +22,11 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from check import report, summary  # noqa: E402
 import test_cli_errors as T  # noqa: E402  (tiny dataset writer)
 
 NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
 T.NERFC = NERFC
-passed = failed = 0
 VANILLA = ["--field", "vanilla", "--steps", "1", "--mlp-width", "16", "--mlp-depth", "2",
            "--samples", "4,4", "--rays", "16", "--quiet", "--threads", "1"]
 NGP = ["--field", "ngp", "--steps", "2", "--levels", "4", "--log2-table", "10",
@@ -42,15 +42,6 @@ def run(args, timeout=120):
     except subprocess.TimeoutExpired:
         return None, "", ""
     return p.returncode, p.stdout, p.stderr
-
-
-def report(ok, name, detail=""):
-    global passed, failed
-    if ok:
-        passed += 1
-    else:
-        failed += 1
-        print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
 
 
 def refused(name, args, needles, absent=None):
@@ -133,8 +124,7 @@ def main():
         body(tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print("%d passed, %d failed" % (passed, failed))
-    return 1 if failed else 0
+    return 1 if summary() else 0
 
 
 def body(tmp):

@@ -16,8 +16,10 @@ import sys
 import tempfile
 import zlib
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from check import report, summary  # noqa: E402
+
 NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
-passed = failed = 0
 # a vanilla field keeps every run well under a second
 TINY = ["--field", "vanilla", "--steps", "1", "--mlp-width", "8", "--mlp-depth", "2", "--samples",
         "4,4", "--rays", "16", "--quiet", "--threads", "1"]
@@ -37,15 +39,6 @@ def run(args, timeout=60, max_file_bytes=None, env_extra=None):
     except subprocess.TimeoutExpired:
         return None, "", ""
     return p.returncode, p.stdout, p.stderr
-
-
-def report(ok, name, detail=""):
-    global passed, failed
-    if ok:
-        passed += 1
-    else:
-        failed += 1
-        print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
 
 
 def refused(name, args, needles, out_path=None, max_file_bytes=None, env_extra=None):
@@ -157,8 +150,7 @@ def main():
         body(tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print("%d passed, %d failed" % (passed, failed))
-    if failed:
+    if summary():
         return 1
     if not shutil.which("ffmpeg"):
         # exit 77: ctest reports the test as skipped (SKIP_RETURN_CODE), not as passed

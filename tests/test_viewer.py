@@ -20,20 +20,10 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from check import report, summary  # noqa: E402
 import viewer_util as U  # noqa: E402
 
 NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
-passed = failed = 0
-
-
-def report(ok, name, detail=""):
-    global passed, failed
-    if ok:
-        passed += 1
-    else:
-        failed += 1
-        print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
-    return ok
 
 
 def browser(tmp):
@@ -245,8 +235,7 @@ def main():
                     report(False, t.__name__, str(e))
         finally:
             drv.quit()
-    print("%d passed, %d failed" % (passed, failed))
-    return 1 if failed else 0
+    return 1 if summary() else 0
 
 
 if __name__ == "__main__":

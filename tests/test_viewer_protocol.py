@@ -20,19 +20,10 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from check import report, summary  # noqa: E402
 import viewer_util as U  # noqa: E402
 
 NERFC = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else "build/nerfc"
-passed = failed = 0
-
-
-def report(ok, name, detail=""):
-    global passed, failed
-    if ok:
-        passed += 1
-    else:
-        failed += 1
-        print("FAIL: %s%s" % (name, (": " + detail) if detail else ""))
 
 
 CAM = {"type": "camera", "c2w": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 4], "fov": 40, "w": 64, "h": 48,
@@ -73,8 +64,7 @@ def main():
             report(rc == 0, "Ctrl-C stops nerfc view with status 0", "rc %r" % rc)
         token_tests(model)
         port_in_use(model)
-    print("%d passed, %d failed" % (passed, failed))
-    return 1 if failed else 0
+    return 1 if summary() else 0
 
 
 def body(port, p):

@@ -361,6 +361,22 @@ static const char *model_name(int m) {
     return m == 2 ? "OPENCV_FISHEYE" : m == 1 ? "OPENCV" : "PINHOLE";
 }
 
+void nrf_transforms_add_camera(cJSON *o, const nrf_frame *f) {
+    cJSON_AddNumberToObject(o, "fl_x", f->fx);
+    cJSON_AddNumberToObject(o, "fl_y", f->fy);
+    cJSON_AddNumberToObject(o, "cx", f->cx);
+    cJSON_AddNumberToObject(o, "cy", f->cy);
+    cJSON_AddNumberToObject(o, "w", f->w);
+    cJSON_AddNumberToObject(o, "h", f->h);
+    cJSON_AddStringToObject(o, "camera_model", model_name(f->model));
+    static const char *kn[] = {"k1", "k2", "k3", "k4"};
+    for (int k = 0; k < 4; k++) cJSON_AddNumberToObject(o, kn[k], f->k[k]);
+    cJSON_AddNumberToObject(o, "p1", f->p[0]);
+    cJSON_AddNumberToObject(o, "p2", f->p[1]);
+    cJSON *m = cJSON_AddArrayToObject(o, "transform_matrix");
+    for (int r = 0; r < 4; r++) cJSON_AddItemToArray(m, cJSON_CreateDoubleArray(f->c2w + 4 * r, 4));
+}
+
 nrf_status nrf_transforms_write(const nrf_scene_desc *d, const char *dir) {
     char path[4200], ply_path[4200];
     NRF_TRY(nrf_path_join(path, sizeof path, dir, "transforms.json"));
@@ -377,20 +393,7 @@ nrf_status nrf_transforms_write(const nrf_scene_desc *d, const char *dir) {
         char rel[4200];
         snprintf(rel, sizeof rel, "images/%s", name ? name + 1 : f->image);
         cJSON_AddStringToObject(o, "file_path", rel);
-        cJSON_AddNumberToObject(o, "fl_x", f->fx);
-        cJSON_AddNumberToObject(o, "fl_y", f->fy);
-        cJSON_AddNumberToObject(o, "cx", f->cx);
-        cJSON_AddNumberToObject(o, "cy", f->cy);
-        cJSON_AddNumberToObject(o, "w", f->w);
-        cJSON_AddNumberToObject(o, "h", f->h);
-        cJSON_AddStringToObject(o, "camera_model", model_name(f->model));
-        static const char *kn[] = {"k1", "k2", "k3", "k4"};
-        for (int k = 0; k < 4; k++) cJSON_AddNumberToObject(o, kn[k], f->k[k]);
-        cJSON_AddNumberToObject(o, "p1", f->p[0]);
-        cJSON_AddNumberToObject(o, "p2", f->p[1]);
-        cJSON *m = cJSON_AddArrayToObject(o, "transform_matrix");
-        for (int r = 0; r < 4; r++)
-            cJSON_AddItemToArray(m, cJSON_CreateDoubleArray(f->c2w + 4 * r, 4));
+        nrf_transforms_add_camera(o, f);
         cJSON_AddItemToArray(frames, o);
     }
     char *txt = cJSON_Print(root);

@@ -14,4 +14,9 @@ nrf_status nrf_transforms_load(nrf_scene_desc *d, const char *dir);
  * DIR/sparse_pc.ply with "ply_file_path": "sparse_pc.ply", as nerfstudio writes them. */
 nrf_status nrf_transforms_write(const nrf_scene_desc *d, const char *dir);
 
+/* Adds frame f's camera to o, one frame object of a transforms.json: fl_x, fl_y, cx, cy, w, h,
+ * camera_model, k1-k4, p1, p2 and transform_matrix, as nrf_transforms_load reads them. */
+struct cJSON;
+void nrf_transforms_add_camera(struct cJSON *o, const nrf_frame *f);
+
 #endif

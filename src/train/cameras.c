@@ -3,6 +3,7 @@
 
 #include "core/fs.h"
 #include "scene/frame.h"
+#include "scene/transforms.h"
 
 #include <cjson/cJSON.h>
 #include <math.h>
@@ -154,10 +155,6 @@ double nrf_cameras_window(const nrf_model *m, double progress) {
     return 1.0 + (c->levels - 1) * p;
 }
 
-static const char *model_name(int m) {
-    return m == 2 ? "OPENCV_FISHEYE" : m == 1 ? "OPENCV" : "PINHOLE";
-}
-
 nrf_status nrf_cameras_export(const nrf_model *m, const char *path) {
     if (!m->train_cams || m->n_images < 1)
         return nrf_fail(NRF_ERR_STATE,
@@ -181,25 +178,17 @@ nrf_status nrf_cameras_export(const nrf_model *m, const char *path) {
         float p[12];
         memcpy(p, c->c2w, sizeof p);
         nrf_frame_pose(inv, p);
+        nrf_frame f;
+        memset(&f, 0, sizeof f);
+        for (int k = 0; k < 12; k++) f.c2w[k] = p[k];
+        f.c2w[15] = 1.0;
+        f.fx = c->fx, f.fy = c->fy, f.cx = c->cx, f.cy = c->cy;
+        f.w = c->w, f.h = c->h, f.model = c->model;
+        for (int k = 0; k < 4; k++) f.k[k] = c->k[k];
+        f.p[0] = c->p[0], f.p[1] = c->p[1];
         cJSON *o = cJSON_CreateObject();
         cJSON_AddNumberToObject(o, "image", i); /* index in the training split */
-        cJSON_AddNumberToObject(o, "fl_x", c->fx);
-        cJSON_AddNumberToObject(o, "fl_y", c->fy);
-        cJSON_AddNumberToObject(o, "cx", c->cx);
-        cJSON_AddNumberToObject(o, "cy", c->cy);
-        cJSON_AddNumberToObject(o, "w", c->w);
-        cJSON_AddNumberToObject(o, "h", c->h);
-        cJSON_AddStringToObject(o, "camera_model", model_name(c->model));
-        static const char *kn[] = {"k1", "k2", "k3", "k4"};
-        for (int k = 0; k < 4; k++) cJSON_AddNumberToObject(o, kn[k], c->k[k]);
-        cJSON_AddNumberToObject(o, "p1", c->p[0]);
-        cJSON_AddNumberToObject(o, "p2", c->p[1]);
-        cJSON *mt = cJSON_AddArrayToObject(o, "transform_matrix");
-        for (int r = 0; r < 4; r++) {
-            double row[4];
-            for (int k = 0; k < 4; k++) row[k] = r < 3 ? p[r * 4 + k] : (k == 3 ? 1.0 : 0.0);
-            cJSON_AddItemToArray(mt, cJSON_CreateDoubleArray(row, 4));
-        }
+        nrf_transforms_add_camera(o, &f);
         cJSON_AddItemToArray(frames, o);
     }
     free(cams);
