@@ -76,11 +76,13 @@ struct nrf_viewer {
     double hist_every, hist_last;
     /* rendering */
     double rps; /* measured rays per second of this renderer */
-    /* Sharing the cores with training: the training thread opens the gate for a step (and runs
-     * that step on fewer threads) when the renderer has work and the time it held the gate stays
-     * within its duty; the renderer renders only inside an open gate. Frames then take cores
-     * from training, never a core training is using, and training never waits for a frame. */
-    int gate_open, in_band, want;         /* open for this step; rendering inside it; has a job */
+    /* Sharing the cores with training, by time: between two steps, when the renderer has work
+     * and the time it held the gate stays within its share, the training thread opens the gate
+     * and waits while the renderer renders on every core, until its time is used or it has no
+     * more work; then training goes on, on every core. The renderer renders only inside an open
+     * gate, so the two never run at once (a training step on one core while the other renders
+     * ran at 0.58 of a step on two, and lost more steps than the share). */
+    int gate_open, in_band, want;         /* open between steps; rendering inside it; has a job */
     int render_threads, train_full;       /* threads of a shared frame, of training alone */
     double duty;                          /* share of the time the gate may be open */
     double gate_t0, gate_time, gate_last; /* accounting since the first frame */
@@ -225,18 +227,21 @@ static void release_model(nrf_viewer *v) {
     v->reading = -1;
 }
 
+/* Waits on the viewer's condition for at most ms milliseconds (mu held). */
+static void wait_ms(nrf_viewer *v, int ms) {
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    ts.tv_nsec += ms * 1000000L;
+    if (ts.tv_nsec >= 1000000000L) ts.tv_sec++, ts.tv_nsec -= 1000000000L;
+    pthread_cond_timedwait(&v->cv, &v->mu, &ts);
+}
+
 /* While training: waits for the gate and enters it (1), or gives up when the viewer quits (0).
  * Without training (or once it is done) the cores are the renderer's. mu not held. */
 static int gate_enter(nrf_viewer *v) {
     if (!v->training) return 1;
     pthread_mutex_lock(&v->mu);
-    while (!v->gate_open && !v->done && !v->quit) {
-        struct timespec ts;
-        clock_gettime(CLOCK_REALTIME, &ts);
-        ts.tv_nsec += 50 * 1000000L;
-        if (ts.tv_nsec >= 1000000000L) ts.tv_sec++, ts.tv_nsec -= 1000000000L;
-        pthread_cond_timedwait(&v->cv, &v->mu, &ts);
-    }
+    while (!v->gate_open && !v->done && !v->quit) wait_ms(v, 50);
     int ok = !v->quit;
     if (ok) v->in_band = 1;
     pthread_mutex_unlock(&v->mu);
@@ -351,10 +356,9 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     int threads = v->o.threads > 0 ? v->o.threads : v->ncores;
     int shared = v->training && !v->done;
     if (shared) {
-        threads = v->ncores > 1 ? clampi((int)lround(v->share * v->ncores), 1, v->ncores - 1) : 1;
+        threads = v->ncores;
         v->render_threads = threads;
-        v->duty = v->share * v->ncores / threads;
-        if (v->duty > 1) v->duty = 1;
+        v->duty = v->share < 1 ? v->share : 1;
         v->want = 1;
     }
     double rps = v->rps;
@@ -469,11 +473,7 @@ static void *worker_main(void *arg) {
             run_job(v, &j, &b);
             continue;
         }
-        struct timespec ts;
-        clock_gettime(CLOCK_REALTIME, &ts);
-        ts.tv_nsec += 20 * 1000000L;
-        if (ts.tv_nsec >= 1000000000L) ts.tv_sec++, ts.tv_nsec -= 1000000000L;
-        pthread_cond_timedwait(&v->cv, &v->mu, &ts);
+        wait_ms(v, 20);
     }
     pthread_mutex_unlock(&v->mu);
     frame_buf_free(&b);
@@ -531,49 +531,40 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
         double tp = nrf_now();
         v->gate_open = 1; /* training is idle: frames may render meanwhile */
         pthread_cond_broadcast(&v->cv);
-        while (v->paused && !v->quit && !(v->stop && *v->stop)) {
-            struct timespec ts;
-            clock_gettime(CLOCK_REALTIME, &ts);
-            ts.tv_nsec += 50 * 1000000L;
-            if (ts.tv_nsec >= 1000000000L) ts.tv_sec++, ts.tv_nsec -= 1000000000L;
-            pthread_cond_timedwait(&v->cv, &v->mu, &ts);
-        }
+        while (v->paused && !v->quit && !(v->stop && *v->stop)) wait_ms(v, 50);
         paused = nrf_now() - tp;
         v->gate_t0 += paused; /* the pause is not the renderer's time */
-        v->gate_time -= nrf_now() - tp;
+        v->gate_open = 0;
+        while (v->in_band && !v->quit) wait_ms(v, 2);
     }
-    pthread_mutex_unlock(&v->mu);
-    /* the gate for the next step: open when the renderer has a job and its time stays within
-     * its duty (at most a second of credit is kept) */
-    pthread_mutex_lock(&v->mu);
+    /* the renderer's turn: when it has a job and its time stays within its share (at most a
+     * second of credit is kept), it has every core until the time is used or the job is done */
     double now = nrf_now();
-    if (v->gate_open) v->gate_time += now - v->gate_last;
     if (v->gate_t0 <= 0) v->gate_t0 = now;
     double allowed = v->duty * (now - v->gate_t0);
     if (v->gate_time < allowed - 1.0) v->gate_time = allowed - 1.0;
     int open = v->want && v->gate_time < allowed;
-    v->gate_open = open;
     v->steps_all++;
     v->steps_shared += open;
-    if (!open && v->in_band) {
-        /* the band in progress ends first (bands are short while training): training takes its
-         * cores back without ever sharing one */
-        while (v->in_band && !v->quit) {
-            struct timespec ts;
-            clock_gettime(CLOCK_REALTIME, &ts);
-            ts.tv_nsec += 2 * 1000000L;
-            if (ts.tv_nsec >= 1000000000L) ts.tv_sec++, ts.tv_nsec -= 1000000000L;
-            pthread_cond_timedwait(&v->cv, &v->mu, &ts);
+    if (open) {
+        v->gate_open = 1;
+        pthread_cond_broadcast(&v->cv);
+        for (;;) {
+            double t = nrf_now();
+            if (v->quit || !v->want || (v->stop && *v->stop) ||
+                v->gate_time + (t - now) >= v->duty * (t - v->gate_t0))
+                break;
+            wait_ms(v, 1);
         }
+        v->gate_open = 0;
+        /* the band in progress ends first (bands are short while training) */
+        while (v->in_band && !v->quit) wait_ms(v, 1);
         double t1 = nrf_now();
         v->gate_time += t1 - now;
-        now = t1;
     }
-    v->gate_last = now;
-    int nthreads = open ? v->train_full - v->render_threads : v->train_full;
-    if (open) pthread_cond_broadcast(&v->cv);
+    v->gate_last = nrf_now();
     pthread_mutex_unlock(&v->mu);
-    omp_set_num_threads(nthreads > 0 ? nthreads : 1);
+    omp_set_num_threads(v->train_full);
     return paused;
 }
 
