@@ -136,6 +136,12 @@ if(BUILD_TESTING)
   set_tests_properties(test_viewer_protocol test_viewer PROPERTIES TIMEOUT 1200)
   set_tests_properties(test_viewer PROPERTIES ENVIRONMENT
     "NRF_VIEWER_SCREENSHOT=${CMAKE_BINARY_DIR}/viewer_screenshot.png")
+  # The baked asset end to end, its page in headless Chromium (WebGL2 through SwiftShader)
+  # against the CPU renderer (the browser part skipped without chromium, chromium-driver or
+  # python3-selenium).
+  add_test(NAME test_baked_browser COMMAND ${NRF_PYTHON}
+    ${CMAKE_SOURCE_DIR}/tests/test_baked_browser.py $<TARGET_FILE:nerfc>)
+  set_tests_properties(test_baked_browser PROPERTIES TIMEOUT 600)
   # The fuzz targets' entry points over the seed corpus and past findings (fuzz/regress/).
   foreach(t image npy nrf transforms blender camera_path colmap_text colmap_bin)
     set(src ${CMAKE_SOURCE_DIR}/fuzz/fuzz_${t}.c)

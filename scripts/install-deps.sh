@@ -7,7 +7,8 @@ libcivetweb-dev libcmocka-dev python3-numpy chromium chromium-driver python3-sel
 libopenmpi-dev openmpi-bin"
 # libcivetweb-dev is the viewer's HTTP + WebSocket server; ffmpeg is for the video tests (render
 # --video, JPEG inputs); chromium for the HTML report test, and with chromium-driver and
-# python3-selenium for the viewer's browser test (tests/test_viewer.py); OpenMPI for training,
+# python3-selenium for the browser tests of the viewer and the baked page (tests/test_viewer.py,
+# tests/test_baked_browser.py: WebGL2 through SwiftShader); OpenMPI for training,
 # rendering and evaluation over several processes (mpirun; tests/test_mpi.py).
 # Optional groups: `fuzz` (clang and libFuzzer, for fuzz/run.sh), `valgrind` (scripts/memcheck.sh),
 # `bench` (OpenBLAS, which bench/bench_gemm compares the project's SGEMM against; nerfc never links it).

@@ -17,6 +17,7 @@
 #include "eval/metrics.h"
 #include "export/bake.h"
 #include "model/arch_baked.h"
+#include "render/occgrid.h"
 #include "scene/space.h"
 #include "scene/synth.h"
 #include "train/train.h"
@@ -88,20 +89,24 @@ static int teardown(void **state) {
 }
 
 /* At every point of every kept block the lattice holds the field's values up to the 8-bit
- * quantisation: colours and features within half a level, density within half a log step. */
+ * quantisation: colours and features within half a level, density within half a log step;
+ * a point inside a cell of the model's occupancy grid that is empty holds no density (the
+ * neural renderer never samples there). */
 static void test_bake_matches_field_at_lattice_points(void **state) {
     (void)state;
     nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     assert_true(b.nb > 0);
-    int rb = b.res / NRF_BAKED_BLOCK, n = 0;
+    int rb = b.res / NRF_BAKED_BLOCK, n = 0; /* points checked */
     float *x = malloc(sizeof(float) * 3 * NRF_BAKED_PTS),
           *s = malloc(sizeof(float) * NRF_BAKED_PTS),
           *dif = malloc(sizeof(float) * 3 * NRF_BAKED_PTS),
           *ft = malloc(sizeof(float) * NRF_BAKE_FEAT * NRF_BAKED_PTS);
     double max_c = 0, max_l = 0;
-    int dense = 0;
+    int dense = 0, masked = 0, masked_dense = 0;
+    const nrf_occgrid *occ = nrf_model_occupancy(&g_m);
+    assert_non_null(occ);
     for (int bi = 0; bi < rb * rb * rb; bi++) {
         if (b.index[bi] == NRF_BAKED_EMPTY) continue;
         int g0[3] = {bi % rb * 8, bi / rb % rb * 8, bi / rb / rb * 8};
@@ -118,7 +123,25 @@ static void test_bake_matches_field_at_lattice_points(void **state) {
             /* the cell's own corner: nudge inside the block so the lookup reads this block */
             for (int k = 0; k < 3; k++)
                 if (p / (k == 0 ? 1 : k == 1 ? 9 : 81) % 9 == 8) g[k] -= 1e-6f * b.res;
-            float sb = nrf_baked_lookup_ref(&b, g, ch);
+            float sb = nrf_baked_lookup_ref(&b, g, ch), uo[3];
+            /* the occupancy cells the point touches (two along an axis on a cell face) */
+            nrf_space_to_unit(occ->aabb, occ->contract, x + 3 * p, uo);
+            int lo[3], hi[3], sampled = 0;
+            for (int k = 0; k < 3; k++) {
+                float c = uo[k] * (float)occ->res;
+                lo[k] = (int)floorf(c - 1e-3f), hi[k] = (int)floorf(c + 1e-3f);
+                lo[k] = lo[k] < 0 ? 0 : lo[k], hi[k] = hi[k] >= occ->res ? occ->res - 1 : hi[k];
+            }
+            for (int z = lo[2]; z <= hi[2]; z++)
+                for (int y = lo[1]; y <= hi[1]; y++)
+                    for (int i = lo[0]; i <= hi[0]; i++)
+                        sampled |= nrf_occgrid_test(occ, i + occ->res * (y + occ->res * z));
+            if (!sampled) {
+                masked++;
+                masked_dense += s[p] > expf(b.log_lo) * 1.1f;
+                assert_true(sb == 0);
+                continue;
+            }
             if (s[p] > expf(b.log_lo) * 1.1f && s[p] < expf(b.log_hi) * 0.9f) {
                 max_l = fmax(max_l, fabs(log(sb) - log(s[p])));
                 for (int c = 0; c < 3; c++) max_c = fmax(max_c, fabs(ch[c] - dif[3 * p + c]));
@@ -132,9 +155,11 @@ static void test_bake_matches_field_at_lattice_points(void **state) {
     double half_log = 0.5 * (b.log_hi - b.log_lo) / 254;
     fprintf(stderr,
             "bake 64^3: %d blocks, %d points, %d dense; max colour error %.4f (bound "
-            "%.4f), max log-density error %.4f (bound %.4f)\n",
-            b.nb, n, dense, max_c, 0.5 / 255 + 2e-3, max_l, half_log + 2e-2);
+            "%.4f), max log-density error %.4f (bound %.4f); %d points in empty cells of the "
+            "occupancy grid (%d of them dense in the field) hold no density\n",
+            b.nb, n, dense, max_c, 0.5 / 255 + 2e-3, max_l, half_log + 2e-2, masked, masked_dense);
     assert_true(dense > 100);
+    assert_true(masked_dense > 100);        /* 2026-12-18: 2788 */
     assert_true(max_c <= 0.5 / 255 + 2e-3); /* plus the nudge's interpolation */
     assert_true(max_l <= half_log + 2e-2);
     free(x), free(s), free(dif), free(ft);
@@ -237,7 +262,7 @@ static void test_baked_render_matches_neural(void **state) {
             "baked 128^3 vs neural: %.2f dB; neural %.2f dB, baked %.2f dB on the test "
             "views\n",
             p_nb, p_ng, p_bg);
-    /* 2026-12-18: 33.66 dB baked vs neural; neural 22.38 dB, baked 22.21 dB */
+    /* 2026-12-18: 36.47 dB baked vs neural; neural 22.37 dB, baked 22.33 dB */
     assert_true(p_nb > 31.0);
     assert_true(p_bg > p_ng - 1.5);
     free(a);
@@ -319,9 +344,9 @@ static void test_skipping_and_culling(void **state) {
             "skipping vs plain march: max pixel difference %.2e; culling kept %d of %d blocks, "
             "%.2f dB against the full lattice\n",
             max_e, c.nb, b.nb, p_cull);
-    /* 2026-12-18: max difference 1.85e-06; 125 of 260 blocks kept, 47.89 dB */
+    /* 2026-12-18: max difference 1.85e-06; 138 of 191 blocks kept, 63.92 dB */
     assert_true(max_e < 2e-3);
-    assert_true(c.nb <= b.nb);
+    assert_true(c.nb < b.nb);
     assert_true(p_cull > 35.0);
     free(o), free(d), free(fast), free(plain), free(culled);
     nrf_baked_free(&b);

@@ -28,17 +28,20 @@ def run(*args):
                           text=True)
 
 
-def page_frame(folder, cam):
+def page_frame(folder, profile, cam):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
-    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=folder)
-    handler.log_message = lambda *a: None
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *a):
+            pass
+
+    handler = functools.partial(Quiet, directory=folder)
     srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     threading.Thread(target=srv.serve_forever, daemon=True).start()
     o = webdriver.ChromeOptions()
     for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=300,300",
               "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-first-run",
-              "--user-data-dir=" + os.path.join(folder, "..", "profile")):
+              "--user-data-dir=" + profile):
         o.add_argument(a)
     o.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     drv = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=o)
@@ -76,15 +79,16 @@ def main():
         ev = json.loads(run("eval", "--baked", folder, "--data", data, "--json").stdout)
         neural = json.loads(run("eval", "--model", model, "--data", data, "--json").stdout)
         print("eval: baked %.2f dB, neural %.2f dB" % (ev["psnr"], neural["psnr"]))
-        # a sanity floor: the quality of the bake is test_baked.c's; this tiny model's thin disk
-        # spans about a cell of the 128^3 lattice (2026-12-18: baked 14.2 dB, neural 17.9 dB)
-        assert ev["psnr"] > neural["psnr"] - 5.0, (ev, neural)
+        # the bake counts density only where the model's occupancy grid lets its renderer sample
+        # (this model's field holds faint matter all over its box, most of it in empty cells)
+        # (2026-12-18: baked 17.53 dB, neural 17.05 dB)
+        assert ev["psnr"] > neural["psnr"] - 1.0, (ev, neural)
         r = subprocess.run([NERFC, "eval", "--baked", folder, "--model", model, "--data", data],
                            capture_output=True, text=True)
         assert r.returncode == 2 and "--baked" in r.stderr, r.stderr
         # a camera, rendered on the CPU
-        w = h = 64
-        fov = 40.0
+        w = h = 80
+        fov = 30.0
         c2w = U.orbit_pose((0, 0, 0), (0, 0, 1), 4.0, 0.5, 0.7)
         path = os.path.join(tmp, "cam.json")
         with open(path, "w") as f:
@@ -108,13 +112,15 @@ def main():
             return U.SKIP
         foc = 0.5 * h / math.tan(0.5 * fov * math.pi / 180)
         cam = {"c2w": c2w, "fx": foc, "fy": foc, "cx": 0.5 * w, "cy": 0.5 * h, "w": w, "h": h}
-        rgb = page_frame(folder, cam)
+        rgb = page_frame(folder, os.path.join(tmp, "profile"), cam)
         p = U.psnr((w, h, 3, rgb), cpu)
-        ink = sum(1 for i in range(w * h) if cpu[3][3 * i] < 200)
-        print("browser vs CPU baked render: %.2f dB (%d of %d pixels on the object)" %
-              (p, ink, w * h))
-        assert ink > 50, "the test camera does not see the object"
-        assert p >= 35.0, p
+        ink = sum(1 for i in range(w * h) if min(cpu[3][cpu[2] * i:cpu[2] * i + 3]) < 240)
+        diff = [abs(rgb[3 * i + k] - cpu[3][cpu[2] * i + k]) for i in range(w * h) for k in range(3)]
+        print("browser vs CPU baked render: %.2f dB (%d of %d pixels on the object; %d of %d "
+              "values differ, by at most %d)" % (p, ink, w * h, sum(1 for v in diff if v),
+                                                 len(diff), max(diff)))
+        assert ink > 300, "the test camera does not see the object"
+        assert p >= 35.0, p  # 2026-12-18: inf (every value the same)
     print("passed")
     return 0
 

@@ -294,7 +294,7 @@ static nrf_status write_page(const char *dir) {
 
 static int export_baked(int argc, char **argv) {
     const char *cmd = "export baked", *model = NULL, *out = NULL, *data = NULL;
-    nrf_bake_opts bo = {512, 1.0f, 0.01f, 0.05f, NULL, 0};
+    nrf_bake_opts bo = {512, 1.0f, 0.01f, 0.1f, NULL, 0};
     int threads = 0;
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file trained with --bakeable (required)"},
@@ -304,14 +304,15 @@ static int export_baked(int argc, char **argv) {
         {"--step", NRF_OPT_FLOAT, &bo.step, 0.05, 8, "CELLS",
          .help = "ray-march step of the renderers in cells (default 1)"},
         {"--min-alpha", NRF_OPT_FLOAT, &bo.min_alpha, 1e-5, 0.5, "A",
-         .help = "density giving less opacity than A over one step is stored as\n"
-                 "empty space (default 0.01; lower keeps faint matter, costs blocks)"},
+         .help = "density giving less opacity than A over one step (or less than\n"
+                 "the model's occupancy threshold, where lower) is stored as empty\n"
+                 "space (default 0.01; lower keeps faint matter, costs blocks)"},
         {"--data", NRF_OPT_PATH, &data,
          .help = "the training views for --cull (default: the folder the model was\n"
                  "trained on)"},
         {"--cull", NRF_OPT_FLOAT, &bo.cull, 0, 1, "W",
-         .help = "drop the blocks to which no training pixel's ray gives a sample\n"
-                 "weight of W or more (default 0.05; 0: keep every block, no data needed)"},
+         .help = "drop the blocks that give no training pixel's ray W or more of its\n"
+                 "colour (default 0.1; 0: keep every block, no data needed)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
     nrf_cmd c = NRF_CMD(cmd, baked_usage, opts);

@@ -3,6 +3,7 @@
 
 #include "core/log.h"
 #include "core/mem.h"
+#include "render/occgrid.h"
 #include "scene/space.h"
 
 #include <math.h>
@@ -21,6 +22,29 @@ static float cell_world(const nrf_model *m, int res, int contract) {
         if (w < h) h = w;
     }
     return h;
+}
+
+/* Whether the occupancy grid g (NULL: none) lets rendering sample at x (the model's space): an
+ * occupied cell holds x, or touches it within tol grid cells (a lattice point on a cell's face
+ * belongs to the cells on both sides). The neural renderer never samples the empty cells, so
+ * whatever density the field holds there is not part of the model's picture. */
+static int occ_sampled(const nrf_occgrid *g, const float x[3], float tol) {
+    if (!g) return 1;
+    float u[3];
+    int lo[3], hi[3];
+    nrf_space_to_unit(g->aabb, g->contract, x, u);
+    for (int k = 0; k < 3; k++) {
+        float c = u[k] * (float)g->res;
+        lo[k] = (int)floorf(c - tol), hi[k] = (int)floorf(c + tol);
+        lo[k] = lo[k] < 0 ? 0 : lo[k];
+        hi[k] = hi[k] >= g->res ? g->res - 1 : hi[k];
+        if (lo[k] > hi[k]) return 0;
+    }
+    for (int z = lo[2]; z <= hi[2]; z++)
+        for (int y = lo[1]; y <= hi[1]; y++)
+            for (int i = lo[0]; i <= hi[0]; i++)
+                if (nrf_occgrid_test(g, i + g->res * (y + g->res * z))) return 1;
+    return 0;
 }
 
 /* Visibility culling: every pixel ray of the cameras marched through the lattice; the blocks
@@ -92,7 +116,15 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     out->step = o->step > 0 ? o->step : 1.0f;
     float dt = out->step * cell_world(m, R, contract);
     float min_alpha = o->min_alpha > 0 ? o->min_alpha : 0.01f;
-    out->log_lo = logf(min_alpha / dt); /* code 1: that opacity over one step */
+    /* The model's occupancy grid bounds where density counts; tolerances in its cells: a coarse
+     * cell's half width (its centre stands for the cell), a lattice point's rounding. */
+    const nrf_occgrid *occ = nrf_model_occupancy(m);
+    /* code 1: min_alpha opacity over one step, or the grid's threshold where that is lower
+     * (density the neural renderer samples; a finer step would otherwise raise the floor and
+     * drop thin matter that adds up along a ray) */
+    float thr = min_alpha / dt;
+    if (occ && occ->threshold > 0 && occ->threshold < thr) thr = occ->threshold;
+    out->log_lo = logf(thr);
     out->log_hi = logf(ALPHA_HI / dt);
     nrf_baked_set_lut(out);
     NRF_TRY(nrf_baked_alloc(out, R, 0));
@@ -101,7 +133,7 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     uint8_t *keep = calloc(nblk, 1);
     float *xyz = nrf_alloc(sizeof(float) * 3 * QUERY), *sig = nrf_alloc(sizeof(float) * QUERY);
     nrf_status s = keep && xyz && sig ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory baking");
-    float thr = min_alpha / dt;
+    float ctol = occ ? 0.5f * (float)occ->res / (float)rc : 0, ftol = 1e-3f;
     /* coarse pass: cell centres; a dense one marks the blocks within one coarse cell of it */
     for (size_t c0 = 0; s == NRF_OK && c0 < ncoarse; c0 += QUERY) {
         int cnt = ncoarse - c0 < QUERY ? (int)(ncoarse - c0) : QUERY;
@@ -114,7 +146,7 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
         }
         s = nrf_model_density(m, cnt, xyz, sig, QUERY);
         for (int i = 0; s == NRF_OK && i < cnt; i++) {
-            if (!(sig[i] > thr)) continue;
+            if (!(sig[i] > thr) || !occ_sampled(occ, xyz + 3 * (size_t)i, ctol)) continue;
             size_t c = c0 + (size_t)i;
             int ci[3] = {(int)(c % rc), (int)(c / rc % rc), (int)(c / rc / rc)}, lo[3], hi[3];
             for (int k = 0; k < 3; k++) {
@@ -167,7 +199,7 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
             for (int p = 0; p < NRF_BAKED_PTS; p++) {
                 size_t i = (size_t)j * NRF_BAKED_PTS + p;
                 uint8_t *e = q + (size_t)p * NRF_BAKED_CH;
-                e[0] = nrf_baked_code(out, fs[i]);
+                e[0] = occ_sampled(occ, fx + 3 * i, ftol) ? nrf_baked_code(out, fs[i]) : 0;
                 any |= e[0];
                 for (int c = 0; c < 7; c++) {
                     float v = c < 3 ? fd[3 * i + c] : ff[NRF_BAKE_FEAT * i + (c - 3)];

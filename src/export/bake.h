@@ -10,17 +10,19 @@
 typedef struct {
     int res;         /* lattice cells per side (a multiple of 8; 512) */
     float step;      /* march step in cells the asset is rendered with (1) */
-    float min_alpha; /* density below this opacity over one step is empty space (0.01) */
+    float min_alpha; /* density below this opacity over one step is empty space (0.01), or
+                        below the model's occupancy-grid threshold where that is lower */
     /* visibility culling: with ncams cameras (the training views, in the model's frame) and
-     * cull > 0, blocks to which no pixel ray of those cameras gives a sample weight T alpha of
-     * at least cull are dropped */
+     * cull > 0, blocks that give no pixel ray of those cameras a share of at least cull of its
+     * colour (the sum of the weights T alpha of its samples in the block) are dropped */
     float cull;
     const nrf_camera *cams;
     int ncams;
 } nrf_bake_opts;
 
-/* Occupied blocks from density queries on a lattice twice as coarse (dilated by one coarse
- * cell), then density, diffuse colour and features at every lattice point of those blocks,
+/* The density outside the model's occupancy grid (the cells its renderer never samples) counts
+ * as empty. Occupied blocks from density queries on a lattice twice as coarse (dilated by one
+ * coarse cell), then density, diffuse colour and features at every lattice point of those blocks,
  * quantised to 8 bits; blocks left without density are dropped, and with cameras those the
  * cameras do not see (cull). out is allocated here. */
 nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out);

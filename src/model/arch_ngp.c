@@ -357,6 +357,10 @@ static void ngp_demo_config(nrf_config *c) {
     c->target_samples = 1 << 17;
 }
 
+static const nrf_occgrid *ngp_occupancy(const nrf_model *m) {
+    return &impl(m)->march.grid;
+}
+
 static void ngp_describe(const nrf_model *m, char *buf, size_t cap) {
     const nrf_config *c = &m->cfg;
     int len = snprintf(buf, cap,
@@ -399,4 +403,5 @@ const nrf_model_ops nrf_arch_ngp = {
     .depth_loss = 1,
     .appearance = ngp_appearance,
     .code_batch = ngp_code_batch,
+    .occupancy = ngp_occupancy,
 };

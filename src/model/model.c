@@ -473,6 +473,10 @@ nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const fl
     return NRF_OK;
 }
 
+const struct nrf_occgrid *nrf_model_occupancy(const nrf_model *m) {
+    return m->ops->occupancy ? m->ops->occupancy(m) : NULL;
+}
+
 nrf_status nrf_model_diffuse(const nrf_model *m, int n, const float *xyz, float *sigma,
                              float *diffuse, float *feat, int batch) {
     const float *P;

@@ -188,6 +188,9 @@ typedef struct {
      * batch's MSE (the fit of eval --appearance-fit). */
     nrf_appearance *(*appearance)(const nrf_model *m);
     double (*code_batch)(nrf_model *m, const nrf_ray_batch *b);
+    /* The occupancy grid the sampler marches through (render/occgrid.h: rendering never
+     * samples its empty cells), or NULL where the architecture has none (NULL op: none). */
+    const struct nrf_occgrid *(*occupancy)(const nrf_model *m);
 } nrf_model_ops;
 
 /* For architectures: NRF_OK when the file's tensor `name` holds exactly `want` values. */
@@ -281,6 +284,8 @@ nrf_status nrf_model_density(const nrf_model *m, int n, const float *xyz, float 
  * NRF_ERR_ARG for a model without the head. */
 nrf_status nrf_model_diffuse(const nrf_model *m, int n, const float *xyz, float *sigma,
                              float *diffuse, float *feat, int batch);
+/* The sampler's occupancy grid (nrf_model_ops.occupancy), or NULL. */
+const struct nrf_occgrid *nrf_model_occupancy(const nrf_model *m);
 /* Colour rgb [n][3] at xyz [n][3] seen along unit directions dir [n][3] (with the render code
  * of a model with appearance codes). */
 nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const float *dir,

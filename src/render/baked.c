@@ -332,7 +332,20 @@ static int box_range(const float g0[3], const float gd[3], const float lo[3], co
  * until t1; T (transmittance left), acc [7] (weighted colour channels), dep (weighted t). */
 typedef struct {
     float g0[3], gd[3], inv[3], t, t1, dt, idt, T, acc[7], dep;
+    uint32_t vis_blk; /* visibility: the atlas block of the ray's current run of samples */
+    float vis_w;      /* and the weight they gave so far */
 } ray_state;
+
+/* Visibility: a sample of weight w in atlas block blk. A ray's samples in a block are one run
+ * (a straight line crosses a box once), so a block's share of a pixel is the sum over its run,
+ * which unlike one sample's weight does not shrink with the step. */
+static inline void vis_add(uint32_t *cur, float *sum, float *wmax, uint32_t blk, float w) {
+    if (blk != *cur) {
+        if (*cur != NRF_BAKED_EMPTY && *sum > wmax[*cur]) wmax[*cur] = *sum;
+        *cur = blk, *sum = 0;
+    }
+    *sum += w;
+}
 
 /* Sets up the ray from o, d (the field's space); 0 when it misses the occupied blocks. */
 static int ray_begin(const nrf_baked *b, const float o[3], const float d[3], ray_state *r) {
@@ -345,6 +358,7 @@ static int ray_begin(const nrf_baked *b, const float o[3], const float d[3], ray
         gl += r->gd[k] * r->gd[k];
     }
     r->T = 1, r->dep = 0;
+    r->vis_blk = NRF_BAKED_EMPTY, r->vis_w = 0;
     for (int c = 0; c < 7; c++) r->acc[c] = 0;
     float t0 = b->near, t1 = b->far, zero[3] = {0, 0, 0}, full[3] = {R, R, R};
     /* samples sit on t0 + (k + 1/2) dt for the whole lattice box (the page's positions), but
@@ -398,7 +412,7 @@ static inline int ray_step(const nrf_baked *b, int simd, ray_state *r, float *wm
                 for (int k = 0; k < 7; k++) r->acc[k] += w * ch[k];
                 r->dep += w * t;
                 r->T *= 1.0f - alpha;
-                if (wmax && w > wmax[blk]) wmax[blk] = w;
+                if (wmax) vis_add(&r->vis_blk, &r->vis_w, wmax, blk, w);
                 if (r->T < T_FLOOR) return 0;
             }
             r->t = t + r->dt;
@@ -444,6 +458,7 @@ static void march_bounded(const nrf_baked *b, int simd, int n, const float *o, c
         if (!live) break;
         for (int l = 0; l < live; l++) {
             if (ray_step(b, simd, &lane[l], wmax)) continue;
+            if (wmax) vis_add(&lane[l].vis_blk, &lane[l].vis_w, wmax, NRF_BAKED_EMPTY, 0);
             int r = who[l];
             T[r] = lane[l].T, dep[r] = lane[l].dep;
             memcpy(acc[r], lane[l].acc, sizeof acc[r]);
@@ -462,7 +477,8 @@ static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3
         float h = 2.0f * (b->aabb[k + 3] - b->aabb[k]) / R; /* a cell of the inner box */
         if (h < hmin) hmin = h;
     }
-    float T = 1, dep = 0, dt0 = b->step * hmin;
+    float T = 1, dep = 0, dt0 = b->step * hmin, vis_w = 0;
+    uint32_t vis_blk = NRF_BAKED_EMPTY;
     for (int c = 0; c < 7; c++) acc[c] = 0;
     for (float t = b->near; t < b->far;) {
         float x[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]}, u[3], m = 0;
@@ -481,8 +497,8 @@ static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3
             if (wmax) {
                 float f[3];
                 const uint8_t *p = cell_of(b, g, f);
-                size_t blk = (size_t)(p - b->atlas) / NRF_BAKED_BLOCK_BYTES;
-                if (w > wmax[blk]) wmax[blk] = w;
+                vis_add(&vis_blk, &vis_w, wmax,
+                        (uint32_t)((size_t)(p - b->atlas) / NRF_BAKED_BLOCK_BYTES), w);
             }
             for (int c = 0; c < 7; c++) acc[c] += w * ch[c];
             dep += w * t;
@@ -491,12 +507,13 @@ static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3
         }
         t += dt;
     }
+    if (wmax) vis_add(&vis_blk, &vis_w, wmax, NRF_BAKED_EMPTY, 0);
     *T_out = T;
     *depth = dep;
 }
 
 /* n rays of a task, marched as the lattice needs (contracted: one at a time; bounded: in
- * lanes), with the per-block weight maxima in wmax (NULL: none). */
+ * lanes), with each block's largest share of a ray in wmax (NULL: none). */
 static void march_task(const nrf_baked *b, lookup_fn look, int simd, int n, const float *o,
                        const float *d, float *T, float (*acc)[7], float *dep, float *wmax) {
     if (b->contract)

@@ -71,8 +71,8 @@ nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const flo
                             const float bg[3], float *rgb, float *depth, float *opacity);
 
 /* The visibility of the atlas blocks from n rays (o, d unit [n][3], the field's space): each
- * wmax [nb] is raised to the largest weight T alpha any of the rays gives a sample in that
- * block. Parallel. */
+ * wmax [nb] is raised to the largest share of a ray's colour the block gives (the sum of the
+ * weights T alpha of the ray's samples in it) over the rays. Parallel. */
 nrf_status nrf_baked_visibility(const nrf_baked *b, int n, const float *o, const float *d,
                                 float *wmax);
 

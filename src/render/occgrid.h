@@ -10,7 +10,7 @@
 
 #include <stdint.h>
 
-typedef struct {
+typedef struct nrf_occgrid {
     int res;
     float aabb[6];   /* bounded: the grid's box; contracted: the inner box (scene/space.h) */
     int contract;    /* 1: the grid covers all of space in contracted coordinates */
