@@ -13,11 +13,11 @@
 
 void nrf_march_free(nrf_march *m) {
     nrf_occgrid_free(&m->grid);
-    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt, m->rgb,      m->depth, m->opacity,
-                 m->bg,      m->d_ray,    m->t,       m->xyz,      m->dir,   m->sigma,
-                 m->col,     m->delta,    m->d_sig,   m->d_col,    m->s_t,   m->s_T,
-                 m->alive,   m->s_ray,    m->scratch, m->dscratch, m->cond,  m->d_cond,
-                 m->d_xyz,   m->d_dir,    m->rgb_dif, m->dif,      m->d_dif, m->cnt_all};
+    void *b[] = {m->ray_off, m->ray_live, m->ray_cnt,  m->rgb,   m->depth,  m->opacity,
+                 m->bg,      m->d_ray,    m->t,        m->xyz,   m->dir,    m->sigma,
+                 m->col,     m->delta,    m->d_sig,    m->d_col, m->s_t,    m->s_T,
+                 m->alive,   m->scratch,  m->dscratch, m->cond,  m->d_cond, m->d_xyz,
+                 m->d_dir,   m->rgb_dif,  m->dif,      m->d_dif, m->cnt_all};
     for (size_t i = 0; i < sizeof b / sizeof *b; i++) nrf_free(b[i]);
     memset(m, 0, sizeof *m);
 }
@@ -59,7 +59,6 @@ nrf_status nrf_march_init(nrf_march *m, nrf_field *f, const float aabb[6], int g
     M_ALLOC(m->delta, sizeof(float) * S);
     M_ALLOC(m->d_sig, sizeof(float) * S);
     M_ALLOC(m->d_col, sizeof(float) * 3 * S);
-    M_ALLOC(m->s_ray, sizeof(int) * S);
     m->scratch_threads = omp_get_max_threads();
     M_ALLOC(m->scratch, sizeof(float) * (size_t)m->max_per_ray * (size_t)m->scratch_threads);
     M_ALLOC(m->dscratch, sizeof(float) * 6 * (size_t)m->max_per_ray * (size_t)m->scratch_threads);

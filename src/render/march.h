@@ -34,7 +34,7 @@ typedef struct {
     int n_rays, n_samples;
     /* inference state */
     float *s_t, *s_T;
-    int *alive, *s_ray;
+    int *alive;
     float *scratch; /* [threads][max_per_ray] for the counting pass */
     int scratch_threads;
     int inf_cap;
