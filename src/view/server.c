@@ -83,8 +83,7 @@ struct nrf_viewer {
      * gate, so the two never run at once (a training step on one core while the other renders
      * ran at 0.58 of a step on two, and lost more steps than the share). */
     int gate_open, in_band, want;         /* open between steps; rendering inside it; has a job */
-    int render_threads, train_full;       /* threads of a shared frame, of training alone */
-    double duty;                          /* share of the time the gate may be open */
+    int train_full;                       /* threads of training alone */
     double gate_t0, gate_time, gate_last; /* accounting since the first frame */
     long steps_shared, steps_all, frames_sent;
     double band_time; /* seconds the renderer spent in bands while training */
@@ -262,8 +261,8 @@ static void gate_exit(nrf_viewer *v, double secs) {
 static int render_bands(nrf_viewer *v, nrf_model *m, const nrf_camera *cam, const float bg[3],
                         frame_buf *b, int k, uint64_t seq, int interruptible, double *secs) {
     int w = cam->w, h = cam->h;
-    /* bands of about 5 ms while training (a step that takes its core back waits for the band
-     * in progress), else 50 ms */
+    /* bands of about 5 ms while training (training waits for the band in progress before it
+     * takes the cores back), else 50 ms */
     int sharing = v->training && !v->done;
     double band_rays = v->rps * (sharing ? 0.005 : 0.05);
     if (band_rays < (sharing ? 256 : 4096)) band_rays = sharing ? 256 : 4096;
@@ -357,8 +356,6 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     int shared = v->training && !v->done;
     if (shared) {
         threads = v->ncores;
-        v->render_threads = threads;
-        v->duty = v->share < 1 ? v->share : 1;
         v->want = 1;
     }
     double rps = v->rps;
@@ -541,7 +538,7 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
      * second of credit is kept), it has every core until the time is used or the job is done */
     double now = nrf_now();
     if (v->gate_t0 <= 0) v->gate_t0 = now;
-    double allowed = v->duty * (now - v->gate_t0);
+    double allowed = v->share * (now - v->gate_t0);
     if (v->gate_time < allowed - 1.0) v->gate_time = allowed - 1.0;
     int open = v->want && v->gate_time < allowed;
     v->steps_all++;
@@ -552,7 +549,7 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
         for (;;) {
             double t = nrf_now();
             if (v->quit || !v->want || (v->stop && *v->stop) ||
-                v->gate_time + (t - now) >= v->duty * (t - v->gate_t0))
+                v->gate_time + (t - now) >= v->share * (t - v->gate_t0))
                 break;
             wait_ms(v, 1);
         }
@@ -578,9 +575,9 @@ void nrf_viewer_training_done(nrf_viewer *v) {
     double span = v->gate_last - v->gate_t0;
     if (v->frames_sent > 0 && span > 0)
         nrf_log("viewer: %ld frames while training; the renderer had %.0f%% of the steps and "
-                "worked %.0f%% of the time on %d of %d cores",
+                "worked %.0f%% of the time on all %d cores",
                 v->frames_sent, 100.0 * v->steps_shared / (v->steps_all ? v->steps_all : 1),
-                100.0 * v->band_time / span, v->render_threads, v->ncores);
+                100.0 * v->band_time / span, v->ncores);
     pthread_mutex_unlock(&v->mu);
     omp_set_num_threads(v->train_full); /* what follows training has every core again */
 }
@@ -966,8 +963,6 @@ nrf_status nrf_viewer_start(nrf_viewer **out, const nrf_viewer_opts *o, nrf_mode
     v->front = v->reading = v->writing = -1;
     v->ncores = omp_get_max_threads();
     v->train_full = v->ncores;
-    v->render_threads = 1;
-    v->duty = 0.5;
     v->rps = 0;
     v->hist_every = 0.2;
     v->hist_last = -1e9;
