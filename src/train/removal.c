@@ -76,6 +76,20 @@ static uint64_t cache_key(const nrf_removal *r) {
     return h;
 }
 
+/* Where world point X lands in pinhole camera c: pixel (px, py) and the point relative to the
+ * camera centre (v); 0 when X is behind the camera or outside the image. */
+static int pinhole_project(const nrf_camera *c, const float X[3], float *px, float *py,
+                           float v[3]) {
+    const float *m = c->c2w;
+    v[0] = X[0] - m[3], v[1] = X[1] - m[7], v[2] = X[2] - m[11];
+    float zc = -(m[2] * v[0] + m[6] * v[1] + m[10] * v[2]);
+    if (!(zc > 1e-6f)) return 0;
+    float xc = m[0] * v[0] + m[4] * v[1] + m[8] * v[2];
+    float yc = m[1] * v[0] + m[5] * v[1] + m[9] * v[2];
+    *px = c->cx + c->fx * xc / zc, *py = c->cy - c->fy * yc / zc;
+    return *px >= 0 && *py >= 0 && *px < (float)c->w && *py < (float)c->h;
+}
+
 /* The masked pixels of frame k that other frames see, from their depth: every opaque pixel with
  * depth outside another frame's mask is carried to its 3D point and projected into frame k; where
  * it lands on a masked pixel behind the masked surface (the object), the nearest such points
@@ -99,7 +113,6 @@ static size_t seen_fill(const nrf_removal *r, int k, uint8_t *out, float *dst_de
     if (ck->model) return 0;
     for (size_t i = 0; i < np; i++) zb[i] = INFINITY;
     memset(acc, 0, sizeof(float) * 5 * np);
-    const float *m = ck->c2w;
     for (int j = 0; j < ds->n; j++) {
         const nrf_camera *cj = &ds->cams[j];
         if (j == k || cj->model) continue;
@@ -110,16 +123,10 @@ static size_t seen_fill(const nrf_removal *r, int k, uint8_t *out, float *dst_de
                 size_t q = (size_t)y * cj->w + x;
                 float dq = ds->depth[bj + q];
                 if (r->hole[bj + q] || !(dq > 0) || pj[4 * q + 3] != 255) continue;
-                float o[3], d[3];
+                float o[3], d[3], v[3], px, py;
                 nrf_camera_ray(cj, x + 0.5f, y + 0.5f, o, d);
-                float v[3] = {o[0] + dq * d[0] - m[3], o[1] + dq * d[1] - m[7],
-                              o[2] + dq * d[2] - m[11]};
-                float zc = -(m[2] * v[0] + m[6] * v[1] + m[10] * v[2]);
-                if (!(zc > 1e-6f)) continue;
-                float xc = m[0] * v[0] + m[4] * v[1] + m[8] * v[2];
-                float yc = m[1] * v[0] + m[5] * v[1] + m[9] * v[2];
-                float px = ck->cx + ck->fx * xc / zc, py = ck->cy - ck->fy * yc / zc;
-                if (!(px >= 0 && py >= 0 && px < (float)w && py < (float)h)) continue;
+                float X[3] = {o[0] + dq * d[0], o[1] + dq * d[1], o[2] + dq * d[2]};
+                if (!pinhole_project(ck, X, &px, &py, v)) continue;
                 size_t p = (size_t)(int)py * w + (size_t)(int)px;
                 if (!hole[p]) continue;
                 float dist = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
@@ -192,14 +199,8 @@ static size_t seen_fill(const nrf_removal *r, int k, uint8_t *out, float *dst_de
                     int j = (k + ds->n / 2 + jj) % ds->n;
                     const nrf_camera *cj = &ds->cams[j];
                     if (j == k || cj->model) continue;
-                    const float *mj = cj->c2w;
-                    float v[3] = {X[0] - mj[3], X[1] - mj[7], X[2] - mj[11]};
-                    float zc = -(mj[2] * v[0] + mj[6] * v[1] + mj[10] * v[2]);
-                    if (!(zc > 1e-6f)) continue;
-                    float xc = mj[0] * v[0] + mj[4] * v[1] + mj[8] * v[2];
-                    float yc = mj[1] * v[0] + mj[5] * v[1] + mj[9] * v[2];
-                    float px = cj->cx + cj->fx * xc / zc, py = cj->cy - cj->fy * yc / zc;
-                    if (!(px >= 0 && py >= 0 && px < (float)cj->w && py < (float)cj->h)) continue;
+                    float v[3], px, py;
+                    if (!pinhole_project(cj, X, &px, &py, v)) continue;
                     size_t q = (size_t)(int)py * cj->w + (size_t)(int)px, bj = base_of(ds, j);
                     if (r->hole[bj + q]) continue;
                     float dq = ds->depth[bj + q];
