@@ -48,8 +48,8 @@ static int occ_sampled(const nrf_occgrid *g, const float x[3], float tol) {
 }
 
 /* Visibility culling: every pixel ray of the cameras marched through the lattice; the blocks
- * no ray gives a sample weight of at least o->cull are dropped (the atlas compacted in order,
- * the index renumbered). */
+ * that give no ray a share of at least o->cull of its colour (the sum of the weights of its
+ * samples in the block) are dropped (the atlas compacted in order, the index renumbered). */
 static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o) {
     NRF_TRY(nrf_baked_prepare(b));
     size_t maxpix = 0;
