@@ -233,6 +233,10 @@ static void test_baked_render_matches_neural(void **state) {
     nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, NULL, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    size_t bytes = (size_t)b.nb * NRF_BAKED_BLOCK_BYTES;
+    uint8_t *atlas = malloc(bytes);
+    memcpy(atlas, b.atlas, bytes);
+    int nb = b.nb;
     nrf_config c = g_m.cfg;
     snprintf(c.arch, sizeof c.arch, "baked");
     nrf_model bm;
@@ -245,6 +249,11 @@ static void test_baked_render_matches_neural(void **state) {
     nrf_model_free(&bm);
     assert_int_equal(nrf_model_load(&bm, path, 0, 0), NRF_OK);
     assert_non_null(nrf_baked_of(&bm));
+    /* the stored form (faces left out where the next block holds them, planar, deflated)
+     * gives back every byte */
+    assert_int_equal(nrf_baked_of(&bm)->nb, nb);
+    assert_memory_equal(nrf_baked_of(&bm)->atlas, atlas, bytes);
+    free(atlas);
     const nrf_camera *cam = &g_test.cams[0];
     int n = cam->w * cam->h;
     float *a = malloc(sizeof(float) * 3 * n), *bb = malloc(sizeof(float) * 3 * n),
@@ -298,7 +307,10 @@ static void plain_render(const nrf_baked *b, int n, const float *o, const float 
             float alpha = 1.0f - expf(-s * dt);
             for (int c = 0; c < 7; c++) acc[c] += T * alpha * ch[c];
             T *= 1.0f - alpha;
-            if (T < 1e-3f) break;
+            if (T < 1e-2f) {
+                T = 0;
+                break;
+            }
         }
         float a = 1.0f - T, c[3] = {1, 1, 1};
         if (a >= 1e-4f) {
@@ -353,9 +365,50 @@ static void test_skipping_and_culling(void **state) {
     nrf_baked_free(&c);
 }
 
-/* Broken assets: a block index past the atlas, a flipped byte (checksum), a truncation. */
+/* The asset of a 16^3 bake with its index changed by edit, saved to path and loaded: the
+ * load's status. */
+static nrf_status save_edited(const char *path, void (*edit)(nrf_baked *b)) {
+    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0};
+    nrf_baked b;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    edit(&b);
+    nrf_config c = g_m.cfg;
+    snprintf(c.arch, sizeof c.arch, "baked");
+    nrf_model bm, t;
+    assert_int_equal(nrf_model_create(&bm, &c, NRF_GEOM(g_m.near, g_m.far, g_m.aabb, 0, 0), 0),
+                     NRF_OK);
+    nrf_baked_model_adopt(&bm, &b);
+    assert_int_equal(nrf_model_save(&bm, path), NRF_OK);
+    nrf_model_free(&bm);
+    nrf_status s = nrf_model_load(&t, path, 0, 0);
+    if (s == NRF_OK) nrf_model_free(&t);
+    return s;
+}
+
+/* two index entries naming one atlas block */
+static void name_twice(nrf_baked *b) {
+    int rb = b->res / NRF_BAKED_BLOCK, a = -1;
+    for (int i = 0; i < rb * rb * rb; i++) {
+        if (b->index[i] == NRF_BAKED_EMPTY) continue;
+        if (a < 0) {
+            a = (int)b->index[i];
+        } else {
+            b->index[i] = (uint32_t)a;
+            return;
+        }
+    }
+    fail_msg("fewer than two blocks");
+}
+
+/* Broken assets: a block index past the atlas or naming one block twice, a flipped byte
+ * (checksum), a truncation. */
 static void test_broken_assets_refused(void **state) {
     (void)state;
+    char twice[600];
+    snprintf(twice, sizeof twice, "%s/twice.nrf", g_dir);
+    assert_int_equal(save_edited(twice, name_twice), NRF_ERR_FORMAT);
+    fprintf(stderr, "index naming a block twice: %s\n", nrf_last_error());
+    assert_non_null(strstr(nrf_last_error(), "twice"));
     nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);

@@ -294,15 +294,15 @@ static nrf_status write_page(const char *dir) {
 
 static int export_baked(int argc, char **argv) {
     const char *cmd = "export baked", *model = NULL, *out = NULL, *data = NULL;
-    nrf_bake_opts bo = {512, 1.0f, 0.01f, 0.1f, NULL, 0};
+    nrf_bake_opts bo = {640, 1.25f, 0.01f, 0.1f, NULL, 0};
     int threads = 0;
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file trained with --bakeable (required)"},
         {"--out", NRF_OPT_PATH, &out, .help = "output folder (required)"},
         {"--res", NRF_OPT_INT, &bo.res, 8, NRF_BAKED_MAX_RES, .multiple = 8,
-         .help = "lattice cells per side, a multiple of 8 (default 512)"},
+         .help = "lattice cells per side, a multiple of 8 (default 640)"},
         {"--step", NRF_OPT_FLOAT, &bo.step, 0.05, 8, "CELLS",
-         .help = "ray-march step of the renderers in cells (default 1)"},
+         .help = "ray-march step of the renderers in cells (default 1.25)"},
         {"--min-alpha", NRF_OPT_FLOAT, &bo.min_alpha, 1e-5, 0.5, "A",
          .help = "density giving less opacity than A over one step (or less than\n"
                  "the model's occupancy threshold, where lower) is stored as empty\n"

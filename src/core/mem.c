@@ -3,17 +3,27 @@
 #include "core/status.h"
 
 #include <stdlib.h>
-#include <unistd.h>
 #include <string.h>
+#include <sys/mman.h>
+#include <unistd.h>
+
+#define HUGE_PAGE ((size_t)2 << 20)
 
 void *nrf_alloc(size_t bytes) {
     if (bytes == 0) bytes = NRF_ALIGN;
-    size_t rounded = (bytes + NRF_ALIGN - 1) & ~(size_t)(NRF_ALIGN - 1);
-    void *p = aligned_alloc(NRF_ALIGN, rounded);
+    /* Buffers of a huge page or more are aligned to one and asked for in huge pages: the hash
+     * tables and lattices read at random would otherwise miss the TLB on most reads, and the
+     * first touch faults in 512 times fewer pages. */
+    size_t align = bytes >= HUGE_PAGE ? HUGE_PAGE : NRF_ALIGN;
+    size_t rounded = (bytes + align - 1) & ~(align - 1);
+    void *p = aligned_alloc(align, rounded);
     if (!p) {
         nrf_fail(NRF_ERR_NOMEM, "out of memory allocating %zu bytes", bytes);
         return NULL;
     }
+#ifdef MADV_HUGEPAGE
+    if (align == HUGE_PAGE) (void)madvise(p, rounded, MADV_HUGEPAGE);
+#endif
     memset(p, 0, rounded);
     return p;
 }

@@ -237,6 +237,11 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
             return s;
         }
     }
+    s = nrf_baked_clear_unread(out);
+    if (s != NRF_OK) {
+        nrf_baked_free(out);
+        return s;
+    }
     NRF_TRY(nrf_baked_prepare(out));
     nrf_log("bake: %d blocks hold density (%.1f MB)", out->nb,
             (double)out->nb * NRF_BAKED_BLOCK_BYTES / 1e6);

@@ -11,6 +11,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <zlib.h>
 
 #define MLP_FLOATS (sizeof(nrf_view_mlp) / sizeof(float))
 
@@ -94,36 +95,175 @@ static nrf_status bk_check_config(const nrf_config *c, int training) {
     return NRF_OK;
 }
 
-static nrf_status get_shape(const nrf_mf *r, int *res, int64_t *nb) {
-    int64_t ver = 0, rs = 0;
-    NRF_TRY(nrf_mf_get_i64(r, "bake.version", &ver));
-    if (ver != NRF_BAKED_VERSION)
-        return nrf_fail(NRF_ERR_FORMAT, "baked asset version %lld (this nerfc reads version %d)",
-                        (long long)ver, NRF_BAKED_VERSION);
+/* The asset's version, lattice size and block count, checked before anything is allocated. */
+static nrf_status get_shape(const nrf_mf *r, int *ver, int *res, int64_t *nb) {
+    int64_t v = 0, rs = 0;
+    NRF_TRY(nrf_mf_get_i64(r, "bake.version", &v));
+    if (v != 1 && v != NRF_BAKED_VERSION)
+        return nrf_fail(NRF_ERR_FORMAT, "baked asset version %lld (this nerfc reads 1 and %d)",
+                        (long long)v, NRF_BAKED_VERSION);
+    *ver = (int)v;
     NRF_TRY(nrf_mf_get_i64(r, "bake.res", &rs));
     if (rs < NRF_BAKED_BLOCK || rs > NRF_BAKED_MAX_RES || rs % NRF_BAKED_BLOCK)
         return nrf_fail(NRF_ERR_FORMAT, "bake.res %lld: a multiple of %d up to %d", (long long)rs,
                         NRF_BAKED_BLOCK, NRF_BAKED_MAX_RES);
     *res = (int)rs;
-    int nd;
-    int64_t sh[4];
-    NRF_TRY(nrf_mf_tensor(r, "bake.atlas", NRF_DTYPE_U8, -1, NULL, &nd, sh));
-    if (nd != 2 || sh[1] != (int64_t)NRF_BAKED_BLOCK_BYTES)
-        return nrf_fail(NRF_ERR_FORMAT, "tensor 'bake.atlas' is not [blocks][%zu]",
-                        NRF_BAKED_BLOCK_BYTES);
     int64_t rb = rs / NRF_BAKED_BLOCK;
-    if (sh[0] > rb * rb * rb)
-        return nrf_fail(NRF_ERR_FORMAT, "tensor 'bake.atlas' has %lld blocks, the grid only %lld",
-                        (long long)sh[0], (long long)(rb * rb * rb));
-    *nb = sh[0];
+    if (v == 1) {
+        int nd;
+        int64_t sh[4];
+        NRF_TRY(nrf_mf_tensor(r, "bake.atlas", NRF_DTYPE_U8, -1, NULL, &nd, sh));
+        if (nd != 2 || sh[1] != (int64_t)NRF_BAKED_BLOCK_BYTES)
+            return nrf_fail(NRF_ERR_FORMAT, "tensor 'bake.atlas' is not [blocks][%zu]",
+                            NRF_BAKED_BLOCK_BYTES);
+        *nb = sh[0];
+    } else {
+        NRF_TRY(nrf_mf_get_i64(r, "bake.blocks", nb));
+        NRF_TRY(nrf_mf_tensor(r, "bake.atlas_z", NRF_DTYPE_U8, -1, NULL, NULL, NULL));
+    }
+    if (*nb < 0 || *nb > rb * rb * rb)
+        return nrf_fail(NRF_ERR_FORMAT, "the atlas has %lld blocks, the grid only %lld",
+                        (long long)*nb, (long long)(rb * rb * rb));
+    return NRF_OK;
+}
+
+/* The stored form of the atlas (version 2). A block's points on its +x (+y, +z) face are the
+ * -x (-y, -z) face of the block next to it; where that block is in the atlas they are left out
+ * and copied back from it on loading. What is left is written planar: byte c of every stored
+ * point, then byte c + 1 (deflate then finds each channel's runs and smooth stretches). */
+typedef struct {
+    uint8_t *flags; /* [nb] bit k: the block at +e_k is in the atlas */
+    uint32_t *cell; /* [nb] the block's position in the index (x fastest) */
+    size_t *first;  /* [nb + 1] stored points before the block */
+} atlas_plan;
+
+static void plan_free(atlas_plan *p) {
+    free(p->flags), free(p->cell), free(p->first);
+}
+
+static inline int point_stored(int p, int f) {
+    int x = p % NRF_BAKED_BP, y = p / NRF_BAKED_BP % NRF_BAKED_BP,
+        z = p / (NRF_BAKED_BP * NRF_BAKED_BP);
+    return !((x == NRF_BAKED_BLOCK && (f & 1)) || (y == NRF_BAKED_BLOCK && (f & 2)) ||
+             (z == NRF_BAKED_BLOCK && (f & 4)));
+}
+
+/* From the index; with check (loading), fails on an atlas block named twice. */
+static nrf_status plan_make(const nrf_baked *b, int check, atlas_plan *p) {
+    int nb = b->nb, rb = b->res / NRF_BAKED_BLOCK;
+    size_t nblk = (size_t)rb * rb * rb;
+    p->flags = calloc((size_t)nb + 1, 1);
+    p->cell = malloc(sizeof(uint32_t) * ((size_t)nb + 1));
+    p->first = malloc(sizeof(size_t) * ((size_t)nb + 1));
+    if (!p->flags || !p->cell || !p->first) {
+        plan_free(p);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for the atlas");
+    }
+    for (int i = 0; i < nb; i++) p->cell[i] = NRF_BAKED_EMPTY;
+    for (size_t c = 0; c < nblk; c++) {
+        uint32_t a = b->index[c];
+        if (a >= (uint32_t)nb) continue; /* empty (the loader refuses entries past the atlas) */
+        if (check && p->cell[a] != NRF_BAKED_EMPTY) {
+            plan_free(p);
+            return nrf_fail(NRF_ERR_FORMAT, "bake.index names atlas block %u twice", a);
+        }
+        p->cell[a] = (uint32_t)c;
+        int x = (int)(c % rb), y = (int)(c / rb % rb), z = (int)(c / rb / rb), f = 0;
+        if (x + 1 < rb && b->index[c + 1] < (uint32_t)nb) f |= 1;
+        if (y + 1 < rb && b->index[c + rb] < (uint32_t)nb) f |= 2;
+        if (z + 1 < rb && b->index[c + (size_t)rb * rb] < (uint32_t)nb) f |= 4;
+        p->flags[a] = (uint8_t)f;
+    }
+    p->first[0] = 0;
+    for (int i = 0; i < nb; i++) {
+        size_t k = 0;
+        for (int q = 0; q < NRF_BAKED_PTS; q++) k += (size_t)point_stored(q, p->flags[i]);
+        p->first[i + 1] = p->first[i] + k;
+    }
+    return NRF_OK;
+}
+
+/* atlas -> pl [NRF_BAKED_CH][first[nb]] */
+static void pack_atlas(const nrf_baked *b, const atlas_plan *p, uint8_t *pl) {
+    size_t ns = p->first[b->nb];
+#pragma omp parallel for schedule(static)
+    for (int c = 0; c < NRF_BAKED_CH; c++) {
+        uint8_t *o = pl + (size_t)c * ns;
+        for (int i = 0; i < b->nb; i++) {
+            const uint8_t *blk = b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES;
+            for (int q = 0; q < NRF_BAKED_PTS; q++)
+                if (point_stored(q, p->flags[i])) *o++ = blk[(size_t)q * NRF_BAKED_CH + c];
+        }
+    }
+}
+
+/* pl -> atlas, then the left-out faces from the blocks beside them. Those lie at larger
+ * index positions, so filling in falling index order finds every source complete. */
+static void unpack_atlas(nrf_baked *b, const atlas_plan *p, const uint8_t *pl) {
+    size_t ns = p->first[b->nb];
+    int rb = b->res / NRF_BAKED_BLOCK, P = NRF_BAKED_BP;
+#pragma omp parallel for schedule(static)
+    for (int c = 0; c < NRF_BAKED_CH; c++) {
+        const uint8_t *s = pl + (size_t)c * ns;
+        for (int i = 0; i < b->nb; i++) {
+            uint8_t *blk = b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES;
+            for (int q = 0; q < NRF_BAKED_PTS; q++)
+                if (point_stored(q, p->flags[i])) blk[(size_t)q * NRF_BAKED_CH + c] = *s++;
+        }
+    }
+    size_t nblk = (size_t)rb * rb * rb, step[3] = {1, (size_t)rb, (size_t)rb * rb};
+    for (size_t c = nblk; c-- > 0;) {
+        uint32_t a = b->index[c];
+        if (a == NRF_BAKED_EMPTY || !p->flags[a]) continue;
+        uint8_t *blk = b->atlas + (size_t)a * NRF_BAKED_BLOCK_BYTES;
+        for (int q = 0; q < NRF_BAKED_PTS; q++) {
+            int f = p->flags[a];
+            if (point_stored(q, f)) continue;
+            int l[3] = {q % P, q / P % P, q / (P * P)}, k = 0;
+            while (!(l[k] == NRF_BAKED_BLOCK && (f >> k & 1))) k++;
+            l[k] = 0;
+            const uint8_t *src = b->atlas + (size_t)b->index[c + step[k]] * NRF_BAKED_BLOCK_BYTES;
+            memcpy(blk + (size_t)q * NRF_BAKED_CH,
+                   src + (size_t)((l[2] * P + l[1]) * P + l[0]) * NRF_BAKED_CH, NRF_BAKED_CH);
+        }
+    }
+}
+
+/* Inflates the zlib stream z [zn] into exactly want bytes at out; anything else is an error. */
+static nrf_status inflate_exact(const uint8_t *z, size_t zn, uint8_t *out, size_t want) {
+    z_stream st;
+    memset(&st, 0, sizeof st);
+    if (inflateInit(&st) != Z_OK) return nrf_fail(NRF_ERR_NOMEM, "out of memory (zlib)");
+    st.next_in = (Bytef *)z;
+    st.next_out = out;
+    size_t in_left = zn, out_left = want;
+    int rc = Z_OK;
+    while (rc == Z_OK) {
+        /* zlib counts in uInt: feed and drain in pieces of at most 1 GiB */
+        uInt ci = in_left > (1u << 30) ? (1u << 30) : (uInt)in_left;
+        uInt co = out_left > (1u << 30) ? (1u << 30) : (uInt)out_left;
+        st.avail_in = ci, st.avail_out = co;
+        rc = inflate(&st, Z_NO_FLUSH);
+        in_left -= ci - st.avail_in, out_left -= co - st.avail_out;
+        if (rc == Z_OK && st.avail_in == ci && st.avail_out == co) rc = Z_BUF_ERROR;
+    }
+    inflateEnd(&st);
+    if (rc != Z_STREAM_END || out_left || in_left)
+        return nrf_fail(NRF_ERR_FORMAT,
+                        "tensor 'bake.atlas_z' does not inflate to the %zu bytes "
+                        "of the atlas (%s)",
+                        want,
+                        rc == Z_DATA_ERROR ? "corrupt stream"
+                        : out_left         ? "too short"
+                                           : "too long");
     return NRF_OK;
 }
 
 static nrf_status bk_check_file(const nrf_mf *r, const nrf_config *c) {
     (void)c;
-    int res = 0;
+    int ver = 0, res = 0;
     int64_t nb = 0;
-    NRF_TRY(get_shape(r, &res, &nb));
+    NRF_TRY(get_shape(r, &ver, &res, &nb));
     size_t rb = (size_t)(res / NRF_BAKED_BLOCK);
     NRF_TRY(nrf_model_expect_tensor(r, "bake.index", rb * rb * rb));
     NRF_TRY(nrf_model_expect_tensor(r, "bake.mlp", MLP_FLOATS));
@@ -198,22 +338,38 @@ static nrf_field *bk_geometry(const nrf_model *m, const float **params) {
 static nrf_status bk_save(const nrf_model *m, nrf_mf_writer *w) {
     const nrf_baked *b = &impl(m)->b;
     int64_t rb = b->res / NRF_BAKED_BLOCK, ni = rb * rb * rb, nm = (int64_t)MLP_FLOATS;
-    int64_t as[2] = {b->nb, (int64_t)NRF_BAKED_BLOCK_BYTES};
     double lr[2] = {b->log_lo, b->log_hi};
-    NRF_TRY(nrf_mf_set_i64(w, "bake.version", NRF_BAKED_VERSION));
-    NRF_TRY(nrf_mf_set_i64(w, "bake.res", b->res));
-    NRF_TRY(nrf_mf_set_f64(w, "bake.step", b->step));
-    NRF_TRY(nrf_mf_set_f64s(w, "bake.log_range", lr, 2));
-    NRF_TRY(nrf_mf_add_tensor(w, "bake.mlp", NRF_DTYPE_F32, 1, &nm, m->params));
-    NRF_TRY(nrf_mf_add_tensor(w, "bake.index", NRF_DTYPE_U32, 1, &ni, b->index));
-    return nrf_mf_add_tensor(w, "bake.atlas", NRF_DTYPE_U8, 2, as, b->atlas);
+    atlas_plan p;
+    NRF_TRY(plan_make(b, 0, &p));
+    size_t raw = p.first[b->nb] * NRF_BAKED_CH;
+    uLongf zn = compressBound((uLong)raw);
+    uint8_t *pl = nrf_alloc(raw ? raw : 1), *z = nrf_alloc(zn);
+    nrf_status s = pl && z ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory saving the atlas");
+    if (s == NRF_OK) {
+        pack_atlas(b, &p, pl);
+        if (compress2(z, &zn, pl, (uLong)raw, 6) != Z_OK)
+            s = nrf_fail(NRF_ERR_NOMEM, "deflating the atlas failed");
+    }
+    plan_free(&p);
+    int64_t zs = (int64_t)zn;
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "bake.version", NRF_BAKED_VERSION);
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "bake.res", b->res);
+    if (s == NRF_OK) s = nrf_mf_set_i64(w, "bake.blocks", b->nb);
+    if (s == NRF_OK) s = nrf_mf_set_f64(w, "bake.step", b->step);
+    if (s == NRF_OK) s = nrf_mf_set_f64s(w, "bake.log_range", lr, 2);
+    if (s == NRF_OK) s = nrf_mf_add_tensor(w, "bake.mlp", NRF_DTYPE_F32, 1, &nm, m->params);
+    if (s == NRF_OK) s = nrf_mf_add_tensor(w, "bake.index", NRF_DTYPE_U32, 1, &ni, b->index);
+    if (s == NRF_OK) s = nrf_mf_add_tensor(w, "bake.atlas_z", NRF_DTYPE_U8, 1, &zs, z);
+    nrf_free(pl);
+    nrf_free(z);
+    return s;
 }
 
 static nrf_status bk_load(nrf_model *m, const nrf_mf *r) {
     baked_impl *v = impl(m);
-    int res = 0;
+    int ver = 0, res = 0;
     int64_t nb = 0;
-    NRF_TRY(get_shape(r, &res, &nb));
+    NRF_TRY(get_shape(r, &ver, &res, &nb));
     NRF_TRY(nrf_baked_alloc(&v->b, res, (int)nb));
     const void *data;
     size_t rb = (size_t)(res / NRF_BAKED_BLOCK), ni = rb * rb * rb;
@@ -223,9 +379,26 @@ static nrf_status bk_load(nrf_model *m, const nrf_mf *r) {
         if (v->b.index[i] != NRF_BAKED_EMPTY && v->b.index[i] >= (uint32_t)nb)
             return nrf_fail(NRF_ERR_FORMAT, "bake.index[%zu] = %u: only %lld blocks", i,
                             v->b.index[i], (long long)nb);
-    NRF_TRY(nrf_mf_tensor(r, "bake.atlas", NRF_DTYPE_U8, nb * (int64_t)NRF_BAKED_BLOCK_BYTES, &data,
-                          NULL, NULL));
-    memcpy(v->b.atlas, data, NRF_BAKED_BLOCK_BYTES * (size_t)nb);
+    size_t raw = NRF_BAKED_BLOCK_BYTES * (size_t)nb;
+    if (ver == 1) {
+        NRF_TRY(nrf_mf_tensor(r, "bake.atlas", NRF_DTYPE_U8, (int64_t)raw, &data, NULL, NULL));
+        memcpy(v->b.atlas, data, raw);
+    } else {
+        int64_t zn[4];
+        int nd = 0;
+        NRF_TRY(nrf_mf_tensor(r, "bake.atlas_z", NRF_DTYPE_U8, -1, &data, &nd, zn));
+        if (nd != 1) return nrf_fail(NRF_ERR_FORMAT, "tensor 'bake.atlas_z' is not 1-D");
+        atlas_plan p;
+        NRF_TRY(plan_make(&v->b, 1, &p));
+        size_t packed = p.first[nb] * NRF_BAKED_CH;
+        uint8_t *pl = nrf_alloc(packed ? packed : 1);
+        nrf_status s = pl ? inflate_exact(data, (size_t)zn[0], pl, packed)
+                          : nrf_fail(NRF_ERR_NOMEM, "out of memory for the atlas");
+        if (s == NRF_OK) unpack_atlas(&v->b, &p, pl);
+        nrf_free(pl);
+        plan_free(&p);
+        NRF_TRY(s);
+    }
     NRF_TRY(nrf_mf_tensor(r, "bake.mlp", NRF_DTYPE_F32, (int64_t)MLP_FLOATS, &data, NULL, NULL));
     memcpy(m->params, data, sizeof(nrf_view_mlp));
     memcpy(&v->b.mlp, data, sizeof(nrf_view_mlp));

@@ -6,7 +6,9 @@
 #include "model/model.h"
 #include "render/baked.h"
 
-#define NRF_BAKED_VERSION 1
+/* 2: the atlas planar (one plane per byte of a point) and deflated (bake.atlas_z); 1: the
+ * atlas as it is in memory (bake.atlas), still read */
+#define NRF_BAKED_VERSION 2
 
 /* m: a model made with arch "baked" (nrf_model_create); takes b over (b is zeroed). */
 nrf_status nrf_baked_model_adopt(nrf_model *m, nrf_baked *b);

@@ -18,7 +18,7 @@
 
 #define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,fma")))
 #define RAYS_PER_TASK 64
-#define T_FLOOR 1e-3f /* transmittance at which a ray stops */
+#define T_FLOOR 1e-2f /* transmittance at which a ray stops, its opacity then taken as 1 */
 
 void nrf_baked_free(nrf_baked *b) {
     nrf_free(b->index);
@@ -72,6 +72,76 @@ static uint64_t block_occupancy(const uint8_t *blk) {
         if (any) m |= (uint64_t)1 << g;
     }
     return m;
+}
+
+nrf_status nrf_baked_clear_unread(nrf_baked *b) {
+    enum { B = NRF_BAKED_BLOCK, P = NRF_BAKED_BP, N = NRF_BAKED_PTS };
+    uint8_t *read = calloc((size_t)(b->nb > 0 ? b->nb : 1), N);
+    if (!read) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < b->nb; i++) {
+        const uint8_t *blk = b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES;
+        uint8_t *rd = read + (size_t)i * N;
+        for (int z = 0; z < B; z++)
+            for (int y = 0; y < B; y++)
+                for (int x = 0; x < B; x++) {
+                    int any = 0;
+                    for (int j = 0; j < 8; j++)
+                        any |= blk[(((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)) *
+                                   NRF_BAKED_CH];
+                    if (!any) continue;
+                    for (int j = 0; j < 8; j++)
+                        rd[((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)] = 1;
+                }
+    }
+    /* a point on a face, edge or corner is one point of up to 8 blocks: it is read if any of
+     * them reads it (the stored form keeps one copy, docs/baked.md) */
+    int rb = b->res / B;
+    uint32_t *cell = malloc(sizeof(uint32_t) * (size_t)(b->nb > 0 ? b->nb : 1));
+    uint8_t *all = malloc((size_t)(b->nb > 0 ? b->nb : 1) * N);
+    if (!cell || !all) {
+        free(read), free(cell), free(all);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    }
+    for (size_t c = 0, nblk = (size_t)rb * rb * rb; c < nblk; c++)
+        if (b->index[c] != NRF_BAKED_EMPTY) cell[b->index[c]] = (uint32_t)c;
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < b->nb; i++) {
+        int bc[3] = {(int)(cell[i] % rb), (int)(cell[i] / rb % rb), (int)(cell[i] / rb / rb)};
+        for (int p = 0; p < N; p++) {
+            int l[3] = {p % P, p / P % P, p / (P * P)}, r = read[(size_t)i * N + p];
+            /* the other blocks: per axis, the one below (local 0 -> 8) or above (8 -> 0) */
+            for (int j = 1; j < 8 && !r; j++) {
+                int q[3], m[3], ok = 1;
+                for (int k = 0; k < 3 && ok; k++) {
+                    q[k] = bc[k], m[k] = l[k];
+                    if (!(j >> k & 1)) continue;
+                    if (l[k] == 0 && bc[k] > 0)
+                        q[k] = bc[k] - 1, m[k] = B;
+                    else if (l[k] == B && bc[k] + 1 < rb)
+                        q[k] = bc[k] + 1, m[k] = 0;
+                    else
+                        ok = 0;
+                }
+                if (!ok) continue;
+                uint32_t o = b->index[((size_t)q[2] * rb + q[1]) * rb + q[0]];
+                if (o != NRF_BAKED_EMPTY) r = read[(size_t)o * N + (m[2] * P + m[1]) * P + m[0]];
+            }
+            all[(size_t)i * N + p] = (uint8_t)r;
+        }
+    }
+    free(cell);
+    free(read);
+    read = all;
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < b->nb; i++) {
+        uint8_t *blk = b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES;
+        for (int p = 0; p < N; p++)
+            if (!read[(size_t)i * N + p])
+                memset(blk + (size_t)p * NRF_BAKED_CH + 1, 0, NRF_BAKED_CH - 1);
+    }
+    free(read);
+    return NRF_OK;
 }
 
 nrf_status nrf_baked_prepare(nrf_baked *b) {
@@ -413,7 +483,10 @@ static inline int ray_step(const nrf_baked *b, int simd, ray_state *r, float *wm
                 r->dep += w * t;
                 r->T *= 1.0f - alpha;
                 if (wmax) vis_add(&r->vis_blk, &r->vis_w, wmax, blk, w);
-                if (r->T < T_FLOOR) return 0;
+                if (r->T < T_FLOOR) {
+                    r->T = 0;
+                    return 0;
+                }
             }
             r->t = t + r->dt;
             return r->t < r->t1;
@@ -503,7 +576,10 @@ static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3
             for (int c = 0; c < 7; c++) acc[c] += w * ch[c];
             dep += w * t;
             T *= 1.0f - alpha;
-            if (T < T_FLOOR) break;
+            if (T < T_FLOOR) {
+                T = 0;
+                break;
+            }
         }
         t += dt;
     }

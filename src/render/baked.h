@@ -52,6 +52,10 @@ nrf_status nrf_baked_alloc(nrf_baked *b, int res, int nb);
 void nrf_baked_set_lut(nrf_baked *b);
 /* After index and log range are final: the code table and the acceleration structures. */
 nrf_status nrf_baked_prepare(nrf_baked *b);
+/* Zeroes the colour channels of the lattice points no lookup reads (every cell around them,
+ * in every block that holds the point, has no density at its corners): renders stay the same,
+ * and the atlas deflates better. */
+nrf_status nrf_baked_clear_unread(nrf_baked *b);
 /* 8-bit density code of sigma (0: below exp(log_lo)). */
 uint8_t nrf_baked_code(const nrf_baked *b, float sigma);
 
