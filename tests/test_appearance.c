@@ -54,17 +54,11 @@ static int apply_gains(const char *data, const char *split, int n, float gain[][
 
 static int setup(void **state) {
     (void)state;
-    snprintf(g_dir, sizeof g_dir, "/tmp/nrf_test_appearance_XXXXXX");
-    if (!mkdtemp(g_dir)) return -1;
-    nrf_synth_opts so;
-    nrf_synth_opts_default(&so);
-    so.width = so.height = SIDE;
-    so.n_train = N_TRAIN;
-    so.n_val = 1;
-    so.n_test = N_TEST;
+    if (nrf_test_tmpdir(g_dir, sizeof g_dir, "appearance")) return -1;
+    nrf_synth_opts so = nrf_test_synth_opts(SIDE, N_TRAIN, 1, N_TEST);
     char data[512];
     snprintf(data, sizeof data, "%s/data", g_dir);
-    if (nrf_mkdirs(data) != NRF_OK || nrf_synth_write(data, &so) != NRF_OK) return -1;
+    if (nrf_test_synth_write(data, &so)) return -1;
     /* known gains, 0.7 .. 1.3 per image and channel (exposure and white balance) */
     nrf_rng rng;
     nrf_rng_init(&rng, 77, 1);
@@ -81,9 +75,7 @@ static int setup(void **state) {
 
 static int teardown(void **state) {
     (void)state;
-    char cmd[600];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_dir);
-    return system(cmd) == 0 ? 0 : -1;
+    return nrf_test_rmtree(g_dir);
 }
 
 static void load_split(nrf_dataset *ds, const char *split) {

@@ -332,17 +332,12 @@ static char g_dir[256];
 
 static int setup(void **state) {
     (void)state;
-    snprintf(g_dir, sizeof g_dir, "/tmp/nrf_test_cameras_XXXXXX");
-    if (!mkdtemp(g_dir)) return -1;
-    nrf_log_set_quiet(1);
-    return 0;
+    return nrf_test_tmpdir(g_dir, sizeof g_dir, "cameras");
 }
 
 static int teardown(void **state) {
     (void)state;
-    char cmd[600];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_dir);
-    return system(cmd) == 0 ? 0 : -1;
+    return nrf_test_rmtree(g_dir);
 }
 
 /* R^T of the 3x3 of a row-major 3x4 (or 4x4 with stride) */
@@ -408,14 +403,8 @@ static double rotation_error(int n, const double *Re, const double *Rt) {
  * moved by trans); true rotations [n][9] in Rt. */
 static void noisy_scene(const char *dir, int side, int n, double rot_deg, double trans,
                         double *Rt) {
-    nrf_synth_opts so;
-    nrf_synth_opts_default(&so);
-    so.width = so.height = side;
-    so.n_train = n;
-    so.n_val = 0;
-    so.n_test = 1;
-    assert_int_equal(nrf_mkdirs(dir), NRF_OK);
-    assert_int_equal(nrf_synth_write(dir, &so), NRF_OK);
+    nrf_synth_opts so = nrf_test_synth_opts(side, n, 0, 1);
+    assert_int_equal(nrf_test_synth_write(dir, &so), 0);
     char path[600];
     snprintf(path, sizeof path, "%s/transforms_train.json", dir);
     cJSON *root = NULL;
@@ -549,12 +538,8 @@ static void test_refinement_recovers_poses(void **state) {
 static int write_moved_capture(const char *dir, int n, double poses[][16]) {
     char src[600];
     snprintf(src, sizeof src, "%s/src", g_dir);
-    nrf_synth_opts so;
-    nrf_synth_opts_default(&so);
-    so.width = so.height = 16;
-    so.n_train = n, so.n_val = 0, so.n_test = 1;
-    assert_int_equal(nrf_mkdirs(src), NRF_OK);
-    assert_int_equal(nrf_synth_write(src, &so), NRF_OK);
+    nrf_synth_opts so = nrf_test_synth_opts(16, n, 0, 1);
+    assert_int_equal(nrf_test_synth_write(src, &so), 0);
     assert_int_equal(nrf_mkdirs(dir), NRF_OK);
     double w[3] = {0.3, -0.8, 0.5}, R[9], T[3] = {1.0, -2.0, 0.5}, sc = 2.5;
     nrf_so3_exp(w, R);

@@ -24,26 +24,16 @@ static char g_dir[256];
 
 static int setup(void **state) {
     (void)state;
-    snprintf(g_dir, sizeof g_dir, "/tmp/nrf_test_masks_XXXXXX");
-    if (!mkdtemp(g_dir)) return -1;
-    nrf_synth_opts so;
-    nrf_synth_opts_default(&so);
-    so.width = so.height = 32;
-    so.n_train = 20;
-    so.n_val = 1;
-    so.n_test = 1;
+    if (nrf_test_tmpdir(g_dir, sizeof g_dir, "masks")) return -1;
+    nrf_synth_opts so = nrf_test_synth_opts(32, 20, 1, 1);
     char data[512];
     snprintf(data, sizeof data, "%s/data", g_dir);
-    if (nrf_mkdirs(data) != NRF_OK || nrf_synth_write(data, &so) != NRF_OK) return -1;
-    nrf_log_set_quiet(1);
-    return 0;
+    return nrf_test_synth_write(data, &so);
 }
 
 static int teardown(void **state) {
     (void)state;
-    char cmd[600];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_dir);
-    return system(cmd) == 0 ? 0 : -1;
+    return nrf_test_rmtree(g_dir);
 }
 
 static void load_train(nrf_dataset *ds) {

@@ -33,17 +33,12 @@ static char g_dir[256];
 
 static int setup(void **state) {
     (void)state;
-    snprintf(g_dir, sizeof g_dir, "/tmp/nrf_test_paths_XXXXXX");
-    if (!mkdtemp(g_dir)) return -1;
-    nrf_log_set_quiet(1);
-    return 0;
+    return nrf_test_tmpdir(g_dir, sizeof g_dir, "paths");
 }
 
 static int teardown(void **state) {
     (void)state;
-    char cmd[600];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_dir);
-    return system(cmd) == 0 ? 0 : -1;
+    return nrf_test_rmtree(g_dir);
 }
 
 static void intr_of(nrf_camera *c, int w, int h, float f) {
@@ -472,15 +467,9 @@ static const char *tiny_model(void) {
     char data[512], run[512];
     snprintf(data, sizeof data, "%s/demo", g_dir);
     snprintf(run, sizeof run, "%s/run", g_dir);
-    nrf_synth_opts so;
-    nrf_synth_opts_default(&so);
-    so.width = so.height = 32;
-    so.n_train = 12;
-    so.n_val = 0;
-    so.n_test = 2;
+    nrf_synth_opts so = nrf_test_synth_opts(32, 12, 0, 2);
     so.samples_per_pixel = 1;
-    assert_int_equal(nrf_mkdirs(data), NRF_OK);
-    assert_int_equal(nrf_synth_write(data, &so), NRF_OK);
+    assert_int_equal(nrf_test_synth_write(data, &so), 0);
     nrf_load_opts lo;
     nrf_load_opts_default(&lo);
     lo.split = "train";

@@ -334,14 +334,10 @@ static void test_reprojection(void **state) {
     path_in(with, sizeof with, "rp_with");
     path_in(without, sizeof without, "rp_without");
     path_in(run, sizeof run, "rp_run");
-    nrf_synth_opts so;
-    nrf_synth_opts_default(&so);
-    so.width = so.height = 64;
-    so.n_train = 24, so.n_val = 0, so.n_test = 1;
+    nrf_synth_opts so = nrf_test_synth_opts(64, 24, 0, 1);
     so.arc_deg = 100;
     so.extra_object = 1;
-    assert_int_equal(nrf_mkdirs(with), NRF_OK);
-    assert_int_equal(nrf_synth_write(with, &so), NRF_OK);
+    assert_int_equal(nrf_test_synth_write(with, &so), 0);
     so.extra_object = 2;
     assert_int_equal(nrf_mkdirs(without), NRF_OK);
     assert_int_equal(nrf_synth_write(without, &so), NRF_OK);

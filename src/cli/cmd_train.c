@@ -549,7 +549,7 @@ int nrf_cmd_train(int argc, char **argv) {
                  "stop supervising their masked region (default 4)"},
         {"--filter-drop", NRF_OPT_DOUBLE, &ta.sup.filter_drop, 1e-3, 1, "F",
          .help = "the fraction of the frames still supervising dropped each round\n"
-                 "(default 0.15)"},
+                 "(default 0.75)"},
         {"--no-confidence", NRF_OPT_FLAG, &ta.sup.no_confidence,
          .help = "with --remove-masked: every inpainting weighs 1 (no confidence, no\n"
                  "filtering)"},

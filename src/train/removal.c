@@ -475,7 +475,7 @@ nrf_status nrf_removal_init(nrf_removal *r, const nrf_dataset *ds, const nrf_sup
     if (r->sup.conf_reg <= 0) r->sup.conf_reg = 0.005;
     if (r->sup.conf_lr <= 0) r->sup.conf_lr = 0.01;
     if (r->sup.filter_rounds < 0) r->sup.filter_rounds = 4;
-    if (r->sup.filter_drop <= 0) r->sup.filter_drop = 0.15;
+    if (r->sup.filter_drop <= 0) r->sup.filter_drop = 0.75;
     if (r->sup.no_confidence) r->sup.filter_rounds = 0;
     r->draw = *ds;
     r->draw.mask = NULL; /* owned: the pixels to draw */
