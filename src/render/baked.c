@@ -103,10 +103,15 @@ nrf_status nrf_baked_clear_unread(nrf_baked *b) {
         free(read), free(cell), free(all);
         return nrf_fail(NRF_ERR_NOMEM, "out of memory");
     }
+    for (int i = 0; i < b->nb; i++) cell[i] = NRF_BAKED_EMPTY;
     for (size_t c = 0, nblk = (size_t)rb * rb * rb; c < nblk; c++)
-        if (b->index[c] != NRF_BAKED_EMPTY) cell[b->index[c]] = (uint32_t)c;
+        if (b->index[c] < (uint32_t)b->nb) cell[b->index[c]] = (uint32_t)c;
 #pragma omp parallel for schedule(static)
     for (int i = 0; i < b->nb; i++) {
+        if (cell[i] == NRF_BAKED_EMPTY) { /* in no index entry: no neighbours */
+            memcpy(all + (size_t)i * N, read + (size_t)i * N, N);
+            continue;
+        }
         int bc[3] = {(int)(cell[i] % rb), (int)(cell[i] / rb % rb), (int)(cell[i] / rb / rb)};
         for (int p = 0; p < N; p++) {
             int l[3] = {p % P, p / P % P, p / (P * P)}, r = read[(size_t)i * N + p];
@@ -125,7 +130,7 @@ nrf_status nrf_baked_clear_unread(nrf_baked *b) {
                 }
                 if (!ok) continue;
                 uint32_t o = b->index[((size_t)q[2] * rb + q[1]) * rb + q[0]];
-                if (o != NRF_BAKED_EMPTY) r = read[(size_t)o * N + (m[2] * P + m[1]) * P + m[0]];
+                if (o < (uint32_t)b->nb) r = read[(size_t)o * N + (m[2] * P + m[1]) * P + m[0]];
             }
             all[(size_t)i * N + p] = (uint8_t)r;
         }
