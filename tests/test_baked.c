@@ -307,7 +307,7 @@ static void plain_render(const nrf_baked *b, int n, const float *o, const float 
             float alpha = 1.0f - expf(-s * dt);
             for (int c = 0; c < 7; c++) acc[c] += T * alpha * ch[c];
             T *= 1.0f - alpha;
-            if (T < 1e-2f) {
+            if (T < NRF_BAKED_T_FLOOR) {
                 T = 0;
                 break;
             }

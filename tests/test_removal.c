@@ -339,8 +339,7 @@ static void test_reprojection(void **state) {
     so.extra_object = 1;
     assert_int_equal(nrf_test_synth_write(with, &so), 0);
     so.extra_object = 2;
-    assert_int_equal(nrf_mkdirs(without), NRF_OK);
-    assert_int_equal(nrf_synth_write(without, &so), NRF_OK);
+    assert_int_equal(nrf_test_synth_write(without, &so), 0);
     nrf_load_opts lo;
     nrf_load_opts_default(&lo);
     lo.split = "train";

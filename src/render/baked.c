@@ -18,7 +18,6 @@
 
 #define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,fma")))
 #define RAYS_PER_TASK 64
-#define T_FLOOR 1e-2f /* transmittance at which a ray stops, its opacity then taken as 1 */
 
 void nrf_baked_free(nrf_baked *b) {
     nrf_free(b->index);
@@ -488,7 +487,7 @@ static inline int ray_step(const nrf_baked *b, int simd, ray_state *r, float *wm
                 r->dep += w * t;
                 r->T *= 1.0f - alpha;
                 if (wmax) vis_add(&r->vis_blk, &r->vis_w, wmax, blk, w);
-                if (r->T < T_FLOOR) {
+                if (r->T < NRF_BAKED_T_FLOOR) {
                     r->T = 0;
                     return 0;
                 }
@@ -581,7 +580,7 @@ static void march_contracted(const nrf_baked *b, lookup_fn look, const float o[3
             for (int c = 0; c < 7; c++) acc[c] += w * ch[c];
             dep += w * t;
             T *= 1.0f - alpha;
-            if (T < T_FLOOR) {
+            if (T < NRF_BAKED_T_FLOOR) {
                 T = 0;
                 break;
             }

@@ -22,6 +22,8 @@
 #define NRF_BAKED_EMPTY 0xffffffffu
 #define NRF_BAKED_MAX_RES 2048
 #define NRF_BAKED_DIST_MAX 16
+#define NRF_BAKED_T_FLOOR                                                                          \
+    1e-2f /* transmittance at which a ray stops, its opacity then taken as 1 */
 
 typedef struct {
     int res;      /* cells per side of the lattice, a multiple of NRF_BAKED_BLOCK */
