@@ -17,6 +17,8 @@
 #include "scene/camera.h"
 #include "scene/colmap.h"
 #include "scene/desc.h"
+#include "scene/load.h"
+#include "io/image.h"
 
 #include <ftw.h>
 #include <math.h>
@@ -465,6 +467,135 @@ static void load_ok(nrf_scene_desc *d, const char *dir, const char *image_dir) {
 
 /* (1) The same model in binary and in text form (as model_converter would write it) loads to
  * the same frames and points. */
+/* Rotation matrix (row-major) to a unit quaternion (w, x, y, z). */
+static void mat_quat(const double R[9], double q[4]) {
+    double tr = R[0] + R[4] + R[8];
+    if (tr > 0) {
+        double s = 2 * sqrt(1 + tr);
+        q[0] = s / 4, q[1] = (R[7] - R[5]) / s, q[2] = (R[2] - R[6]) / s, q[3] = (R[3] - R[1]) / s;
+    } else if (R[0] > R[4] && R[0] > R[8]) {
+        double s = 2 * sqrt(1 + R[0] - R[4] - R[8]);
+        q[0] = (R[7] - R[5]) / s, q[1] = s / 4, q[2] = (R[1] + R[3]) / s, q[3] = (R[2] + R[6]) / s;
+    } else if (R[4] > R[8]) {
+        double s = 2 * sqrt(1 + R[4] - R[0] - R[8]);
+        q[0] = (R[2] - R[6]) / s, q[1] = (R[1] + R[3]) / s, q[2] = s / 4, q[3] = (R[5] + R[7]) / s;
+    } else {
+        double s = 2 * sqrt(1 + R[8] - R[0] - R[4]);
+        q[0] = (R[3] - R[1]) / s, q[1] = (R[2] + R[6]) / s, q[2] = (R[5] + R[7]) / s, q[3] = s / 4;
+    }
+}
+
+/* The sparse points each training view sees (its tracks), projected into it: the ray through
+ * each keypoint (through the camera's distortion, inverted by the ray generator) passes through
+ * its point at the stored distance. Four views on a circle around 12 points, OPENCV and
+ * SIMPLE_RADIAL cameras; every point is in the track of views 0, 1 and 3 only. */
+static void test_sparse_keypoints(void **state) {
+    (void)state;
+    tmodel m;
+    memset(&m, 0, sizeof m);
+    m.nc = 2;
+    m.c[0] = (tcam){1, 4, 64, 48, {60, 61, 32.5, 23.5, -0.05, 0.01, 0.002, -0.001}};
+    m.c[1] = (tcam){2, 2, 64, 48, {58, 31, 24.5, 0.04}};
+    m.ni = 4;
+    static const char *names[4] = {"v0.png", "v1.png", "v2.png", "v3.png"};
+    const double centre[3] = {1, 2, 0.5};
+    for (int i = 0; i < 4; i++) {
+        double a = 2 * M_PI * i / 4 + 0.3;
+        double eye[3] = {centre[0] + 3 * cos(a), centre[1] + 3 * sin(a), centre[2] + 1};
+        double z[3] = {centre[0] - eye[0], centre[1] - eye[1], centre[2] - eye[2]}; /* forward */
+        double nz = sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+        for (int k = 0; k < 3; k++) z[k] /= nz;
+        double up[3] = {0, 0, -1}; /* COLMAP's y points down */
+        double x[3] = {up[1] * z[2] - up[2] * z[1], up[2] * z[0] - up[0] * z[2],
+                       up[0] * z[1] - up[1] * z[0]};
+        double nx = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
+        for (int k = 0; k < 3; k++) x[k] /= nx;
+        double y[3] = {z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2],
+                       z[0] * x[1] - z[1] * x[0]};
+        double R[9] = {x[0], x[1], x[2], y[0], y[1], y[2], z[0], z[1], z[2]}; /* world -> cam */
+        timg *im = &m.i[i];
+        im->id = (uint32_t)(7 + 2 * i);
+        mat_quat(R, im->q);
+        for (int r = 0; r < 3; r++)
+            im->t[r] = -(R[r * 3] * eye[0] + R[r * 3 + 1] * eye[1] + R[r * 3 + 2] * eye[2]);
+        im->cam = (uint32_t)(1 + i % 2);
+        im->name = names[i];
+    }
+    m.np = 12;
+    for (int i = 0; i < 12; i++) {
+        tpt *p = &m.p[i];
+        p->id = 500 + (uint64_t)i;
+        p->x[0] = centre[0] + 0.4 * sin(1.7 * i);
+        p->x[1] = centre[1] + 0.4 * cos(1.1 * i);
+        p->x[2] = centre[2] + 0.05 * i - 0.3;
+        p->err = 0.5;
+        p->tl = 0; /* written below: views 0, 1, 3 */
+    }
+    char dir[4200], sp[4300], img[4300];
+    subdir(dir, sizeof dir, "kp");
+    snprintf(sp, sizeof sp, "%s/sparse", dir);
+    mkdir(sp, 0755);
+    snprintf(sp, sizeof sp, "%s/sparse/0", dir);
+    mkdir(sp, 0755);
+    bbuf b[3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
+    cameras_bin(&m, &b[0]);
+    images_bin(&m, &b[1]);
+    bu64(&b[2], (uint64_t)m.np);
+    for (int i = 0; i < m.np; i++) {
+        bu64(&b[2], m.p[i].id);
+        for (int k = 0; k < 3; k++) bf64(&b[2], m.p[i].x[k]);
+        bput(&b[2], "\1\2\3", 3);
+        bf64(&b[2], 0.5);
+        bu64(&b[2], 3);
+        static const int seen[3] = {0, 1, 3};
+        for (int k = 0; k < 3; k++) bu32(&b[2], m.i[seen[k]].id), bu32(&b[2], 0);
+    }
+    write_bbuf(sp, "cameras.bin", &b[0]);
+    write_bbuf(sp, "images.bin", &b[1]);
+    write_bbuf(sp, "points3D.bin", &b[2]);
+    for (int i = 0; i < 3; i++) free(b[i].p);
+    snprintf(img, sizeof img, "%s/images", dir);
+    mkdir(img, 0755);
+    nrf_image im;
+    assert_int_equal(nrf_image_alloc(&im, 64, 48, 3), NRF_OK);
+    memset(im.data, 128, 64 * 48 * 3);
+    for (int i = 0; i < 4; i++) {
+        char p[4400];
+        snprintf(p, sizeof p, "%s/%s", img, names[i]);
+        assert_int_equal(nrf_image_write_png(p, &im), NRF_OK);
+    }
+    nrf_image_free(&im);
+    nrf_load_opts o;
+    nrf_load_opts_default(&o);
+    o.holdout_every = 3; /* views 0 and 3 are held out: 1 and 2 train */
+    nrf_dataset ds;
+    nrf_status s = nrf_dataset_load(&ds, dir, &o);
+    if (s != NRF_OK) fail_msg("%s", nrf_last_error());
+    assert_int_equal(ds.n, 2);
+    assert_non_null(ds.kp);
+    /* view 1 sees all 12 points, view 2 none (not in any track) */
+    assert_int_equal(ds.kp_off[1] - ds.kp_off[0], 12);
+    assert_int_equal(ds.kp_off[2] - ds.kp_off[1], 0);
+    for (size_t e = 0; e < ds.kp_off[1]; e++) {
+        const float *kp = ds.kp + 3 * e;
+        float oo[3], dd[3];
+        nrf_camera_ray(&ds.cams[0], kp[0], kp[1], oo, dd);
+        float q[3] = {oo[0] + kp[2] * dd[0], oo[1] + kp[2] * dd[1], oo[2] + kp[2] * dd[2]};
+        double best = 1e9;
+        for (int i = 0; i < m.np; i++) {
+            double pm[3];
+            for (int r = 0; r < 3; r++)
+                pm[r] = ds.xform[r * 4] * m.p[i].x[0] + ds.xform[r * 4 + 1] * m.p[i].x[1] +
+                        ds.xform[r * 4 + 2] * m.p[i].x[2] + ds.xform[r * 4 + 3];
+            double e2 = 0;
+            for (int r = 0; r < 3; r++) e2 += (q[r] - pm[r]) * (q[r] - pm[r]);
+            if (e2 < best) best = e2;
+        }
+        if (!(sqrt(best) < 1e-3)) fail_msg("keypoint %zu misses its point by %g", e, sqrt(best));
+    }
+    nrf_dataset_free(&ds);
+}
+
 static void test_bin_text_same(void **state) {
     (void)state;
     tmodel m;
@@ -499,6 +630,18 @@ static void test_bin_text_same(void **state) {
     }
     assert_int_equal(db.n_points, dt.n_points);
     assert_memory_equal(db.points, dt.points, db.n_points * 3 * sizeof(float));
+    /* the tracks: which images see each point, the same from both forms */
+    assert_non_null(db.track_off);
+    assert_non_null(dt.track_off);
+    for (int i = 0; i < m.np; i++) {
+        assert_int_equal(db.track_off[i + 1] - db.track_off[i], m.p[i].tl);
+        assert_int_equal(dt.track_off[i + 1] - dt.track_off[i], m.p[i].tl);
+        for (int k = 0; k < m.p[i].tl; k++) {
+            assert_int_equal(db.track_img[db.track_off[i] + k], m.i[k % m.ni].id);
+            assert_int_equal(dt.track_img[dt.track_off[i] + k], m.i[k % m.ni].id);
+        }
+    }
+    for (int i = 0; i < db.n; i++) assert_true(db.frames[i].src_id > 0);
     /* sorted by name; the subfolder name survives */
     assert_string_equal(db.frames[0].image, "/data/scene/images/frame_000.jpg");
     assert_string_equal(db.frames[4].image, "/data/scene/images/sub/frame_002.jpg");
@@ -1216,10 +1359,11 @@ static void test_random_corruption(void **state) {
 
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_bin_text_same),   cmocka_unit_test(test_camera_models),
-        cmocka_unit_test(test_pose_convention), cmocka_unit_test(test_find),
-        cmocka_unit_test(test_truncated_bin),   cmocka_unit_test(test_bad_bin),
-        cmocka_unit_test(test_bad_text),        cmocka_unit_test(test_random_corruption),
+        cmocka_unit_test(test_bin_text_same),    cmocka_unit_test(test_camera_models),
+        cmocka_unit_test(test_pose_convention),  cmocka_unit_test(test_find),
+        cmocka_unit_test(test_truncated_bin),    cmocka_unit_test(test_bad_bin),
+        cmocka_unit_test(test_bad_text),         cmocka_unit_test(test_random_corruption),
+        cmocka_unit_test(test_sparse_keypoints),
     };
     return nrf_run_tests(tests, setup_dir, teardown_dir);
 }

@@ -866,6 +866,97 @@ static void test_llff_only_images_n(void **state) {
     assert_non_null(strstr(nrf_last_error(), "images_2"));
 }
 
+/* mip-NeRF 360's layout: poses_bounds.npy with images_4/, 16 cameras on a tilted circle around
+ * a subject at (5, -2, 1), each looking at it. Read as an inward capture: not forward-facing,
+ * no NDC, contracted, centred on the focus of the optical axes (the subject maps to the origin)
+ * without a flag; --center poses centres on the mean camera instead, and --center with NDC
+ * rays (a forward-facing capture) is refused in one line. */
+static void test_llff_360_layout(void **state) {
+    (void)state;
+    char dir[4200];
+    snprintf(dir, sizeof dir, "%s/ring360", g_dir);
+    enum { N = 16 };
+    const double subject[3] = {5, -2, 1}, up[3] = {0.1, 0.2, 1};
+    double rows[N * 17];
+    for (int i = 0; i < N; i++) {
+        double a = 2 * M_PI * i / N;
+        double eye[3] = {subject[0] + 4 * cos(a), subject[1] + 4 * sin(a),
+                         subject[2] + 1.5 + 0.3 * sin(3 * a)};
+        double z[3] = {eye[0] - subject[0], eye[1] - subject[1], eye[2] - subject[2]}; /* back */
+        double nz = sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+        for (int k = 0; k < 3; k++) z[k] /= nz;
+        double x[3] = {up[1] * z[2] - up[2] * z[1], up[2] * z[0] - up[0] * z[2],
+                       up[0] * z[1] - up[1] * z[0]};
+        double nx = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
+        for (int k = 0; k < 3; k++) x[k] /= nx;
+        double y[3] = {z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2],
+                       z[0] * x[1] - z[1] * x[0]};
+        double G[9], L[9];
+        for (int r = 0; r < 3; r++) G[r * 3] = x[r], G[r * 3 + 1] = y[r], G[r * 3 + 2] = z[r];
+        llff_from_gl(G, L);
+        llff_row(rows + 17 * i, L, eye, 12, 16, 20, 2.0, 9.0);
+    }
+    make_capture(dir, rows, N);
+    const char *names[N];
+    char buf[N][32];
+    for (int i = 0; i < N; i++) snprintf(buf[i], sizeof buf[i], "%02d.png", i), names[i] = buf[i];
+    write_images(dir, "images_4", names, N, 4, 3);
+    nrf_scene_desc d;
+    load_ok(&d, dir, 4);
+    assert_int_equal(d.forward_facing, 0);
+    nrf_scene_desc_free(&d);
+    nrf_load_opts o;
+    nrf_load_opts_default(&o);
+    o.downscale = 4;
+    nrf_dataset ds;
+    nrf_status s = nrf_dataset_load(&ds, dir, &o);
+    if (s != NRF_OK) fail_msg("%s", nrf_last_error());
+    assert_int_equal(ds.n, 14); /* views 0 and 8 held out */
+    assert_int_equal(ds.ndc, 0);
+    assert_int_equal(ds.unbounded, 1);
+    /* the subject, through the stored frame (file -> model), lands on the origin; every
+     * training camera looks at it */
+    double q[3];
+    for (int r = 0; r < 3; r++)
+        q[r] = ds.xform[r * 4] * subject[0] + ds.xform[r * 4 + 1] * subject[1] +
+               ds.xform[r * 4 + 2] * subject[2] + ds.xform[r * 4 + 3];
+    for (int r = 0; r < 3; r++) assert_near(q[r], 0, 1e-4, "subject in the model frame");
+    for (int k = 0; k < ds.n; k++) {
+        const float *m = ds.cams[k].c2w;
+        double c[3] = {m[3], m[7], m[11]}, f[3] = {-m[2], -m[6], -m[10]};
+        double nc = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+        assert_near((c[0] * f[0] + c[1] * f[1] + c[2] * f[2]) / nc, -1, 1e-4,
+                    "looks at the origin");
+        assert_near(nc, 2.7, 0.15, "camera distance"); /* 2.7 is the mean over all 16 */
+    }
+    nrf_dataset_free(&ds);
+    /* --center poses: the mean camera centre is the origin instead */
+    o.center = "poses";
+    s = nrf_dataset_load(&ds, dir, &o);
+    if (s != NRF_OK) fail_msg("%s", nrf_last_error());
+    double mean[3] = {0, 0, 0};
+    for (int k = 0; k < ds.n; k++)
+        for (int r = 0; r < 3; r++) mean[r] += ds.cams[k].c2w[r * 4 + 3] / ds.n;
+    /* the 14 training cameras of the 16: their mean is off the circle's centre, which is
+     * itself 1.5 above the subject: a centre that is not the subject's */
+    for (int r = 0; r < 3; r++) q[r] = 0;
+    for (int r = 0; r < 3; r++)
+        q[r] = ds.xform[r * 4] * subject[0] + ds.xform[r * 4 + 1] * subject[1] +
+               ds.xform[r * 4 + 2] * subject[2] + ds.xform[r * 4 + 3];
+    assert_true(sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]) > 0.5);
+    nrf_dataset_free(&ds);
+    /* a forward-facing capture in NDC keeps LLFF's centring: --center is refused there */
+    snprintf(dir, sizeof dir, "%s/onlyn", g_dir);
+    o.center = "focus";
+    assert_int_not_equal(nrf_dataset_load(&ds, dir, &o), NRF_OK);
+    assert_non_null(strstr(nrf_last_error(), "--no-ndc"));
+    assert_null(strchr(nrf_last_error(), '\n'));
+    o.ndc = 0; /* without NDC it is obeyed */
+    s = nrf_dataset_load(&ds, dir, &o);
+    if (s != NRF_OK) fail_msg("%s", nrf_last_error());
+    nrf_dataset_free(&ds);
+}
+
 static void expect_llff_error(const char *dir, int downscale, const char *n1, const char *n2,
                               const char *what) {
     nrf_scene_desc d;
@@ -937,14 +1028,18 @@ static void test_llff_errors(void **state) {
         expect_llff_error(dir, 1, bad_values[i].n1, bad_values[i].n2, "bad row value");
         assert_non_null(strstr(nrf_last_error(), "poses_bounds.npy"));
     }
-    /* two cameras looking in opposite directions: the mean view direction vanishes */
+    /* two cameras looking in opposite directions: no mean view direction, so not a
+     * forward-facing capture (an inward one, centred like any other) */
     {
         const double Lback[9] = {-1, 0, 0, 0, 1, 0, 0, 0, -1}; /* rotation by pi about y */
         double r2[2 * 17];
         memcpy(r2, rows, sizeof r2);
         llff_row(r2 + 17, Lback, t1, 12, 16, 20, 1, 8);
         make_capture(dir, r2, 2);
-        expect_llff_error(dir, 1, "poses_bounds.npy", "degenerate", "opposite cameras");
+        nrf_scene_desc d;
+        load_ok(&d, dir, 1);
+        assert_int_equal(d.forward_facing, 0);
+        nrf_scene_desc_free(&d);
     }
     /* wrong shapes */
     snprintf(path, sizeof path, "%s/poses_bounds.npy", dir);
@@ -1043,6 +1138,7 @@ int main(void) {
         cmocka_unit_test(test_llff_recentre_general),
         cmocka_unit_test(test_llff_images_n),
         cmocka_unit_test(test_llff_only_images_n),
+        cmocka_unit_test(test_llff_360_layout),
         cmocka_unit_test(test_llff_errors),
         cmocka_unit_test(test_llff_spiral),
     };

@@ -191,6 +191,98 @@ static void test_march_skips_empty_space(void **state) {
     nrf_occgrid_free(&g);
 }
 
+/* ---- a uniform fog: density everywhere, as an untrained field has ---- */
+static void fog_forward(nrf_field *f, const float *P, int n, const float *x, const float *d,
+                        float *sigma, float *rgb) {
+    (void)f, (void)P, (void)x, (void)d;
+    for (int i = 0; i < n; i++)
+        sigma[i] = 10.0f, rgb[3 * i] = rgb[3 * i + 1] = rgb[3 * i + 2] = 0.5f;
+}
+static void fog_density(nrf_field *f, const float *P, int n, const float *x, float *sigma) {
+    (void)f, (void)P, (void)x;
+    for (int i = 0; i < n; i++) sigma[i] = 10.0f;
+}
+static const nrf_field_ops fog_ops = {"fog",       ball_destroy,  ball_reserve, ball_init,
+                                      fog_forward, ball_backward, fog_density};
+
+/* Four training cameras on the x and y axes look at the origin through narrow frusta; a
+ * held-out camera above looks down through space none of them sees. However dense the field
+ * is there, the grid keeps that space empty: rays through it take no sample and render the
+ * background, while rays through the seen column still do. Bounded and contracted grids. */
+static void unseen_space(int contract) {
+    ball_field *ff = calloc(1, sizeof *ff);
+    ff->base.ops = &fog_ops;
+    float aabb[6] = {-1, -1, -1, 1, 1, 1};
+    nrf_march m;
+    float dt = 2.0f * 1.7320508f / 1024.0f;
+    assert_int_equal(nrf_march_init(&m, &ff->base, aabb, 32, contract, 0.05f,
+                                    contract ? 50.0f : 6.0f, dt, contract ? 1.0f / 128 : 0.0f, 4096,
+                                    1 << 18),
+                     NRF_OK);
+    nrf_camera cams[4];
+    const float eyes[4][3] = {{3, 0, 0}, {-3, 0, 0}, {0, 3, 0}, {0, -3, 0}};
+    const float target[3] = {0, 0, 0}, up[3] = {0, 0, 1};
+    for (int k = 0; k < 4; k++) {
+        memset(&cams[k], 0, sizeof cams[k]);
+        cams[k].w = cams[k].h = 64;
+        cams[k].fx = cams[k].fy = 32.0f / 0.08f; /* half-angle atan(0.08): 4.6 degrees */
+        cams[k].cx = cams[k].cy = 32.0f;
+        nrf_camera_look_at(&cams[k], eyes[k], target, up);
+    }
+    double seen = nrf_occgrid_mark_unseen(&m.grid, cams, 4, 0.05f);
+    assert_true(seen > 0.01 && seen < 0.8);
+    nrf_rng rng;
+    nrf_rng_init(&rng, 3, 3);
+    for (int u = 0; u < 4; u++)
+        assert_int_equal(
+            nrf_occgrid_update(&m.grid, ball_cb, &ff->base, 1, 0, 0, 0.95f, 0.01f / dt, 8192, &rng),
+            NRF_OK);
+    assert_true(m.grid.occupied_frac > 0.0005 && m.grid.occupied_frac <= seen + 1e-9);
+    /* cells on a training camera's axis are seen and occupied; the origin's too */
+    const float on_axis[2][3] = {{0, 0, 0}, {0.7f, 0, 0}};
+    for (int k = 0; k < 2; k++) {
+        int c = nrf_occgrid_cell_of(&m.grid, on_axis[k]);
+        assert_true(c >= 0 && nrf_occgrid_test(&m.grid, c));
+    }
+    /* the held-out camera at (0, 0, 3): a ray towards (0.6, 0.6, 0) crosses no frustum, a ray
+     * towards the origin crosses all four */
+    float o[6] = {0, 0, 3, 0, 0, 3}, d[6] = {0.6f, 0.6f, -3, 0, 0, -1};
+    float nd = sqrtf(0.72f + 9.0f);
+    for (int k = 0; k < 3; k++) d[k] /= nd;
+    float t[4096], tn;
+    /* to where it leaves the inner box (z = -1): beyond, the contracted cells grow as large as
+     * their distance and some camera sees each of them */
+    float t_in = 2.0f * nd / 3.0f + 0.01f, t_out = 4.0f * nd / 3.0f - 0.01f;
+    int n_unseen = nrf_occgrid_march(&m.grid, o, d, contract ? 0.05f : t_in, t_out, dt,
+                                     contract ? 1.0f / 128 : 0.0f, 1.0f, 4096, t, NULL, &tn);
+    int n_seen = nrf_occgrid_march(&m.grid, o + 3, d + 3, contract ? 0.05f : 2.01f, 6.0f, dt,
+                                   contract ? 1.0f / 128 : 0.0f, 1.0f, 4096, t, NULL, &tn);
+    assert_int_equal(n_unseen, 0);
+    assert_true(n_seen > 10);
+    float rgb[6], depth[2], opac[2], bg[3] = {1, 1, 1};
+    assert_int_equal(nrf_march_render(&m, NULL, 2, o, d, bg, rgb, depth, opac), NRF_OK);
+    if (contract) {
+        /* whatever the ray gathers lies beyond the inner box */
+        assert_true(opac[0] < 1e-6f || depth[0] > t_out);
+    } else {
+        assert_true(opac[0] < 1e-6f);
+        for (int c = 0; c < 3; c++) assert_float_equal(rgb[c], 1.0f, 1e-6f);
+    }
+    assert_true(opac[1] > 0.5f);
+    nrf_march_free(&m);
+    free(ff);
+}
+
+static void test_unseen_space_is_empty(void **state) {
+    (void)state;
+    unseen_space(0);
+}
+
+static void test_unseen_space_is_empty_contracted(void **state) {
+    (void)state;
+    unseen_space(1);
+}
+
 /* Whole ngp field: backward against central differences of the float forward (a wiring
  * check across hash grid, both MLPs and the exp/sigmoid heads). */
 static void ngp_field_grad(int contract, int bake) {
@@ -406,6 +498,8 @@ int main(void) {
         cmocka_unit_test(test_sh_backward),
         cmocka_unit_test(test_march_matches_dense),
         cmocka_unit_test(test_march_skips_empty_space),
+        cmocka_unit_test(test_unseen_space_is_empty),
+        cmocka_unit_test(test_unseen_space_is_empty_contracted),
         cmocka_unit_test(test_ngp_field_grad),
         cmocka_unit_test(test_ngp_field_grad_contracted),
         cmocka_unit_test(test_ngp_field_grad_bakeable),

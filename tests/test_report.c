@@ -60,7 +60,7 @@ static void synth_make(synth *s, int nv) {
                     s->rgb[k][i] = (float)(n < 0 ? 0 : n > 1 ? 1 : n);
                 }
         double p = nrf_psnr(s->rgb[k], s->gt[k], W, H), q = nrf_ssim(s->rgb[k], s->gt[k], W, H);
-        s->views[k] = (nrf_report_view){k, p, q, 0.01 * (k + 1)};
+        s->views[k] = (nrf_report_view){k, p, q, 0.01 * (k + 1), NULL};
         s->psnr += p / nv;
         s->ssim += q / nv;
         assert_int_equal(nrf_report_shots_offer(&s->shots, k, p, s->rgb[k], s->gt[k], W, H),

@@ -172,6 +172,71 @@ static void test_normalise_and_split(void **state) {
     nrf_dataset_free(&te);
 }
 
+/* A capture in instant-ngp's form whose only pose file is transforms_train.json: read as a real
+ * capture (its distortion and aabb_scale kept, contracted), every 8th view held out, with
+ * --format transforms or detected; a Blender-form transforms_train.json alone is still a
+ * Blender scene, with every 8th view held out too. The views keep their image names. */
+static void test_lone_transforms_train(void **state) {
+    (void)state;
+    char dir[4200], a[4400], b[4400];
+    subdir(dir, sizeof dir, "lone");
+    double c0[3] = {5, -2, 1};
+    write_capture(dir, 16, -1, ", \"aabb_scale\": 16", c0, 3.0);
+    snprintf(a, sizeof a, "%s/transforms.json", dir);
+    snprintf(b, sizeof b, "%s/transforms_train.json", dir);
+    assert_int_equal(rename(a, b), 0);
+    char fmt[32];
+    assert_int_equal(nrf_detect_format(dir, NULL, fmt, sizeof fmt), NRF_OK);
+    assert_string_equal(fmt, "transforms");
+    for (int pass = 0; pass < 2; pass++) {
+        nrf_load_opts o;
+        nrf_load_opts_default(&o);
+        o.format = pass ? "transforms" : NULL;
+        nrf_dataset tr, te;
+        assert_int_equal(nrf_dataset_load(&tr, dir, &o), NRF_OK);
+        o.split = "test";
+        assert_int_equal(nrf_dataset_load(&te, dir, &o), NRF_OK);
+        assert_int_equal(tr.n, 14);
+        assert_int_equal(te.n, 2);
+        assert_true(tr.unbounded);
+        assert_int_equal(tr.cams[0].model, NRF_CAM_OPENCV);
+        assert_non_null(tr.names);
+        assert_string_equal(tr.names[0], "0001.png");
+        assert_string_equal(te.names[1], "0008.png");
+        nrf_dataset_free(&tr);
+        nrf_dataset_free(&te);
+    }
+    /* Blender's form (camera_angle_x only) stays a Blender scene */
+    char bdir[4200];
+    subdir(bdir, sizeof bdir, "lone_blender");
+    char img[4200];
+    snprintf(img, sizeof img, "%s/train", bdir);
+    mkdir(img, 0755);
+    char js[8192];
+    int o = snprintf(js, sizeof js, "{\"camera_angle_x\": 0.69, \"frames\": [");
+    for (int i = 0; i < 9; i++) {
+        char name[32], m[1024];
+        snprintf(name, sizeof name, "r_%d.png", i);
+        write_image(img, name, 8, 8, 4, (uint8_t)(20 * i));
+        look_matrix(m, sizeof m, 2 * M_PI * i / 9, 4.0, c0);
+        o += snprintf(js + o, sizeof js - (size_t)o,
+                      "%s{\"file_path\": \"./train/r_%d\", \"transform_matrix\": %s}", i ? "," : "",
+                      i, m);
+    }
+    snprintf(js + o, sizeof js - (size_t)o, "]}");
+    write_text(bdir, "transforms_train.json", js);
+    assert_int_equal(nrf_detect_format(bdir, NULL, fmt, sizeof fmt), NRF_OK);
+    assert_string_equal(fmt, "blender");
+    nrf_load_opts ob;
+    nrf_load_opts_default(&ob);
+    ob.split = "test";
+    nrf_dataset te;
+    assert_int_equal(nrf_dataset_load(&te, bdir, &ob), NRF_OK);
+    assert_int_equal(te.n, 2); /* views 0 and 8 */
+    assert_string_equal(te.names[1], "r_8.png");
+    nrf_dataset_free(&te);
+}
+
 static void test_downscale_and_images_n(void **state) {
     (void)state;
     char dir[4200], d2[4200];
@@ -382,6 +447,7 @@ int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_transforms_parse),
         cmocka_unit_test(test_normalise_and_split),
+        cmocka_unit_test(test_lone_transforms_train),
         cmocka_unit_test(test_downscale_and_images_n),
         cmocka_unit_test(test_undistort),
         cmocka_unit_test(test_masks),

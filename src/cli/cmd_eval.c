@@ -17,6 +17,9 @@
 #include <string.h>
 #include <sys/stat.h>
 
+/* Views named as the worst in the log and the JSON. */
+#define EVAL_WORST 5
+
 static int cmp_double(const void *a, const void *b) {
     double x = *(const double *)a, y = *(const double *)b;
     return (x > y) - (x < y);
@@ -251,7 +254,8 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
         nrf_status rs = views ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory");
         if (views) {
             for (int k = 0; k < ds.n; k++)
-                views[k] = (nrf_report_view){k, psnr[k], ssim[k], secs[k]};
+                views[k] =
+                    (nrf_report_view){k, psnr[k], ssim[k], secs[k], ds.names ? ds.names[k] : NULL};
             nrf_report r = {0};
             r.model_path = ea->model;
             r.data_path = ea->data;
@@ -272,6 +276,23 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
             rc = nrf_cli_error(cmd);
         else
             nrf_log("wrote the report %s", report);
+    }
+    /* the views by PSNR, lowest first: the worst are named in the log and the JSON */
+    int *order = rc == 0 ? malloc(sizeof(int) * (size_t)(ds.n > 0 ? ds.n : 1)) : NULL;
+    int nworst = 0;
+    if (rc == 0 && !order) {
+        nrf_fail(NRF_ERR_NOMEM, "out of memory");
+        rc = nrf_cli_error(cmd);
+    }
+    if (order) {
+        for (int k = 0; k < ds.n; k++) order[k] = k;
+        for (int i = 1; i < ds.n; i++) /* insertion sort: a few hundred views at most */
+            for (int j = i; j > 0 && psnr[order[j]] < psnr[order[j - 1]]; j--) {
+                int t = order[j];
+                order[j] = order[j - 1];
+                order[j - 1] = t;
+            }
+        nworst = ds.n < EVAL_WORST ? ds.n : EVAL_WORST;
     }
     if (rc == 0) {
         if (ea->json) {
@@ -311,10 +332,23 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                     cJSON_AddNumberToObject(r, "depth_l2", ea->depth_l2_in);
                 }
             }
+            cJSON *worst = cJSON_AddArrayToObject(o, "worst");
+            for (int j = 0; j < nworst; j++) {
+                cJSON *e = cJSON_CreateObject();
+                char nb[32];
+                cJSON_AddNumberToObject(e, "index", order[j]);
+                cJSON_AddStringToObject(e, "name", nrf_dataset_name(&ds, order[j], nb, sizeof nb));
+                cJSON_AddNumberToObject(e, "psnr", psnr[order[j]]);
+                cJSON_AddNumberToObject(e, "ssim", ssim[order[j]]);
+                cJSON_AddItemToArray(worst, e);
+            }
+            cJSON_AddNumberToObject(o, "psnr_min", ds.n > 0 ? psnr[order[0]] : 0);
             cJSON *arr = cJSON_AddArrayToObject(o, "per_image");
             for (int k = 0; k < ds.n; k++) {
                 cJSON *e = cJSON_CreateObject();
+                char nb[32];
                 cJSON_AddNumberToObject(e, "index", k);
+                cJSON_AddStringToObject(e, "name", nrf_dataset_name(&ds, k, nb, sizeof nb));
                 cJSON_AddNumberToObject(e, "psnr", psnr[k]);
                 cJSON_AddNumberToObject(e, "ssim", ssim[k]);
                 cJSON_AddNumberToObject(e, "render_seconds", secs[k]);
@@ -334,6 +368,14 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                 "s/view)",
                 ea->split, ds.n, ds.cams[0].w, ds.cams[0].h, ea->psnr, ea->ssim, seconds,
                 median(secs, ds.n));
+            char line[1024] = "";
+            for (int j = 0; j < nworst; j++) {
+                char nb[32], item[160];
+                snprintf(item, sizeof item, "%s%s %.2f dB", j ? ", " : "",
+                         nrf_dataset_name(&ds, order[j], nb, sizeof nb), psnr[order[j]]);
+                strncat(line, item, sizeof line - strlen(line) - 1);
+            }
+            nrf_log("worst %s views: %s", ea->split, line);
             if (regions && !fit)
                 nrf_log("inside the masks (%.1f%% of the pixels): PSNR %.2f dB  SSIM %.4f%s; "
                         "outside: PSNR %.2f dB  SSIM %.4f",
@@ -351,6 +393,7 @@ static int run_eval(nrf_eval_args *ea, const char *report) {
                             : " (the model has no appearance codes: nothing fitted)");
         }
     }
+    free(order);
     nrf_report_shots_free(&shots);
     free(crop);
     free(gt);

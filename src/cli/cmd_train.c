@@ -15,6 +15,7 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 
 static int resume_contradictions(const nrf_cmd *opts, const nrf_config *given,
                                  const nrf_scene_args *scene, const nrf_config *stored, char *msg,
@@ -151,6 +152,21 @@ int nrf_run_train(nrf_train_args *ta) {
                     cfg->cone, cfg->target_samples, cfg->grid_res, cfg->distortion);
         }
     }
+    if (!ta->resume && cfg->occlusion > 0 && !(cfg->occlusion_range > 0)) {
+        /* a tenth of the cameras' mean distance from the scene's centre */
+        double r = 0;
+        for (int k = 0; k < ds.n; k++) {
+            const float *c = ds.cams[k].c2w;
+            r += sqrt((double)c[3] * c[3] + (double)c[7] * c[7] + (double)c[11] * c[11]) / ds.n;
+        }
+        cfg->occlusion_range = 0.1 * r;
+    }
+    if (ta->sup.sparse_depth > 0)
+        nrf_log("sparse depth: %zu points seen by the training views, weight %g",
+                ds.kp_off ? ds.kp_off[ds.n] : (size_t)0, ta->sup.sparse_depth);
+    if (!ta->resume && cfg->occlusion > 0)
+        nrf_log("occlusion regulariser: weight %g on samples nearer than %g to their camera",
+                cfg->occlusion, cfg->occlusion_range);
     if (ds.ndc) {
         cfg->ndc = 1;
         cfg->ndc_w = ds.ndc_whf[0], cfg->ndc_h = ds.ndc_whf[1], cfg->ndc_f = ds.ndc_whf[2];
@@ -247,10 +263,12 @@ int nrf_run_train(nrf_train_args *ta) {
     if (s != NRF_OK) return nrf_cli_error("train");
     ta->train_seconds = job.train_seconds, ta->inpaint_seconds = job.inpaint_seconds;
     ta->steps_done = job.steps_done, ta->frames_filtered = job.frames_filtered;
+    struct rusage ru;
+    double peak_mb = getrusage(RUSAGE_SELF, &ru) == 0 ? ru.ru_maxrss / 1024.0 : 0;
     nrf_log("trained %lld steps in %.1fs (%.0f rays/s, %.1fs in occupancy updates); final "
-            "train loss %.5f (%.2f dB); model in %s/model.nrf",
+            "train loss %.5f (%.2f dB); peak memory %.0f MB; model in %s/model.nrf",
             (long long)job.steps_done, job.train_seconds, job.rays_per_sec, job.grid_seconds,
-            job.final_loss, job.final_psnr, ta->out);
+            job.final_loss, job.final_psnr, peak_mb, ta->out);
     if (g_stop_sig) return 128 + (int)g_stop_sig; /* 130 for SIGINT, 143 for SIGTERM */
     return 0;
 }
@@ -466,6 +484,13 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "weight of the distortion loss against floaters (mip-NeRF 360;\n"
                  "default: nerfacto 0.002, ngp 0.02 on real captures, 0 on\n"
                  "bounded scenes)"},
+        {"--occlusion", NRF_OPT_DOUBLE, &c->occlusion, 0, 10, "W",
+         .help = "ngp: weight of the occlusion regulariser against floaters in front\n"
+                 "of the cameras (FreeNeRF): the rendering weight of samples nearer\n"
+                 "a training camera than --occlusion-range (default 0: off)"},
+        {"--occlusion-range", NRF_OPT_DOUBLE, &c->occlusion_range, 0, 100, "X",
+         .help = "with --occlusion: that distance, in the model's units (cameras are\n"
+                 "2.7 from the centre of a real capture; default 0.27)"},
         {"--levels", NRF_OPT_INT, &c->levels, 1, 32, "L",
          .help = "ngp hash grid levels (default 16)"},
         {"--feat", NRF_OPT_INT, &c->feat, 1, 8, "F", .help = "ngp features per level (default 2)"},
@@ -536,6 +561,10 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--depth-loss", NRF_OPT_DOUBLE, &ta.sup.depth_loss, 0, 1e4, "W",
          .help = "weight of a depth loss on the expected ray distance where the data\n"
                  "has depth (depth_file_path; default 0: off; ngp)"},
+        {"--sparse-depth", NRF_OPT_DOUBLE, &ta.sup.sparse_depth, 0, 1e4, "W",
+         .help = "weight of a depth loss on rays through the sparse points each view\n"
+                 "sees (COLMAP's tracks; DS-NeRF), an eighth of every batch (ngp;\n"
+                 "default 0: off)"},
         {"--remove-masked", NRF_OPT_FLAG, &ta.sup.remove_masked,
          .help = "remove what the masks mark: their pixels are supervised by 2D\n"
                  "inpaintings (computed, or inpaint_path), weighted by a learned\n"

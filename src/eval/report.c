@@ -422,13 +422,19 @@ static const char *css =
 static void put_shot(FILE *f, const char *label, int rank, const nrf_report_shot *t,
                      const nrf_report *r, const unsigned char *png, size_t png_n) {
     double ssim = NAN, secs = NAN;
+    const char *name = NULL;
     for (int i = 0; i < r->n_views; i++)
-        if (r->views[i].index == t->index) ssim = r->views[i].ssim, secs = r->views[i].seconds;
-    fprintf(f,
-            "<figure id=\"view-%d\"><figcaption><b>%s %d</b>: view %d &mdash; PSNR %.2f dB, "
-            "SSIM %.4f, rendered in %.3f s%s</figcaption>\n",
-            t->index, label, rank, t->index, t->psnr, ssim, secs,
-            t->shrink > 1 ? " (shown shrunk)" : "");
+        if (r->views[i].index == t->index)
+            ssim = r->views[i].ssim, secs = r->views[i].seconds, name = r->views[i].name;
+    fprintf(f, "<figure id=\"view-%d\"><figcaption><b>%s %d</b>: view %d", t->index, label, rank,
+            t->index);
+    if (name) {
+        fputs(" (", f);
+        put_html(f, name);
+        fputs(")", f);
+    }
+    fprintf(f, " &mdash; PSNR %.2f dB, SSIM %.4f, rendered in %.3f s%s</figcaption>\n", t->psnr,
+            ssim, secs, t->shrink > 1 ? " (shown shrunk)" : "");
     /* Small views are shown enlarged by an integer factor (pixelated), up to the page width
      * and 320 pixels high. */
     int scale = 1;
@@ -570,9 +576,10 @@ nrf_status nrf_report_write(const char *path, const nrf_report *r) {
     }
 
     /* per-view table */
-    fputs("<h2>Per-view results</h2>\n<table class=\"views\">\n<thead><tr><th>view</th>"
-          "<th>PSNR (dB)</th><th>SSIM</th><th>render (s)</th></tr></thead>\n<tbody>\n",
-          f);
+    fputs(
+        "<h2>Per-view results</h2>\n<table class=\"views\">\n<thead><tr><th>view</th>"
+        "<th>image</th><th>PSNR (dB)</th><th>SSIM</th><th>render (s)</th></tr></thead>\n<tbody>\n",
+        f);
     for (int i = 0; i < r->n_views; i++) {
         const nrf_report_view *v = &r->views[i];
         const char *cls = "";
@@ -580,8 +587,10 @@ nrf_status nrf_report_write(const char *path, const nrf_report *r) {
             if (sh->shot[order[j]].index == v->index) cls = " class=\"worst\"";
         for (int j = 0; j < nbest; j++)
             if (sh->shot[order[ns - 1 - j]].index == v->index) cls = " class=\"best\"";
-        fprintf(f, "<tr%s><td>%d</td><td>%.2f</td><td>%.4f</td><td>%.3f</td></tr>\n", cls, v->index,
-                v->psnr, v->ssim, v->seconds);
+        fprintf(f, "<tr%s><td>%d</td><td>", cls, v->index);
+        put_html(f, v->name ? v->name : "");
+        fprintf(f, "</td><td>%.2f</td><td>%.4f</td><td>%.3f</td></tr>\n", v->psnr, v->ssim,
+                v->seconds);
     }
     fputs("</tbody>\n</table>\n</body>\n</html>\n", f);
 

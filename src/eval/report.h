@@ -24,6 +24,7 @@
 typedef struct {
     int index; /* view index in the split */
     double psnr, ssim, seconds;
+    const char *name; /* its image's file name, or NULL */
 } nrf_report_view;
 
 typedef struct {

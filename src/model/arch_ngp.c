@@ -133,6 +133,8 @@ static nrf_status ngp_create(nrf_model *m, const nrf_model_geom *g) {
                            g->far, march_step(g->aabb), (float)cfg->cone, max_rays, max_samples));
     v->march.compact = !cfg->no_compact;
     v->march.w_dist = (float)cfg->distortion;
+    v->march.w_occ = (float)cfg->occlusion;
+    v->march.occ_range = (float)cfg->occlusion_range;
     if (v->app.dim) v->march.app = &v->app;
     m->rays_next = cfg->rays_per_batch < max_rays ? cfg->rays_per_batch : max_rays;
     return NRF_OK;
@@ -362,6 +364,12 @@ static const nrf_occgrid *ngp_occupancy(const nrf_model *m) {
     return &impl(m)->march.grid;
 }
 
+/* NDC rays live in the reference camera's frustum already: nothing to mark there. */
+static double ngp_limit_to_views(nrf_model *m, const nrf_camera *cams, int n) {
+    if (m->cfg.ndc) return 1.0;
+    return nrf_occgrid_mark_unseen(&impl(m)->march.grid, cams, n, m->near);
+}
+
 static void ngp_describe(const nrf_model *m, char *buf, size_t cap) {
     const nrf_config *c = &m->cfg;
     int len = snprintf(buf, cap,
@@ -405,4 +413,5 @@ const nrf_model_ops nrf_arch_ngp = {
     .appearance = ngp_appearance,
     .code_batch = ngp_code_batch,
     .occupancy = ngp_occupancy,
+    .limit_to_views = ngp_limit_to_views,
 };

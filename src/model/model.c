@@ -58,6 +58,8 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->prop_res[1] = 256;
     c->prop_hidden = 16;
     c->distortion = 0;
+    c->occlusion = 0;
+    c->occlusion_range = 0;
     c->interlevel = 1.0;
     c->anneal_steps = 1000;
     c->contract = 0;
@@ -141,6 +143,8 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "prop_res1", c->prop_res[1]);
     cJSON_AddNumberToObject(o, "prop_hidden", c->prop_hidden);
     cJSON_AddNumberToObject(o, "distortion", c->distortion);
+    cJSON_AddNumberToObject(o, "occlusion", c->occlusion);
+    cJSON_AddNumberToObject(o, "occlusion_range", c->occlusion_range);
     cJSON_AddNumberToObject(o, "interlevel", c->interlevel);
     cJSON_AddNumberToObject(o, "anneal_steps", c->anneal_steps);
     if (c->optimize_cameras) { /* absent: off (files written before camera refinement) */
@@ -247,6 +251,8 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("prop_res1", prop_res[1], int);
     GETN("prop_hidden", prop_hidden, int);
     GETN("distortion", distortion, double);
+    GETN("occlusion", occlusion, double);
+    GETN("occlusion_range", occlusion_range, double);
     GETN("interlevel", interlevel, double);
     GETN("anneal_steps", anneal_steps, int);
     GETN("optimize_cameras", optimize_cameras, int);
@@ -539,6 +545,10 @@ static nrf_status cam_unpack(const float *v, nrf_camera *c) {
     for (int k = 0; k < 4; k++) c->k[k] = v[19 + k];
     c->p[0] = v[23], c->p[1] = v[24];
     return NRF_OK;
+}
+
+double nrf_model_limit_to_views(nrf_model *m, const nrf_camera *cams, int n) {
+    return m->ops->limit_to_views && n > 0 ? m->ops->limit_to_views(m, cams, n) : 1.0;
 }
 
 nrf_status nrf_model_set_train_cams(nrf_model *m, const nrf_camera *cams, int n) {

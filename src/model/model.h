@@ -45,6 +45,9 @@ typedef struct {
     int prop_res[2];            /* finest resolution of each proposal network (128, 256) */
     int prop_hidden;            /* its hidden width (16) */
     double distortion;          /* distortion loss weight */
+    double occlusion;           /* occlusion regulariser weight (FreeNeRF): the rendering weight
+                                   of training samples nearer their camera than occlusion_range */
+    double occlusion_range;     /* in model units (0: none) */
     double interlevel;          /* interlevel loss weight (1) */
     int anneal_steps;           /* steps over which proposal weights anneal from flat (1000) */
     int appearance;             /* floats per per-image appearance code (0: none; at most 64) */
@@ -193,6 +196,10 @@ typedef struct {
     /* The occupancy grid the sampler marches through (render/occgrid.h: rendering never
      * samples its empty cells), or NULL where the architecture has none (NULL op: none). */
     const struct nrf_occgrid *(*occupancy)(const nrf_model *m);
+    /* Marks the space that no camera of cams[n] (the training views, model frame) sees as empty
+     * for the sampler, in training and rendering; returns the fraction of its cells left seen
+     * (1: nothing marked). NULL: the architecture samples everywhere. */
+    double (*limit_to_views)(nrf_model *m, const nrf_camera *cams, int n);
 } nrf_model_ops;
 
 /* For architectures: NRF_OK when the file's tensor `name` holds exactly `want` values. */
@@ -253,6 +260,9 @@ nrf_status nrf_model_save(const nrf_model *m, const char *path);
 /* Loads a model for inference (and with_optimizer for resuming). max_rays: rays per pass
  * (0: the field's default). */
 nrf_status nrf_model_load(nrf_model *m, const char *path, int max_rays, int with_optimizer);
+
+/* nrf_model_ops.limit_to_views (1 where the architecture has none). */
+double nrf_model_limit_to_views(nrf_model *m, const nrf_camera *cams, int n);
 
 /* Rays in the next training batch, and the most a batch may have. */
 int nrf_model_batch_rays(const nrf_model *m);

@@ -319,10 +319,10 @@ static float s_of(int contract, float g0, float g1, float t) {
 
 void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_rgb) {
     /* d_rgb [n_rays][3] -> dP += */
-    double ld = 0;
+    double ld = 0, lo = 0;
     int n = m->n_rays, ct = m->grid.contract;
     float g0 = nrf_spacing_g(ct, m->near), g1 = nrf_spacing_g(ct, m->far);
-#pragma omp parallel reduction(+ : ld)
+#pragma omp parallel reduction(+ : ld, lo)
     {
         float *sc = m->dscratch + (size_t)omp_get_thread_num() * 6 * (size_t)m->max_per_ray;
 #pragma omp for schedule(static)
@@ -350,6 +350,22 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
                 for (int j = 0; j < c; j++) g[j] *= sc2;
                 nrf_weights_backward(c, m->sigma + off, m->delta + off, g, m->d_sig + off);
             }
+            if (m->w_occ > 0 && c > 0 && c <= m->max_per_ray) {
+                /* L = w_occ / n sum_{t_j < range} w_j: only the first k samples take part */
+                int k = 0;
+                while (k < c && m->t[off + k] < m->occ_range) k++;
+                if (k > 0) {
+                    float *g = sc + 4 * (size_t)m->max_per_ray, T = 1.0f, sw = 0;
+                    for (int j = 0; j < k; j++) {
+                        float al = 1.0f - expf(-m->sigma[off + j] * m->delta[off + j]);
+                        sw += T * al;
+                        T *= 1.0f - al;
+                        g[j] = m->w_occ / (float)n;
+                    }
+                    lo += sw;
+                    nrf_weights_backward(k, m->sigma + off, m->delta + off, g, m->d_sig + off);
+                }
+            }
             if (m->diffuse_on && m->d_ray_dif && c > 0 && c <= m->max_per_ray) {
                 const float *gd = m->d_ray_dif + 3 * r;
                 if (gd[0] != 0.0f || gd[1] != 0.0f || gd[2] != 0.0f) {
@@ -372,6 +388,7 @@ void nrf_march_backward(nrf_march *m, const float *P, float *dP, const float *d_
         }
     }
     m->loss_dist = n > 0 ? ld / n : 0;
+    m->loss_occ = n > 0 ? lo / n : 0;
     if (m->n_samples <= 0) return;
     nrf_field *f = m->field;
     nrf_field_aux aux;

@@ -42,6 +42,10 @@ typedef struct {
      * (0: off), in the normalised distance s of render/proposal.h; its last mean value */
     float w_dist;
     double loss_dist;
+    /* occlusion regulariser (FreeNeRF): the rendering weight of training samples nearer than
+     * occ_range to their ray's origin (the camera), times w_occ (0: off); its last mean value */
+    float w_occ, occ_range;
+    double loss_occ;
     /* dL/d(expected ray distance) [n_rays] of the last training forward, added by the backward
      * (a depth loss); NULL: none */
     const float *d_depth;

@@ -21,6 +21,7 @@ nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6], int co
         nrf_occgrid_free(g);
         return nrf_fail(NRF_ERR_NOMEM, "occupancy grid: out of memory");
     }
+    memset(g->density, 0, sizeof(float) * n);
     memset(g->bits, 0xff, n / 8); /* everything may hold matter until measured */
     g->occupied_frac = 1.0;
     return NRF_OK;
@@ -49,6 +50,99 @@ void nrf_occgrid_rebuild_bits(nrf_occgrid *g, float threshold) {
     g->occupied_frac = (double)occ / (double)n;
 }
 
+/* The camera's frustum as the tangents of its four sides (x right, y up, looking down -z): the
+ * extremes over its border pixels, undistorted, with a margin of 2%. */
+static void frustum_tangents(const nrf_camera *c, float t[4]) {
+    float xl = 1e30f, xr = -1e30f, yb = 1e30f, yt = -1e30f;
+    enum { K = 8 };
+    for (int e = 0; e < 4; e++)
+        for (int i = 0; i <= K; i++) {
+            float f = (float)i / K, px, py;
+            if (e == 0)
+                px = f * (float)c->w, py = 0;
+            else if (e == 1)
+                px = f * (float)c->w, py = (float)c->h;
+            else if (e == 2)
+                px = 0, py = f * (float)c->h;
+            else
+                px = (float)c->w, py = f * (float)c->h;
+            float x = (px - c->cx) / c->fx, y = (py - c->cy) / c->fy;
+            if (c->model) nrf_camera_undistort(c, &x, &y);
+            y = -y;
+            if (x < xl) xl = x;
+            if (x > xr) xr = x;
+            if (y < yb) yb = y;
+            if (y > yt) yt = y;
+        }
+    t[0] = -xl * 1.02f, t[1] = xr * 1.02f, t[2] = -yb * 1.02f, t[3] = yt * 1.02f;
+}
+
+/* 1 when the sphere (centre p, radius r, world) meets the frustum of camera c beyond `near`:
+ * the camera-space centre against the near plane and the four side planes x = +-t z, y = +-t z. */
+static int sphere_in_frustum(const nrf_camera *c, const float tan4[4], float near, const float p[3],
+                             float r) {
+    const float *m = c->c2w;
+    float q[3] = {p[0] - m[3], p[1] - m[7], p[2] - m[11]};
+    float x = m[0] * q[0] + m[4] * q[1] + m[8] * q[2];
+    float y = m[1] * q[0] + m[5] * q[1] + m[9] * q[2];
+    float z = -(m[2] * q[0] + m[6] * q[1] + m[10] * q[2]); /* depth along the view axis */
+    if (z + r < near) return 0;
+    float sx[2] = {-x, x}, sy[2] = {-y, y};
+    for (int k = 0; k < 2; k++) {
+        float a = tan4[k];
+        if ((sx[k] - a * z) > r * sqrtf(1.0f + a * a)) return 0;
+        a = tan4[2 + k];
+        if ((sy[k] - a * z) > r * sqrtf(1.0f + a * a)) return 0;
+    }
+    return 1;
+}
+
+double nrf_occgrid_mark_unseen(nrf_occgrid *g, const nrf_camera *cams, int n, float near) {
+    int R = g->res;
+    size_t n_cells = (size_t)R * R * R, seen = 0;
+    if (n < 1) return 1.0;
+    float *tan4 = nrf_alloc(sizeof(float) * 4 * (size_t)n);
+    if (!tan4) return 1.0; /* nothing marked: every cell stays a candidate */
+    for (int k = 0; k < n; k++) frustum_tangents(&cams[k], tan4 + 4 * k);
+#pragma omp parallel for schedule(dynamic, 256) reduction(+ : seen)
+    for (size_t i = 0; i < n_cells; i++) {
+        int cx = (int)(i % (size_t)R), cy = (int)((i / (size_t)R) % (size_t)R),
+            cz = (int)(i / ((size_t)R * R));
+        float u[3] = {((float)cx + 0.5f) / (float)R, ((float)cy + 0.5f) / (float)R,
+                      ((float)cz + 0.5f) / (float)R};
+        float p[3], r2 = 0;
+        nrf_space_from_unit(g->aabb, g->contract, u, p);
+        for (int k = 0; k < 8; k++) {
+            float uc[3] = {(float)(cx + (k & 1)) / (float)R, (float)(cy + (k >> 1 & 1)) / (float)R,
+                           (float)(cz + (k >> 2)) / (float)R},
+                  pc[3];
+            nrf_space_from_unit(g->aabb, g->contract, uc, pc);
+            float dx = pc[0] - p[0], dy = pc[1] - p[1], dz = pc[2] - p[2];
+            float d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 > r2) r2 = d2;
+        }
+        float r = sqrtf(r2);
+        int vis = 0;
+        for (int k = 0; k < n && !vis; k++)
+            vis = sphere_in_frustum(&cams[k], tan4 + 4 * k, near, p, r);
+        if (vis) {
+            seen++;
+            if (g->density[i] < 0) g->density[i] = 0;
+        } else {
+            g->density[i] = -1.0f;
+        }
+    }
+    nrf_free(tan4);
+    /* the seen cells keep their bits (all set before the first update) */
+    size_t occ = 0;
+    for (size_t i = 0; i < n_cells; i++) {
+        if (g->density[i] < 0) g->bits[i >> 3] &= (uint8_t) ~(1u << (i & 7));
+        occ += (size_t)nrf_occgrid_test(g, (int)i);
+    }
+    g->occupied_frac = (double)occ / (double)n_cells;
+    return (double)seen / (double)n_cells;
+}
+
 nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int all_cells,
                               int n_uniform, int n_occupied, float decay, float max_threshold,
                               int batch, nrf_rng *rng) {
@@ -69,7 +163,8 @@ nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int 
     }
     /* decay every cell once per update */
 #pragma omp parallel for schedule(static)
-    for (size_t i = 0; i < n_cells; i++) g->density[i] *= decay;
+    for (size_t i = 0; i < n_cells; i++)
+        if (g->density[i] > 0) g->density[i] *= decay; /* unseen cells stay at -1 */
     size_t total = all_cells ? n_cells : (size_t)n_uniform + (size_t)n_occupied;
     size_t done = 0;
     /* the points are drawn by both cores, in chunks of their own random streams (the same
@@ -116,13 +211,14 @@ nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int 
         for (int i = 0; i < cnt; i++) {
             float s = g->sig[i];
             if (!(s == s)) s = 0; /* NaN guard */
-            if (s > g->density[g->cells[i]]) g->density[g->cells[i]] = s;
+            float *dc = &g->density[g->cells[i]];
+            if (*dc >= 0 && s > *dc) *dc = s;
         }
         done += (size_t)cnt;
     }
     double sum = 0;
 #pragma omp parallel for schedule(static) reduction(+ : sum)
-    for (size_t i = 0; i < n_cells; i++) sum += g->density[i];
+    for (size_t i = 0; i < n_cells; i++) sum += g->density[i] > 0 ? g->density[i] : 0;
     float mean = (float)(sum / (double)n_cells);
     nrf_occgrid_rebuild_bits(g, mean < max_threshold ? mean : max_threshold);
     return NRF_OK;

@@ -6,6 +6,7 @@
 
 #include "core/rng.h"
 #include "core/status.h"
+#include "scene/camera.h"
 #include "scene/space.h"
 
 #include <stdint.h>
@@ -40,6 +41,12 @@ typedef void (*nrf_density_fn)(void *ctx, int n, const float *xyz, float *sigma)
 nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int all_cells,
                               int n_uniform, int n_occupied, float decay, float max_threshold,
                               int batch, nrf_rng *rng);
+
+/* Marks every cell that no camera of cams[n] sees (the cell's bounding sphere lies outside each
+ * camera's frustum beyond distance `near`) as never occupied: its density is set to -1, updates
+ * leave it there, and the bitfield never sets it (instant-ngp's untrained cells). Cameras are in
+ * the grid's space (world, not NDC). Returns the fraction of cells left seen. */
+double nrf_occgrid_mark_unseen(nrf_occgrid *g, const nrf_camera *cams, int n, float near);
 
 /* Rebuilds the bitfield from the densities with the given threshold. */
 void nrf_occgrid_rebuild_bits(nrf_occgrid *g, float threshold);

@@ -284,6 +284,9 @@ nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_
         nrf_status si = nrf_extras_load_view(ds, i, &fi[i].ex, 1.0);
         if (si != NRF_OK) first_err = si, snprintf(err_msg, sizeof err_msg, "%s", nrf_last_error());
     }
+    for (int i = 0; i < n && first_err == NRF_OK; i++)
+        if (nrf_dataset_set_name(ds, i, fi[i].path) != NRF_OK)
+            first_err = NRF_ERR_NOMEM, snprintf(err_msg, sizeof err_msg, "%s", nrf_last_error());
     free_frames(fi, n);
     if (first_err != NRF_OK) {
         nrf_dataset_free(ds);

@@ -72,7 +72,23 @@ typedef struct {
     size_t n_cams;
     uint32_t *ids; /* image ids, parallel to d->frames until sorted */
     size_t n_ids, cap_ids;
+    size_t n_track, cap_track; /* d->track_img's use and room */
 } ctx;
+
+/* Appends image id v to the tracks (d->track_img). */
+static nrf_status push_track(ctx *c, const char *path, uint32_t v) {
+    nrf_scene_desc *d = c->d;
+    if (c->n_track == c->cap_track) {
+        size_t ncap = c->cap_track ? 2 * c->cap_track : 4096;
+        if (ncap > UINT32_MAX) return nrf_fail(NRF_ERR_LIMIT, "%s: tracks too long", path);
+        uint32_t *t = realloc(d->track_img, ncap * sizeof *t);
+        if (!t) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory for the tracks", path);
+        d->track_img = t;
+        c->cap_track = ncap;
+    }
+    d->track_img[c->n_track++] = v;
+    return NRF_OK;
+}
 
 /* Copies up to 48 bytes of s into buf for a message, replacing anything unprintable. */
 static const char *show(const char *s, size_t n, char buf[64]) {
@@ -253,6 +269,7 @@ static nrf_status add_image(ctx *c, const char *path, const char *loc, uint32_t 
         return nrf_fail_prefix(NRF_ERR_NOMEM, "%s", path);
     }
     f->image = img;
+    f->src_id = id;
     camera_to_frame(cam, f);
     memcpy(f->c2w, c2w, sizeof c2w);
     c->ids[c->n_ids++] = id;
@@ -481,9 +498,11 @@ static nrf_status points_bin(ctx *c, const char *path, const unsigned char *buf,
     NRF_TRY(b_count(&r, "points", MIN_POINT_BYTES, (uint64_t)nrf_limit.points, &n));
     if (n) {
         d->points = malloc((size_t)n * 3 * sizeof *d->points);
-        if (!d->points)
+        d->track_off = malloc(((size_t)n + 1) * sizeof *d->track_off);
+        if (!d->points || !d->track_off)
             return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory for %llu points", path,
                             (unsigned long long)n);
+        d->track_off[0] = 0;
     }
     r.kind = "point";
     r.count = n;
@@ -499,7 +518,15 @@ static nrf_status points_bin(ctx *c, const char *path, const unsigned char *buf,
         NRF_TRY(b_take(&r, 3, "rgb", &rgb));
         NRF_TRY(b_f64(&r, "error", &err));
         NRF_TRY(b_u64(&r, "track_length", &tl));
-        NRF_TRY(b_skip(&r, tl, TRACK_BYTES, "track elements"));
+        size_t at_track = r.off;
+        NRF_TRY(b_skip(&r, tl, TRACK_BYTES, "track elements")); /* bounds-checked here */
+        for (uint64_t e = 0; e < tl; e++) {
+            const unsigned char *q = r.p + at_track + e * TRACK_BYTES;
+            NRF_TRY(push_track(c, path,
+                               (uint32_t)q[0] | (uint32_t)q[1] << 8 | (uint32_t)q[2] << 16 |
+                                   (uint32_t)q[3] << 24));
+        }
+        d->track_off[i + 1] = (uint32_t)c->n_track;
         for (int k = 0; k < 3; k++)
             if (!float_ok(x[k]))
                 return nrf_fail(NRF_ERR_FORMAT,
@@ -742,7 +769,10 @@ static nrf_status points_txt(ctx *c, const char *path, const char *buf, size_t l
                             t.line, nrf_limit.points);
     if (n == 0) return NRF_OK;
     d->points = malloc(n * 3 * sizeof *d->points);
-    if (!d->points) return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory for %zu points", path, n);
+    d->track_off = malloc((n + 1) * sizeof *d->track_off);
+    if (!d->points || !d->track_off)
+        return nrf_fail(NRF_ERR_NOMEM, "%s: out of memory for %zu points", path, n);
+    d->track_off[0] = 0;
     t_init(&t, path, buf, len);
     for (size_t i = 0; i < n && t_next(&t); i++) {
         long long id, rgb;
@@ -766,6 +796,8 @@ static nrf_status points_txt(ctx *c, const char *path, const char *buf, size_t l
                 return nrf_fail(NRF_ERR_FORMAT,
                                 "%s:%ld: track of point %lld: expected an integer, found '%s'",
                                 path, t.line, id, show(s, sn, b));
+            if (count % 2 == 0 && v >= 0 && v <= UINT32_MAX)
+                NRF_TRY(push_track(c, path, (uint32_t)v)); /* IMAGE_ID of each pair */
             count++;
         }
         if (count % 2)
@@ -773,6 +805,7 @@ static nrf_status points_txt(ctx *c, const char *path, const char *buf, size_t l
                             "%s:%ld: track of point %lld: %zu values, expected pairs IMAGE_ID "
                             "POINT2D_IDX",
                             path, t.line, id, count);
+        d->track_off[i + 1] = (uint32_t)c->n_track;
         for (int k = 0; k < 3; k++) d->points[i * 3 + k] = (float)x[k];
     }
     d->n_points = n;

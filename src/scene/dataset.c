@@ -30,7 +30,29 @@ void nrf_dataset_free(nrf_dataset *ds) {
     free(ds->cams);
     free(ds->pixels);
     free(ds->offset);
+    if (ds->names)
+        for (int k = 0; k < ds->n; k++) free(ds->names[k]);
+    free(ds->names);
+    free(ds->kp);
+    free(ds->kp_off);
     memset(ds, 0, sizeof *ds);
+}
+
+nrf_status nrf_dataset_set_name(nrf_dataset *ds, int k, const char *path) {
+    if (k < 0 || k >= ds->n) return nrf_fail(NRF_ERR_ARG, "view %d of %d", k, ds->n);
+    if (!ds->names && !(ds->names = calloc((size_t)ds->n, sizeof *ds->names)))
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    const char *b = strrchr(path, '/');
+    b = b ? b + 1 : path;
+    free(ds->names[k]);
+    if (!(ds->names[k] = strdup(b))) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    return NRF_OK;
+}
+
+const char *nrf_dataset_name(const nrf_dataset *ds, int k, char *buf, size_t cap) {
+    if (ds->names && k >= 0 && k < ds->n && ds->names[k]) return ds->names[k];
+    snprintf(buf, cap, "view %d", k);
+    return buf;
 }
 
 nrf_status nrf_parse_background(const char *s, nrf_background *bg) {

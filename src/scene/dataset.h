@@ -36,6 +36,12 @@ typedef struct {
     float *inpaint_depth; /* as depth: their depth */
     float depth_scale;    /* model units per dataset unit (the normalisation's scale) */
     uint8_t *given;       /* NULL, or [n]: bit 0 frame k has a given inpainting, bit 1 its depth */
+    char **names;         /* NULL, or [n]: each view's image file name (no folder), or NULL */
+    /* the sparse points each view sees (COLMAP tracks), projected: view k's are kp[3 kp_off[k]
+     * .. 3 kp_off[k + 1]), each (x, y) in continuous pixel coordinates and the ray distance to
+     * the point in model units (NULL: none) */
+    float *kp;
+    size_t *kp_off;
 } nrf_dataset;
 
 typedef struct {
@@ -61,6 +67,11 @@ void nrf_load_opts_default(nrf_load_opts *o);
 /* Loads DIR/transforms_<split>.json (Blender/NeRF synthetic format). */
 nrf_status nrf_dataset_load_blender(nrf_dataset *ds, const char *dir, const nrf_load_opts *o);
 void nrf_dataset_free(nrf_dataset *ds);
+/* Records the file name (without its folders) of view k's image at path; allocates the table
+ * on first use. NRF_ERR_NOMEM on failure. */
+nrf_status nrf_dataset_set_name(nrf_dataset *ds, int k, const char *path);
+/* View k's name, or "view K" (buf) when none was recorded. */
+const char *nrf_dataset_name(const nrf_dataset *ds, int k, char *buf, size_t cap);
 
 /* Colour of pixel (x, y) of image k composited on bg (RGB in [0,1]). */
 static inline void nrf_dataset_pixel(const nrf_dataset *ds, int k, int x, int y, const float bg[3],

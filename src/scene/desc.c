@@ -18,6 +18,8 @@ void nrf_scene_desc_free(nrf_scene_desc *d) {
     }
     free(d->frames);
     free(d->points);
+    free(d->track_off);
+    free(d->track_img);
     memset(d, 0, sizeof *d);
 }
 

@@ -44,6 +44,7 @@ typedef struct {
     double near, far;        /* per-frame depth bounds (LLFF), <= 0 when unknown */
     double angle_x, angle_y; /* field of view (radians) used when fx/fy are 0 (transforms.json
                                 camera_angle_x/y with the size taken from the image) */
+    uint32_t src_id;         /* the format's id of the image (COLMAP image_id), 0: none */
 } nrf_frame;
 
 typedef struct {
@@ -52,6 +53,9 @@ typedef struct {
     nrf_frame *frames;
     size_t n_points; /* sparse points (COLMAP points3D), world xyz, same frame as the poses */
     float *points;   /* [n_points][3] (malloc'ed) or NULL */
+    /* COLMAP's tracks: the images (nrf_frame.src_id) that see point i are
+     * track_img[track_off[i] .. track_off[i + 1]) (malloc'ed; NULL: none known) */
+    uint32_t *track_off, *track_img;
     /* instant-ngp hints (transforms.json); has_ngp_* = 0 when absent */
     int has_aabb_scale;
     double aabb_scale;

@@ -302,6 +302,30 @@ nrf_status nrf_llff_load(nrf_scene_desc *d, const char *dir, int downscale) {
         f->far = row[16] * sc;
     }
 
+    /* forward-facing (LLFF) or an inward capture (mip-NeRF 360's scenes share this layout): the
+     * cameras face one way when every view axis lies within 60 degrees of their mean */
+    double zbar[3] = {0, 0, 0}, min_cos = 1;
+    for (int i = 0; i < n; i++)
+        for (int r = 0; r < 3; r++) zbar[r] += d->frames[i].c2w[r * 4 + 2];
+    if (normalize3(zbar) > 1e-9 * n) {
+        for (int i = 0; i < n; i++) {
+            double z[3] = {d->frames[i].c2w[2], d->frames[i].c2w[6], d->frames[i].c2w[10]};
+            double c = dot3(z, zbar) / sqrt(dot3(z, z));
+            if (c < min_cos) min_cos = c;
+        }
+    } else {
+        min_cos = -1;
+    }
+    snprintf(d->format, sizeof d->format, "llff");
+    if (min_cos < 0.5) {
+        /* around the subject: no recentring on the mean pose (there is none); the loader centres
+         * the scene on the focus of the optical axes like any other capture */
+        d->forward_facing = 0;
+        d->has_pre = 1;
+        for (int r = 0; r < 3; r++)
+            for (int k = 0; k < 4; k++) d->pre[r * 4 + k] = k < 3 ? (r == k ? sc : 0.0) : 0.0;
+        goto done;
+    }
     /* recenter_poses: left-multiply by the inverse of the average pose */
     double avg[16], inv[16];
     if (!poses_avg(d->frames, n, avg)) {
@@ -316,7 +340,6 @@ nrf_status nrf_llff_load(nrf_scene_desc *d, const char *dir, int downscale) {
     for (int r = 0; r < 3; r++)
         for (int k = 0; k < 4; k++)
             d->pre[r * 4 + k] = k < 3 ? sc * inv[r * 4 + k] : inv[r * 4 + 3];
-    snprintf(d->format, sizeof d->format, "llff");
     d->forward_facing = 1;
 
 done:

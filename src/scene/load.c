@@ -35,8 +35,14 @@ nrf_status nrf_detect_format(const char *dir, const char *want, char *out, size_
     const char *found[4];
     int n = 0;
     char model[4200];
-    if (exists_in(dir, "transforms_train.json")) found[n++] = "blender";
-    if (exists_in(dir, "transforms.json")) found[n++] = "transforms";
+    /* transforms_train.json in instant-ngp's form (pixel intrinsics, distortion, aabb_scale) is
+     * a real capture whatever its name */
+    char tt[4200];
+    int ngp_train = exists_in(dir, "transforms_train.json") &&
+                    nrf_path_join(tt, sizeof tt, dir, "transforms_train.json") == NRF_OK &&
+                    nrf_transforms_is_ngp(tt);
+    if (exists_in(dir, "transforms_train.json") && !ngp_train) found[n++] = "blender";
+    if (exists_in(dir, "transforms.json") || ngp_train) found[n++] = "transforms";
     /* the COLMAP model `nerfc process` keeps in colmap/ beside its transforms.json is that
      * dataset's working copy, not a second dataset (--format colmap still reads it) */
     char kept[4200];
@@ -246,7 +252,7 @@ static nrf_status normalise(nrf_scene_desc *d, const nrf_load_opts *o, nrf_datas
             }
             free(tmp);
             how = "median of the sparse points";
-        } else if (d->forward_facing && strcmp(center, "poses")) {
+        } else if (d->forward_facing && !strcmp(center, "auto")) {
             /* forward-facing (LLFF): the axes are near-parallel; centre in front of the cameras
              * at the middle of the depth bounds */
             double fwd[3] = {0, 0, 0}, pos[3] = {0, 0, 0}, nb = 0, fb = 0;
@@ -390,6 +396,95 @@ static nrf_status frame_camera(const nrf_frame *fr, const image_plan *p, nrf_cam
     return NRF_OK;
 }
 
+/* Camera-space point (OpenGL: looking down -z) to continuous pixel coordinates through the
+ * camera's distortion; 0 when it is behind the camera or off the image. */
+static int project(const nrf_camera *c, const float p[3], float *px, float *py) {
+    const float *m = c->c2w;
+    float q[3] = {p[0] - m[3], p[1] - m[7], p[2] - m[11]};
+    float xg = m[0] * q[0] + m[4] * q[1] + m[8] * q[2];
+    float yg = m[1] * q[0] + m[5] * q[1] + m[9] * q[2];
+    float zg = m[2] * q[0] + m[6] * q[1] + m[10] * q[2];
+    if (!(-zg > 1e-6f)) return 0;
+    double x = xg / -zg, y = -yg / -zg; /* OpenCV: x right, y down */
+    if (c->model == 1) {
+        double r2 = x * x + y * y, rad = 1 + r2 * (c->k[0] + r2 * (c->k[1] + r2 * c->k[2]));
+        double xd = x * rad + 2 * c->p[0] * x * y + c->p[1] * (r2 + 2 * x * x);
+        double yd = y * rad + c->p[0] * (r2 + 2 * y * y) + 2 * c->p[1] * x * y;
+        x = xd, y = yd;
+    } else if (c->model == 2) {
+        double r = sqrt(x * x + y * y);
+        if (r > 1e-12) {
+            double th = atan(r), t2 = th * th;
+            double thd = th * (1 + t2 * (c->k[0] + t2 * (c->k[1] + t2 * (c->k[2] + t2 * c->k[3]))));
+            x *= thd / r, y *= thd / r;
+        }
+    }
+    *px = (float)(c->fx * x + c->cx);
+    *py = (float)(c->fy * y + c->cy);
+    return *px >= 0 && *py >= 0 && *px < (float)c->w && *py < (float)c->h;
+}
+
+static int cmp_id_index(const void *a, const void *b) {
+    const uint32_t *x = a, *y = b;
+    return (x[0] > y[0]) - (x[0] < y[0]);
+}
+
+/* ds->kp from the tracks of d's sparse points: each point in every selected view that sees it
+ * (view j is frame pick[j]). */
+static nrf_status sparse_keypoints(nrf_dataset *ds, const nrf_scene_desc *d, const int *pick) {
+    if (!d->track_off || !d->track_img || !d->n_points) return NRF_OK;
+    uint32_t(*map)[2] = malloc(sizeof *map * (size_t)ds->n);
+    ds->kp_off = calloc((size_t)ds->n + 1, sizeof *ds->kp_off);
+    if (!map || !ds->kp_off) {
+        free(map);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for the sparse points");
+    }
+    for (int j = 0; j < ds->n; j++) map[j][0] = d->frames[pick[j]].src_id, map[j][1] = (uint32_t)j;
+    qsort(map, (size_t)ds->n, sizeof *map, cmp_id_index);
+    for (int pass = 0; pass < 2; pass++) {
+        size_t *fill = pass ? calloc((size_t)ds->n, sizeof *fill) : NULL;
+        if (pass && !fill) {
+            free(map);
+            return nrf_fail(NRF_ERR_NOMEM, "out of memory for the sparse points");
+        }
+        for (size_t i = 0; i < d->n_points; i++)
+            for (uint32_t e = d->track_off[i]; e < d->track_off[i + 1]; e++) {
+                uint32_t key[2] = {d->track_img[e], 0};
+                const uint32_t *hit = bsearch(key, map, (size_t)ds->n, sizeof *map, cmp_id_index);
+                if (!hit || !key[0]) continue;
+                int j = (int)hit[1];
+                float px, py;
+                const float *p = d->points + 3 * i;
+                if (!project(&ds->cams[j], p, &px, &py)) continue;
+                if (!pass) {
+                    ds->kp_off[j + 1]++;
+                    continue;
+                }
+                float *k = ds->kp + 3 * (ds->kp_off[j] + fill[j]++);
+                const float *m = ds->cams[j].c2w;
+                float dx = p[0] - m[3], dy = p[1] - m[7], dz = p[2] - m[11];
+                k[0] = px, k[1] = py, k[2] = sqrtf(dx * dx + dy * dy + dz * dz);
+            }
+        if (!pass) {
+            for (int j = 0; j < ds->n; j++) ds->kp_off[j + 1] += ds->kp_off[j];
+            if (!ds->kp_off[ds->n]) break;
+            ds->kp = malloc(sizeof(float) * 3 * ds->kp_off[ds->n]);
+            if (!ds->kp) {
+                free(map);
+                return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu sparse points",
+                                ds->kp_off[ds->n]);
+            }
+        }
+        free(fill);
+    }
+    free(map);
+    if (!ds->kp) {
+        free(ds->kp_off);
+        ds->kp_off = NULL;
+    }
+    return NRF_OK;
+}
+
 static int in_split(const nrf_frame *fr, int idx, const char *split, int every) {
     int want = !strcmp(split, "train")  ? NRF_SPLIT_TRAIN
                : !strcmp(split, "val")  ? NRF_SPLIT_VAL
@@ -405,6 +500,11 @@ static int in_split(const nrf_frame *fr, int idx, const char *split, int every) 
  * images_<N>/ copies of o->downscale and sized the frames for them). */
 static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_opts *o, int down) {
     int ndc = d->forward_facing && o->ndc != 0;
+    if (ndc && !o->frame && o->center && strcmp(o->center, "auto"))
+        return nrf_fail(NRF_ERR_ARG,
+                        "--center %s: NDC rays keep LLFF's own centring on the mean camera; "
+                        "pass --no-ndc to centre a forward-facing capture yourself",
+                        o->center);
     if (ndc) {
         /* LLFF already recentred the poses (mean camera looks down -z) and scaled the scene so
          * the nearest bound is at 1/0.75: NDC with the near plane at 1 covers it */
@@ -531,6 +631,11 @@ static nrf_status load_desc(nrf_dataset *ds, nrf_scene_desc *d, const nrf_load_o
             }
         }
     }
+    for (int j = 0; j < n && st == NRF_OK; j++)
+        if (nrf_dataset_set_name(ds, j, d->frames[pick[j]].image) != NRF_OK)
+            st = NRF_ERR_NOMEM, snprintf(err, sizeof err, "%s", nrf_last_error());
+    if (st == NRF_OK && !strcmp(split, "train") && sparse_keypoints(ds, d, pick) != NRF_OK)
+        st = NRF_ERR_NOMEM, snprintf(err, sizeof err, "%s", nrf_last_error());
     free(pick);
     free(plan);
     free(ex);

@@ -327,6 +327,25 @@ out:
     return s;
 }
 
+static int has_ngp_keys(const cJSON *o) {
+    static const char *keys[] = {"fl_x", "fl_y", "k1",         "k2",           "p1", "p2",
+                                 "w",    "h",    "aabb_scale", "camera_model", "cx", "cy"};
+    if (!cJSON_IsObject(o)) return 0;
+    for (size_t k = 0; k < sizeof keys / sizeof *keys; k++)
+        if (cJSON_GetObjectItemCaseSensitive(o, keys[k])) return 1;
+    return 0;
+}
+
+int nrf_transforms_is_ngp(const char *path) {
+    cJSON *root = NULL;
+    if (nrf_read_json(path, TF_MAX_BYTES, &root) != NRF_OK) return 0; /* its loader says why */
+    const cJSON *frames = cJSON_GetObjectItemCaseSensitive(root, "frames");
+    int r = has_ngp_keys(root) ||
+            (cJSON_IsArray(frames) && has_ngp_keys(cJSON_GetArrayItem(frames, 0)));
+    cJSON_Delete(root);
+    return r;
+}
+
 nrf_status nrf_transforms_load(nrf_scene_desc *d, const char *dir) {
     nrf_scene_desc_init(d);
     snprintf(d->format, sizeof d->format, "transforms");
@@ -340,12 +359,17 @@ nrf_status nrf_transforms_load(nrf_scene_desc *d, const char *dir) {
     } else {
         static const char *names[] = {"transforms_train.json", "transforms_val.json",
                                       "transforms_test.json"};
-        int found = 0;
+        int found = 0, have[3] = {0, 0, 0};
+        for (int k = 0; k < 3; k++)
+            have[k] =
+                nrf_path_join(path, sizeof path, dir, names[k]) == NRF_OK && nrf_file_exists(path);
+        /* a lone transforms_train.json is every view of the capture: the loader holds out
+         * every Nth view, as with a single transforms.json */
+        int lone = have[0] && !have[1] && !have[2];
         for (int k = 0; k < 3 && s == NRF_OK; k++) {
-            if (nrf_path_join(path, sizeof path, dir, names[k]) != NRF_OK || !nrf_file_exists(path))
-                continue;
+            if (!have[k] || nrf_path_join(path, sizeof path, dir, names[k]) != NRF_OK) continue;
             found = 1;
-            s = parse_file(d, path, k, &top, first_missing);
+            s = parse_file(d, path, lone ? NRF_SPLIT_ANY : k, &top, first_missing);
         }
         if (!found && s == NRF_OK)
             s = nrf_fail(NRF_ERR_IO, "%s: no transforms.json or transforms_train.json", dir);

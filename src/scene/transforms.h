@@ -19,4 +19,9 @@ nrf_status nrf_transforms_write(const nrf_scene_desc *d, const char *dir);
 struct cJSON;
 void nrf_transforms_add_camera(struct cJSON *o, const nrf_frame *f);
 
+/* 1 when the JSON file at path is in instant-ngp / nerfstudio form (intrinsics in pixels: fl_x,
+ * distortion, w and h, aabb_scale, a camera_model; at the top level or in its first frame), 0 when
+ * it is a Blender file (camera_angle_x only) or cannot be read. */
+int nrf_transforms_is_ngp(const char *path);
+
 #endif

@@ -254,6 +254,12 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     int cams_on = m->cam_off < m->n_params;
     nrf_status cst = NRF_OK;
     if (m->n_images == ds->n && ds->n > 0) cst = nrf_model_set_train_cams(m, ds->cams, ds->n);
+    /* space no training camera sees stays empty (held-out views would look through its fog) */
+    double seen = nrf_model_limit_to_views(m, ds->cams, ds->n);
+    if (seen < 1.0)
+        nrf_log("occupancy: %.1f%% of the grid is seen by a training camera; the rest stays "
+                "empty",
+                100.0 * seen);
     if (cst == NRF_OK && cams_on && m->n_images != ds->n)
         cst = nrf_fail(NRF_ERR_ARG,
                        "camera refinement: the model has %d training images, the data %d",
@@ -281,6 +287,9 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         return pst;
     }
     int supervised = rm.hole || (sup->depth_loss > 0 && ds->depth);
+    /* sparse points' depth, where the data has no depth maps of its own */
+    int sparse = !supervised && sup->sparse_depth > 0 && ds->kp && ds->kp_off[ds->n] > 0 &&
+                 m->ops->depth_loss && !m->cfg.ndc;
     nrf_pixel_sampler ps;
     pst = nrf_pixel_sampler_init(&ps, nrf_removal_draw_set(&rm));
     if (pst != NRF_OK) {
@@ -359,9 +368,28 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         nrf_rng_advance(&rng, r0 * (c->background == NRF_BG_RANDOM ? 5u : 2u));
         for (int i = 0; i < nb; i++) {
             int k, x, y;
-            nrf_pixel_sampler_draw(&ps, &rng, &k, &x, &y);
+            float px, py, kp_depth = 0;
+            if (sparse && r0 + (size_t)i < (size_t)B / 8) {
+                /* a ray through a sparse point: its pixel's colour and the point's distance */
+                size_t e = nrf_rng_below(&rng, (uint32_t)ds->kp_off[ds->n]);
+                (void)nrf_rng_u32(&rng); /* two draws a ray, as a pixel's */
+                size_t lo = 0, hi = (size_t)ds->n;
+                while (hi - lo > 1) {
+                    size_t mid = (lo + hi) / 2;
+                    if (ds->kp_off[mid] <= e)
+                        lo = mid;
+                    else
+                        hi = mid;
+                }
+                const float *kp = ds->kp + 3 * e;
+                k = (int)lo, px = kp[0], py = kp[1], kp_depth = kp[2];
+                x = (int)px, y = (int)py;
+            } else {
+                nrf_pixel_sampler_draw(&ps, &rng, &k, &x, &y);
+                px = (float)x + 0.5f, py = (float)y + 0.5f;
+            }
             cam[i] = k;
-            nrf_camera_ray(&cams[k], (float)x + 0.5f, (float)y + 0.5f, o + 3 * i, d + 3 * i);
+            nrf_camera_ray(&cams[k], px, py, o + 3 * i, d + 3 * i);
             float b[3];
             if (c->background == NRF_BG_RANDOM)
                 b[0] = nrf_rng_f32(&rng), b[1] = nrf_rng_f32(&rng), b[2] = nrf_rng_f32(&rng);
@@ -373,6 +401,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                                    inp_ray + i);
             else
                 nrf_dataset_pixel(ds, k, x, y, b, tgt + 3 * i);
+            if (sparse) r_depth[i] = kp_depth;
         }
         nrf_model_map_rays(m, nb, o, d);
         double ts = nrf_now();
@@ -385,6 +414,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                             .seed = c->seed * 1000003ull + (uint64_t)m->step,
                             .ray0 = r0,
                             .n_all = N > 1 ? B : 0};
+        if (sparse) rb.depth = r_depth, rb.w_depth = sup->sparse_depth;
         if (supervised) {
             rb.depth = sup->depth_loss > 0 && ds->depth ? r_depth : NULL;
             rb.w_depth = sup->depth_loss;
