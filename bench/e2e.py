@@ -10,6 +10,17 @@ Cases (the BENCHMARKS.md rows name them):
   fox, fox120                 nerfc train --downscale 2 --time 600 (120) on fox, eval on its
                               held-out frames; also samples per ray
   fox_nerfacto, fox120_nerfacto   the same with --field nerfacto
+  cup                         nerfc train --downscale 4 --time 300 on cup (COLMAP), eval on its
+                              held-out photos (every 8th by name)
+  horns                       nerfc train --downscale 8 --time 300 on horns (LLFF, NDC)
+  real                        fox120, cup and horns, then the table of the real captures
+                              (held-out PSNR, worst view, train/held-out gap, rays/s, samples
+                              per ray) written into BENCHMARKS.md between its "real-table"
+                              markers, with the commit
+  lego_pert                   lego_400 with every training pose rotated 2 degrees and moved
+                              0.06 (bench/perturb_poses.py, test poses exact), nerfc train
+                              --optimize-cameras --time 300, eval on all 200 test views, and the
+                              pose error left (bench/pose_error.py on export cameras)
   vanilla                     the 2020 field at --downscale 4 for 1000 steps, eval at --downscale 4
   demo                        nerfc demo (120 s of training on the built-in scene): held-out PSNR
   mesh                        mesh silhouette IoU of a lego model (build/test_mesh with
@@ -51,7 +62,9 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LEGO_TIMES = {"lego60": 60, "lego300": 300, "lego1800": 1800}
 CASES = ["lego60", "lego300", "lego1800", "fox", "fox120", "fox_nerfacto", "fox120_nerfacto",
-         "vanilla", "demo", "mesh", "video"]
+         "cup", "horns", "real", "lego_pert", "vanilla", "demo", "mesh", "video"]
+# the captures of the `real` table: (case, data folder, --downscale, seconds)
+REAL = [("fox120", "fox", "2", "120"), ("cup", "cup", "4", "300"), ("horns", "horns", "8", "300")]
 
 
 class CaseError(Exception):
@@ -178,6 +191,11 @@ class Bench:
         self.emit("render_s_per_view_mean", round(o["seconds"] / max(1, o["n_images"]), 3), "s",
                   cmd)
         self.emit("eval_peak_rss", round(rss / 1e9, 3), "GB", cmd)
+        if o.get("worst"):
+            w = o["worst"][0]
+            self.emit("worst_view_psnr", round(w["psnr"], 3), "dB", cmd)
+            self.emit("worst_view", w["name"], "", cmd)
+        return o
 
     def data(self, name):
         d = os.path.join(self.opt["data"], name)
@@ -207,23 +225,105 @@ class Bench:
                            ["--data", lego, "--time", str(LEGO_TIMES[self.case])], work)
         self.eval(model, lego, [], work)
 
-    def fox(self):
+    def capture(self, name, down, secs, extra=()):
+        """Trains on a real capture and scores its held-out views; returns the table's row."""
         work = self.work()
-        fox = self.data("fox")
-        secs = "120" if self.case.startswith("fox120") else "600"
-        extra = [self.field_flag(), "nerfacto"] if self.case.endswith("_nerfacto") else []
+        data = self.data(name)
         run = os.path.join(work, "run")
-        model = self.train(run, ["--data", fox, "--downscale", "2", "--time", secs] + extra, work)
-        spr = []
+        model = self.train(run, ["--data", data, "--downscale", down, "--time", secs] + list(extra),
+                           work)
+        spr, psnr = [], []
         with open(os.path.join(run, "metrics.jsonl")) as f:
             for line in f:
                 r = json.loads(line)
                 if "samples" in r and r.get("rays"):
                     spr.append(r["samples"] / r["rays"])
+                if "psnr" in r and "event" not in r:
+                    psnr.append(r["psnr"])
+        src = "metrics.jsonl of the run above"
         if spr:
-            self.emit("samples_per_ray_mean", round(sum(spr) / len(spr), 1), "samples",
-                      "metrics.jsonl of the run above")
-        self.eval(model, fox, [], work)
+            self.emit("samples_per_ray_mean", round(sum(spr) / len(spr), 1), "samples", src)
+        # train PSNR: the batches of the last tenth of the run
+        tail = psnr[-max(1, len(psnr) // 10):]
+        train_psnr = sum(tail) / len(tail) if tail else float("nan")
+        self.emit("train_psnr_last_tenth", round(train_psnr, 3), "dB", src)
+        o = self.eval(model, data, ["--downscale", down], work)
+        self.emit("train_minus_test_psnr", round(train_psnr - o["psnr"], 3), "dB", src)
+        end = {}
+        with open(os.path.join(run, "metrics.jsonl")) as f:
+            for line in f:
+                r = json.loads(line)
+                if r.get("event") == "end":
+                    end = r
+        w = (o.get("worst") or [{}])[0]
+        return {"case": self.case, "data": name, "down": down, "secs": secs, "psnr": o["psnr"],
+                "ssim": o["ssim"], "worst": w.get("name", "?"), "worst_psnr": w.get("psnr", 0),
+                "train": train_psnr, "rays": end.get("rays_per_sec", 0),
+                "spr": sum(spr) / len(spr) if spr else 0, "views": o["n_images"]}
+
+    def fox(self):
+        secs = "120" if self.case.startswith("fox120") else "600"
+        extra = [self.field_flag(), "nerfacto"] if self.case.endswith("_nerfacto") else []
+        return self.capture("fox", "2", secs, extra)
+
+    def cup(self):
+        return self.capture("cup", "4", "300")
+
+    def horns(self):
+        return self.capture("horns", "8", "300")
+
+    def real(self):
+        rows = []
+        for case, name, down, secs in REAL:
+            self.case = case
+            rows.append(self.capture(name, down, secs))
+        self.case = "real"
+        table = ["| capture | held-out PSNR | SSIM | worst held-out view | train PSNR | gap | "
+                 "rays/s | samples/ray |", "|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            table.append("| %s (`--downscale %s --time %s`, %d views) | **%.2f** | %.3f | %s %.2f | "
+                         "%.2f | %.2f | %.0f | %.1f |" %
+                         (r["data"], r["down"], r["secs"], r["views"], r["psnr"], r["ssim"],
+                          r["worst"], r["worst_psnr"], r["train"], r["train"] - r["psnr"],
+                          r["rays"], r["spr"]))
+        stamp = "`sh bench/e2e.sh real` at %s%s, %s, %s" % (
+            self.commit, " (dirty tree)" if self.dirty else "", self.machine["cpu"],
+            datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d"))
+        path = os.path.join(ROOT, "BENCHMARKS.md")
+        with open(path) as f:
+            text = f.read()
+        a, b = "<!-- real-table -->", "<!-- /real-table -->"
+        block = a + "\n" + stamp + ":\n\n" + "\n".join(table) + "\n" + b
+        if a in text and b in text:
+            text = text[:text.index(a)] + block + text[text.index(b) + len(b):]
+        else:
+            text = text.rstrip("\n") + "\n\n## Real captures: the table (issue 24)\n\n" + block + "\n"
+        tmp = path + ".tmp"
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+        log("real: table written to %s" % path)
+
+    def lego_pert(self):
+        work = self.work()
+        data = os.path.join(work, "lego_pert")
+        subprocess.run([sys.executable, os.path.join(ROOT, "bench", "perturb_poses.py"),
+                        self.data("lego_400"), data], check=True)
+        run = os.path.join(work, "run")
+        model = self.train(run, ["--data", data, "--optimize-cameras", "--time", "300"], work)
+        self.eval(model, data, [], work)
+        cams = os.path.join(work, "cameras.json")
+        self.run([self.nerfc, "export", "cameras", "--model", model, "--out", cams],
+                 os.path.join(work, "export.log"))
+        true = os.path.join(data, "transforms_train_true.json")
+        for label, path in (("before", os.path.join(data, "transforms_train.json")),
+                            ("after", cams)):
+            p = subprocess.run([sys.executable, os.path.join(ROOT, "bench", "pose_error.py"), true,
+                                path, "--json"], capture_output=True, text=True, check=True)
+            e = json.loads(p.stdout)
+            cmd = "python3 bench/pose_error.py %s %s" % (true, path)
+            self.emit("rotation_error_%s" % label, round(e["rotation_deg"], 4), "deg", cmd)
+            self.emit("translation_error_%s" % label, round(e["translation"], 5), "units", cmd)
 
     def vanilla(self):
         work = self.work()
@@ -327,6 +427,8 @@ def main(argv):
     for c in cases or CASES:
         b.case = c
         fn = b.lego if c in LEGO_TIMES else b.fox if c.startswith("fox") else getattr(b, c)
+        if c == "real" and not cases:
+            continue  # the plain run already runs its captures one by one
         try:
             fn()
         except (CaseError, OSError, ValueError, KeyError) as e:

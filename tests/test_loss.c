@@ -1,4 +1,4 @@
-/* The losses on ray weights (train/loss.c) against brute force and finite differences. */
+/* The losses on ray weights (render/loss.c) against brute force and finite differences. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -8,7 +8,7 @@
 #include "nrf_test.h"
 
 #include "core/rng.h"
-#include "train/loss.h"
+#include "render/loss.h"
 
 #include <math.h>
 #include <stdlib.h>

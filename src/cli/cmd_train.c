@@ -31,6 +31,11 @@ static void on_sigint(int sig) {
 
 static int g_samples_given; /* how many numbers --samples had (0: not given) */
 
+/* nrf_given_fn over the parsed command line (NULL: nothing given, as in a demo's training). */
+static int given_cb(const void *ctx, const char *flag) {
+    return ctx && nrf_opts_seen(ctx, flag);
+}
+
 int nrf_run_train(nrf_train_args *ta) {
     nrf_config *cfg = &ta->cfg;
     nrf_model m;
@@ -69,8 +74,10 @@ int nrf_run_train(nrf_train_args *ta) {
         }
         if (!ta->out_given) ta->out = ta->resume;
     }
-    if (g_samples_given == 3 && !strcmp(cfg->arch, "vanilla")) {
-        nrf_fail(NRF_ERR_ARG, "--samples: vanilla takes COARSE,FINE (two numbers)");
+    const nrf_model_ops *arch = nrf_model_arch(cfg->arch);
+    if (arch && g_samples_given > arch->max_sample_stages) {
+        nrf_fail(NRF_ERR_ARG, "--samples: %s takes at most %d numbers", cfg->arch,
+                 arch->max_sample_stages);
         if (ta->resume) nrf_model_free(&m);
         return nrf_cli_error("train");
     }
@@ -127,30 +134,13 @@ int nrf_run_train(nrf_train_args *ta) {
         if (ta->resume) nrf_model_free(&m);
         return nrf_cli_error("train");
     }
-    if (ds.unbounded && !ta->resume) {
-        /* real capture: contracted space, cone-proportional steps. instant-ngp's 1/256 suits
-         * full-resolution images; on the fox at --downscale 2 and 120 s, with the distortion
-         * loss below, 1/128 gives 30.27 dB at 58,875 rays/s and 1.50 s per view against 29.38
-         * (1/64, 94,232 rays/s, 1.00 s); without it 1/128 and 1/64 tied (27.70 and 27.65 dB),
-         * 1/128 at 8,546 rays/s against 13,528 (BENCHMARKS.md) */
-        cfg->contract = 1;
-        if (!(ta->opts && nrf_opts_seen(ta->opts, "--cone-angle"))) cfg->cone = 1.0 / 128.0;
-        /* smaller batches, more steps: on the fox at 120 s, 2^16 samples per batch give
-         * 26.7 dB against 26.5 (2^17) and 25.2 (2^18, the synthetic scenes' default) */
-        if (!strcmp(cfg->arch, "ngp") && !(ta->opts && nrf_opts_seen(ta->opts, "--batch-samples")))
-            cfg->target_samples = 1 << 16;
-        if (!strcmp(cfg->arch, "ngp")) {
-            /* measured on the fox at 120 s (BENCHMARKS.md): a 96^3 grid of the contracted space
-             * with half of instant-ngp's cells per update spends 5.5 s of the run on the grid,
-             * against 19.7 s at 128^3 with a quarter, and the distortion loss at 0.02
-             * concentrates the density, so rays stop sooner and floaters go */
-            if (!(ta->opts && nrf_opts_seen(ta->opts, "--grid-res"))) cfg->grid_res = 96;
-            cfg->grid_update_div = 8;
-            if (!(ta->opts && nrf_opts_seen(ta->opts, "--distortion"))) cfg->distortion = 0.02;
-            nrf_log("real capture: contracted space, steps growing as t*%g, %d samples per batch, "
-                    "occupancy grid %d^3, distortion loss %g",
-                    cfg->cone, cfg->target_samples, cfg->grid_res, cfg->distortion);
-        }
+    if (ds.unbounded && !ta->resume) cfg->contract = 1; /* real capture: contracted space */
+    if ((ds.unbounded || ds.ndc) && !ta->resume && arch && arch->capture_defaults) {
+        /* the architecture's settings for real captures (chosen by measurement) */
+        nrf_capture_info cap = {ds.unbounded, ds.ndc, ds.n, ds.kp_off ? ds.kp_off[ds.n] : 0};
+        char note[512];
+        arch->capture_defaults(cfg, &cap, given_cb, ta->opts, note, sizeof note);
+        if (note[0]) nrf_log("real capture: %s", note);
     }
     if (!ta->resume && cfg->occlusion > 0 && !(cfg->occlusion_range > 0)) {
         /* a tenth of the cameras' mean distance from the scene's centre */
@@ -161,9 +151,11 @@ int nrf_run_train(nrf_train_args *ta) {
         }
         cfg->occlusion_range = 0.1 * r;
     }
-    if (ta->sup.sparse_depth > 0)
-        nrf_log("sparse depth: %zu points seen by the training views, weight %g",
-                ds.kp_off ? ds.kp_off[ds.n] : (size_t)0, ta->sup.sparse_depth);
+    if (cfg->sparse_depth > 0)
+        nrf_log(
+            "sparse depth: %zu observations of sparse points by the training views, weight %g%s",
+            ds.kp_off ? ds.kp_off[ds.n] : (size_t)0, cfg->sparse_depth,
+            ds.kp_off && ds.kp_off[ds.n] ? "" : " (none: off)");
     if (!ta->resume && cfg->occlusion > 0)
         nrf_log("occlusion regulariser: weight %g on samples nearer than %g to their camera",
                 cfg->occlusion, cfg->occlusion_range);
@@ -377,6 +369,11 @@ static const struct {
     {"--camera-barf", F_DBL, offsetof(nrf_config, camera_barf)},
     {"--appearance", F_INT, offsetof(nrf_config, appearance)},
     {"--bakeable", F_INT, offsetof(nrf_config, bakeable)},
+    {"--occlusion", F_DBL, offsetof(nrf_config, occlusion)},
+    {"--occlusion-range", F_DBL, offsetof(nrf_config, occlusion_range)},
+    {"--sparse-depth", F_DBL, offsetof(nrf_config, sparse_depth)},
+    {"--march-steps", F_INT, offsetof(nrf_config, march_div)},
+    {"--grid-decay", F_DBL, offsetof(nrf_config, grid_decay)},
 };
 
 static void field_text(const nrf_config *c, field_kind k, size_t off, char *out, size_t cap) {
@@ -476,7 +473,8 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--rays", NRF_OPT_INT, &c->rays_per_batch, 1, 1 << 20,
          .help = "vanilla: rays per batch (default 1024); ngp: first batch"},
         {"--batch-samples", NRF_OPT_INT, &c->target_samples, 1024, 1 << 22,
-         .help = "ngp: samples per batch; rays per batch adapt (default 262144)"},
+         .help = "ngp: samples per batch; rays per batch adapt (default 262144;\n"
+                 "65536 on real captures)"},
         {"--samples", NRF_OPT_CUSTOM, c, .meta = "N,N[,N]", .parse = parse_samples,
          .help = "samples per ray at each stage: vanilla COARSE,FINE (default\n"
                  "64,128); nerfacto PROPOSAL[,PROPOSAL],FIELD (default 256,96,48)"},
@@ -484,6 +482,12 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "weight of the distortion loss against floaters (mip-NeRF 360;\n"
                  "default: nerfacto 0.002, ngp 0.02 on real captures, 0 on\n"
                  "bounded scenes)"},
+        {"--grid-decay", NRF_OPT_DOUBLE, &c->grid_decay, 0.01, 1, "X",
+         .help = "ngp: each occupancy-grid update keeps max(X * density, new): how\n"
+                 "fast space the field has emptied stops being sampled (default 0.95)"},
+        {"--march-steps", NRF_OPT_INT, &c->march_div, 64, 8192, "N",
+         .help = "ngp: the march's finest step is sqrt(3)/N of the scene box's side\n"
+                 "(default 1024, instant-ngp's; 512 with NDC rays)"},
         {"--occlusion", NRF_OPT_DOUBLE, &c->occlusion, 0, 10, "W",
          .help = "ngp: weight of the occlusion regulariser against floaters in front\n"
                  "of the cameras (FreeNeRF): the rendering weight of samples nearer\n"
@@ -551,20 +555,20 @@ int nrf_cmd_train(int argc, char **argv) {
                  "image, SO3xR3) with the field; nerfc export cameras writes them"},
         {"--camera-lr", NRF_OPT_DOUBLE, &c->camera_lr, 1e-8, 1, "X",
          .help = "with --optimize-cameras: their initial learning rate (default\n"
-                 "6e-4; decays with the field's)"},
+                 "1.5e-3; decays with the field's)"},
         {"--camera-warmup", NRF_OPT_INT, &c->camera_warmup, 0, 100000000, "N",
          .help = "with --optimize-cameras: steps of linear warm-up of that rate\n"
                  "(default 100)"},
         {"--camera-barf", NRF_OPT_DOUBLE, &c->camera_barf, 0, 1, "F",
          .help = "with --optimize-cameras: coarse-to-fine over the hash levels (BARF)\n"
-                 "during the first fraction F of the run (default 0: off)"},
+                 "during the first fraction F of the run (default 0.5; 0: off)"},
         {"--depth-loss", NRF_OPT_DOUBLE, &ta.sup.depth_loss, 0, 1e4, "W",
          .help = "weight of a depth loss on the expected ray distance where the data\n"
                  "has depth (depth_file_path; default 0: off; ngp)"},
-        {"--sparse-depth", NRF_OPT_DOUBLE, &ta.sup.sparse_depth, 0, 1e4, "W",
+        {"--sparse-depth", NRF_OPT_DOUBLE, &c->sparse_depth, 0, 1e4, "W",
          .help = "weight of a depth loss on rays through the sparse points each view\n"
                  "sees (COLMAP's tracks; DS-NeRF), an eighth of every batch (ngp;\n"
-                 "default 0: off)"},
+                 "default 1 where the data has them, else 0: off)"},
         {"--remove-masked", NRF_OPT_FLAG, &ta.sup.remove_masked,
          .help = "remove what the masks mark: their pixels are supervised by 2D\n"
                  "inpaintings (computed, or inpaint_path), weighted by a learned\n"
@@ -627,8 +631,10 @@ int nrf_cmd_train(int argc, char **argv) {
                         "--optimize-cameras\n");
         return 2;
     }
-    if (c->optimize_cameras && strcmp(c->arch, "ngp") != 0) {
-        fprintf(stderr, "nerfc train: --optimize-cameras needs --field ngp\n");
+    const nrf_model_ops *arch = nrf_model_arch(c->arch);
+    if (c->optimize_cameras && arch && !arch->refines_cameras) {
+        fprintf(stderr, "nerfc train: --optimize-cameras: the %s field does not refine cameras\n",
+                c->arch);
         return 2;
     }
     if ((nrf_opts_seen(&cmd, "--filter-rounds") || nrf_opts_seen(&cmd, "--no-confidence") ||

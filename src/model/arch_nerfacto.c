@@ -6,7 +6,7 @@
 #include "core/mem.h"
 #include "io/nrf.h"
 #include "model/model.h"
-#include "train/loss.h"
+#include "render/loss.h"
 #include "render/proposal.h"
 
 #include <math.h>
@@ -305,6 +305,7 @@ const nrf_model_ops nrf_arch_nerfacto = {
     .describe = nfa_describe,
     .demo_config = nfa_demo_config,
     .demo_side = 100,
+    .max_sample_stages = 3,
     .default_seconds = 300,
     .query_batch = 1 << 16,
     .preview_side = 48,

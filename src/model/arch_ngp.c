@@ -6,7 +6,7 @@
 #include "io/nrf.h"
 #include "model/model.h"
 #include "render/march.h"
-#include "train/loss.h"
+#include "render/loss.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -52,6 +52,10 @@ static nrf_ngp_shape shape_of(const nrf_config *c, const float aabb[6]) {
 static nrf_status ngp_check_config(const nrf_config *c, int training) {
     if (training && (c->target_samples < 1024 || c->target_samples > (1 << 22)))
         return nrf_fail(NRF_ERR_FORMAT, "target_samples %d out of range", c->target_samples);
+    if (!(c->grid_decay > 0 && c->grid_decay <= 1))
+        return nrf_fail(NRF_ERR_FORMAT, "grid_decay %g out of (0, 1]", c->grid_decay);
+    if (c->march_div < 64 || c->march_div > 8192)
+        return nrf_fail(NRF_ERR_FORMAT, "march_div %d out of [64, 8192]", c->march_div);
     if (c->grid_res < 8 || c->grid_res > 512 || c->grid_res % 8)
         return nrf_fail(NRF_ERR_FORMAT, "grid_res %d not a multiple of 8 in [8, 512]", c->grid_res);
     if (c->appearance < 0 || c->appearance > NRF_APPEARANCE_MAX_DIM)
@@ -83,12 +87,12 @@ static nrf_status ngp_check_file(const nrf_mf *r, const nrf_config *c) {
     return nrf_model_expect_tensor(r, "occ.density", g);
 }
 
-/* Step of the occupancy-grid march: sqrt(3)/1024 of the aabb's largest side. */
-static float march_step(const float aabb[6]) {
+/* Step of the occupancy-grid march: sqrt(3)/div of the aabb's largest side (instant-ngp's 1024). */
+static float march_step(const float aabb[6], int div) {
     float s = 0;
     for (int k = 0; k < 3; k++)
         if (aabb[k + 3] - aabb[k] > s) s = aabb[k + 3] - aabb[k];
-    return s * 1.7320508f / 1024.0f;
+    return s * 1.7320508f / (float)(div > 0 ? div : 1024);
 }
 
 static void ngp_destroy(nrf_model *m) {
@@ -130,7 +134,8 @@ static nrf_status ngp_create(nrf_model *m, const nrf_model_geom *g) {
         m->n_params += nrf_appearance_params(&v->app);
     }
     NRF_TRY(nrf_march_init(&v->march, v->field, g->aabb, cfg->grid_res, cfg->contract != 0, g->near,
-                           g->far, march_step(g->aabb), (float)cfg->cone, max_rays, max_samples));
+                           g->far, march_step(g->aabb, cfg->march_div), (float)cfg->cone, max_rays,
+                           max_samples));
     v->march.compact = !cfg->no_compact;
     v->march.w_dist = (float)cfg->distortion;
     v->march.w_occ = (float)cfg->occlusion;
@@ -184,7 +189,7 @@ static nrf_status ngp_update(nrf_model *m, int64_t step, uint64_t seed) {
     float max_thr = 0.01f / mr->dt;
     size_t div = m->cfg.grid_update_div > 0 ? (size_t)m->cfg.grid_update_div : 4;
     return nrf_occgrid_update(&mr->grid, density_cb, m, all, (int)(cells / div), (int)(cells / div),
-                              0.95f, max_thr, batch, &rng);
+                              (float)m->cfg.grid_decay, max_thr, batch, &rng);
 }
 
 static double ngp_train_batch(nrf_model *m, const nrf_ray_batch *b) {
@@ -364,6 +369,45 @@ static const nrf_occgrid *ngp_occupancy(const nrf_model *m) {
     return &impl(m)->march.grid;
 }
 
+/* Real captures (BENCHMARKS.md, "Real captures"): in contracted space steps grow as t/128 (1/256,
+ * instant-ngp's, suits full-resolution images; on the fox at --downscale 2 and 120 s, with the
+ * distortion loss, 1/128 gave 30.27 dB against 29.38 for 1/64); batches of 2^16 samples (more
+ * steps: 26.7 dB against 26.5 at 2^17 and 25.2 at 2^18); a 96^3 grid updated with cells/8 (5.5 s
+ * of a 120 s fox run on the grid, against 19.7 s at 128^3 with cells/4); the distortion loss at
+ * 0.02, which concentrates density so rays stop sooner and floaters go. */
+static void ngp_capture_defaults(nrf_config *c, const nrf_capture_info *cap, nrf_given_fn given,
+                                 const void *ctx, char *note, size_t cap_note) {
+    note[0] = 0;
+    if (cap->ndc) {
+        /* forward-facing in NDC: the same batches and distortion loss, and steps of sqrt(3)/512
+         * of the NDC box (NDC depth is already spaced in disparity). On horns at 300 s: 28.93 dB
+         * at 42,232 rays/s and 40 samples per ray, against 27.65 dB, 14,214 rays/s and 176 with
+         * the synthetic scenes' settings, and 28.15 dB, 17,661 rays/s without the coarser step */
+        if (!given(ctx, "--batch-samples")) c->target_samples = 1 << 16;
+        if (!given(ctx, "--distortion")) c->distortion = 0.02;
+        if (!given(ctx, "--march-steps")) c->march_div = 512;
+        snprintf(note, cap_note,
+                 "NDC rays, %d samples per batch, march steps of sqrt(3)/%d, distortion loss %g",
+                 c->target_samples, c->march_div, c->distortion);
+        return;
+    }
+    if (!cap->unbounded) return;
+    if (!given(ctx, "--cone-angle")) c->cone = 1.0 / 128.0;
+    if (!given(ctx, "--batch-samples")) c->target_samples = 1 << 16;
+    if (!given(ctx, "--grid-res")) c->grid_res = 96;
+    c->grid_update_div = 8;
+    if (!given(ctx, "--distortion")) c->distortion = 0.02;
+    /* the depth of the sparse points each view sees, where the data has them (COLMAP): on the
+     * cup (300 s) held-out 28.37 dB, worst view 20.2, against 23.46 and 13.5 without; 0.3 gave
+     * 28.01 (worst 19.2), 0.1 26.98 (14.8) */
+    if (!given(ctx, "--sparse-depth") && cap->sparse_points) c->sparse_depth = 1.0;
+    snprintf(note, cap_note,
+             "contracted space, steps growing as t*%g, %d samples per batch, occupancy grid %d^3, "
+             "distortion loss %g%s",
+             c->cone, c->target_samples, c->grid_res, c->distortion,
+             c->sparse_depth > 0 && cap->sparse_points ? ", sparse-point depth loss" : "");
+}
+
 /* NDC rays live in the reference camera's frustum already: nothing to mark there. */
 static double ngp_limit_to_views(nrf_model *m, const nrf_camera *cams, int n) {
     if (m->cfg.ndc) return 1.0;
@@ -414,4 +458,6 @@ const nrf_model_ops nrf_arch_ngp = {
     .code_batch = ngp_code_batch,
     .occupancy = ngp_occupancy,
     .limit_to_views = ngp_limit_to_views,
+    .capture_defaults = ngp_capture_defaults,
+    .refines_cameras = 1,
 };

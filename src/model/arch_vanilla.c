@@ -124,7 +124,7 @@ static double vanilla_train_batch(nrf_model *m, const nrf_ray_batch *b) {
         for (int i = 0; i < 3 * cnt; i++) {
             float ec = v->hier.rgb_c[i] - tg[i];
             float ef = v->hier.rgb_f[i] - tg[i];
-            float w = b->weight ? b->weight[r0 + i / 3] : 1.0f; /* train/loss.h nrf_ray_loss */
+            float w = b->weight ? b->weight[r0 + i / 3] : 1.0f; /* render/loss.h nrf_ray_loss */
             dc[i] = w * scale * ec;
             df[i] = w * scale * ef;
             sse_f += (double)ef * ef;
@@ -229,6 +229,7 @@ const nrf_model_ops nrf_arch_vanilla = {
     .describe = vanilla_describe,
     .demo_config = vanilla_demo_config,
     .demo_side = 64,
+    .max_sample_stages = 2,
     .default_seconds = 1800, /* 235-323 rays/s here: the paper's 20000 steps would take a day */
     .query_batch = 1 << 13,
     .preview_side = 32, /* its renders cost ~100x more per ray */

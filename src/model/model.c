@@ -60,6 +60,9 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->distortion = 0;
     c->occlusion = 0;
     c->occlusion_range = 0;
+    c->march_div = 1024;
+    c->grid_decay = 0.95;
+    c->sparse_depth = 0;
     c->interlevel = 1.0;
     c->anneal_steps = 1000;
     c->contract = 0;
@@ -72,9 +75,12 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->holdout_every = 8;
     c->ndc_opt = -1;
     c->optimize_cameras = 0;
-    c->camera_lr = 6e-4;
+    /* on lego with every training pose 2 degrees and 0.06 off, 300 s: the rotation error left
+     * 0.249 degrees with these, 0.348 with 6e-4 and 0.3, 0.83 with 6e-4 and no coarse-to-fine
+     * (BENCHMARKS.md) */
+    c->camera_lr = 1.5e-3;
     c->camera_warmup = 100;
-    c->camera_barf = 0;
+    c->camera_barf = 0.5;
     const nrf_model_ops *ops = nrf_model_arch(c->arch);
     if (ops) ops->config_default(c);
 }
@@ -144,7 +150,10 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "prop_hidden", c->prop_hidden);
     cJSON_AddNumberToObject(o, "distortion", c->distortion);
     cJSON_AddNumberToObject(o, "occlusion", c->occlusion);
+    cJSON_AddNumberToObject(o, "march_div", c->march_div);
+    cJSON_AddNumberToObject(o, "grid_decay", c->grid_decay);
     cJSON_AddNumberToObject(o, "occlusion_range", c->occlusion_range);
+    cJSON_AddNumberToObject(o, "sparse_depth", c->sparse_depth);
     cJSON_AddNumberToObject(o, "interlevel", c->interlevel);
     cJSON_AddNumberToObject(o, "anneal_steps", c->anneal_steps);
     if (c->optimize_cameras) { /* absent: off (files written before camera refinement) */
@@ -252,7 +261,10 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("prop_hidden", prop_hidden, int);
     GETN("distortion", distortion, double);
     GETN("occlusion", occlusion, double);
+    GETN("march_div", march_div, int);
+    GETN("grid_decay", grid_decay, double);
     GETN("occlusion_range", occlusion_range, double);
+    GETN("sparse_depth", sparse_depth, double);
     GETN("interlevel", interlevel, double);
     GETN("anneal_steps", anneal_steps, int);
     GETN("optimize_cameras", optimize_cameras, int);

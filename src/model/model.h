@@ -33,6 +33,9 @@ typedef struct {
     int grid_interval;   /* occupancy-grid update period in steps */
     int grid_update_div; /* an update evaluates cells/div random cells and as many occupied
                             ones (instant-ngp's 4) */
+    int march_div;       /* the march's base step is sqrt(3)/march_div of the box's largest
+                            side (instant-ngp's 1024) */
+    double grid_decay;   /* each occupancy update keeps max(decay * density, new) (0.95) */
     int contract;        /* 1: unbounded scene, contracted outside the aabb (scene/space.h) */
     double cone;         /* > 0: march steps grow as t * cone (unbounded scenes) */
     int no_compact;      /* 1: backward over every marched sample (for comparisons) */
@@ -48,6 +51,9 @@ typedef struct {
     double occlusion;           /* occlusion regulariser weight (FreeNeRF): the rendering weight
                                    of training samples nearer their camera than occlusion_range */
     double occlusion_range;     /* in model units (0: none) */
+    double sparse_depth;        /* weight of the depth loss on rays through the sparse points each
+                                   training view sees (nrf_dataset.kp; 0: off): an eighth of every
+                                   batch is such rays */
     double interlevel;          /* interlevel loss weight (1) */
     int anneal_steps;           /* steps over which proposal weights anneal from flat (1000) */
     int appearance;             /* floats per per-image appearance code (0: none; at most 64) */
@@ -97,7 +103,7 @@ typedef struct {
     const int *cam;      /* [n] training image of each ray, or NULL (unknown: the mean code) */
     float *d_o, *d_d;    /* NULL, or [n][3]: dL/d origin and dL/d direction are written */
     uint64_t seed;
-    /* optional supervision (train/loss.h nrf_ray_loss); zero/NULL: plain colour MSE */
+    /* optional supervision (render/loss.h nrf_ray_loss); zero/NULL: plain colour MSE */
     const float *depth;     /* [n] target expected ray distance (model units), 0: none */
     double w_depth;         /* weight of the depth loss (architectures with depth_loss) */
     const float *weight;    /* [n] weight of each ray's colour and depth loss (NULL: 1) */
@@ -129,6 +135,17 @@ typedef struct {
     const char *stage_names[NRF_MAX_STAGES];
     double stage_seconds[NRF_MAX_STAGES];
 } nrf_model_stats;
+
+/* What a loaded capture is, for an architecture's defaults (nrf_model_ops.capture_defaults). */
+typedef struct {
+    int unbounded;        /* a real capture: contracted space beyond the inner box */
+    int ndc;              /* a forward-facing capture: rays in NDC */
+    int n_views;          /* training views */
+    size_t sparse_points; /* sparse points seen by the training views (their tracks; 0: none) */
+} nrf_capture_info;
+
+/* 1 when the user set the option `flag` (e.g. "--grid-res") on the command line. */
+typedef int (*nrf_given_fn)(const void *ctx, const char *flag);
 
 typedef struct nrf_model nrf_model;
 typedef struct nrf_mf nrf_mf;
@@ -200,6 +217,13 @@ typedef struct {
      * for the sampler, in training and rendering; returns the fraction of its cells left seen
      * (1: nothing marked). NULL: the architecture samples everywhere. */
     double (*limit_to_views)(nrf_model *m, const nrf_camera *cams, int n);
+    /* The architecture's settings for a real capture (unbounded or NDC, cap) over c, chosen by
+     * measurement (BENCHMARKS.md), leaving alone every option given(ctx, flag) says the user set;
+     * writes what it chose, in a few words, to note (cap bytes; "" when nothing). NULL: none. */
+    void (*capture_defaults)(nrf_config *c, const nrf_capture_info *cap, nrf_given_fn given,
+                             const void *ctx, char *note, size_t cap_note);
+    int refines_cameras;   /* 1: camera refinement (cfg.optimize_cameras) is supported */
+    int max_sample_stages; /* `train --samples`: the most numbers it takes (0: not used) */
 } nrf_model_ops;
 
 /* For architectures: NRF_OK when the file's tensor `name` holds exactly `want` values. */
@@ -302,5 +326,18 @@ const struct nrf_occgrid *nrf_model_occupancy(const nrf_model *m);
  * of a model with appearance codes). */
 nrf_status nrf_model_color(const nrf_model *m, int n, const float *xyz, const float *dir,
                            float *rgb, int batch);
+
+/* The per-ray losses of a training batch b given its rendered colours rgb [n][3], its composited
+ * view-independent colours dif [n][3] (NULL: the field has none) and expected ray distances
+ * depth [n] (NULL: no depth loss):
+ *   L = 1/(3n) sum_i w_i |rgb_i - target_i|^2 + w_depth / n sum_{i: depth*_i > 0} w_i
+ *       (depth_i - depth*_i)^2,   w_i = b->weight[i] (1 without weights).
+ * where a ray with b->diffuse[i] (and dif given) is scored on dif instead of rgb. Writes dL/drgb
+ * into g_rgb [n][3] (which may alias rgb), dL/ddif into g_dif [n][3] (with dif; 0 for the other
+ * rays) and, when g_depth is not NULL, dL/ddepth into g_depth [n] (0 for rays without depth);
+ * b->err gets each ray's squared colour error (on what it is scored on). Returns the
+ * unweighted MSE of what the rays are scored on (NaN when a value is not finite). */
+double nrf_ray_loss(const nrf_ray_batch *b, const float *rgb, const float *dif, const float *depth,
+                    float *g_rgb, float *g_dif, float *g_depth);
 
 #endif

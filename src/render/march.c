@@ -4,7 +4,7 @@
 
 #include "core/mem.h"
 #include "render/volume.h"
-#include "train/loss.h"
+#include "render/loss.h"
 
 #include <math.h>
 #include <omp.h>

@@ -216,10 +216,15 @@ nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int 
         }
         done += (size_t)cnt;
     }
+    /* the mean over the cells a training camera sees: counting the unseen ones (never
+     * occupied) as zeros would lower the threshold below the whole untrained field at the start,
+     * and every seen cell would stay occupied (on the fox: 11.6 dB of fog instead of 30) */
     double sum = 0;
-#pragma omp parallel for schedule(static) reduction(+ : sum)
-    for (size_t i = 0; i < n_cells; i++) sum += g->density[i] > 0 ? g->density[i] : 0;
-    float mean = (float)(sum / (double)n_cells);
+    size_t seen = 0;
+#pragma omp parallel for schedule(static) reduction(+ : sum, seen)
+    for (size_t i = 0; i < n_cells; i++)
+        if (g->density[i] >= 0) sum += g->density[i], seen++;
+    float mean = seen ? (float)(sum / (double)seen) : 0.0f;
     nrf_occgrid_rebuild_bits(g, mean < max_threshold ? mean : max_threshold);
     return NRF_OK;
 }

@@ -5,7 +5,7 @@
 #include "core/rng.h"
 #include "render/volume.h"
 #include "scene/space.h"
-#include "train/loss.h"
+#include "render/loss.h"
 
 #include <math.h>
 #include <omp.h>

@@ -288,7 +288,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     }
     int supervised = rm.hole || (sup->depth_loss > 0 && ds->depth);
     /* sparse points' depth, where the data has no depth maps of its own */
-    int sparse = !supervised && sup->sparse_depth > 0 && ds->kp && ds->kp_off[ds->n] > 0 &&
+    int sparse = !supervised && c->sparse_depth > 0 && ds->kp && ds->kp_off[ds->n] > 0 &&
                  m->ops->depth_loss && !m->cfg.ndc;
     nrf_pixel_sampler ps;
     pst = nrf_pixel_sampler_init(&ps, nrf_removal_draw_set(&rm));
@@ -414,7 +414,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                             .seed = c->seed * 1000003ull + (uint64_t)m->step,
                             .ray0 = r0,
                             .n_all = N > 1 ? B : 0};
-        if (sparse) rb.depth = r_depth, rb.w_depth = sup->sparse_depth;
+        if (sparse) rb.depth = r_depth, rb.w_depth = c->sparse_depth;
         if (supervised) {
             rb.depth = sup->depth_loss > 0 && ds->depth ? r_depth : NULL;
             rb.w_depth = sup->depth_loss;

@@ -23,18 +23,15 @@ typedef double (*nrf_train_hook)(void *user, const nrf_model *m, const nrf_train
 
 /* Supervision beyond the colour of the kept pixels (train/removal.h). Zeroed: none. */
 typedef struct {
-    double depth_loss;   /* weight of the depth loss on pixels with depth (0: off) */
-    double sparse_depth; /* weight of the depth loss on rays through the sparse points each
-                            training view sees (nrf_dataset.kp; 0: off): an eighth of every
-                            batch is such rays */
-    int remove_masked;   /* masked pixels are supervised by inpaintings of them */
-    int mask_dilate;     /* pixels the masks grow by before use (0) */
-    int no_confidence;   /* 1: inpaintings weigh 1 (no learned confidence, no filtering) */
-    double conf_reg;     /* the confidences' regulariser weight (0: 0.005, the thesis's) */
-    double conf_lr;      /* their learning rate (0: 0.01) */
-    int filter_rounds;   /* times the least confident frames stop supervising the masked region
-                            (-1: the default, 4) */
-    double filter_drop;  /* fraction of the frames still supervising dropped each round (0: 0.15) */
+    double depth_loss;  /* weight of the depth loss on pixels with depth (0: off) */
+    int remove_masked;  /* masked pixels are supervised by inpaintings of them */
+    int mask_dilate;    /* pixels the masks grow by before use (0) */
+    int no_confidence;  /* 1: inpaintings weigh 1 (no learned confidence, no filtering) */
+    double conf_reg;    /* the confidences' regulariser weight (0: 0.005, the thesis's) */
+    double conf_lr;     /* their learning rate (0: 0.01) */
+    int filter_rounds;  /* times the least confident frames stop supervising the masked region
+                           (-1: the default, 4) */
+    double filter_drop; /* fraction of the frames still supervising dropped each round (0: 0.15) */
     const char *inpaint_dir; /* cache of the computed inpaintings (NULL: OUT/inpaint) */
     int no_reproject; /* 1: masked pixels other frames see (by their depth) are inpainted in 2D
                          like the rest instead of filled from those frames */

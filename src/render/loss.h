@@ -1,10 +1,8 @@
 /* Losses on the weights of one ray, forward and backward side by side (each gradient-checked
  * in tests/test_loss.c). Weights w_i = T_i (1 - exp(-sigma_i delta_i)) of a ray's intervals
  * [s_i, s_{i+1}] in the sampler's normalised distance s in [0, 1]. */
-#ifndef NRF_TRAIN_LOSS_H
-#define NRF_TRAIN_LOSS_H
-
-#include "model/model.h"
+#ifndef NRF_RENDER_LOSS_H
+#define NRF_RENDER_LOSS_H
 
 /* Gradient of the weights with respect to the densities: given g = dL/dw [n], adds dL/dsigma
  * [n] (dw_i/dsigma_k = -delta_k w_i for k < i, delta_i T_{i+1} for k = i, 0 for k > i). */
@@ -57,18 +55,5 @@ static inline double nrf_outer_next(nrf_outer_walk *it, float s0, float s1, int 
     *lo = l, *hi = h;
     return it->acc_hi - it->acc_lo;
 }
-
-/* The per-ray losses of a training batch b given its rendered colours rgb [n][3], its composited
- * view-independent colours dif [n][3] (NULL: the field has none) and expected ray distances
- * depth [n] (NULL: no depth loss):
- *   L = 1/(3n) sum_i w_i |rgb_i - target_i|^2 + w_depth / n sum_{i: depth*_i > 0} w_i
- *       (depth_i - depth*_i)^2,   w_i = b->weight[i] (1 without weights).
- * where a ray with b->diffuse[i] (and dif given) is scored on dif instead of rgb. Writes dL/drgb
- * into g_rgb [n][3] (which may alias rgb), dL/ddif into g_dif [n][3] (with dif; 0 for the other
- * rays) and, when g_depth is not NULL, dL/ddepth into g_depth [n] (0 for rays without depth);
- * b->err gets each ray's squared colour error (on what it is scored on). Returns the
- * unweighted MSE of what the rays are scored on (NaN when a value is not finite). */
-double nrf_ray_loss(const nrf_ray_batch *b, const float *rgb, const float *dif, const float *depth,
-                    float *g_rgb, float *g_dif, float *g_depth);
 
 #endif
