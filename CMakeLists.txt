@@ -76,7 +76,10 @@ if(MPI_C_FOUND)
 endif()
 
 file(GLOB NRF_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*.c)
-add_executable(nerfc ${NRF_CLI_SOURCES})
+# the commands, compiled once: nerfc and (tests, MPI builds) nerfc_nompi link the same objects
+add_library(nrf_cli OBJECT ${NRF_CLI_SOURCES})
+target_link_libraries(nrf_cli PUBLIC nrf)
+add_executable(nerfc $<TARGET_OBJECTS:nrf_cli>)
 target_link_libraries(nerfc PRIVATE nrf)
 set_target_properties(nerfc PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
@@ -168,8 +171,17 @@ if(BUILD_TESTING)
     add_test(NAME ${name} COMMAND ${NRF_PYTHON} ${src} $<TARGET_FILE:nerfc>)
   endforeach()
   # Several processes under mpirun (skipped when MPI is not compiled in or mpirun is missing).
+  # nerfc_nompi: the same commands with core/dist.c compiled as a build without MPI compiles it,
+  # for the refusal of a launcher's job of several processes.
+  if(MPI_C_FOUND)
+    add_executable(nerfc_nompi $<TARGET_OBJECTS:nrf_cli> ${CMAKE_SOURCE_DIR}/tests/tools/dist_nompi.c)
+    target_link_libraries(nerfc_nompi PRIVATE nrf)
+    set(NRF_NOMPI_NERFC $<TARGET_FILE:nerfc_nompi>)
+  else()
+    set(NRF_NOMPI_NERFC $<TARGET_FILE:nerfc>)
+  endif()
   add_test(NAME test_mpi COMMAND ${NRF_PYTHON} ${CMAKE_SOURCE_DIR}/tests/test_mpi.py
-    $<TARGET_FILE:nerfc> $<TARGET_FILE:model_diff>)
+    $<TARGET_FILE:nerfc> $<TARGET_FILE:model_diff> ${NRF_NOMPI_NERFC})
   set_tests_properties(test_mpi PROPERTIES TIMEOUT 600)
   # A test that cannot run (data, a program or a CPU feature missing) exits 77 and CTest reports
   # it as skipped, never as passed: every test, C and Python.

@@ -1,7 +1,7 @@
 /* GEMM benchmark: the three dense-layer products of the NeRF MLP, ours vs OpenBLAS (when the
  * build found it: NRF_HAVE_OPENBLAS; nerfc itself never links it).
  *
- *   bench_gemm [--batch N] [--threads 1,2] [--shapes KxM,...] [--time S] [--bf16] [--noblas]
+ *   bench_gemm [--batch N] [--threads 1,2] [--shapes KxM,...] [--time S] [--noblas]
  *
  * Layer shapes KxM (inputs x outputs), default the vanilla NeRF set 256x256, 63x256, 319x256,
  * 283x128, 256x257, 128x3, 256x1; per shape and thread count the forward Y = X.W, dX = dY.W^T
@@ -120,7 +120,7 @@ int main(int argc, char **argv) {
     layer layers[32] = {{256, 256}, {63, 256}, {319, 256}, {283, 128},
                         {256, 257}, {128, 3},  {256, 1}};
     int nlayers = 7;
-    int do_bf16 = 0, do_blas = HAVE_BLAS;
+    int do_blas = HAVE_BLAS;
     const char *pk = getenv("NRF_PEAK_GFLOPS_PER_CORE");
     if (pk) peak_per_core = atof(pk);
     for (int i = 1; i < argc; i++) {
@@ -128,8 +128,6 @@ int main(int argc, char **argv) {
             batch = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--time") && i + 1 < argc)
             min_time = atof(argv[++i]);
-        else if (!strcmp(argv[i], "--bf16"))
-            do_bf16 = 1;
         else if (!strcmp(argv[i], "--noblas"))
             do_blas = 0;
         else if (!strcmp(argv[i], "--threads") && i + 1 < argc) {
@@ -144,12 +142,11 @@ int main(int argc, char **argv) {
         } else {
             fprintf(stderr,
                     "usage: bench_gemm [--batch N] [--threads 1,2] [--shapes KxM,...] [--time S] "
-                    "[--bf16] [--noblas]\n");
+                    "[--noblas]\n");
             return 2;
         }
     }
-    fprintf(stderr, "cpu: %s, simd %s, bf16 %d\n", nrf_cpu_model(), nrf_simd_name(nrf_cpu_simd()),
-            nrf_sgemm_bf16_available());
+    fprintf(stderr, "cpu: %s, simd %s\n", nrf_cpu_model(), nrf_simd_name(nrf_cpu_simd()));
     fprintf(stderr, "accuracy reference: %s\n",
             HAVE_BLAS ? "OpenBLAS" : "double-precision loop (built without OpenBLAS)");
 
@@ -188,7 +185,7 @@ int main(int argc, char **argv) {
             snprintf(shape, sizeof shape, "%s N=%d K=%d M=%d", names[u], batch, K, M);
             double flops = 2.0 * c->M * c->N * c->K;
             /* accuracy vs OpenBLAS (beta = 0 so repeated timing calls do not matter) */
-            double err = 0, err16 = 0;
+            double err = 0;
             {
                 call z = *c;
                 z.beta = 0.0f;
@@ -197,11 +194,6 @@ int main(int argc, char **argv) {
                 nrf_sgemm(z.ta, z.tb, z.M, z.N, z.K, 1.0f, z.A, z.lda, z.B, z.ldb, 0.0f, z.C,
                           z.ldc);
                 err = max_rel(z.C, ref, csz);
-                if (do_bf16) {
-                    nrf_sgemm_bf16(z.ta, z.tb, z.M, z.N, z.K, 1.0f, z.A, z.lda, z.B, z.ldb, 0.0f,
-                                   z.C, z.ldc);
-                    err16 = max_rel(z.C, ref, csz);
-                }
             }
             for (int ti = 0; ti < nthreads; ti++) {
                 int t = threads[ti];
@@ -210,10 +202,8 @@ int main(int argc, char **argv) {
                     gemm_fn f;
                     double err;
                     int on;
-                } ks[3] = {{"nrf_sgemm", nrf_sgemm, err, 1},
-                           {"openblas", blas_gemm, 0.0, do_blas},
-                           {"nrf_sgemm_bf16", nrf_sgemm_bf16, err16, do_bf16}};
-                for (int q = 0; q < 3; q++) {
+                } ks[2] = {{"nrf_sgemm", nrf_sgemm, err, 1}, {"openblas", blas_gemm, 0.0, do_blas}};
+                for (int q = 0; q < 2; q++) {
                     if (!ks[q].on) continue;
                     omp_set_num_threads(t);
                     openblas_set_num_threads(t);

@@ -1,8 +1,9 @@
 /* Shared by the C tests. A case that cannot run (data, a program or a CPU feature missing) calls
  * NRF_SKIP("why"), which prints the reason and skips it; nrf_run_tests() then makes the test
  * program exit 77, which CTest reports as "Not Run / Skipped" (SKIP_RETURN_CODE 77), so a
- * missing prerequisite never reads as a pass. A failure still exits 1, skipped cases or not.
- * Include after <cmocka.h>. */
+ * missing prerequisite never reads as a pass, even when every other case passed (.ci/run fails
+ * on any skip: scripts/ctest_no_skips.py). cmocka's own skip() is counted the same way. A
+ * failure still exits 1, skipped cases or not. Include after <cmocka.h>. */
 #ifndef NRF_TEST_H
 #define NRF_TEST_H
 
@@ -12,22 +13,37 @@
 
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
 
 #define NRF_TEST_SKIPPED 77
 
 static int nrf_test_skips;
+
+/* cmocka's skip(), counted: a case that calls it directly also makes the program exit 77. */
+#undef skip
+#define skip()                                                                                     \
+    do {                                                                                           \
+        nrf_test_skips++;                                                                          \
+        _skip(__FILE__, __LINE__);                                                                 \
+    } while (0)
 
 #define NRF_SKIP(...)                                                                              \
     do {                                                                                           \
         fprintf(stderr, "SKIPPED: ");                                                              \
         fprintf(stderr, __VA_ARGS__);                                                              \
         fputc('\n', stderr);                                                                       \
-        nrf_test_skips++;                                                                          \
         skip();                                                                                    \
     } while (0)
 
 static inline int nrf_run_tests_(const char *name, const struct CMUnitTest *tests, size_t n,
                                  CMFixtureFunction setup, CMFixtureFunction teardown) {
+    /* NRF_TEST_FILTER=PATTERN (cmocka's wildcards) runs only the matching cases: for development */
+    const char *filter = getenv("NRF_TEST_FILTER");
+    if (filter && *filter) {
+        fprintf(stderr, "%s: NRF_TEST_FILTER=%s: only the matching cases run\n", name, filter);
+        cmocka_set_test_filter(filter);
+    }
     int failed = _cmocka_run_group_tests(name, tests, n, setup, teardown);
     if (failed) return 1;
     if (nrf_test_skips) {
@@ -40,6 +56,21 @@ static inline int nrf_run_tests_(const char *name, const struct CMUnitTest *test
 
 #define nrf_run_tests(tests, setup, teardown)                                                      \
     nrf_run_tests_(#tests, tests, sizeof(tests) / sizeof((tests)[0]), setup, teardown)
+
+/* The nerfc program: $NRF_NERFC (ctest sets it), else the nerfc beside this test program (the
+ * build folder holds both); NULL when neither is an executable file. */
+static inline const char *nrf_test_nerfc(void) {
+    static char path[1024];
+    const char *env = getenv("NRF_NERFC");
+    if (env && access(env, X_OK) == 0) return env;
+    ssize_t n = readlink("/proc/self/exe", path, sizeof path - 8);
+    if (n <= 0) return NULL;
+    path[n] = 0;
+    char *slash = strrchr(path, '/');
+    if (!slash) return NULL;
+    memcpy(slash + 1, "nerfc", 6);
+    return access(path, X_OK) == 0 ? path : NULL;
+}
 
 /* ---- the fixture most C tests share: a temporary folder, the synthetic scene in it ---- */
 

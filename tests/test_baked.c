@@ -158,8 +158,9 @@ static void test_bake_matches_field_at_lattice_points(void **state) {
             "%.4f), max log-density error %.4f (bound %.4f); %d points in empty cells of the "
             "occupancy grid (%d of them dense in the field) hold no density\n",
             b.nb, n, dense, max_c, 0.5 / 255 + 2e-3, max_l, half_log + 2e-2, masked, masked_dense);
+    /* enough points for the checks below (not floors): measured 45930 and 2217 on 2026-12-24 */
     assert_true(dense > 100);
-    assert_true(masked_dense > 100);        /* 2026-12-18: 2788 */
+    assert_true(masked_dense > 100);
     assert_true(max_c <= 0.5 / 255 + 2e-3); /* plus the nudge's interpolation */
     assert_true(max_l <= half_log + 2e-2);
     free(x), free(s), free(dif), free(ft);
@@ -271,9 +272,9 @@ static void test_baked_render_matches_neural(void **state) {
             "baked 128^3 vs neural: %.2f dB; neural %.2f dB, baked %.2f dB on the test "
             "views\n",
             p_nb, p_ng, p_bg);
-    /* 2026-12-18: 36.47 dB baked vs neural; neural 22.37 dB, baked 22.33 dB */
-    assert_true(p_nb > 31.0);
-    assert_true(p_bg > p_ng - 1.5);
+    assert_true(p_nb > 36.3);       /* measured 37.30 dB on 2026-12-24 */
+    assert_true(p_ng > 21.5);       /* measured 22.44 dB on 2026-12-24 */
+    assert_true(p_bg > p_ng - 0.5); /* measured 22.46 dB (neural + 0.02) on 2026-12-24 */
     free(a);
     free(bb);
     free(gt);
@@ -356,10 +357,9 @@ static void test_skipping_and_culling(void **state) {
             "skipping vs plain march: max pixel difference %.2e; culling kept %d of %d blocks, "
             "%.2f dB against the full lattice\n",
             max_e, c.nb, b.nb, p_cull);
-    /* 2026-12-18: max difference 1.85e-06; 138 of 191 blocks kept, 63.92 dB */
-    assert_true(max_e < 2e-3);
-    assert_true(c.nb < b.nb);
-    assert_true(p_cull > 35.0);
+    assert_true(max_e < 2e-3);            /* measured 1.73e-06 on 2026-12-24 (float rounding) */
+    assert_true(c.nb * 100 <= b.nb * 78); /* measured 136 of 192 blocks kept (71%) on 2026-12-24 */
+    assert_true(p_cull > 60.8);           /* measured 61.84 dB on 2026-12-24 */
     free(o), free(d), free(fast), free(plain), free(culled);
     nrf_baked_free(&b);
     nrf_baked_free(&c);

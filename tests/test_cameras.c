@@ -490,6 +490,7 @@ static void test_refinement_recovers_poses(void **state) {
     c.target_samples = 1 << 14;
     c.camera_lr = 2e-3;
     c.camera_warmup = 50;
+    c.camera_barf = 0; /* 250 steps are too few for coarse-to-fine (0.5 of them: 1.9x) */
     const char *ts = getenv("NRF_CAM_SAMPLES");
     if (ts) c.target_samples = atoi(ts);
     const char *st = getenv("NRF_CAM_STEPS");
@@ -612,6 +613,7 @@ static void test_export_cameras_round_trip(void **state) {
     nrf_dataset ds;
     assert_int_equal(nrf_dataset_load(&ds, cap, &lo), NRF_OK);
     assert_int_equal(ds.n, NF - 2);
+    const char *nerfc = NULL;
     for (int refine = 0; refine <= 1; refine++) {
         nrf_config c;
         small_config(&c);
@@ -655,8 +657,8 @@ static void test_export_cameras_round_trip(void **state) {
             assert_true(export_diff(json, NF, poses, &refined) > 1e-2);
         }
         nrf_model_free(&t);
-        /* the command writes the same file */
-        const char *nerfc = getenv("NRF_NERFC");
+        /* the command writes the same file (without the program, the case ends skipped) */
+        nerfc = nrf_test_nerfc();
         if (nerfc && !refine) {
             char cmd[3000], json2[800];
             snprintf(json2, sizeof json2, "%s/cli.json", run);
@@ -667,6 +669,9 @@ static void test_export_cameras_round_trip(void **state) {
         }
     }
     nrf_dataset_free(&ds);
+    if (!nerfc)
+        NRF_SKIP("export cameras through the nerfc program: not found (NRF_NERFC, as ctest sets "
+                 "it, or nerfc beside this test)");
 }
 
 int main(void) {

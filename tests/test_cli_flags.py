@@ -9,6 +9,9 @@
 - eval --out and render --out name their files the same way;
 - eval and render accept the scene options of train where they agree with the model and refuse
   a contradiction with one line naming both values;
+- demo refuses the options of demo --removal (--steps --side --views --test-views --depth-loss
+  --variants) at once, writing nothing, instead of ignoring them;
+- train and demo --help show every registered --field name, each with a line of its own;
 - without --steps or --time each field gets a budget that ends (300 s ngp, 1800 s vanilla).
 Usage: python3 test_cli_flags.py PATH_TO_NERFC (standard library only)."""
 import json
@@ -173,6 +176,26 @@ def body(tmp):
                         os.path.join(old, "p.ply"), "--n", "5"], "--limit")]:
         refused("%s %s is refused for %s" % (args[0], args[-2], new), args, [args[-2], new],
                 absent=old)
+    # ---- demo refuses the options of demo --removal rather than ignore them, before any work
+    dout = os.path.join(tmp, "demo_refused")
+    for opt, val in [("--steps", "5"), ("--side", "32"), ("--views", "4"), ("--test-views", "2"),
+                     ("--depth-loss", "0.5"), ("--variants", "3")]:
+        refused("demo %s without --removal is refused" % opt,
+                ["demo", "--out", dout, "--time", "5", opt, val], [opt, "--removal"],
+                absent=dout)
+    # ---- --field's help names every architecture the option takes (the registry's)
+    rc, out, err = run(["train", "--data", data, "--out", old, "--field", "zipnerf"])
+    m = re.search(r"'zipnerf' is not (.*)$", err.strip())
+    names = re.split(r", | or ", m.group(1)) if m else []
+    report(len(names) >= 3, "--field lists the registered architectures", err.strip()[:300])
+    for cmd in (["train"], ["demo"]):
+        rc, out, err = run(cmd + ["--help"])
+        entry = re.search(r"^  --field (\S+)(.*?)(?=^  --|\Z)", out, re.M | re.S)
+        meta, text = (entry.group(1), entry.group(2)) if entry else ("", "")
+        bad = [n for n in names if n not in meta.split("|") or not re.search(
+            r"\b%s\b" % re.escape(n), text)]
+        report(entry and not bad, "%s --help: --field shows and describes %s" %
+               (cmd[0], "|".join(names)), "missing %r in %r" % (bad, (meta, text[:300])))
     # --help shows the new spellings only
     for cmd, shown, hidden in [(["train"], ["--field", "--mlp-width", "--mlp-depth", "--force"],
                                 ["--model", "--width", "--depth "]),

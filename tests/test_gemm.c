@@ -253,39 +253,6 @@ static void test_degenerate(void **state) {
     assert_true(C[0] == 23 && C[1] == 31 && C[2] == 34 && C[3] == 46);
 }
 
-static void test_bf16(void **state) {
-    (void)state;
-    nrf_rng r;
-    nrf_rng_init(&r, 9, 9);
-    const shape bs[] = {{1, 1, 1}, {7, 65, 129}, {257, 3, 319}, {100, 257, 63}, {30, 70, 3001}};
-    for (size_t s = 0; s < sizeof bs / sizeof bs[0]; s++)
-        for (int t = 0; t < 4; t++) {
-            problem p;
-            make_problem(&p, t & 1, t >> 1, bs[s].M, bs[s].N, bs[s].K, t, 1.0f,
-                         t == 3 ? 1.0f : 0.0f, &r);
-            float *ref = run(&p, 1);
-            float *got = fvec(p.csz);
-            memcpy(got, p.C0, p.csz * sizeof(float));
-            nrf_sgemm_bf16(p.ta, p.tb, p.M, p.N, p.K, 1.0f, p.A, p.lda, p.B, p.ldb, p.beta, got,
-                           p.ldc);
-            /* two bf16 roundings per product: |err| <= ~2^-8 sum|ab| */
-            check_close(&p, got, ref, nrf_sgemm_bf16_available() ? 1.0 / 128 : 1e-4);
-            /* deterministic across thread counts */
-            int saved = omp_get_max_threads();
-            float *g2 = fvec(p.csz);
-            memcpy(g2, p.C0, p.csz * sizeof(float));
-            omp_set_num_threads(saved == 1 ? 2 : 1);
-            nrf_sgemm_bf16(p.ta, p.tb, p.M, p.N, p.K, 1.0f, p.A, p.lda, p.B, p.ldb, p.beta, g2,
-                           p.ldc);
-            omp_set_num_threads(saved);
-            assert_memory_equal(got, g2, p.csz * sizeof(float));
-            free(g2);
-            free(got);
-            free(ref);
-            free_problem(&p);
-        }
-}
-
 /* The cases above test every SIMD level the CPU has; say so when that leaves one out. */
 static void test_every_simd_level(void **state) {
     (void)state;
@@ -301,7 +268,6 @@ int main(void) {
         cmocka_unit_test(test_vs_reference),
         cmocka_unit_test(test_thread_count_invariance),
         cmocka_unit_test(test_concurrent_calls),
-        cmocka_unit_test(test_bf16),
         cmocka_unit_test(test_every_simd_level),
     };
     return nrf_run_tests(tests, NULL, NULL);

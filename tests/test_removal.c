@@ -325,8 +325,7 @@ static double psnr_sel(const uint8_t *a, const uint8_t *b, const uint8_t *sel, s
 
 /* The masked pixels that other frames see (train/removal.c seen_fill), on the removal scene at
  * 64x64 with 24 training views: filled from the other frames' depth, they match the training
- * views rendered without the column far better than PatchMatch's fill of the same pixels (today
- * 57.7% of the 6106 masked pixels, 21.21 dB against 12.10 dB; floors 20%, 18 dB, +3 dB), and the
+ * views rendered without the column far better than PatchMatch's fill of the same pixels, and the
  * cache gives them back as made. */
 static void test_reprojection(void **state) {
     (void)state;
@@ -372,9 +371,9 @@ static void test_reprojection(void **state) {
             "reprojection: %.1f%% of the %zu masked pixels seen by other frames; there %.2f dB "
             "against the scene without the column (PatchMatch alone %.2f dB)\n",
             100.0 * (double)ns / (double)nh, nh, ps, pb);
-    assert_true(ns > nh / 5);
-    assert_true(ps > 18.0);
-    assert_true(ps > pb + 3.0);
+    assert_true(ns * 100 > nh * 52); /* measured 57.7% of the 6106 masked pixels on 2026-12-24 */
+    assert_true(ps > 20.2);          /* measured 21.21 dB on 2026-12-24 */
+    assert_true(ps > pb + 8.2);      /* measured +9.11 dB (PatchMatch alone 12.10) on 2026-12-24 */
     nrf_removal_free(&a);
     nrf_removal_free(&b);
     nrf_dataset_free(&ds);

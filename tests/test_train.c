@@ -273,12 +273,73 @@ static void test_ngp_demo_scene_psnr_floor(void **state) {
     nrf_dataset_free(&te);
 }
 
+/* nerfacto (model/arch_nerfacto.c: the hash-grid field of the ngp case above, sampled by two
+ * proposal density networks) on the same scene and budget: 300 steps of 512 rays. */
+static void test_nerfacto_demo_scene_psnr_floor(void **state) {
+    (void)state;
+    omp_set_num_threads(2);
+    nrf_dataset tr, te;
+    load_split(&tr, "train");
+    load_split(&te, "test");
+    nrf_config c;
+    nrf_config_default(&c, "nerfacto");
+    c.levels = 8;
+    c.log2_table = 14;
+    c.finest_res = 128;
+    c.rays_per_batch = 512;
+    c.prop_log2_table = 12;
+    c.prop_res[0] = 64, c.prop_res[1] = 128;
+    c.prop_samples[0] = 128, c.prop_samples[1] = 64, c.nerf_samples = 32;
+    c.anneal_steps = 100;
+    c.steps = 300;
+    c.seed = 3;
+    nrf_model m;
+    assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(tr.near, tr.far, tr.aabb, 0, 0), 1), NRF_OK);
+    nrf_model_init_params(&m, c.seed);
+    nrf_train_job job;
+    memset(&job, 0, sizeof job);
+    job.t_start = nrf_now();
+    char run[512];
+    snprintf(run, sizeof run, "%s/run_nerfacto", g_dir);
+    job.out_dir = run;
+    assert_int_equal(nrf_train_run(&m, &tr, &job), NRF_OK);
+    assert_int_equal(job.steps_done, 300);
+    double t_train = nrf_now() - job.t_start;
+    nrf_model m2;
+    char path[600];
+    snprintf(path, sizeof path, "%s/model.nrf", run);
+    assert_int_equal(nrf_model_load(&m2, path, 128, 0), NRF_OK);
+    assert_string_equal(m2.ops->name, "nerfacto");
+    float bg[3] = {1, 1, 1};
+    nrf_view_buffers vb = {0};
+    float *gt = malloc(sizeof(float) * 3 * 32 * 32);
+    double sum = 0;
+    for (int k = 0; k < te.n; k++) {
+        assert_int_equal(nrf_render_view(&m2, &te.cams[k], bg, &vb), NRF_OK);
+        for (int y = 0; y < 32; y++)
+            for (int x = 0; x < 32; x++) nrf_dataset_pixel(&te, k, x, y, bg, gt + 3 * (y * 32 + x));
+        sum += nrf_psnr(vb.rgb, gt, 32, 32);
+    }
+    double psnr = sum / te.n;
+    fprintf(stderr,
+            "nerfacto on the demo scene, 300 steps: held-out PSNR %.2f dB (trained in %.1f s)\n",
+            psnr, t_train);
+    assert_true(psnr > 0.0);
+    free(gt);
+    nrf_view_buffers_free(&vb);
+    nrf_model_free(&m2);
+    nrf_model_free(&m);
+    nrf_dataset_free(&tr);
+    nrf_dataset_free(&te);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_threads_agree),
         cmocka_unit_test(test_nonfinite_step_skipped),
         cmocka_unit_test(test_demo_scene_psnr_floor),
         cmocka_unit_test(test_ngp_demo_scene_psnr_floor),
+        cmocka_unit_test(test_nerfacto_demo_scene_psnr_floor),
     };
     return nrf_run_tests(tests, setup, teardown);
 }

@@ -7,16 +7,25 @@ chromium-driver and python3-selenium).
   path made in the page (keyframes from the training cameras, downloaded as camera_path.json)
   renders with `nerfc render --camera-path`, its end frames matching the page's stills of the
   keyframes; a screenshot of the page is written (NRF_VIEWER_SCREENSHOT, for the README).
+- only the viewer's own page: a page served from another port (Python's http.server) cannot
+  open the viewer's WebSocket, without the token, with a guessed one or even with the real one
+  (its Origin is not the viewer's), nor read the viewer's page; a name of another site that
+  resolves to 127.0.0.1 (DNS rebinding, by Chromium's host resolver rules) gets 403, no page;
 - `nerfc train --viewer`: the stats advance (step, loss, chart history), pause holds the step,
-  resume lets it go on, and frames of the model in training arrive.
+  resume lets it go on, and frames of the model in training arrive; a second page's share and
+  pause show in the first, and closing the second page while it pauses lets training go on
+  within a second.
 Skipped (exit 77) without chromium, chromedriver or selenium.
 Usage: test_viewer.py PATH_TO_NERFC"""
 import base64
+import functools
+import http.server
 import json
 import os
 import shutil
 import sys
 import tempfile
+import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -32,7 +41,9 @@ def browser(tmp):
     o = webdriver.ChromeOptions()
     for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=900,600",
               "--no-first-run", "--no-default-browser-check", "--hide-scrollbars",
-              "--user-data-dir=" + os.path.join(tmp, "profile")):
+              "--user-data-dir=" + os.path.join(tmp, "profile"),
+              # names of another site that resolve to this machine (DNS rebinding)
+              "--host-resolver-rules=MAP *.attacker.example 127.0.0.1"):
         o.add_argument(a)
     o.add_experimental_option("prefs", {"download.default_directory": tmp,
                                         "download.prompt_for_download": False})
@@ -75,6 +86,88 @@ def write_path(path, cams, w, h):
                    "seconds": len(cams),
                    "camera_path": [{"camera_to_world": list(c) + [0, 0, 0, 1], "fov": fov,
                                     "aspect": w / h} for c, fov in cams]}, f)
+
+
+# A page of another origin (another port of this machine) that tries the viewer's socket and page.
+FOREIGN_PAGE = """<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>another page</title></head><body><script>
+const q = new URLSearchParams(location.search), port = q.get('port'), token = q.get('token');
+window.results = {};
+function attempt(name, url) {
+  const r = window.results[name] = {opened: false, messages: 0, done: false};
+  let ws;
+  try { ws = new WebSocket(url); } catch (e) { r.error = String(e); r.done = true; return; }
+  ws.onopen = () => { r.opened = true; };
+  ws.onmessage = () => { r.messages++; };
+  ws.onclose = () => { r.done = true; };
+}
+attempt('without the token', 'ws://127.0.0.1:' + port + '/ws');
+attempt('with a guessed token', 'ws://127.0.0.1:' + port + '/ws?token=' + '0'.repeat(32));
+attempt('with the real token', 'ws://127.0.0.1:' + port + '/ws?token=' + token);
+attempt('through localhost', 'ws://localhost:' + port + '/ws?token=' + token);
+const f = window.results['reading the page'] = {done: false};
+fetch('http://127.0.0.1:' + port + '/').then((r) => r.text()).then(
+  (t) => { f.token = t.includes(token); f.done = true; },
+  (e) => { f.error = String(e); f.done = true; });
+</script></body></html>
+"""
+
+
+class QuietHandler(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, *args):
+        pass
+
+
+def foreign_page_tests(drv, tmp, model):
+    port = U.free_port()
+    p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--threads", "2",
+                      "--max-res", "64"])
+    site = os.path.join(tmp, "foreign")
+    os.makedirs(site, exist_ok=True)
+    with open(os.path.join(site, "page.html"), "w") as f:
+        f.write(FOREIGN_PAGE)
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                          functools.partial(QuietHandler, directory=site))
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    try:
+        drv.get(url)
+        wait_for(drv, lambda s: s["connected"] and s["hello"], 120, "the viewer's own page")
+        token = drv.execute_script(
+            "return (document.querySelector('meta[name=\"nerfc-token\"]') || {}).content || ''")
+        report(len(token) == 32, "the viewer's page carries its token", "%r" % token)
+        # even the real token (as if it had leaked) does not let another origin in
+        drv.get("http://127.0.0.1:%d/page.html?port=%d&token=%s" % (srv.server_port, port, token))
+        t0, res = time.time(), None
+        while time.time() - t0 < 20:
+            res = drv.execute_script("return window.results")
+            if res and all(r["done"] for r in res.values()):
+                break
+            time.sleep(0.2)
+        time.sleep(1)  # a socket that opened would have had its hello by now
+        res = drv.execute_script("return window.results")
+        for name, r in sorted(res.items()):
+            if name == "reading the page":
+                report(r["done"] and not r.get("token"),
+                       "a page from another port cannot read the viewer's page", "%r" % r)
+            else:
+                report(not r["opened"] and r["messages"] == 0,
+                       "a page from another port cannot open the socket %s" % name, "%r" % r)
+        # DNS rebinding: the control (another site's name reaches this machine), then the attack
+        drv.get("http://page.attacker.example:%d/page.html?port=1" % srv.server_port)
+        report(drv.title == "another page", "a name of another site resolves to this machine",
+               "title %r" % drv.title)
+        for host in ("127.0.0.1.attacker.example", "rebind.attacker.example"):
+            drv.get("http://%s:%d/" % (host, port))
+            time.sleep(1)
+            served = drv.execute_script("return !!window.nerfc")
+            report(not served and "Forbidden" in drv.page_source,
+                   "the viewer refuses %s (403, no page)" % host, drv.page_source[:200])
+    finally:
+        srv.shutdown()
+        srv.server_close()
+        drv.get_log("browser")  # the refusals above are console errors of those pages
+        rc = U.stop(p)
+        report(rc == 0, "nerfc view stops on Ctrl-C", "rc %r" % rc)
 
 
 def view_tests(drv, tmp, model):
@@ -180,7 +273,8 @@ def train_tests(drv, tmp, data):
     port = U.free_port()
     run = os.path.join(tmp, "run_viewer")
     p, url = U.start([NERFC, "train", "--data", data, "--out", run, "--time", "600", "--viewer",
-                      "--port", str(port), "--viewer-share", "0.5", "--max-res", "96"] + U.TINY)
+                      "--port", str(port), "--viewer-share", "0.5", "--max-res", "96"] +
+                     U.TINY_VIEWER)
     try:
         drv.get(url)
         st = wait_for(drv, lambda s: s["stats"] and s["stats"]["training"] and
@@ -204,6 +298,63 @@ def train_tests(drv, tmp, data):
         drv.find_element(By.ID, "pause").click()
         wait_for(drv, lambda s: s["stats"]["step"] > b + 3, 60, "the step after resume")
         report(True, "resume lets training go on")
+
+        # a second page: the share and pause it sets show in the first; closing it ends its pause
+        # (within a second, plus a step where the machine is so busy that a step takes longer)
+        t0, m0 = time.time(), state(drv)["stats"]
+        time.sleep(2)
+        m1 = state(drv)["stats"]
+        step_s = ((m1["elapsed"] - m0["elapsed"]) / (m1["step"] - m0["step"])
+                  if m1["step"] > m0["step"] else time.time() - t0)
+        first = drv.current_window_handle
+        drv.switch_to.new_window("tab")
+        second = drv.current_window_handle
+        drv.get(url)
+        wait_for(drv, lambda s: s["stats"] and s["stats"]["training"], 120, "the second page")
+        drv.execute_script("const e = document.getElementById('share'); e.value = 0.6;"
+                           "e.dispatchEvent(new Event('input'));"
+                           "e.dispatchEvent(new Event('change'));")
+        drv.find_element(By.ID, "pause").click()
+        wait_for(drv, lambda s: s["stats"]["paused"], 30, "paused by the second page")
+        drv.switch_to.window(first)
+        t0, shown = time.time(), None
+        while time.time() - t0 < 30:
+            shown = drv.execute_script("return ['share', 'share-v', 'pause'].map("
+                                       "(id) => document.getElementById(id).value ||"
+                                       " document.getElementById(id).textContent)")
+            if shown[0] == "0.6" and shown[2] == "Resume training":
+                break
+            time.sleep(0.2)
+        report(shown[:2] == ["0.6", "0.6"], "a share set in one page shows in the other",
+               "%r" % shown)
+        report(shown[2] == "Resume training", "a pause by one page shows in the other",
+               "%r" % shown)
+        t0, a, b = time.time(), state(drv)["stats"]["step"], None
+        while time.time() - t0 < 30:  # the step in progress when the pause came ends first
+            time.sleep(1.5)
+            b = state(drv)["stats"]["step"]
+            if a == b:
+                break
+            a = b
+        report(a == b, "the second page's pause holds training", "%d -> %d" % (a, b))
+        drv.switch_to.window(second)
+        drv.close()
+        t0 = time.time()
+        drv.switch_to.window(first)
+        dt, st = None, None
+        while time.time() - t0 < 60:
+            st = state(drv)
+            if st["stats"]["step"] > b:
+                dt = time.time() - t0
+                break
+            time.sleep(0.05)
+        if dt is not None:
+            print("training went on %.2f s after the pausing page closed (a step: %.3f s)"
+                  % (dt, step_s))
+        report(dt is not None and dt < 1.0 + step_s,
+               "training goes on within a second of the pausing page closing",
+               "after %s s, step %d -> %d, a step %.3f s"
+               % ("%.2f" % dt if dt else "> 60", b, st["stats"]["step"], step_s))
         errs = console_errors(drv)
         report(not errs, "no console error while training", "%r" % errs)
     finally:
@@ -228,9 +379,9 @@ def main():
         view_model = os.environ.get("NRF_VIEWER_MODEL") or model
         drv = browser(tmp)
         try:
-            for t in (view_tests, train_tests):
+            for t in (view_tests, foreign_page_tests, train_tests):
                 try:
-                    t(drv, tmp, view_model if t is view_tests else data)
+                    t(drv, tmp, data if t is train_tests else view_model)
                 except (TimeoutError, RuntimeError) as e:
                     report(False, t.__name__, str(e))
         finally:

@@ -1,7 +1,11 @@
 #!/usr/bin/env python3
 """The viewer's server against hostile clients, over raw sockets (no browser):
 - only the embedded assets are served: unknown paths, `..` (raw and percent-encoded) are 404,
-  other methods 405, a Host header that is not loopback 403 (DNS rebinding);
+  other methods 405;
+- only the viewer's own page: the page carries a per-process token, and a WebSocket without it
+  (loopback too), or with an Origin other than the page's, is 403; a Host that is not exactly
+  localhost, 127.0.0.1, [::1] (or --host) with the server's port is 403, the page and the socket
+  (DNS rebinding: 127.0.0.1.attacker.example, 127.x.attacker.example, no Host);
 - garbage instead of HTTP, an oversized header block, a huge request line: refused or closed;
 - bad WebSocket frames (unknown opcode, fragmented, a length of 2^62, an oversized
   message, invalid JSON, a camera with NaN or a non-rigid pose) close that connection only;
@@ -9,7 +13,10 @@
 - 100 connections opened and dropped;
 - after all of it the server still serves the page and frames, and its memory stays flat;
 - a host that is not loopback needs the printed token: 403 without it, for the page and the
-  WebSocket; the token's cookie lets the page's scripts and socket through;
+  WebSocket; the token's cookie lets the page's scripts and socket through; the page carries
+  the printed token, and each process has its own;
+- train --viewer: max_res is per page; share and pause reach every page; a pause ends when the
+  page that paused drops its socket, and training goes on within a second;
 - a port in use is one line of error.
 Usage: test_viewer_protocol.py PATH_TO_NERFC (standard library only)."""
 import json
@@ -30,13 +37,13 @@ CAM = {"type": "camera", "c2w": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 4], "fov": 40,
        "mode": "rgb", "bg": [1, 1, 1], "moving": False}
 
 
-def viewer_works(port, name):
+def viewer_works(port, name, token):
     """The page is served and a new viewer gets its hello and a full frame."""
     r = U.get(port, "/")
     ok = U.status_of(r) == 200 and b"viewer.js" in r
     detail = "" if ok else "GET / -> %r" % r[:200]
     if ok:
-        ws = U.WS(port)
+        ws = U.WS(port, token=token)
         try:
             ok = ws.status == 101
             _, hello = ws.recv_until(lambda op, p: op == 1 and b'"hello"' in p, 30)
@@ -53,29 +60,105 @@ def viewer_works(port, name):
 
 def main():
     with tempfile.TemporaryDirectory(prefix="nrf_viewer_proto_") as tmp:
-        _, model = U.train_tiny(NERFC, tmp)
+        data, model = U.train_tiny(NERFC, tmp)
         port = U.free_port()
         p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--threads", "2"])
+        token = None
         try:
             report(url == "http://127.0.0.1:%d/" % port, "prints the address", url)
-            body(port, p)
+            token = U.page_token(port)
+            report(token is not None and len(token) == 32 and
+                   all(c in "0123456789abcdef" for c in token),
+                   "the page carries a 32-hex-digit session token", "%r" % token)
+            own_page_only(port, token or "")
+            body(port, p, token or "")
         finally:
             rc = U.stop(p)
             report(rc == 0, "Ctrl-C stops nerfc view with status 0", "rc %r" % rc)
-        token_tests(model)
+        token_tests(model, token)
+        train_tests(data, tmp)
         port_in_use(model)
     return 1 if summary() else 0
 
 
-def body(port, p):
-    viewer_works(port, "start")
+def forbidden_ws(ws):
+    """The upgrade was refused: no 101, and not one frame comes."""
+    if ws.status == 101:
+        return False
+    try:
+        ws.s.settimeout(2)
+        ws.recv()
+        return False
+    except (EOFError, OSError):
+        return True
+
+
+def own_page_only(port, token):
+    """Only the viewer's own page: the socket needs the page's token and the page's Origin, and
+    the Host must name the server exactly (with its port)."""
+    own = "http://127.0.0.1:%d" % port
+    for name, kw in (("without the token", {}),
+                     ("with an empty token", dict(token="")),
+                     ("with a guessed token", dict(token="0" * 32)),
+                     ("with the token's first half", dict(token=token[:16])),
+                     ("with the page's Origin but no token", dict(origin=own)),
+                     ("from another port's page",
+                      dict(token=token, origin="http://127.0.0.1:%d" % (port + 1))),
+                     ("from another site's page",
+                      dict(token=token, origin="http://attacker.example")),
+                     ("from a sandboxed page (Origin null)", dict(token=token, origin="null")),
+                     ("from an https page",
+                      dict(token=token, origin="https://127.0.0.1:%d" % port)),
+                     ("from a rebound name's page",
+                      dict(token=token, origin="http://127.0.0.1.attacker.example:%d" % port))):
+        ws = U.WS(port, **kw)
+        report(forbidden_ws(ws), "a WebSocket %s is 403 on loopback" % name,
+               "status %r" % ws.status)
+        ws.close()
+    for name, kw in (("with the token", dict(token=token)),
+                     ("with the token and the page's Origin", dict(token=token, origin=own)),
+                     ("to localhost with its Origin", dict(token=token, host="localhost:%d" % port,
+                                                           origin="http://localhost:%d" % port))):
+        ws = U.WS(port, **kw)
+        ok = ws.status == 101
+        try:
+            ws.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl, 30)
+        except (EOFError, TimeoutError, OSError):
+            ok = False
+        report(ok, "a WebSocket %s connects" % name, "status %r" % ws.status)
+        ws.close()
+    # names that begin like loopback, another port, no port (80), none at all
+    forged = ["127.0.0.1.attacker.example:%d" % port, "127.x.attacker.example:%d" % port,
+              "127.0.0.1.attacker.example", "127.1.2.3:%d" % port,
+              "localhost.attacker.example:%d" % port, "attacker.example:%d" % port,
+              "[::1].attacker.example:%d" % port, "127.0.0.1:%d" % (port + 1),
+              "127.0.0.1:%dx" % port, "127.0.0.1:", "127.0.0.1", None]
+    for host in forged:
+        h = "" if host is None else "Host: %s\r\n" % host
+        what = "no Host" if host is None else "Host %s" % host
+        st = U.status_of(U.http(port, ("GET / HTTP/1.1\r\n%sConnection: close\r\n\r\n" % h)
+                                .encode()))
+        report(st == 403, "GET / with %s is 403" % what, "status %r" % st)
+        ws = U.WS(port, token=token, host="" if host is None else host)
+        report(forbidden_ws(ws), "a WebSocket with %s is 403" % what, "status %r" % ws.status)
+        ws.close()
+    st = U.status_of(U.http(port, b"GET / HTTP/1.0\r\n\r\n"))
+    report(st == 403, "HTTP/1.0 without a Host is 403", "status %r" % st)
+    for host in ("localhost:%d" % port, "127.0.0.1:%d" % port, "[::1]:%d" % port):
+        st = U.status_of(U.http(port, ("GET / HTTP/1.1\r\nHost: %s\r\nConnection: close\r\n"
+                                       "\r\n" % host).encode()))
+        report(st == 200, "GET / with Host %s is 200" % host, "status %r" % st)
+
+
+def body(port, p, token):
+    viewer_works(port, "start", token)
     for path in ("/", "/index.html", "/viewer.js", "/viewer.css"):
         report(U.status_of(U.get(port, path)) == 200, "GET %s is 200" % path)
     for path in ("/nope", "/../../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd", "/..%2f..%2fetc%2fpasswd", "//etc/passwd", "/ws/../index"):
         st = U.status_of(U.get(port, path))
         report(st in (404, 400), "GET %s is 404" % path, "status %r" % st)
-    st = U.status_of(U.http(port, b"POST / HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 3\r\n"
-                                  b"Connection: close\r\n\r\nabc"))
+    st = U.status_of(U.http(port, b"POST / HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nContent-Length: 3\r\n"
+                                  b"Connection: close\r\n\r\nabc" % port))
     report(st == 405, "POST is 405", "status %r" % st)
     st = U.status_of(U.http(port, b"GET / HTTP/1.1\r\nHost: attacker.example:%d\r\n"
                                   b"Connection: close\r\n\r\n" % port))
@@ -86,13 +169,14 @@ def body(port, p):
         ("garbage", b"\x00\xff\xfe GARBAGE \r\n\r\n"),
         ("binary noise", os.urandom(4096)),
         ("no request line", b"\r\n\r\n\r\n"),
-        ("oversized headers", b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Big: " + b"a" * 200000 +
-         b"\r\n\r\n"),
+        ("oversized headers", b"GET / HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nX-Big: " % port +
+         b"a" * 200000 + b"\r\n\r\n"),
         ("many headers", b"GET / HTTP/1.1\r\n" + b"".join(b"X-%d: y\r\n" % i for i in range(2000)) +
          b"\r\n"),
-        ("huge request line", b"GET /" + b"a" * 100000 + b" HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"),
-        ("bad version", b"GET / HTTP/9.9\r\nHost: 127.0.0.1\r\n\r\n"),
-        ("half a request", b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n"),
+        ("huge request line", b"GET /" + b"a" * 100000 +
+         b" HTTP/1.1\r\nHost: 127.0.0.1:%d\r\n\r\n" % port),
+        ("bad version", b"GET / HTTP/9.9\r\nHost: 127.0.0.1:%d\r\n\r\n" % port),
+        ("half a request", b"GET / HTTP/1.1\r\nHost: 127.0.0.1:%d\r\n" % port),
     ]
     for i, (name, raw) in enumerate(hostile):
         try:
@@ -102,12 +186,12 @@ def body(port, p):
         st = U.status_of(r)
         report(st is None or st >= 400, name + " is refused", "status %r: %r" % (st, r[:120]))
         if i == 0:
-            viewer_works(port, "garbage")
+            viewer_works(port, "garbage", token)
             rss0 = U.rss_kb(p.pid)
-    viewer_works(port, "malformed HTTP")
+    viewer_works(port, "malformed HTTP", token)
 
     # bad WebSocket frames: each closes its own connection, and a second viewer is untouched
-    bystander = U.WS(port)
+    bystander = U.WS(port, token=token)
     bystander.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl)
     bad = [
         ("unknown opcode", dict(payload=b"{}", opcode=3)),
@@ -124,7 +208,7 @@ def body(port, p):
         ("zero bytes", dict(payload=b'{"type":"camera"\x00}')),
     ]
     for name, kw in bad:
-        ws = U.WS(port)
+        ws = U.WS(port, token=token)
         try:
             ws.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl)
             ws.send_frame(**kw)
@@ -139,12 +223,12 @@ def body(port, p):
     except (EOFError, TimeoutError, OSError) as e:
         report(False, "a viewer beside the bad ones keeps its frames", str(e))
     bystander.close()
-    viewer_works(port, "bad WebSocket frames")
+    viewer_works(port, "bad WebSocket frames", token)
 
     # eight viewers at once, each with its own camera; the ninth is refused
     time.sleep(0.5)
-    socks = [U.WS(port) for _ in range(8)]
-    ninth = U.WS(port)
+    socks = [U.WS(port, token=token) for _ in range(8)]
+    ninth = U.WS(port, token=token)
     report(all(s.status == 101 for s in socks), "8 viewers connect",
            "%r" % [s.status for s in socks])
     report(ninth.status not in (101, None) or ninth.closed_soon(5), "a 9th viewer is refused",
@@ -174,15 +258,17 @@ def body(port, p):
             if i % 3 == 1:
                 c.sendall(b"GET / HTTP/1.1\r\nHo")
             elif i % 3 == 2:
-                c.sendall(b"GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n")
+                c.sendall(b"GET /ws HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nUpgrade: websocket\r\n"
+                          % port)
             c.close()
         except OSError as e:
             report(False, "connection %d" % i, str(e))
             break
     time.sleep(1)
-    viewer_works(port, "100 dropped connections")
+    viewer_works(port, "100 dropped connections", token)
     for _ in range(3):  # a second round: memory must not grow with repetition
-        for raw in (b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX: " + b"a" * 50000 + b"\r\n\r\n",
+        for raw in (b"GET / HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nX: " % port + b"a" * 50000 +
+                    b"\r\n\r\n",
                     os.urandom(2048)):
             try:
                 U.http(port, raw, timeout=10)
@@ -192,14 +278,14 @@ def body(port, p):
             c = socket.create_connection(("127.0.0.1", port), timeout=5)
             c.close()
     time.sleep(1)
-    viewer_works(port, "the second round")
+    viewer_works(port, "the second round", token)
     rss1 = U.rss_kb(p.pid)
     print("memory: %d kB after the first hostile request, %d kB at the end" % (rss0, rss1))
     # one viewer's frame buffers and civetweb's per-connection buffers are a few MB
     report(rss1 - rss0 < 40000, "memory stays flat", "%d kB -> %d kB" % (rss0, rss1))
 
 
-def token_tests(model):
+def token_tests(model, loopback_token):
     port = U.free_port()
     p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--host", "0.0.0.0",
                       "--threads", "2"])
@@ -214,6 +300,13 @@ def token_tests(model):
                "GET /?token=TOKEN is 200 and sets the cookie", "%r" % r[:300])
         st = U.status_of(U.get(port, "/viewer.js", "Cookie: nerfc_token=%s\r\n" % token))
         report(st == 200, "the cookie lets the scripts through", "status %r" % st)
+        report(U.page_token(port, "/?token=" + token) == token,
+               "the page carries the printed token")
+        report(token != loopback_token, "each process has its own token")
+        ws = U.WS(port, token=token, origin="http://127.0.0.1:%d" % (port + 1))
+        report(forbidden_ws(ws), "a WebSocket with the token from another port's page is 403",
+               "status %r" % ws.status)
+        ws.close()
         ws = U.WS(port)
         report(ws.status == 403, "a WebSocket without the token is 403", "status %r" % ws.status)
         ws.close()
@@ -227,6 +320,124 @@ def token_tests(model):
         ws.close()
     finally:
         U.stop(p)
+
+
+def stats_of(op, pl):
+    return json.loads(pl) if op == 1 and b'"stats"' in pl else None
+
+
+def next_stats(ws, cond, timeout):
+    """The first stats message for which cond holds."""
+    _, pl = ws.recv_until(lambda op, pl: stats_of(op, pl) is not None and
+                          cond(stats_of(op, pl)), timeout)
+    return json.loads(pl)
+
+
+def latest_stats(ws, secs):
+    """The last stats message that came in the next secs seconds."""
+    t0, last = time.time(), None
+    while time.time() - t0 < secs or last is None:
+        op, pl = ws.recv_until(lambda op, pl: op in (1, 2), 10)
+        last = stats_of(op, pl) or last
+    return last
+
+
+def seconds_per_step(ws):
+    """Seconds a training step takes now. A machine so busy that one step takes longer than the
+    second the viewer has to let training go on gets that step on top of the second."""
+    t0, m0 = time.time(), latest_stats(ws, 0.6)
+    m1 = latest_stats(ws, 2.0)
+    if m1["step"] > m0["step"]:
+        return (m1["elapsed"] - m0["elapsed"]) / (m1["step"] - m0["step"])
+    return time.time() - t0
+
+
+def train_tests(data, tmp):
+    """Two pages of one train --viewer: max_res is per page, share and pause reach both, and a
+    pause ends when the page that paused goes."""
+    port = U.free_port()
+    run = os.path.join(tmp, "run_proto")
+    p, url = U.start([NERFC, "train", "--data", data, "--out", run, "--time", "600", "--viewer",
+                      "--port", str(port), "--viewer-share", "0.5", "--max-res", "96"] +
+                     U.TINY_VIEWER)
+    a = b = None
+    try:
+        token = U.page_token(port)
+        a, b = U.WS(port, token=token), U.WS(port, token=token)
+        for ws in (a, b):
+            ws.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl, 30)
+        next_stats(b, lambda m: m["step"] > 0, 300)
+
+        # max_res of one page leaves the other's frames alone
+        a.send_json({"type": "max_res", "value": 32})
+        for ws in (a, b):
+            ws.send_json(dict(CAM, w=128, h=64))
+        sizes = []
+        for ws in (a, b):
+            _, fr = ws.recv_until(lambda op, pl: op == 2 and U.frame_header(pl)[0]["full"], 180)
+            h = U.frame_header(fr)[0]
+            sizes.append((h["w"], h["h"]))
+        report(sizes == [(32, 16), (96, 48)], "max_res is per page",
+               "sizes %r (the page that set 32, the other at --max-res 96)" % sizes)
+
+        # share and pause set by one page reach the other
+        a.send_json({"type": "share", "value": 0.6})
+        try:
+            next_stats(b, lambda m: abs(m["share"] - 0.6) < 1e-6, 30)
+            report(True, "a share set by one page is reported to the other")
+        except (EOFError, TimeoutError, OSError) as e:
+            report(False, "a share set by one page is reported to the other", str(e))
+        step_s = seconds_per_step(b)
+        a.send_json({"type": "pause", "value": True})
+        m = next_stats(b, lambda m: m["paused"], 10)
+        report(True, "a pause by one page is reported to the other")
+        t0, s0, s1 = time.time(), latest_stats(b, 0.6)["step"], None
+        while time.time() - t0 < 30:  # the step in progress when the pause came ends first
+            s1 = latest_stats(b, 1.5)["step"]
+            if s0 == s1:
+                break
+            s0 = s1
+        report(s0 == s1 and m["paused"], "the pause holds training", "step %d -> %d" % (s0, s1))
+
+        # the page that paused drops its socket (no close frame): training goes on within 1 s
+        a.s.close()
+        a = None
+        t0 = time.time()
+        try:
+            m = next_stats(b, lambda m: m["step"] > s1, 60)
+            dt = time.time() - t0
+            print("training went on %.2f s after the pausing page dropped (a step: %.3f s)"
+                  % (dt, step_s))
+            report(dt < 1.0 + step_s and not m["paused"],
+                   "training goes on within a second of the pausing page dropping",
+                   "step %d after %.2f s (paused %r, a step %.3f s)"
+                   % (m["step"], dt, m["paused"], step_s))
+        except (EOFError, TimeoutError, OSError) as e:
+            report(False, "training goes on within a second of the pausing page dropping",
+                   str(e))
+
+        # a page that paused and closes properly releases it too; one still holding it keeps it
+        c = U.WS(port, token=token)
+        c.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl, 30)
+        c.send_json({"type": "pause", "value": True})
+        b.send_json({"type": "pause", "value": True})
+        next_stats(b, lambda m: m["paused"], 10)
+        c.send_frame(b"\x03\xe8", opcode=8)
+        c.close()
+        m = latest_stats(b, 1.5)
+        report(m["paused"], "a pause held by another open page stays", "%r" % m)
+        b.send_json({"type": "pause", "value": False})
+        m = next_stats(b, lambda m: not m["paused"], 10)
+        m = next_stats(b, lambda m2: m2["step"] > m["step"], 10)
+        report(True, "its resume lets training go on")
+    except (EOFError, TimeoutError, OSError, RuntimeError) as e:
+        report(False, "train --viewer with two pages", str(e))
+    finally:
+        for ws in (a, b):
+            if ws:
+                ws.close()
+        rc = U.stop(p)
+        report(rc == 130, "Ctrl-C stops train --viewer with 130", "rc %r" % rc)
 
 
 def port_in_use(model):

@@ -4,6 +4,7 @@ import base64
 import json
 import math
 import os
+import re
 import socket
 import struct
 import subprocess
@@ -18,6 +19,13 @@ SKIP = 77
 # a model that trains in seconds and renders fast: 4 hash levels of 2^12 entries, a 16^3 grid
 TINY = ["--levels", "4", "--log2-table", "12", "--grid-res", "16", "--batch-samples", "8192",
         "--threads", "2", "--quiet"]
+# train --viewer in the tests: one thread, so a step stays a few milliseconds on a busy machine
+# (two OpenMP threads on two loaded cores took up to a second a step), and the checks
+# that time the trainer (a released pause goes on within a second) time the viewer
+TINY_VIEWER = TINY[:TINY.index("--threads")] + ["--threads", "1", "--quiet"]
+# OpenMP threads that sleep when they wait: spinning ones on a busy two-core machine made a
+# five-frame render --camera-path take minutes (ten times the passive one)
+PASSIVE = dict(os.environ, OMP_WAIT_POLICY="passive")
 
 
 def look_at(eye, target=(0, 0, 0), up=(0, 0, 1)):
@@ -68,7 +76,7 @@ def train_tiny(nerfc, tmp, steps=60):
     data, run = os.path.join(tmp, "data"), os.path.join(tmp, "run")
     make_dataset(data)
     subprocess.run([nerfc, "train", "--data", data, "--out", run, "--steps", str(steps)] + TINY,
-                   check=True, timeout=1200)
+                   check=True, timeout=1200, env=PASSIVE)
     return data, os.path.join(run, "model.nrf")
 
 
@@ -83,7 +91,7 @@ def free_port():
 def start(args, prefix="http://", timeout=60):
     """Starts nerfc with args; returns (process, url) once it printed its address."""
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env=dict(os.environ, OMP_WAIT_POLICY="passive"))
+                         env=PASSIVE)
     t0 = time.time()
     while time.time() - t0 < timeout:
         line = p.stdout.readline()
@@ -146,16 +154,32 @@ def get(port, path, headers=""):
                        % (path, port, headers)).encode())
 
 
+def page_token(port, path="/", headers=""):
+    """The session token the viewer's page carries (its meta nerfc-token), or None."""
+    m = re.search(rb'<meta name="nerfc-token" content="([^"]*)">', get(port, path, headers))
+    return m.group(1).decode() if m else None
+
+
 class WS:
     """A minimal WebSocket client over a raw socket (frames built by hand, so tests can break
     them)."""
 
-    def __init__(self, port, path="/ws", headers="", timeout=20):
+    def __init__(self, port, path="/ws", headers="", timeout=20, token=None, origin=None,
+                 host=None):
+        """token: presented in the URL as the page does; origin: an Origin header; host: the
+        Host header (default 127.0.0.1:port, "" for none)."""
         self.s = socket.create_connection(("127.0.0.1", port), timeout=timeout)
         key = base64.b64encode(os.urandom(16)).decode()
-        self.s.sendall(("GET %s HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nUpgrade: websocket\r\n"
+        if token is not None:
+            path += ("&" if "?" in path else "?") + "token=" + token
+        host = "127.0.0.1:%d" % port if host is None else host
+        if host:
+            headers = "Host: %s\r\n" % host + headers
+        if origin is not None:
+            headers += "Origin: %s\r\n" % origin
+        self.s.sendall(("GET %s HTTP/1.1\r\nUpgrade: websocket\r\n"
                         "Connection: Upgrade\r\nSec-WebSocket-Key: %s\r\n"
-                        "Sec-WebSocket-Version: 13\r\n%s\r\n" % (path, port, key, headers)).encode())
+                        "Sec-WebSocket-Version: 13\r\n%s\r\n" % (path, key, headers)).encode())
         self.buf = b""
         while b"\r\n\r\n" not in self.buf:
             b = self.s.recv(4096)
@@ -298,7 +322,7 @@ def psnr(a, b):
 def render_camera_path(nerfc, model, path_json, out):
     """nerfc render --camera-path; returns the decoded frames."""
     subprocess.run([nerfc, "render", "--model", model, "--camera-path", path_json, "--out", out,
-                    "--threads", "2"], check=True, timeout=600, capture_output=True)
+                    "--threads", "2"], check=True, timeout=600, capture_output=True, env=PASSIVE)
     names = sorted(n for n in os.listdir(out) if n.endswith(".png"))
     frames = []
     for n in names:

@@ -12,7 +12,7 @@
 #include <string.h>
 
 static const char *demo_usage =
-    "usage: nerfc demo [--out DIR] [--time SEC] [--field ngp|vanilla]\n"
+    "usage: nerfc demo [--out DIR] [--time SEC] [--field NAME] [--removal ...]\n"
     "\n"
     "Ray-traces the built-in scene into a Blender-format dataset (OUT/data), trains a field on\n"
     "its training views (OUT/run), prints PSNR/SSIM on the held-out test views and writes the\n"
@@ -203,16 +203,27 @@ int nrf_cmd_demo(int argc, char **argv) {
         {"--out", NRF_OPT_PATH, &out, .meta = "DIR", .help = "output folder (default demo_out)"},
         {"--time", NRF_OPT_DOUBLE, &budget, 5, 1e6, "SEC",
          .help = "training budget in seconds (default 120)"},
-        {"--field", NRF_OPT_CHOICE, arch, .cap = sizeof arch, .meta = "ngp|vanilla",
-         .choices = nrf_cli_field_choices(), .help = "field architecture (default ngp)"},
+        {"--field", NRF_OPT_CHOICE, arch, .cap = sizeof arch, .meta = nrf_cli_field_choices(),
+         .choices = nrf_cli_field_choices(), .help = nrf_cli_field_help("ngp")},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
         {"--model", NRF_OPT_RENAMED,
-         .help = "the field architecture is now --field ngp|vanilla (--model names a model "
-                 "file)"},
+         .help = "the field architecture is now --field NAME (nerfc demo --help lists the "
+                 "names; --model names a model file)"},
     };
     nrf_cmd cmd = NRF_CMD("demo", demo_usage, opts);
     int prc = nrf_opts_parse(&cmd, argc, argv);
     if (prc >= 0) return prc;
+    /* the options of the removal benchmark mean nothing to the plain demo: refused, not ignored */
+    static const char *const removal_only[] = {"--steps",      "--side",       "--views",
+                                               "--test-views", "--depth-loss", "--variants"};
+    for (size_t i = 0; !removal && i < sizeof removal_only / sizeof *removal_only; i++)
+        if (nrf_opts_seen(&cmd, removal_only[i])) {
+            fprintf(stderr,
+                    "nerfc demo: %s is an option of demo --removal (the plain demo trains for "
+                    "--time on its own scene)\n",
+                    removal_only[i]);
+            return 2;
+        }
     if (removal)
         return removal_demo(out, nrf_opts_seen(&cmd, "--time") ? budget : 300.0, steps, arch,
                             threads, side, views, tests, depth_w, only);

@@ -423,7 +423,7 @@ nrf_status nrf_cli_check_scene(const nrf_scene_args *sc, const nrf_model *m, con
 }
 
 static const char *eval_usage =
-    "usage: nerfc eval --model FILE --data DIR [options]\n"
+    "usage: nerfc eval (--model FILE | --baked DIR) --data DIR [options]\n"
     "\n"
     "Renders every view of a split and reports PSNR and SSIM against the ground truth,\n"
     "composited on the evaluation background (white by default, as the NeRF protocol).\n"
@@ -441,7 +441,7 @@ int nrf_cmd_eval(int argc, char **argv) {
     nrf_scene_args sc;
     nrf_scene_args_init(&sc);
     nrf_opt opts[] = {
-        {"--model", NRF_OPT_PATH, &ea.model, .help = "model file (required)"},
+        {"--model", NRF_OPT_PATH, &ea.model, .help = "model file (required, unless --baked)"},
         {"--baked", NRF_OPT_PATH, &baked,
          .help = "a baked asset (nerfc export baked: its folder or baked.nrf) instead\n"
                  "of --model"},
@@ -484,7 +484,7 @@ int nrf_cmd_eval(int argc, char **argv) {
     char bpath[4096];
     if (nrf_cli_model_or_baked("eval", &ea.model, baked, bpath, sizeof bpath)) return 2;
     if (!ea.model || !ea.data) {
-        fprintf(stderr, "nerfc eval: --model FILE and --data DIR are required\n");
+        fprintf(stderr, "nerfc eval: --model FILE (or --baked DIR) and --data DIR are required\n");
         return 2;
     }
     ea.scene = &sc;

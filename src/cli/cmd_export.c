@@ -38,7 +38,8 @@ static const char *baked_usage =
     "point holding density, diffuse colour and features in 8 bits, and the tiny view MLP.\n"
     "nerfc render --baked DIR and nerfc eval --baked DIR render it on the CPU;\n"
     "DIR/index.html renders it in a browser (WebGL2) when the folder is served over HTTP,\n"
-    "e.g. python3 -m http.server -d DIR (docs/baked.md).\n"
+    "e.g. python3 -m http.server -d DIR (docs/baked.md). A forward-facing model trained with\n"
+    "NDC rays (LLFF's default) does not bake: train it with --no-ndc.\n"
     "\n";
 
 static const char *cameras_usage =
@@ -298,7 +299,8 @@ static int export_baked(int argc, char **argv) {
     int threads = 0;
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file trained with --bakeable (required)"},
-        {"--out", NRF_OPT_PATH, &out, .help = "output folder (required)"},
+        {"--out", NRF_OPT_PATH, &out, .meta = "DIR",
+         .help = "output folder, made if missing: DIR/baked.nrf and DIR/index.html\n(required)"},
         {"--res", NRF_OPT_INT, &bo.res, 8, NRF_BAKED_MAX_RES, .multiple = 8,
          .help = "lattice cells per side, a multiple of 8 (default 640)"},
         {"--step", NRF_OPT_FLOAT, &bo.step, 0.05, 8, "CELLS",

@@ -21,7 +21,8 @@
 #include <unistd.h>
 
 static const char *render_usage =
-    "usage: nerfc render --model FILE CAMERAS (--out DIR | --video FILE) [options]\n"
+    "usage: nerfc render (--model FILE | --baked DIR) CAMERAS (--out DIR | --video FILE) "
+    "[options]\n"
     "\n"
     "Renders a dataset's cameras or a camera path to OUT/NNNN.png and/or a video.\n"
     "\n";
@@ -72,7 +73,7 @@ int nrf_cmd_render(int argc, char **argv) {
     nrf_scene_args sc;
     nrf_scene_args_init(&sc);
     nrf_opt opts[] = {
-        {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
+        {"--model", NRF_OPT_PATH, &model, .help = "model file (required, unless --baked)"},
         {"--baked", NRF_OPT_PATH, &baked,
          .help = "a baked asset (nerfc export baked: its folder or baked.nrf) instead\n"
                  "of --model, rendered by the baked CPU renderer"},
@@ -158,7 +159,7 @@ int nrf_cmd_render(int argc, char **argv) {
     if (nrf_cli_model_or_baked("render", &model, baked, bpath, sizeof bpath)) return 2;
     const char *err = NULL;
     if (!model)
-        err = "needs --model FILE";
+        err = "needs --model FILE (or --baked DIR)";
     else if (!out && !video)
         err = "needs --out DIR (or --video FILE)";
     else if (!data && n_paths == 0)

@@ -461,10 +461,8 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "run folder (default: runs/latest); an existing OUT/model.nrf is\n"
                  "replaced only with --force"},
         {"--force", NRF_OPT_FLAG, &ta.force, .help = "replace an existing OUT/model.nrf"},
-        {"--field", NRF_OPT_CHOICE, c->arch, .cap = sizeof c->arch, .meta = "ngp|vanilla",
-         .choices = nrf_cli_field_choices(),
-         .help = "field architecture (default ngp: hash grid + occupancy marching;\n"
-                 "vanilla: the 2020 paper's MLP with hierarchical sampling)"},
+        {"--field", NRF_OPT_CHOICE, c->arch, .cap = sizeof c->arch, .meta = nrf_cli_field_choices(),
+         .choices = nrf_cli_field_choices(), .help = nrf_cli_field_help("ngp")},
         {"--steps", NRF_OPT_I64, &c->steps, 1, 100000000,
          .help = "optimisation steps (without --steps or --time: a budget of 300 s\n"
                  "for ngp, 1800 s for vanilla)"},
@@ -595,8 +593,9 @@ int nrf_cmd_train(int argc, char **argv) {
          .help = "where the computed inpaintings are cached (default OUT/inpaint);\n"
                  "runs on the same data may share it"},
         {"--model", NRF_OPT_RENAMED,
-         .help = "the field architecture is now --field ngp|vanilla (--model names a model "
-                 "file, as in eval and render; --resume RUN continues a run)"},
+         .help = "the field architecture is now --field NAME (nerfc train --help lists the "
+                 "names; --model names a model file, as in eval and render; --resume RUN "
+                 "continues a run)"},
         {"--width", NRF_OPT_RENAMED,
          .help = "the MLP width is now --mlp-width N (--width is an image width, as in render)"},
         {"--depth", NRF_OPT_RENAMED,

@@ -13,7 +13,7 @@
 #include <time.h>
 
 static const char *view_usage =
-    "usage: nerfc view --model FILE [--port 7007] [--host 127.0.0.1] [options]\n"
+    "usage: nerfc view (--model FILE | --baked DIR) [--port 7007] [--host 127.0.0.1] [options]\n"
     "\n"
     "Serves the interactive viewer: open the printed address in a browser (orbit, pan, zoom\n"
     "and fly through the model, RGB, depth and opacity, the training cameras, camera paths\n"
@@ -50,7 +50,7 @@ int nrf_cmd_view(int argc, char **argv) {
     nrf_viewer_opts vo;
     nrf_viewer_opts_default(&vo);
     nrf_opt opts[] = {
-        {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
+        {"--model", NRF_OPT_PATH, &model, .help = "model file (required, unless --baked)"},
         {"--baked", NRF_OPT_PATH, &baked,
          .help = "a baked asset (nerfc export baked) instead of --model: frames from\n"
                  "the baked CPU renderer (its WebGL page is the asset's index.html)"},
@@ -70,7 +70,7 @@ int nrf_cmd_view(int argc, char **argv) {
     if (prc >= 0) return prc;
     if (nrf_cli_model_or_baked("view", &model, baked, bpath, sizeof bpath)) return 2;
     if (!model) {
-        fprintf(stderr, "nerfc view: needs --model FILE (see nerfc view --help)\n");
+        fprintf(stderr, "nerfc view: needs --model FILE (or --baked DIR; see nerfc view --help)\n");
         return 2;
     }
     if (threads > 0) omp_set_num_threads(threads);

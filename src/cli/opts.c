@@ -1,5 +1,6 @@
 #include "cli/opts.h"
 
+#include "core/dist.h"
 #include "core/fs.h"
 #include "scene/dataset.h"
 
@@ -11,7 +12,8 @@
 #include <string.h>
 
 int nrf_cli_error(const char *cmd) {
-    fprintf(stderr, "nerfc %s: %s\n", cmd, nrf_last_error());
+    /* a failure rank 0 has already reported for the whole job (core/dist.h) */
+    if (!nrf_dist_quiet()) fprintf(stderr, "nerfc %s: %s\n", cmd, nrf_last_error());
     return 1;
 }
 
@@ -276,6 +278,40 @@ const char *nrf_cli_field_choices(void) {
             snprintf(list + n, sizeof list - n, "%s%s", i ? "|" : "", nrf_model_arch_at(i)->name);
         }
     return list;
+}
+
+/* Appends "\n" and text (its own line breaks as spaces) to out[cap], wrapped at `width`. */
+static size_t append_wrapped(char *out, size_t n, size_t cap, const char *text, size_t width) {
+    size_t col = width; /* start with a line break */
+    for (const char *p = text; *p && n + 2 < cap;) {
+        while (*p == ' ' || *p == '\n') p++;
+        size_t w = strcspn(p, " \n");
+        if (!w) break;
+        if (col + 1 + w > width) {
+            out[n++] = '\n';
+            col = 0;
+        } else {
+            out[n++] = ' ';
+            col++;
+        }
+        for (size_t i = 0; i < w && n + 1 < cap; i++) out[n++] = p[i];
+        col += w;
+        p += w;
+    }
+    out[n] = 0;
+    return n;
+}
+
+const char *nrf_cli_field_help(const char *dflt) {
+    static char text[2048];
+    size_t n = (size_t)snprintf(text, sizeof text, "field architecture (default %s):", dflt);
+    for (int i = 0; i < nrf_model_arch_count() && n + 1 < sizeof text; i++) {
+        const nrf_model_ops *a = nrf_model_arch_at(i);
+        char line[512];
+        snprintf(line, sizeof line, "%s: %s", a->name, a->summary ? a->summary : "");
+        n = append_wrapped(text, n, sizeof text, line, 72);
+    }
+    return text;
 }
 
 /* --- scene options ----------------------------------------------------------------------- */

@@ -72,14 +72,19 @@ int nrf_opts_parse(nrf_cmd *c, int argc, char **argv);
 void nrf_opts_help(const nrf_cmd *c, FILE *f);
 /* Whether the option `name` was given. */
 int nrf_opts_seen(const nrf_cmd *c, const char *name);
-/* Prints "nerfc CMD: <the last error>" and returns 1. */
+/* Prints "nerfc CMD: <the last error>" (nothing when rank 0 has already said it for the job:
+ * nrf_dist_quiet) and returns 1. */
 int nrf_cli_error(const char *cmd);
 
 /* Train, eval and render read the same --split values, checked here. */
 #define NRF_SPLITS "train|val|test|all"
 
-/* The --field values: the registered architectures, "ngp|vanilla" (model/registry.c). */
+/* The --field values: the registered architectures, "ngp|vanilla|nerfacto"
+ * (model/registry.c); also the option's meta in --help. */
 const char *nrf_cli_field_choices(void);
+/* --field's help text: "field architecture (default DFLT):", then one line per registered
+ * architecture, its name and summary. Static storage, rewritten by each call. */
+const char *nrf_cli_field_help(const char *dflt);
 
 /* --background: white|black|random (train), white|black (eval, render). */
 nrf_status nrf_opt_background(const char *opt, const char *val, void *dst);

@@ -36,11 +36,23 @@ static nrf_status append(nrf_dataset *a, nrf_dataset *b) {
             a->mask = mask;
         }
     }
-    if (!cams || !off || !px || ((a->mask || b->mask) && !mask))
+    /* the views' names (eval names its worst views), b's moved over */
+    char **names = NULL;
+    if (a->names || b->names) {
+        names = realloc(a->names, sizeof *names * (size_t)n);
+        if (names) {
+            if (!a->names) memset(names, 0, sizeof *names * (size_t)a->n);
+            memset(names + a->n, 0, sizeof *names * (size_t)b->n);
+            a->names = names;
+        }
+    }
+    if (!cams || !off || !px || ((a->mask || b->mask) && !mask) ||
+        ((a->names || b->names) && !names))
         return nrf_fail(NRF_ERR_NOMEM, "out of memory joining the splits (%zu pixels)", pix);
     memcpy(a->cams + a->n, b->cams, sizeof *cams * (size_t)b->n);
     for (int k = 0; k < b->n; k++) a->offset[a->n + k] = b->offset[k] + 4 * a->n_pixels;
     memcpy(a->pixels + 4 * a->n_pixels, b->pixels, 4 * b->n_pixels);
+    for (int k = 0; b->names && k < b->n; k++) a->names[a->n + k] = b->names[k], b->names[k] = NULL;
     a->has_alpha |= b->has_alpha;
     a->n = n;
     a->n_pixels = pix;

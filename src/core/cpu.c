@@ -51,11 +51,6 @@ const char *nrf_simd_name(nrf_simd_level l) {
     return "?";
 }
 
-int nrf_cpu_has_avx512bf16(void) {
-    __builtin_cpu_init();
-    return __builtin_cpu_supports("avx512bf16");
-}
-
 const char *nrf_cpu_model(void) {
     static char model[256];
     if (model[0]) return model;

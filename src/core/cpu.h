@@ -10,7 +10,6 @@ nrf_simd_level nrf_cpu_simd(void);
 /* Override for tests; pass -1 to restore detection. */
 void nrf_cpu_force_simd(int level);
 const char *nrf_simd_name(nrf_simd_level l);
-int nrf_cpu_has_avx512bf16(void);
 const char *nrf_cpu_model(void);
 
 #endif

@@ -106,7 +106,9 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
         return nrf_fail(NRF_ERR_ARG, "the model has no bake-friendly colour head: train it with "
                                      "--bakeable");
     if (m->cfg.ndc)
-        return nrf_fail(NRF_ERR_ARG, "baking a forward-facing (NDC) model is not supported");
+        return nrf_fail(
+            NRF_ERR_ARG,
+            "baking a forward-facing (NDC) model is not supported (train it with --no-ndc)");
     int R = o->res, contract = m->cfg.contract != 0;
     memset(out, 0, sizeof *out);
     out->contract = contract;

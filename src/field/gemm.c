@@ -1,6 +1,6 @@
 /* GEMM driver: blocking, packing, threading and run-time dispatch. The micro-kernels live in
- * gemm_avx512.c, gemm_avx2.c and gemm_bf16.c (one register-blocked tile each, see
- * gemm_kernels.h); the portable C kernel below is the fallback.
+ * gemm_avx512.c and gemm_avx2.c (one register-blocked tile each, see gemm_kernels.h); the
+ * portable C kernel below is the fallback.
  *
  * Design (BLIS-like, shaped for the MLP: K and N of a few hundred, M = batch up to 64k):
  *  - op(B) is packed into panels of kc x NR (NR = 64 floats for AVX-512); op(A) is read in
@@ -117,9 +117,9 @@ static const nrf_gemm_arch arch_scalar = {
 
 /* ---------------------------------------------------------------- buffers ------------ */
 
-/* Slot 0: packed B (shared by the team on the small-B path: the calling thread's), slot 1:
- * packed A (bf16 only), slot 2: the calling thread's partial sums (large-B chunk mode). */
-enum { TL_B = 0, TL_A = 1, TL_P = 2, TL_SLOTS = 3 };
+/* Slot 0: packed B (shared by the team on the small-B path: the calling thread's), slot 1: the
+ * calling thread's partial sums (large-B chunk mode). */
+enum { TL_B = 0, TL_P = 1, TL_SLOTS = 2 };
 static _Thread_local nrf_scratch tl_buf[TL_SLOTS];
 
 /* The calling thread's scratch slot, at least n floats (contents undefined); NULL on OOM. */
@@ -274,9 +274,6 @@ static void small_b_body(gemm_ctx *g, int tid, int nth) {
         ar->pack(g->tb, g->B, g->ldb, k0, kc, j0, nc, NR,
                  g->bp + (size_t)k0 * g->npan * NR + (size_t)p * kc * NR);
     }
-    float *ap = NULL;
-    size_t aps = nrf_gemm_apanel_floats(g->kcb, MR);
-    if (ar->pack_a) ap = tl_get(TL_A, aps * ((g->mc + MR - 1) / MR));
     g->sched[tid].next = block_lo(g, tid, nth);
     if (nth > 1) {
 #pragma omp barrier
@@ -285,24 +282,16 @@ static void small_b_body(gemm_ctx *g, int tid, int nth) {
     int mb = next_block(g, tid, nth, &victim);
     while (mb < g->nmb) {
         int i0 = mb * g->mc, mc = g->M - i0 < g->mc ? g->M - i0 : g->mc;
-        if (ar->pack_a && !ap) { /* no buffer: this block the slow way */
-            region_plain(g, i0, i0 + mc, 0, g->N);
-            mb = next_block(g, tid, nth, &victim);
-            continue;
-        }
         for (int b = 0; b < g->nkb; b++) {
             int kc, k0 = kblock(g, b, &kc);
             float be = b == 0 ? g->beta : 1.0f;
             const float *bpb = g->bp + (size_t)k0 * g->npan * NR;
-            if (ap) ar->pack_a(g->ta, g->A, g->lda, i0, mc, k0, kc, ap);
             for (int p = 0; p < g->npan; p++) {
                 int j0 = p * NR, nr = g->N - j0 < NR ? g->N - j0 : NR;
                 const float *bpp = bpb + (size_t)p * kc * NR;
                 for (int ir = 0; ir < mc; ir += MR) {
                     int i = i0 + ir;
-                    const float *a = ap ? ap + nrf_gemm_apanel_floats(kc, MR) * (size_t)(ir / MR)
-                                        : a_at(g, i, k0);
-                    g->kern(kc, a, g->lda, bpp, g->C + (size_t)i * g->ldc + j0, g->ldc,
+                    g->kern(kc, a_at(g, i, k0), g->lda, bpp, g->C + (size_t)i * g->ldc + j0, g->ldc,
                             mc - ir < MR ? mc - ir : MR, nr, g->alpha, be);
                 }
             }
@@ -320,10 +309,7 @@ static int large_b_region(gemm_ctx *g, int m0, int m1, int n0, int n1, int kb0, 
     const int NR = ar->nr, MR = ar->mr;
     int ncmax = n1 - n0 < ar->nc ? n1 - n0 : ar->nc;
     float *bp = tl_get(TL_B, (size_t)g->kcb * ((ncmax + NR - 1) / NR) * NR);
-    float *ap = NULL;
-    if (ar->pack_a)
-        ap = tl_get(TL_A, nrf_gemm_apanel_floats(g->kcb, MR) * ((ar->mc + MR - 1) / MR));
-    if (!bp || (ar->pack_a && !ap)) return 0;
+    if (!bp) return 0;
     for (int jc = n0; jc < n1; jc += ar->nc) {
         int nc = n1 - jc < ar->nc ? n1 - jc : ar->nc;
         int npan = (nc + NR - 1) / NR;
@@ -352,16 +338,13 @@ static int large_b_region(gemm_ctx *g, int m0, int m1, int n0, int n1, int kb0, 
             int per = (int)(lines / (size_t)tiles) + 1;
             for (int ic = m0; ic < m1; ic += ar->mc) {
                 int mc = m1 - ic < ar->mc ? m1 - ic : ar->mc;
-                if (ap) ar->pack_a(g->ta, g->A, g->lda, ic, mc, k0, kc, ap);
                 for (int p = 0; p < npan; p++) {
                     int j0 = jc + p * NR, nr = jc + nc - j0 < NR ? jc + nc - j0 : NR;
                     const float *bpp = bp + (size_t)p * kc * NR;
                     for (int ir = 0; ir < mc; ir += MR) {
                         int i = ic + ir;
-                        const float *a =
-                            ap ? ap + nrf_gemm_apanel_floats(kc, MR) * (size_t)(ir / MR)
-                               : a_at(g, i, k0);
-                        g->kern(kc, a, g->lda, bpp, out + (size_t)(i - m0) * ldo + (j0 - n0), ldo,
+                        g->kern(kc, a_at(g, i, k0), g->lda, bpp,
+                                out + (size_t)(i - m0) * ldo + (j0 - n0), ldo,
                                 mc - ir < MR ? mc - ir : MR, nr, alpha, be);
                         if (lines) {
                             pf_step(&pb, per);
@@ -540,10 +523,6 @@ static void gemm_run(const nrf_gemm_arch *ar, int transA, int transB, int M, int
     /* K blocking: a function of K (and the kernel level) only. */
     g.nkb = (K + ar->kc_max - 1) / ar->kc_max;
     g.kcb = (K + g.nkb - 1) / g.nkb;
-    if (ar->kpair && (g.kcb & 1)) {
-        g.kcb++;
-        g.nkb = (K + g.kcb - 1) / g.kcb;
-    }
 
     int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
     if (nt > NRF_GEMM_MAX_THREADS) nt = NRF_GEMM_MAX_THREADS;
@@ -623,17 +602,4 @@ static const nrf_gemm_arch *pick_arch(void) {
 void nrf_sgemm(int transA, int transB, int M, int N, int K, float alpha, const float *A, int lda,
                const float *B, int ldb, float beta, float *C, int ldc) {
     gemm_run(pick_arch(), transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
-}
-
-int nrf_sgemm_bf16_available(void) {
-    return nrf_cpu_simd() >= NRF_SIMD_AVX512 && nrf_cpu_has_avx512bf16();
-}
-
-void nrf_sgemm_bf16(int transA, int transB, int M, int N, int K, float alpha, const float *A,
-                    int lda, const float *B, int ldb, float beta, float *C, int ldc) {
-    if (!nrf_sgemm_bf16_available()) {
-        nrf_sgemm(transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
-        return;
-    }
-    gemm_run(nrf_gemm_arch_bf16(), transA, transB, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
 }

@@ -31,17 +31,6 @@ void nrf_sgemm(int transA, int transB, int M, int N, int K, float alpha, const f
 void nrf_sgemm_ref(int transA, int transB, int M, int N, int K, float alpha, const float *A,
                    int lda, const float *B, int ldb, float beta, float *C, int ldc);
 
-/* Same contract as nrf_sgemm, but A and B are rounded to bfloat16 (round to nearest even) and
- * multiplied with AVX512_BF16 dot products, accumulating in fp32: ~1.5x the fp32 speed for
- * the 256-wide layers. Each product carries up to ~2^-8 relative error, so results differ
- * from fp32 by ~2e-3 of max|C| (uniform random data, K = 256). Falls back to nrf_sgemm where
- * the CPU (or NRF_SIMD) lacks AVX-512 BF16. Deterministic like nrf_sgemm. */
-void nrf_sgemm_bf16(int transA, int transB, int M, int N, int K, float alpha, const float *A,
-                    int lda, const float *B, int ldb, float beta, float *C, int ldc);
-
-/* Whether nrf_sgemm_bf16 uses bf16 arithmetic on this CPU (else it is nrf_sgemm). */
-int nrf_sgemm_bf16_available(void);
-
 /* Frees the calling thread's packing buffers (optional; they are otherwise kept for reuse). */
 void nrf_sgemm_release_buffers(void);
 

@@ -17,16 +17,9 @@ typedef void (*nrf_gemm_kern_fn)(int kc, const float *a, ptrdiff_t lda, const fl
                                  ptrdiff_t ldc, int mr, int nr, float alpha, float beta);
 
 /* Packs rows k0..k0+kc of op(B), columns n0..n0+nc, into ceil(nc/nr) panels of kc x nr
- * (panel p at out + p * kc * nr), zero-padding the last panel. (bf16 packs pairs of k and
- * fills only the first half of each panel's space.) */
+ * (panel p at out + p * kc * nr), zero-padding the last panel. */
 typedef void (*nrf_gemm_pack_fn)(int transB, const float *B, ptrdiff_t ldb, int k0, int kc, int n0,
                                  int nc, int nr, float *out);
-
-/* Packs op(A) rows i0..i0+mc, k0..k0+kc into micro-panels of mr rows, panel q at
- * out + q * nrf_gemm_apanel_floats(kc, mr); rows past mc are zero. Only for archs whose
- * kernels read packed A (bf16), which then ignore the kernel's lda. */
-typedef void (*nrf_gemm_packa_fn)(int transA, const float *A, ptrdiff_t lda, int i0, int mc, int k0,
-                                  int kc, float *out);
 
 /* Narrow-C kernels (N <= NRF_GEMM_NARROW_N), where a 64-wide tile would be mostly padding.
  * dot: op(A) = A; C[i][j] (i < rows) from dot products of A rows with bt rows (bt = op(B)^T,
@@ -46,22 +39,14 @@ typedef struct {
     int mr, nr; /* tile */
     int kc_max; /* reduction block (B panel kc x nr should sit in L1) */
     int mc, nc; /* cache blocks (multiples of mr / nr) */
-    int kpair;  /* K blocks must be even (bf16 pairs) */
     nrf_gemm_kern_fn kern_n, kern_t;
     nrf_gemm_pack_fn pack;
-    nrf_gemm_packa_fn pack_a; /* NULL: kernels read op(A) in place */
-    nrf_gemm_dot_fn dot;      /* optional narrow-C paths */
+    nrf_gemm_dot_fn dot; /* optional narrow-C paths */
     nrf_gemm_mvec_fn mvec;
 } nrf_gemm_arch;
 
-/* Size (in 4-byte units) of one packed-A micro-panel: bf16 pairs, ceil(kc / 2) x mr. */
-static inline size_t nrf_gemm_apanel_floats(int kc, int mr) {
-    return (size_t)((kc + 1) / 2) * mr;
-}
-
 const nrf_gemm_arch *nrf_gemm_arch_avx512(void);
 const nrf_gemm_arch *nrf_gemm_arch_avx2(void);
-const nrf_gemm_arch *nrf_gemm_arch_bf16(void);
 
 /* Generic packing (portable C), usable by any arch with 4-byte elements. */
 void nrf_gemm_pack_generic(int transB, const float *B, ptrdiff_t ldb, int k0, int kc, int n0,

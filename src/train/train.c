@@ -5,6 +5,7 @@
 #include "core/log.h"
 #include "core/mem.h"
 #include "train/adam.h"
+#include "train/agree.h"
 #include "train/cameras.h"
 #include "train/removal.h"
 
@@ -240,6 +241,8 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     /* a job of several ranks: each draws its share of every batch, rank 0 writes */
     int rank = nrf_dist_rank(), N = nrf_dist_size();
     if (N > 1024) return nrf_fail(NRF_ERR_LIMIT, "%d ranks: at most 1024", N);
+    /* every rank holds the same configuration, views and starting model (one line otherwise) */
+    NRF_TRY(nrf_train_agree(m, ds));
     NRF_TRY(nrf_path_join(model_path, sizeof model_path, job->out_dir, "model.nrf"));
     NRF_TRY(nrf_path_join(metrics_path, sizeof metrics_path, job->out_dir, "metrics.jsonl"));
     FILE *mf = NULL;

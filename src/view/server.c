@@ -5,6 +5,7 @@
 #include "model/view.h"
 #include "scene/frame.h"
 
+#include <arpa/inet.h>
 #include <civetweb.h>
 #include <cjson/cJSON.h>
 #include <errno.h>
@@ -16,6 +17,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -44,6 +46,8 @@ typedef struct {
     cam_req still;
     int still_pending, still_png;
     long still_id;
+    int max_res; /* long side of this page's refined frames */
+    int pausing; /* this page asked for the pause that holds training */
 } session;
 
 struct nrf_viewer {
@@ -62,13 +66,19 @@ struct nrf_viewer {
     session s[NRF_VIEWER_MAX_CLIENTS];
     int n_clients, rr;
     uint64_t gen;
-    char token[33];
-    int need_token, loopback;
+    char token[33];      /* this process's secret: in the page it serves, asked of every socket */
+    int need_token;      /* not loopback: every request needs the token (the page's too) */
+    int any_host;        /* a wildcard --host: any Host name reaches it (the token guards it all) */
+    char host[260];      /* the --host given, as a Host header names it ([v6] in brackets) */
+    unsigned char *page; /* index.html with the token in it */
+    size_t page_n;
     float frame[12], near, far;
     char *hello; /* the static part of the hello message (a JSON object body) */
     /* training */
     volatile int *stop;
     int paused, done, has_prog;
+    int stats_due; /* pause or share changed: every page hears it now */
+    int resumed;   /* a pause ended: the next step is sent at once (training went on) */
     double share;
     nrf_train_progress prog;
     float hist[HIST_CAP][4]; /* step, loss, psnr, elapsed */
@@ -110,9 +120,20 @@ static void add_floats(char **p, size_t *left, const float *v, int n) {
     if (k > 0 && (size_t)k < *left) *p += k, *left -= (size_t)k;
 }
 
-static int is_loopback(const char *host) {
-    return !strcmp(host, "localhost") || !strncmp(host, "127.", 4) || !strcmp(host, "::1") ||
-           !strcmp(host, "[::1]");
+/* --host names this machine's loopback (127.0.0.0/8, ::1 or localhost): only this machine reaches
+ * the server, so the page is served without the token in the address (the page carries it). */
+static int binds_loopback(const char *host) {
+    char name[256];
+    size_t n = strlen(host);
+    if (n >= sizeof name) return 0;
+    memcpy(name, host, n + 1);
+    if (n > 2 && name[0] == '[' && name[n - 1] == ']')
+        memmove(name, name + 1, n - 2), name[n - 2] = 0;
+    struct in_addr a4;
+    struct in6_addr a6;
+    if (inet_pton(AF_INET, name, &a4) == 1) return (ntohl(a4.s_addr) >> 24) == 127;
+    if (inet_pton(AF_INET6, name, &a6) == 1) return IN6_IS_ADDR_LOOPBACK(&a6);
+    return !strcasecmp(name, "localhost");
 }
 
 static int random_token(char out[33]) {
@@ -301,7 +322,7 @@ typedef struct {
     uint64_t gen, seq;
     int kind; /* 0 moving/low frame, 1 full frame (interruptible), 2 still */
     cam_req r;
-    int png;
+    int png, max_res;
     long id;
 } job;
 
@@ -316,6 +337,7 @@ static int pick_job(nrf_viewer *v, double now, job *j) {
         j->seq = s->seq;
         j->png = 0;
         j->id = 0;
+        j->max_res = s->max_res;
         if (s->still_pending) {
             j->kind = 2;
             j->r = s->still;
@@ -359,7 +381,7 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
         v->want = 1;
     }
     double rps = v->rps;
-    int max_res = v->o.max_res;
+    int max_res = j->max_res;
     float near = v->near, far = v->far;
     pthread_mutex_unlock(&v->mu);
 
@@ -456,7 +478,8 @@ static void *worker_main(void *arg) {
     pthread_mutex_lock(&v->mu);
     while (!v->quit) {
         double now = nrf_now();
-        if (v->training && v->n_clients > 0 && now - last_stats > 0.5) {
+        if (v->training && v->n_clients > 0 && (now - last_stats > 0.5 || v->stats_due)) {
+            v->stats_due = 0;
             char buf[1024];
             int n = stats_json(v, buf, sizeof buf);
             for (int k = 0; k < NRF_VIEWER_MAX_CLIENTS && n > 0; k++)
@@ -485,6 +508,7 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
     pthread_mutex_lock(&v->mu);
     v->prog = *p;
     v->has_prog = 1;
+    if (v->resumed) v->stats_due = 1, v->resumed = 0;
     if (t0 - v->hist_last >= v->hist_every) {
         if (v->hn == HIST_CAP) { /* keep every other point, and push half as often */
             for (int i = 0; i < HIST_CAP / 2; i++) memcpy(v->hist[i], v->hist[2 * i], 16);
@@ -530,6 +554,7 @@ double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_pro
         pthread_cond_broadcast(&v->cv);
         while (v->paused && !v->quit && !(v->stop && *v->stop)) wait_ms(v, 50);
         paused = nrf_now() - tp;
+        v->resumed = 1;
         v->gate_t0 += paused; /* the pause is not the renderer's time */
         v->gate_open = 0;
         while (v->in_band && !v->quit) wait_ms(v, 2);
@@ -570,6 +595,7 @@ void nrf_viewer_training_done(nrf_viewer *v) {
     pthread_mutex_lock(&v->mu);
     v->done = 1;
     v->paused = 0;
+    for (int k = 0; k < NRF_VIEWER_MAX_CLIENTS; k++) v->s[k].pausing = 0;
     v->gate_open = 0;
     pthread_cond_broadcast(&v->cv);
     double span = v->gate_last - v->gate_t0;
@@ -588,23 +614,41 @@ static nrf_viewer *viewer_of(const struct mg_connection *c) {
     return mg_get_user_data(mg_get_context(c));
 }
 
-/* The Host header names this machine's loopback (a page of another site that resolves its own
- * name to 127.0.0.1 is refused: DNS rebinding). */
-static int host_ok(const char *h) {
+/* The Host header names this server exactly: localhost, 127.0.0.1, [::1] or the --host given,
+ * with the port it listens on (no port: HTTP's 80). A page of another site that resolves its own
+ * name to 127.0.0.1 sends its own name (DNS rebinding), and so does one that only begins like an
+ * address (127.0.0.1.attacker.example). Behind a wildcard --host any name may reach the machine:
+ * there the token guards every request. */
+static int host_ok(const nrf_viewer *v, const char *h, int port) {
+    if (v->any_host) return 1;
     if (!h) return 0;
-    char name[256];
+    char name[264];
     size_t n = strlen(h);
     if (n == 0 || n >= sizeof name) return 0;
     memcpy(name, h, n + 1);
-    if (name[0] == '[') {
-        char *e = strchr(name, ']');
-        if (!e) return 0;
-        e[1] = 0;
-    } else {
-        char *c = strchr(name, ':');
-        if (c) *c = 0;
+    char *c = name[0] == '[' ? strchr(name, ']') : name;
+    if (!c) return 0;
+    c = strchr(c, ':');
+    long got = 80;
+    if (c) {
+        char *end;
+        *c = 0;
+        if (c[1] < '0' || c[1] > '9') return 0;
+        got = strtol(c + 1, &end, 10);
+        if (*end) return 0;
     }
-    return is_loopback(name);
+    if (got != port) return 0;
+    return !strcasecmp(name, "localhost") || !strcmp(name, "127.0.0.1") || !strcmp(name, "[::1]") ||
+           !strcasecmp(name, v->host);
+}
+
+/* A browser names the page that opens a WebSocket in Origin, and no page can forge it: only a
+ * page served from the Host just checked (this server's own) may connect. A client that sends no
+ * Origin is no browser, and still needs the token. */
+static int origin_ok(struct mg_connection *c) {
+    const char *o = mg_get_header(c, "Origin"), *h = mg_get_header(c, "Host");
+    if (!o) return 1;
+    return h && !strncmp(o, "http://", 7) && !strcasecmp(o + 7, h);
 }
 
 static int token_ok(struct mg_connection *c, const nrf_viewer *v) {
@@ -635,8 +679,8 @@ static void send_error(struct mg_connection *c, int code, const char *text) {
 
 static int begin_request(struct mg_connection *c) {
     nrf_viewer *v = viewer_of(c);
-    if (v->loopback && !host_ok(mg_get_header(c, "Host"))) {
-        send_error(c, 403, "Forbidden: the Host header must name 127.0.0.1");
+    if (!host_ok(v, mg_get_header(c, "Host"), mg_get_request_info(c)->server_port)) {
+        send_error(c, 403, "Forbidden: the Host header must name this server and its port");
         return 403;
     }
     if (v->need_token && !token_ok(c, v)) {
@@ -668,6 +712,11 @@ static int http_handler(struct mg_connection *c, void *data) {
         send_error(c, 404, "Not Found");
         return 404;
     }
+    /* only GET and HEAD of the embedded files: nothing over HTTP changes any state, which only
+     * the WebSocket (with the token) can */
+    const unsigned char *body = a->data;
+    size_t size = a->size;
+    if (!strcmp(a->path, "/index.html") && v->page) body = v->page, size = v->page_n;
     char cookie[128] = "";
     if (v->need_token)
         snprintf(cookie, sizeof cookie,
@@ -679,8 +728,8 @@ static int http_handler(struct mg_connection *c, void *data) {
               "Content-Security-Policy: default-src 'self'; img-src 'self' blob: data:; "
               "connect-src 'self'; style-src 'self'; script-src 'self'\r\n%s"
               "Connection: close\r\n\r\n",
-              a->mime, a->size, cookie);
-    if (!head) mg_write(c, a->data, a->size);
+              a->mime, size, cookie);
+    if (!head) mg_write(c, body, size);
     return 200;
 }
 
@@ -689,8 +738,10 @@ static int http_handler(struct mg_connection *c, void *data) {
 static int ws_connect(const struct mg_connection *cc, void *data) {
     nrf_viewer *v = data;
     struct mg_connection *c = (struct mg_connection *)cc;
-    if (v->need_token && !token_ok(c, v)) {
-        send_error(c, 403, "Forbidden: open the address nerfc printed (with its token)");
+    /* on loopback too: any page of the browser may try ws://127.0.0.1:7007/ws, but only the
+     * viewer's own page can read the token (it is in that page) */
+    if (!token_ok(c, v) || !origin_ok(c)) {
+        send_error(c, 403, "Forbidden: only the page nerfc serves may connect (open its address)");
         return 1;
     }
     pthread_mutex_lock(&v->mu);
@@ -703,6 +754,7 @@ static int ws_connect(const struct mg_connection *cc, void *data) {
         s->used = 1;
         s->conn = c;
         s->gen = ++v->gen;
+        s->max_res = v->o.max_res;
         v->n_clients++;
         mg_set_user_connection_data(c, s);
     }
@@ -797,6 +849,13 @@ static int parse_camera(const cJSON *o, cam_req *r) {
     return 1;
 }
 
+/* Some connected page holds the pause (mu held). */
+static int any_pausing(const nrf_viewer *v) {
+    for (int k = 0; k < NRF_VIEWER_MAX_CLIENTS; k++)
+        if (v->s[k].used && v->s[k].pausing) return 1;
+    return 0;
+}
+
 /* One message from a page. Returns 0 to close the connection (malformed). */
 static int handle_message(nrf_viewer *v, session *s, const char *text) {
     cJSON *o = cJSON_Parse(text);
@@ -823,18 +882,24 @@ static int handle_message(nrf_viewer *v, session *s, const char *text) {
             s->still = r, s->still_pending = 1, s->still_id = (long)x,
             s->still_png = f && !strcmp(f->valuestring, "png");
     } else if (!strcmp(type, "pause")) {
+        /* the pages that paused hold the pause (it ends when the last of them closes); a resume
+         * from any page releases it, as every page shows it paused */
         const cJSON *b = cJSON_GetObjectItemCaseSensitive(o, "value");
         ok = cJSON_IsBool(b);
-        if (ok && v->training && !v->done) v->paused = cJSON_IsTrue(b);
+        if (ok && v->training && !v->done) {
+            if (cJSON_IsTrue(b))
+                s->pausing = 1;
+            else
+                for (int k = 0; k < NRF_VIEWER_MAX_CLIENTS; k++) v->s[k].pausing = 0;
+            v->paused = any_pausing(v);
+            v->stats_due = 1;
+        }
     } else if (!strcmp(type, "share")) {
         ok = get_num(o, "value", 0.01, 1, &x);
-        if (ok) v->share = x;
-    } else if (!strcmp(type, "max_res")) {
+        if (ok) v->share = x, v->stats_due = 1;
+    } else if (!strcmp(type, "max_res")) { /* of this page's frames only */
         ok = get_num(o, "value", 16, NRF_VIEWER_MAX_SIDE, &x);
-        if (ok) {
-            v->o.max_res = (int)x;
-            for (int k = 0; k < NRF_VIEWER_MAX_CLIENTS; k++) v->s[k].done_full = 0;
-        }
+        if (ok) s->max_res = (int)x, s->done_full = 0;
     } /* other types: from a newer page, ignored */
     pthread_cond_broadcast(&v->cv);
     pthread_mutex_unlock(&v->mu);
@@ -871,6 +936,12 @@ static void ws_close(const struct mg_connection *c, void *data) {
     if (s->used) v->n_clients--;
     s->used = 0;
     s->conn = NULL;
+    if (s->pausing) { /* its pause ends with it: a closed page cannot resume training */
+        s->pausing = 0;
+        v->paused = any_pausing(v);
+        v->stats_due = 1;
+        pthread_cond_broadcast(&v->cv);
+    }
     pthread_mutex_unlock(&v->mu);
 }
 
@@ -928,6 +999,27 @@ static char *make_hello(const nrf_viewer *v, const nrf_model *m, const nrf_camer
     return buf;
 }
 
+/* index.html with this process's token in place of its mark, which the page's script presents
+ * on its WebSocket. Only this page can read it: another site's page cannot read a response of
+ * this origin, and a rebound name is refused by its Host. */
+static int make_page(nrf_viewer *v) {
+    static const char mark[] = "{{NERFC_TOKEN}}";
+    size_t m = sizeof mark - 1, t = strlen(v->token);
+    for (int i = 0; i < nrf_view_n_assets; i++) {
+        const nrf_view_asset *a = &nrf_view_assets[i];
+        const unsigned char *at =
+            strcmp(a->path, "/index.html") ? NULL : memmem(a->data, a->size, mark, m);
+        if (!at) continue;
+        size_t pre = (size_t)(at - a->data);
+        v->page_n = a->size - m + t;
+        if (!(v->page = malloc(v->page_n))) return 0;
+        memcpy(v->page, a->data, pre);
+        memcpy(v->page + pre, v->token, t);
+        memcpy(v->page + pre + t, at + m, a->size - pre - m);
+    }
+    return 1;
+}
+
 void nrf_viewer_stop(nrf_viewer *v) {
     if (!v) return;
     pthread_mutex_lock(&v->mu);
@@ -941,6 +1033,7 @@ void nrf_viewer_stop(nrf_viewer *v) {
     pthread_mutex_destroy(&v->mu);
     pthread_cond_destroy(&v->cv);
     free(v->hello);
+    free(v->page);
     free(v);
 }
 
@@ -967,17 +1060,18 @@ nrf_status nrf_viewer_start(nrf_viewer **out, const nrf_viewer_opts *o, nrf_mode
     v->hist_every = 0.2;
     v->hist_last = -1e9;
     v->prog.eta = -1;
-    v->loopback = is_loopback(o->host);
+    v->need_token = !binds_loopback(o->host);
+    v->any_host = !strcmp(o->host, "0.0.0.0") || !strcmp(o->host, "::") || !strcmp(o->host, "[::]");
+    snprintf(v->host, sizeof v->host, strchr(o->host, ':') && o->host[0] != '[' ? "[%s]" : "%s",
+             o->host);
     if (model->has_frame)
         memcpy(v->frame, model->frame, sizeof v->frame);
     else
         nrf_frame_identity(v->frame);
     v->near = model->near, v->far = model->far;
     nrf_status st = NRF_OK;
-    if (!v->loopback) {
-        v->need_token = 1;
-        if (!random_token(v->token)) st = nrf_fail(NRF_ERR_IO, "no random token: /dev/urandom");
-    }
+    if (!random_token(v->token)) st = nrf_fail(NRF_ERR_IO, "no random token: /dev/urandom");
+    if (st == NRF_OK && !make_page(v)) st = nrf_fail(NRF_ERR_NOMEM, "out of memory for the viewer");
     if (st == NRF_OK && training) { /* the two snapshots the renderer reads */
         nrf_model_geom g = nrf_model_geom_make(model->near, model->far, model->aabb, 256, 0);
         g.n_images = model->n_images;

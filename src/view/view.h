@@ -11,10 +11,12 @@
  * renderer only reads a buffer no copy is writing, and a copy only writes a buffer no frame is
  * reading, so there are no torn reads and training never waits for a frame).
  *
- * Safety: binds to 127.0.0.1 by default. A host that is not loopback requires a random token
- * (printed in the URL; every request without it gets 403). Only the embedded assets are served
- * (anything else is 404), request headers and WebSocket messages are capped, a malformed message
- * closes only its connection, and at most NRF_VIEWER_MAX_CLIENTS pages connect at once. */
+ * Safety: binds to 127.0.0.1 by default. Every page served carries a per-process token that
+ * its WebSocket must present, from the server's own Origin; the Host must name this server
+ * (localhost, 127.0.0.1, [::1] or --host) with its port. A host that is not loopback also puts
+ * the token in the printed URL (every request without it gets 403). Only the embedded assets are
+ * served (anything else is 404), request headers and WebSocket messages are capped, a malformed
+ * message closes only its connection, and at most NRF_VIEWER_MAX_CLIENTS pages connect at once. */
 #ifndef NRF_VIEW_VIEW_H
 #define NRF_VIEW_VIEW_H
 

@@ -87,9 +87,12 @@
   }
 
   // ---- connection ----
+  // The server puts its session token in the page it serves (no other page can read it) and
+  // opens the socket only to a request that presents it.
+  const token = (document.querySelector('meta[name="nerfc-token"]') || {}).content || '';
   function connect() {
     const proto = location.protocol === 'https:' ? 'wss:' : 'ws:';
-    const ws = new WebSocket(proto + '//' + location.host + '/ws' + location.search);
+    const ws = new WebSocket(proto + '//' + location.host + '/ws?token=' + encodeURIComponent(token));
     ws.binaryType = 'arraybuffer';
     S.ws = ws;
     ws.onopen = () => { S.connected = true; status.textContent = 'connected'; };
@@ -142,6 +145,10 @@
     $('s-time').textContent = m.elapsed.toFixed(0) + ' s' + (m.eta > 0 ? ' (eta ' + m.eta.toFixed(0) + ' s)' : '');
     $('pause').textContent = m.done ? 'Training finished' : m.paused ? 'Resume training' : 'Pause training';
     $('pause').disabled = !!m.done;
+    if (!S.shareEditing && typeof m.share === 'number') { // set by any page: every page shows it
+      $('share').value = m.share;
+      $('share-v').textContent = +m.share.toFixed(2);
+    }
     drawChart();
   }
   function onBinary(buf) {
@@ -367,8 +374,8 @@
   $('frustums').addEventListener('change', () => { S.showCams = $('frustums').checked; drawOverlay(); });
   $('reset').addEventListener('click', () => { if (S.hello) setPose(S.hello.scene.start, S.hello.scene.fov); });
   $('pause').addEventListener('click', () => { if (S.stats) send({ type: 'pause', value: !S.stats.paused }); });
-  $('share').addEventListener('input', () => { $('share-v').textContent = $('share').value; });
-  $('share').addEventListener('change', () => send({ type: 'share', value: +$('share').value }));
+  $('share').addEventListener('input', () => { S.shareEditing = true; $('share-v').textContent = $('share').value; });
+  $('share').addEventListener('change', () => { S.shareEditing = false; send({ type: 'share', value: +$('share').value }); });
   $('save').addEventListener('click', () => {
     const long = Math.max(view.width, view.height), s = Math.min(1, S.maxRes / long);
     still({ c2w: c2w(), fov: S.fov, w: Math.round(view.width * s), h: Math.round(view.height * s), format: 'png' })
