@@ -11,6 +11,9 @@ does not mark as run (a test that exited 77, CTest's SKIP_RETURN_CODE, is "notru
 why ("SKIPPED: ..."), and the exit status is then 1. A C test that skips any one of its cases
 (NRF_SKIP, or cmocka's skip()) exits 77 as a whole (tests/nrf_test.h), so a partial skip is caught
 too. When ctest itself fails its status is kept (the skips are still listed).
+
+The skips fail the run only with NRF_REQUIRE_ALL_TESTS=1 (.ci/run sets it: CI has every package
+and ../shared); elsewhere they are listed as a warning and the status is ctest's.
 """
 import os
 import subprocess
@@ -50,17 +53,20 @@ def main(argv):
                   file=sys.stderr)
             return rc or 1
         missed = not_run(junit)
+    strict = os.environ.get("NRF_REQUIRE_ALL_TESTS") == "1"
     if missed:
-        print("ctest_no_skips: %d test%s did not run (on the CI machine every package and "
-              "../shared are present, so nothing may be skipped):"
-              % (len(missed), "" if len(missed) == 1 else "s"), file=sys.stderr)
+        print("ctest_no_skips: %d test%s did not run%s:"
+              % (len(missed), "" if len(missed) == 1 else "s",
+                 " (NRF_REQUIRE_ALL_TESTS=1: with every package and ../shared present nothing "
+                 "may be skipped)" if strict else " (a warning: NRF_REQUIRE_ALL_TESTS=1 makes it "
+                 "a failure)"), file=sys.stderr)
         for name, status, why in missed:
             print("  %s (%s)" % (name, status), file=sys.stderr)
             for ln in why[:8]:
                 print("      " + ln, file=sys.stderr)
             if len(why) > 8:
                 print("      ... %d more" % (len(why) - 8), file=sys.stderr)
-        return rc or 1
+        return (rc or 1) if strict else rc
     if rc == 0:
         print("ctest_no_skips: every test ran", file=sys.stderr)
     return rc
