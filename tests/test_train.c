@@ -324,7 +324,7 @@ static void test_nerfacto_demo_scene_psnr_floor(void **state) {
     fprintf(stderr,
             "nerfacto on the demo scene, 300 steps: held-out PSNR %.2f dB (trained in %.1f s)\n",
             psnr, t_train);
-    assert_true(psnr > 0.0);
+    assert_true(psnr > 22.5); /* measured 23.25 dB on 2026-12-24 */
     free(gt);
     nrf_view_buffers_free(&vb);
     nrf_model_free(&m2);
