@@ -222,7 +222,8 @@ def view_tests(drv, tmp, model):
         drv.find_element(By.ID, "kf-fps").clear()
         drv.find_element(By.ID, "kf-fps").send_keys("5")
         hello = drv.execute_script("return window.nerfc.hello()")
-        report(len(hello["cameras"]) == (8 if model_is_tiny else len(hello["cameras"]) or -1),
+        # the tiny model's 8 training views; another model (NRF_VIEWER_MODEL) at least one
+        report(len(hello["cameras"]) == 8 if model_is_tiny else len(hello["cameras"]) >= 1,
                "the training cameras are sent for the frustums",
                "%d cameras" % len(hello["cameras"]))
         keys = []
