@@ -31,7 +31,7 @@
 
 /* the end-to-end case's floor outside the masks: well under what 400 steps give (a 30-step
  * run at 48x48 already gives 14 dB) */
-#define OUTSIDE_FLOOR 12.0
+#define OUTSIDE_FLOOR 25.8 /* measured 26.80 and 26.82 dB on 2026-12-24 */
 
 static char g_dir[256];
 
@@ -382,8 +382,8 @@ static void test_reprojection(void **state) {
 
 /* The removal scene end to end at 64x64 (nerfc demo --removal, masked NeRF and the full method, a
  * fixed step count): the scene's column covers 5-15% of the training pixels, both variants train
- * and are scored inside and outside the masks. No floor on the full method's advantage yet: on
- * the 400x400 benchmark it does not beat the masked NeRF inside the masks (BENCHMARKS.md). */
+ * and are scored inside and outside the masks: the full method must beat the masked NeRF inside
+ * the masks, as it does on the 400x400 benchmark (BENCHMARKS.md: 21.24 against 16.28 dB). */
 static void test_removal_end_to_end(void **state) {
     (void)state;
     const char *nerfc = getenv("NRF_NERFC");
@@ -411,7 +411,10 @@ static void test_removal_end_to_end(void **state) {
             "full %.2f dB; outside %.2f / %.2f dB\n",
             100 * cover, pm, pf, om, of);
     assert_true(cover > 0.04 && cover < 0.15);
-    assert_true(isfinite(pm) && isfinite(pf));
+    /* measured on 2026-12-24: inside the masks masked 18.15 dB, full 18.39 dB; outside 26.80 and
+     * 26.82 dB */
+    assert_true(pf > pm + 0.12); /* the full method's gain inside the masks: +0.24 dB */
+    assert_true(pf > 17.39 && pm > 17.15);
     assert_true(om > OUTSIDE_FLOOR && of > OUTSIDE_FLOOR);
     cJSON_Delete(root);
 }
