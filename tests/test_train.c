@@ -163,6 +163,40 @@ static void test_threads_agree(void **state) {
     omp_set_num_threads(2);
 }
 
+/* Trains m on tr into g_dir/NAME (the job's other settings zero); returns the steps done and,
+ * with secs, the training seconds. */
+static int64_t train_into(nrf_model *m, const nrf_dataset *tr, const char *name, char *run,
+                          size_t cap, double *secs) {
+    nrf_train_job job;
+    memset(&job, 0, sizeof job);
+    job.t_start = nrf_now();
+    snprintf(run, cap, "%s/%s", g_dir, name);
+    job.out_dir = run;
+    assert_int_equal(nrf_train_run(m, tr, &job), NRF_OK);
+    if (secs) *secs = nrf_now() - job.t_start;
+    return job.steps_done;
+}
+
+/* Loads RUN/model.nrf and returns its mean PSNR over te's 32x32 views on white. */
+static double score_run(const char *run, const nrf_dataset *te, nrf_model *m2) {
+    char path[600];
+    snprintf(path, sizeof path, "%s/model.nrf", run);
+    assert_int_equal(nrf_model_load(m2, path, 128, 0), NRF_OK);
+    float bg[3] = {1, 1, 1};
+    nrf_view_buffers vb = {0};
+    float *gt = malloc(sizeof(float) * 3 * 32 * 32);
+    double sum = 0;
+    for (int k = 0; k < te->n; k++) {
+        assert_int_equal(nrf_render_view(m2, &te->cams[k], bg, &vb), NRF_OK);
+        for (int y = 0; y < 32; y++)
+            for (int x = 0; x < 32; x++) nrf_dataset_pixel(te, k, x, y, bg, gt + 3 * (y * 32 + x));
+        sum += nrf_psnr(vb.rgb, gt, 32, 32);
+    }
+    free(gt);
+    nrf_view_buffers_free(&vb);
+    return sum / te->n;
+}
+
 static void test_demo_scene_psnr_floor(void **state) {
     (void)state;
     omp_set_num_threads(2);
@@ -177,36 +211,15 @@ static void test_demo_scene_psnr_floor(void **state) {
     assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(tr.near, tr.far, NULL, c.chunk, 0), 1),
                      NRF_OK);
     nrf_model_init_params(&m, c.seed);
-    nrf_train_job job;
-    memset(&job, 0, sizeof job);
-    job.t_start = nrf_now();
     char run[512];
-    snprintf(run, sizeof run, "%s/run", g_dir);
-    job.out_dir = run;
-    assert_int_equal(nrf_train_run(&m, &tr, &job), NRF_OK);
-    assert_int_equal(job.steps_done, 300);
+    assert_int_equal(train_into(&m, &tr, "run", run, sizeof run, NULL), 300);
     /* reload from disk: exercises the model file, then score held-out views on white */
     nrf_model m2;
-    char path[600];
-    snprintf(path, sizeof path, "%s/model.nrf", run);
-    assert_int_equal(nrf_model_load(&m2, path, 128, 0), NRF_OK);
-    float bg[3] = {1, 1, 1};
-    nrf_view_buffers vb = {0};
-    float *gt = malloc(sizeof(float) * 3 * 32 * 32);
-    double sum = 0;
-    for (int k = 0; k < te.n; k++) {
-        assert_int_equal(nrf_render_view(&m2, &te.cams[k], bg, &vb), NRF_OK);
-        for (int y = 0; y < 32; y++)
-            for (int x = 0; x < 32; x++) nrf_dataset_pixel(&te, k, x, y, bg, gt + 3 * (y * 32 + x));
-        sum += nrf_psnr(vb.rgb, gt, 32, 32);
-    }
-    double psnr = sum / te.n;
+    double psnr = score_run(run, &te, &m2);
     fprintf(stderr, "demo scene, 300 steps: held-out PSNR %.2f dB\n", psnr);
     /* reaches 17.64 dB (seed 1, any thread count); an untrained or constant-colour model scores
      * about 11 dB here */
     assert_true(psnr > 17.2);
-    free(gt);
-    nrf_view_buffers_free(&vb);
     nrf_model_free(&m2);
     nrf_model_free(&m);
     nrf_dataset_free(&tr);
@@ -235,38 +248,18 @@ static void test_ngp_demo_scene_psnr_floor(void **state) {
                          1),
         NRF_OK);
     nrf_model_init_params(&m, c.seed);
-    nrf_train_job job;
-    memset(&job, 0, sizeof job);
-    job.t_start = nrf_now();
     char run[512];
-    snprintf(run, sizeof run, "%s/run_ngp", g_dir);
-    job.out_dir = run;
-    assert_int_equal(nrf_train_run(&m, &tr, &job), NRF_OK);
+    train_into(&m, &tr, "run_ngp", run, sizeof run, NULL);
     nrf_model m2;
-    char path[600];
-    snprintf(path, sizeof path, "%s/model.nrf", run);
-    assert_int_equal(nrf_model_load(&m2, path, 128, 0), NRF_OK);
+    double psnr = score_run(run, &te, &m2);
     assert_string_equal(m2.ops->name, "ngp");
     /* the grid must have carved away most of the empty box */
     nrf_model_stats ms;
     nrf_model_stats_get(&m2, &ms);
     assert_true(ms.occupied < 0.2); /* 0.123 today */
-    float bg[3] = {1, 1, 1};
-    nrf_view_buffers vb = {0};
-    float *gt = malloc(sizeof(float) * 3 * 32 * 32);
-    double sum = 0;
-    for (int k = 0; k < te.n; k++) {
-        assert_int_equal(nrf_render_view(&m2, &te.cams[k], bg, &vb), NRF_OK);
-        for (int y = 0; y < 32; y++)
-            for (int x = 0; x < 32; x++) nrf_dataset_pixel(&te, k, x, y, bg, gt + 3 * (y * 32 + x));
-        sum += nrf_psnr(vb.rgb, gt, 32, 32);
-    }
-    double psnr = sum / te.n;
     fprintf(stderr, "ngp on the demo scene, 300 steps: held-out PSNR %.2f dB (occupied %.3f)\n",
             psnr, ms.occupied);
     assert_true(psnr > 22.2); /* reaches 22.69 dB (seed 3, any thread count) */
-    free(gt);
-    nrf_view_buffers_free(&vb);
     nrf_model_free(&m2);
     nrf_model_free(&m);
     nrf_dataset_free(&tr);
@@ -296,37 +289,16 @@ static void test_nerfacto_demo_scene_psnr_floor(void **state) {
     nrf_model m;
     assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(tr.near, tr.far, tr.aabb, 0, 0), 1), NRF_OK);
     nrf_model_init_params(&m, c.seed);
-    nrf_train_job job;
-    memset(&job, 0, sizeof job);
-    job.t_start = nrf_now();
     char run[512];
-    snprintf(run, sizeof run, "%s/run_nerfacto", g_dir);
-    job.out_dir = run;
-    assert_int_equal(nrf_train_run(&m, &tr, &job), NRF_OK);
-    assert_int_equal(job.steps_done, 300);
-    double t_train = nrf_now() - job.t_start;
+    double t_train;
+    assert_int_equal(train_into(&m, &tr, "run_nerfacto", run, sizeof run, &t_train), 300);
     nrf_model m2;
-    char path[600];
-    snprintf(path, sizeof path, "%s/model.nrf", run);
-    assert_int_equal(nrf_model_load(&m2, path, 128, 0), NRF_OK);
+    double psnr = score_run(run, &te, &m2);
     assert_string_equal(m2.ops->name, "nerfacto");
-    float bg[3] = {1, 1, 1};
-    nrf_view_buffers vb = {0};
-    float *gt = malloc(sizeof(float) * 3 * 32 * 32);
-    double sum = 0;
-    for (int k = 0; k < te.n; k++) {
-        assert_int_equal(nrf_render_view(&m2, &te.cams[k], bg, &vb), NRF_OK);
-        for (int y = 0; y < 32; y++)
-            for (int x = 0; x < 32; x++) nrf_dataset_pixel(&te, k, x, y, bg, gt + 3 * (y * 32 + x));
-        sum += nrf_psnr(vb.rgb, gt, 32, 32);
-    }
-    double psnr = sum / te.n;
     fprintf(stderr,
             "nerfacto on the demo scene, 300 steps: held-out PSNR %.2f dB (trained in %.1f s)\n",
             psnr, t_train);
     assert_true(psnr > 22.5); /* measured 23.25 dB on 2026-12-24 */
-    free(gt);
-    nrf_view_buffers_free(&vb);
     nrf_model_free(&m2);
     nrf_model_free(&m);
     nrf_dataset_free(&tr);
