@@ -232,7 +232,7 @@ class Bench:
         run = os.path.join(work, "run")
         model = self.train(run, ["--data", data, "--downscale", down, "--time", secs] + list(extra),
                            work)
-        spr, psnr = [], []
+        spr, psnr, end = [], [], {}
         with open(os.path.join(run, "metrics.jsonl")) as f:
             for line in f:
                 r = json.loads(line)
@@ -240,6 +240,8 @@ class Bench:
                     spr.append(r["samples"] / r["rays"])
                 if "psnr" in r and "event" not in r:
                     psnr.append(r["psnr"])
+                if r.get("event") == "end":
+                    end = r
         src = "metrics.jsonl of the run above"
         if spr:
             self.emit("samples_per_ray_mean", round(sum(spr) / len(spr), 1), "samples", src)
@@ -249,12 +251,6 @@ class Bench:
         self.emit("train_psnr_last_tenth", round(train_psnr, 3), "dB", src)
         o = self.eval(model, data, ["--downscale", down], work)
         self.emit("train_minus_test_psnr", round(train_psnr - o["psnr"], 3), "dB", src)
-        end = {}
-        with open(os.path.join(run, "metrics.jsonl")) as f:
-            for line in f:
-                r = json.loads(line)
-                if r.get("event") == "end":
-                    end = r
         w = (o.get("worst") or [{}])[0]
         return {"case": self.case, "data": name, "down": down, "secs": secs, "psnr": o["psnr"],
                 "ssim": o["ssim"], "worst": w.get("name", "?"), "worst_psnr": w.get("psnr", 0),
