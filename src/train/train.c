@@ -206,6 +206,20 @@ nrf_status nrf_pixel_sampler_init(nrf_pixel_sampler *ps, const nrf_dataset *ds) 
     return NRF_OK;
 }
 
+/* The last of views 0..n-1 whose first entry start[k] is at most idx (start ascending,
+ * start[0] = 0): the view an index into per-view runs falls in. */
+static int view_of(const size_t *start, int n, size_t idx) {
+    int lo = 0, hi = n - 1;
+    while (lo < hi) {
+        int mid = (lo + hi + 1) / 2;
+        if (start[mid] <= idx)
+            lo = mid;
+        else
+            hi = mid - 1;
+    }
+    return lo;
+}
+
 /* Uniform over the kept pixels of every view: a draw in [0, n), the view by binary search of
  * the cumulative counts, then the pixel (through the table of kept pixels when there is a
  * mask). The same cost with or without masks; a masked pixel is never drawn. */
@@ -213,14 +227,7 @@ void nrf_pixel_sampler_draw(const nrf_pixel_sampler *ps, nrf_rng *rng, int *k, i
     const nrf_dataset *ds = ps->ds;
     uint64_t r = ((uint64_t)nrf_rng_u32(rng) << 32) | nrf_rng_u32(rng);
     size_t idx = (size_t)(r % ps->n);
-    int lo = 0, hi = ds->n - 1;
-    while (lo < hi) {
-        int mid = (lo + hi + 1) / 2;
-        if (ps->cum[mid] <= idx)
-            lo = mid;
-        else
-            hi = mid - 1;
-    }
+    int lo = view_of(ps->cum, ds->n, idx);
     size_t local = ps->kept ? ps->kept[idx] : idx - ps->cum[lo];
     *k = lo;
     *x = (int)(local % (size_t)ds->cams[lo].w);
@@ -376,16 +383,8 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                 /* a ray through a sparse point: its pixel's colour and the point's distance */
                 size_t e = nrf_rng_below(&rng, (uint32_t)ds->kp_off[ds->n]);
                 (void)nrf_rng_u32(&rng); /* two draws a ray, as a pixel's */
-                size_t lo = 0, hi = (size_t)ds->n;
-                while (hi - lo > 1) {
-                    size_t mid = (lo + hi) / 2;
-                    if (ds->kp_off[mid] <= e)
-                        lo = mid;
-                    else
-                        hi = mid;
-                }
                 const float *kp = ds->kp + 3 * e;
-                k = (int)lo, px = kp[0], py = kp[1], kp_depth = kp[2];
+                k = view_of(ds->kp_off, ds->n, e), px = kp[0], py = kp[1], kp_depth = kp[2];
                 x = (int)px, y = (int)py;
             } else {
                 nrf_pixel_sampler_draw(&ps, &rng, &k, &x, &y);
