@@ -21,6 +21,11 @@ typedef struct {
  * camera's distortion model by fixed-point iteration (OpenCV's undistortPoints scheme). */
 void nrf_camera_undistort(const nrf_camera *c, float *x, float *y);
 
+/* The inverse of nrf_camera_ray for a world point p: its continuous pixel coordinates through
+ * the camera's distortion (the forward model that nrf_camera_undistort inverts); 0 when it is
+ * behind the camera or off the image. */
+int nrf_camera_project(const nrf_camera *c, const float p[3], float *px, float *py);
+
 /* Origin and unit direction of the ray through pixel (px, py) given in continuous pixel
  * coordinates (the centre of pixel (i, j) is (i + 0.5, j + 0.5)). */
 static inline void nrf_camera_ray(const nrf_camera *c, float px, float py, float o[3], float d[3]) {

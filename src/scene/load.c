@@ -396,34 +396,6 @@ static nrf_status frame_camera(const nrf_frame *fr, const image_plan *p, nrf_cam
     return NRF_OK;
 }
 
-/* Camera-space point (OpenGL: looking down -z) to continuous pixel coordinates through the
- * camera's distortion; 0 when it is behind the camera or off the image. */
-static int project(const nrf_camera *c, const float p[3], float *px, float *py) {
-    const float *m = c->c2w;
-    float q[3] = {p[0] - m[3], p[1] - m[7], p[2] - m[11]};
-    float xg = m[0] * q[0] + m[4] * q[1] + m[8] * q[2];
-    float yg = m[1] * q[0] + m[5] * q[1] + m[9] * q[2];
-    float zg = m[2] * q[0] + m[6] * q[1] + m[10] * q[2];
-    if (!(-zg > 1e-6f)) return 0;
-    double x = xg / -zg, y = -yg / -zg; /* OpenCV: x right, y down */
-    if (c->model == 1) {
-        double r2 = x * x + y * y, rad = 1 + r2 * (c->k[0] + r2 * (c->k[1] + r2 * c->k[2]));
-        double xd = x * rad + 2 * c->p[0] * x * y + c->p[1] * (r2 + 2 * x * x);
-        double yd = y * rad + c->p[0] * (r2 + 2 * y * y) + 2 * c->p[1] * x * y;
-        x = xd, y = yd;
-    } else if (c->model == 2) {
-        double r = sqrt(x * x + y * y);
-        if (r > 1e-12) {
-            double th = atan(r), t2 = th * th;
-            double thd = th * (1 + t2 * (c->k[0] + t2 * (c->k[1] + t2 * (c->k[2] + t2 * c->k[3]))));
-            x *= thd / r, y *= thd / r;
-        }
-    }
-    *px = (float)(c->fx * x + c->cx);
-    *py = (float)(c->fy * y + c->cy);
-    return *px >= 0 && *py >= 0 && *px < (float)c->w && *py < (float)c->h;
-}
-
 static int cmp_id_index(const void *a, const void *b) {
     const uint32_t *x = a, *y = b;
     return (x[0] > y[0]) - (x[0] < y[0]);
@@ -455,7 +427,7 @@ static nrf_status sparse_keypoints(nrf_dataset *ds, const nrf_scene_desc *d, con
                 int j = (int)hit[1];
                 float px, py;
                 const float *p = d->points + 3 * i;
-                if (!project(&ds->cams[j], p, &px, &py)) continue;
+                if (!nrf_camera_project(&ds->cams[j], p, &px, &py)) continue;
                 if (!pass) {
                     ds->kp_off[j + 1]++;
                     continue;
