@@ -38,6 +38,13 @@ if(NOT CIVETWEB_INCLUDE_DIR OR NOT CIVETWEB_LIB)
 endif()
 find_package(Threads REQUIRED)
 
+# Mesh simplification (export mesh --faces): Debian's libmeshoptimizer-dev (its CMake package).
+find_package(meshoptimizer QUIET CONFIG)
+if(NOT meshoptimizer_FOUND)
+  message(FATAL_ERROR "meshoptimizer not found (export mesh's simplifier): sh scripts/install-deps.sh "
+    "installs libmeshoptimizer-dev")
+endif()
+
 # MPI (Debian's OpenMPI: libopenmpi-dev, openmpi-bin) for training, rendering and evaluation over
 # several processes (src/core/dist.c). AUTO: compiled in when found; OFF: never; ON: required.
 set(NRF_MPI AUTO CACHE STRING "MPI support: ON, OFF or AUTO")
@@ -69,7 +76,7 @@ add_library(nrf STATIC ${NRF_SOURCES} ${CMAKE_BINARY_DIR}/view_assets.c)
 target_include_directories(nrf PUBLIC ${CMAKE_SOURCE_DIR}/src ${CJSON_INCLUDE_DIRS})
 target_include_directories(nrf PRIVATE ${CIVETWEB_INCLUDE_DIR})
 target_link_libraries(nrf PUBLIC OpenMP::OpenMP_C ZLIB::ZLIB PNG::PNG JPEG::JPEG ${CJSON_LIBRARIES}
-  ${CIVETWEB_LIB} Threads::Threads m)
+  ${CIVETWEB_LIB} Threads::Threads meshoptimizer::meshoptimizer m)
 if(MPI_C_FOUND)
   target_compile_definitions(nrf PUBLIC NRF_HAVE_MPI)
   target_link_libraries(nrf PUBLIC MPI::MPI_C)
@@ -145,6 +152,11 @@ if(BUILD_TESTING)
   add_test(NAME test_baked_browser COMMAND ${NRF_PYTHON}
     ${CMAKE_SOURCE_DIR}/tests/test_baked_browser.py $<TARGET_FILE:nerfc>)
   set_tests_properties(test_baked_browser PROPERTIES TIMEOUT 600)
+  # export mesh end to end: glTF validated (npm gltf-validator), loaded by three.js in headless
+  # Chromium, PLY / OBJ read back (skipped without node, the npm tools, chromium or selenium).
+  add_test(NAME test_mesh_gltf COMMAND ${NRF_PYTHON} ${CMAKE_SOURCE_DIR}/tests/test_mesh_gltf.py
+    $<TARGET_FILE:nerfc>)
+  set_tests_properties(test_mesh_gltf PROPERTIES TIMEOUT 900)
   # The fuzz targets' entry points over the seed corpus and past findings (fuzz/regress/).
   foreach(t image npy nrf transforms blender camera_path colmap_text colmap_bin)
     set(src ${CMAKE_SOURCE_DIR}/fuzz/fuzz_${t}.c)

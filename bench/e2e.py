@@ -21,6 +21,11 @@ Cases (the BENCHMARKS.md rows name them):
                               0.06 (bench/perturb_poses.py, test poses exact), nerfc train
                               --optimize-cameras --time 300, eval on all 200 test views, and the
                               pose error left (bench/pose_error.py on export cameras)
+  baked                       issue 26's bake bar: fox120, cup and lego300 (their models from
+                              this work folder's runs of those cases, trained first where
+                              missing), each baked with `nerfc export baked` (defaults) and
+                              scored with `eval --baked` against its neural model: held-out PSNR
+                              of both, the difference, the asset's size, the baked render time
   vanilla                     the 2020 field at --downscale 4 for 1000 steps, eval at --downscale 4
   demo                        nerfc demo (120 s of training on the built-in scene): held-out PSNR
   mesh                        mesh silhouette IoU of a lego model (build/test_mesh with
@@ -62,7 +67,7 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LEGO_TIMES = {"lego60": 60, "lego300": 300, "lego1800": 1800}
 CASES = ["lego60", "lego300", "lego1800", "fox", "fox120", "fox_nerfacto", "fox120_nerfacto",
-         "cup", "horns", "real", "lego_pert", "vanilla", "demo", "mesh", "video"]
+         "cup", "horns", "real", "lego_pert", "baked", "vanilla", "demo", "mesh", "video"]
 # the captures of the `real` table: (case, data folder, --downscale, seconds)
 REAL = [("fox120", "fox", "2", "120"), ("cup", "cup", "4", "300"), ("horns", "horns", "8", "300")]
 
@@ -267,6 +272,40 @@ class Bench:
 
     def horns(self):
         return self.capture("horns", "8", "300")
+
+    def baked(self):
+        for case, name, down, secs in (("fox120", "fox", "2", "120"), ("cup", "cup", "4", "300"),
+                                       ("lego300", "lego_400", None, "300")):
+            data = self.data(name)
+            model = os.path.join(self.opt["work"], case, "run", "model.nrf")
+            self.case = case
+            if not os.path.isfile(model):
+                if down:
+                    self.capture(name, down, secs)
+                else:
+                    self.lego()
+            self.case = "baked_" + case
+            work = self.work()
+            d = ["--downscale", down] if down else []
+            o = self.eval(model, data, d, work)
+            out = os.path.join(work, "baked")
+            argv = [self.nerfc, "export", "baked", "--model", model, "--out", out]
+            _, secs_b, _ = self.run(argv, os.path.join(work, "export.log"))
+            self.emit("bake_seconds", round(secs_b, 1), "s", self.show(argv))
+            size = os.path.getsize(os.path.join(out, "baked.nrf"))
+            self.emit("asset_mb", round(size / 1e6, 1), "MB", self.show(argv))
+            argv = [self.nerfc, "eval", "--baked", out, "--data", data, "--split", "test",
+                    "--json"] + d
+            ob, _, _ = self.run(argv, os.path.join(work, "eval_baked.log"))
+            ob = json.loads(ob)
+            cmd = self.show(argv)
+            self.emit("baked_test_psnr", round(ob["psnr"], 3), "dB", cmd)
+            self.emit("baked_minus_neural_psnr", round(ob["psnr"] - o["psnr"], 3), "dB", cmd)
+            self.emit("baked_render_ms_median", round(1e3 * ob["render_seconds_median"], 2), "ms",
+                      cmd)
+            if ob.get("worst"):
+                self.emit("baked_worst_view_psnr", round(ob["worst"][0]["psnr"], 3), "dB", cmd)
+        self.case = "baked"
 
     def real(self):
         rows = []

@@ -29,7 +29,7 @@ def main():
                       "--force", "--viewer", "--viewer-share", str(a.share), "--port", str(port)])
     frames = [0]
     try:
-        ws = U.WS(port)
+        ws = U.WS(port, token=U.page_token(port))
         _, hello = ws.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl)
         sc = json.loads(hello)["scene"]
         cam = {"type": "camera", "fov": sc["fov"], "w": 512, "h": 512, "mode": "rgb",

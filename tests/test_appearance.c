@@ -372,11 +372,14 @@ static void test_codes_absorb_gains(void **state) {
             "own codes; own/mean colour ratio vs gain correlation %.3f; held-out right halves: "
             "without codes %.2f dB, with codes %.2f dB (mean code) -> %.2f dB (fitted)\n",
             steps, p0, p1, c1, h0m, h1m, h1f);
-    assert_true(h0m == h0f);    /* no codes: nothing fitted */
-    assert_true(p1 > p0 + 0.5); /* today +0.73 dB */
-    assert_true(c1 > 0.7);      /* today 0.836 */
-    assert_true(h1f > h1m + 0.5);
-    assert_true(h1f > h0f + 0.5);
+    assert_true(h0m == h0f); /* no codes: nothing fitted */
+    /* measured on 2026-12-24: training views 25.47 -> 27.14 dB (+1.67) with their own codes,
+     * correlation 0.863; held-out right halves 19.64 dB without codes, 19.58 -> 22.59 dB with a
+     * fitted code (+3.01 over the mean code, +2.95 over no codes) */
+    assert_true(p1 > p0 + 0.7);
+    assert_true(c1 > 0.78);
+    assert_true(h1f > h1m + 2.0);
+    assert_true(h1f > h0f + 2.0);
     nrf_model_free(&with);
     nrf_model_free(&without);
     nrf_dataset_free(&tr);

@@ -94,7 +94,7 @@ static int teardown(void **state) {
  * neural renderer never samples there). */
 static void test_bake_matches_field_at_lattice_points(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     assert_true(b.nb > 0);
@@ -173,7 +173,7 @@ static void test_simd_matches_reference(void **state) {
     if (nrf_cpu_simd() < NRF_SIMD_AVX512)
         NRF_SKIP("the AVX-512 baked kernels were not tested: this CPU (or NRF_SIMD) stops at %s",
                  nrf_simd_name(nrf_cpu_simd()));
-    nrf_bake_opts bo = {32, 1.0f, 0.01f, 0, NULL, 0};
+    nrf_bake_opts bo = {32, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     nrf_rng rng;
@@ -231,7 +231,7 @@ static void truth(int v, float *rgb) {
  * neural model it came from, and close to the ground truth. */
 static void test_baked_render_matches_neural(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, NULL, 0};
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     size_t bytes = (size_t)b.nb * NRF_BAKED_BLOCK_BYTES;
@@ -334,7 +334,7 @@ static void camera_rays(const nrf_camera *cam, float *o, float *d) {
  * blocks and leaves those views' renders nearly unchanged. */
 static void test_skipping_and_culling(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}};
     nrf_baked b, c;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     bo.cull = 0.05f, bo.cams = g_test.cams, bo.ncams = g_test.n;
@@ -365,10 +365,223 @@ static void test_skipping_and_culling(void **state) {
     nrf_baked_free(&c);
 }
 
+/* A contracted lattice for the march tests: the 64^3 bake of the synthetic scene read as
+ * contracted space around the same box (its content is only something for rays to meet). */
+static void contracted_lattice(nrf_baked *b) {
+    nrf_bake_opts bo;
+    memset(&bo, 0, sizeof bo);
+    bo.res = 64, bo.step = 1.0f, bo.min_alpha = 0.01f;
+    assert_int_equal(nrf_bake(&g_m, &bo, b), NRF_OK);
+    b->contract = 1;
+    assert_int_equal(nrf_baked_prepare(b), NRF_OK);
+}
+
+typedef struct {
+    int n, cap;
+    float *t, *dt, *g;
+} samples;
+
+static int collect(void *ctx, float t, float dt, const float g[3]) {
+    samples *s = ctx;
+    if (s->n == s->cap) return 0;
+    s->t[s->n] = t, s->dt[s->n] = dt;
+    memcpy(s->g + 3 * s->n, g, sizeof(float) * 3);
+    s->n++;
+    return 1;
+}
+
+/* rho(t) = max(1, |y(t)|_inf), y the ray in inner-box units */
+static double rho_at(const nrf_baked *b, const float o[3], const float d[3], double t) {
+    double m = 1;
+    for (int k = 0; k < 3; k++) {
+        double h = 0.5 * (b->aabb[k + 3] - b->aabb[k]), y = (o[k] + t * d[k] - b->aabb[k] - h) / h;
+        m = fabs(y) > m ? fabs(y) : m;
+    }
+    return m;
+}
+
+/* the integral of 1 / (dt0 rho^2) over [a, z] (Simpson, 4000 panels) */
+static double k_between(const nrf_baked *b, const float o[3], const float d[3], double dt0,
+                        double a, double z) {
+    enum { P = 4000 };
+    double h = (z - a) / P, s = 0;
+    for (int i = 0; i <= P; i++) {
+        double r = rho_at(b, o, d, a + i * h), v = 1 / (dt0 * r * r);
+        s += (i == 0 || i == P ? 1 : i % 2 ? 4 : 2) * v;
+    }
+    return s * h / 3;
+}
+
+typedef struct {
+    const nrf_baked *b;
+    float T, acc[7];
+} plain_ray;
+
+static int plain_sample(void *ctx, float t, float dt, const float g[3]) {
+    (void)t;
+    plain_ray *p = ctx;
+    float ch[7], s = nrf_baked_lookup_ref(p->b, g, ch);
+    if (!(s > 0)) return 1;
+    float alpha = 1.0f - expf(-s * dt);
+    for (int c = 0; c < 7; c++) p->acc[c] += p->T * alpha * ch[c];
+    p->T *= 1.0f - alpha;
+    if (p->T < NRF_BAKED_T_FLOOR) {
+        p->T = 0;
+        return 0;
+    }
+    return 1;
+}
+
+/* every sample of nrf_baked_march looked up with the scalar reference, composited, shaded */
+static void visited_render(const nrf_baked *b, int n, const float *o, const float *d, float *rgb) {
+    for (int r = 0; r < n; r++) {
+        plain_ray p = {b, 1, {0}};
+        nrf_baked_march(b, o + 3 * r, d + 3 * r, 0, plain_sample, &p);
+        float a = 1.0f - p.T, c[3] = {1, 1, 1};
+        if (a >= 1e-4f) {
+            for (int k = 0; k < 7; k++) p.acc[k] /= a;
+            nrf_view_mlp_eval(&b->mlp, p.acc, p.acc + 3, d + 3 * r, c);
+        }
+        for (int k = 0; k < 3; k++) rgb[3 * r + k] = a >= 1e-4f ? a * c[k] + (1 - a) : 1.0f;
+    }
+}
+
+static int count_sample(void *ctx, float t, float dt, const float g[3]) {
+    (void)t, (void)dt, (void)g;
+    ++*(long *)ctx;
+    return 1;
+}
+
+/* The contracted march (docs/baked.md, "Rendering"): its samples sit where the integral of
+ * 1 / (dt0 rho^2) from near reaches j + 1/2 (checked against a numerical integral), each with
+ * the step dt0 rho^2 and the lattice position of the contraction; skipping the empty boxes
+ * (exits from boxes of contracted space solved exactly) changes no pixel against looking up
+ * every sample, and passes over a share of them. */
+static void test_contracted_march(void **state) {
+    (void)state;
+    nrf_baked b;
+    contracted_lattice(&b);
+    float hmin = 1e30f;
+    for (int k = 0; k < 3; k++) hmin = fminf(hmin, 0.5f * (b.aabb[k + 3] - b.aabb[k]));
+    double dt0 = b.step * 4.0 * hmin / b.res, max_dk = 0, max_dt = 0, max_g = 0;
+    const nrf_camera *cam = &g_test.cams[0];
+    int n = cam->w * cam->h, checked = 0;
+    float *o = malloc(sizeof(float) * 3 * n), *d = malloc(sizeof(float) * 3 * n);
+    camera_rays(cam, o, d);
+    samples sm = {0, 4096, malloc(sizeof(float) * 4096), malloc(sizeof(float) * 4096),
+                  malloc(sizeof(float) * 3 * 4096)};
+    for (int r = 0; r < n; r += 41) {
+        sm.n = 0;
+        nrf_baked_march(&b, o + 3 * r, d + 3 * r, 0, collect, &sm);
+        assert_true(sm.n > 10 && sm.n < sm.cap);
+        double prev = b.near, want = 0.5;
+        for (int i = 0; i < sm.n; i++, want = 1) {
+            double k = k_between(&b, o + 3 * r, d + 3 * r, dt0, prev, sm.t[i]);
+            double rho = rho_at(&b, o + 3 * r, d + 3 * r, sm.t[i]);
+            max_dk = fmax(max_dk, fabs(k - want));
+            max_dt = fmax(max_dt, fabs(sm.dt[i] / (dt0 * rho * rho) - 1));
+            float x[3], u[3];
+            for (int c = 0; c < 3; c++) x[c] = o[3 * r + c] + sm.t[i] * d[3 * r + c];
+            nrf_space_to_unit(b.aabb, 1, x, u);
+            for (int c = 0; c < 3; c++) max_g = fmax(max_g, fabs(u[c] * b.res - sm.g[3 * i + c]));
+            prev = sm.t[i];
+            checked++;
+        }
+        assert_true(sm.t[sm.n - 1] < b.far);
+    }
+    long all = 0, looked = 0;
+    for (int r = 0; r < n; r++) {
+        nrf_baked_march(&b, o + 3 * r, d + 3 * r, 0, count_sample, &all);
+        nrf_baked_march(&b, o + 3 * r, d + 3 * r, 1, count_sample, &looked);
+    }
+    float *fast = malloc(sizeof(float) * 3 * n), *plain = malloc(sizeof(float) * 3 * n),
+          bg[3] = {1, 1, 1};
+    assert_int_equal(nrf_baked_render(&b, n, o, d, bg, fast, NULL, NULL), NRF_OK);
+    visited_render(&b, n, o, d, plain);
+    double max_e = 0;
+    int ink = 0;
+    for (int i = 0; i < n; i++) {
+        for (int c = 0; c < 3; c++) max_e = fmax(max_e, fabs(fast[3 * i + c] - plain[3 * i + c]));
+        ink += plain[3 * i] < 0.9f;
+    }
+    fprintf(stderr,
+            "contracted march: %d samples checked: k(t) steps off by at most %.2e, dt by "
+            "%.2e (relative), lattice positions by %.2e cells; skipping looks up %ld of %ld "
+            "samples, max pixel difference %.2e (%d of %d pixels on matter)\n",
+            checked, max_dk, max_dt, max_g, looked, all, max_e, ink, n);
+    assert_true(checked > 1000);          /* measured 2271 on 2026-12-24 */
+    assert_true(max_dk < 2e-3);           /* measured 6.7e-06 (float rounding; Simpson's error) */
+    assert_true(max_dt < 1e-4);           /* measured 6.1e-07 */
+    assert_true(max_g < 2e-3);            /* measured 7.6e-06 cells */
+    assert_true(ink > 100);               /* the rays meet the lattice's matter: measured 1778 */
+    assert_true(looked * 100 < all * 66); /* measured 63.4 % of the samples looked up */
+    assert_true(max_e < 2e-3);            /* measured 1.0e-06 */
+    free(o), free(d), free(sm.t), free(sm.dt), free(sm.g), free(fast), free(plain);
+    nrf_baked_free(&b);
+}
+
+/* The AVX-512 march (sixteen rays a vector) against the scalar one, bounded and contracted:
+ * colours, depth, opacity and the blocks' visibility. */
+static void test_simd_march_matches_reference(void **state) {
+    (void)state;
+    if (nrf_cpu_simd() < NRF_SIMD_AVX512)
+        NRF_SKIP("the AVX-512 march was not tested: this CPU (or NRF_SIMD) stops at %s",
+                 nrf_simd_name(nrf_cpu_simd()));
+    nrf_baked bb, cb;
+    nrf_bake_opts bo;
+    memset(&bo, 0, sizeof bo);
+    bo.res = 64, bo.step = 1.0f, bo.min_alpha = 0.01f;
+    assert_int_equal(nrf_bake(&g_m, &bo, &bb), NRF_OK);
+    contracted_lattice(&cb);
+    const nrf_camera *cam = &g_test.cams[1];
+    int n = cam->w * cam->h;
+    float *o = malloc(sizeof(float) * 3 * n), *d = malloc(sizeof(float) * 3 * n), bg[3] = {1, 1, 1};
+    float *out[2][3];
+    for (int v = 0; v < 2; v++)
+        for (int k = 0; k < 3; k++) out[v][k] = malloc(sizeof(float) * 3 * n);
+    camera_rays(cam, o, d);
+    for (int which = 0; which < 2; which++) {
+        const nrf_baked *b = which ? &cb : &bb;
+        float *wm[2];
+        for (int v = 0; v < 2; v++) {
+            nrf_cpu_force_simd(v ? -1 : NRF_SIMD_SCALAR);
+            assert_int_equal(nrf_baked_render(b, n, o, d, bg, out[v][0], out[v][1], out[v][2]),
+                             NRF_OK);
+            wm[v] = calloc((size_t)b->nb, sizeof(float));
+            assert_int_equal(nrf_baked_visibility(b, n, o, d, wm[v]), NRF_OK);
+        }
+        nrf_cpu_force_simd(-1);
+        double e_rgb = 0, e_dep = 0, e_op = 0, e_vis = 0, ink = 0;
+        for (int i = 0; i < n; i++) {
+            for (int c = 0; c < 3; c++)
+                e_rgb = fmax(e_rgb, fabs(out[0][0][3 * i + c] - out[1][0][3 * i + c]));
+            e_dep = fmax(e_dep, fabs(out[0][1][i] - out[1][1][i]));
+            e_op = fmax(e_op, fabs(out[0][2][i] - out[1][2][i]));
+            ink += out[0][2][i] > 0.5f;
+        }
+        for (int i = 0; i < b->nb; i++) e_vis = fmax(e_vis, fabs(wm[0][i] - wm[1][i]));
+        fprintf(stderr,
+                "%s: AVX-512 march vs scalar: max difference rgb %.2e, depth %.2e, opacity "
+                "%.2e, block visibility %.2e (%.0f of %d pixels opaque)\n",
+                which ? "contracted" : "bounded", e_rgb, e_dep, e_op, e_vis, ink, n);
+        /* measured 2026-12-24: rgb 1.2e-06 and 2.1e-06, opacity 1.3e-06 and 1.9e-06, visibility
+         * 3.0e-06 and 1.7e-06 (float rounding: FMAs, the vector exp) */
+        assert_true(ink > 100);
+        assert_true(e_rgb < 1e-4 && e_op < 1e-4 && e_vis < 1e-4);
+        assert_true(e_dep < 1e-4 * b->far);
+        free(wm[0]), free(wm[1]);
+    }
+    for (int v = 0; v < 2; v++)
+        for (int k = 0; k < 3; k++) free(out[v][k]);
+    free(o), free(d);
+    nrf_baked_free(&bb);
+    nrf_baked_free(&cb);
+}
+
 /* The asset of a 16^3 bake with its index changed by edit, saved to path and loaded: the
  * load's status. */
 static nrf_status save_edited(const char *path, void (*edit)(nrf_baked *b)) {
-    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0};
+    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     edit(&b);
@@ -409,7 +622,7 @@ static void test_broken_assets_refused(void **state) {
     assert_int_equal(save_edited(twice, name_twice), NRF_ERR_FORMAT);
     fprintf(stderr, "index naming a block twice: %s\n", nrf_last_error());
     assert_non_null(strstr(nrf_last_error(), "twice"));
-    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0};
+    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     int first = -1;
@@ -453,6 +666,8 @@ int main(void) {
         cmocka_unit_test(test_simd_matches_reference),
         cmocka_unit_test(test_baked_render_matches_neural),
         cmocka_unit_test(test_skipping_and_culling),
+        cmocka_unit_test(test_contracted_march),
+        cmocka_unit_test(test_simd_march_matches_reference),
         cmocka_unit_test(test_broken_assets_refused),
     };
     return nrf_run_tests(tests, setup, teardown);

@@ -458,10 +458,10 @@ static void small_config(nrf_config *c) {
 /* Known pose noise (3 degrees about a random axis and 0.05 of translation on every one of 24
  * training views of 64x64, cameras at distance 4): training with camera refinement brings the
  * mean rotation error down. Measured (2 threads; the log line prints the figures):
- *   this test's settings, 250 steps of 2^14 samples, camera lr 2e-3:  2.96 -> 1.23 deg (2.4x)
+ *   this test's settings, 250 steps of 2^14 samples, camera lr 2e-3:  2.96 -> 1.30 deg (2.3x)
  *   600 steps of 2^15 samples, camera lr 6e-4:                       2.96 -> 0.85 deg (3.5x)
  *   the same scene with only image 0 perturbed (250 steps):          3.0 -> 0.2 deg on it (15x)
- * The issue's bar is 5x; the floor asserted here is what the short run reaches, 2x. The
+ * The issue's bar is 5x; the floor asserted here is just under what the short run reaches. The
  * NRF_CAM_* variables override the settings for such measurements. */
 static void test_refinement_recovers_poses(void **state) {
     (void)state;
@@ -527,7 +527,7 @@ static void test_refinement_recovers_poses(void **state) {
             e0, e1, e0 / e1, (long long)job.steps_done, nrf_now() - t0, job.final_psnr,
             m.rays_next);
     assert_true(e0 > 2.0);
-    assert_true(e1 * 2.0 <= e0);
+    assert_true(e1 * 2.1 <= e0); /* measured 2.957 -> 1.296 deg (2.28x) on 2026-12-24 */
     nrf_model_free(&m);
     nrf_dataset_free(&ds);
 }

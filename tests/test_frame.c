@@ -281,8 +281,9 @@ static void test_frame(void **state) {
            nb, voxel_b, within, median);
     assert_true(na > 100);
     assert_true(abs(na - nb) <= na / 20);
-    assert_true(within >= 0.99);           /* today 1.0000 (the two models train alike) */
-    assert_true(median <= 0.25 * voxel_b); /* today 0 */
+    /* measured 1.0000 and 0 on 2026-12-24 (the two models train alike) */
+    assert_true(within >= 0.99);
+    assert_true(median <= 0.25 * voxel_b);
     free(ma), free(mb);
 
     /* point clouds from each dataset's training cameras (export points --data, transforms.json) */
@@ -296,8 +297,8 @@ static void test_frame(void **state) {
     match(S, ma, na, mb, nb, voxel_b, &within, &median);
     printf("points: %d and %d; S(a) within one voxel of b: %.4f, median %.5f\n", na, nb, within,
            median);
-    assert_true(na > 100);       /* today 1251 */
-    assert_true(within >= 0.99); /* today 1.0000 */
+    assert_true(na > 100);       /* measured 1144 on 2026-12-24 */
+    assert_true(within >= 0.99); /* measured 1.0000 on 2026-12-24 */
     free(ma), free(mb);
 
     /* render --camera-path of b's first test view (frame 0, held out) given in b's coordinates
@@ -312,7 +313,7 @@ static void test_frame(void **state) {
     snprintf(got, sizeof got, "%s/cam/0000.png", g_dir);
     double mx, mean = image_diff(ref, got, &mx);
     printf("camera path vs dataset view: mean |diff| %.4f, max %.0f (of 255)\n", mean, mx);
-    assert_true(mean < 0.05 && mx <= 2); /* today 0.0000 and 0 */
+    assert_true(mean < 0.05 && mx <= 2); /* measured 0.0003 and 1 on 2026-12-24 */
     /* the stored frame, not one derived from the folder as it is today: with half the frames
      * gone (another mean up, centre and scale), the dataset's view 0 renders the same */
     write_capture(db, pb, NF / 2, syn);
@@ -321,7 +322,7 @@ static void test_frame(void **state) {
     snprintf(got, sizeof got, "%s/half/0000.png", g_dir);
     mean = image_diff(ref, got, &mx);
     printf("dataset view with half the frames gone: mean |diff| %.4f, max %.0f\n", mean, mx);
-    assert_true(mean < 0.05 && mx <= 2); /* today 0.0000 and 0 */
+    assert_true(mean < 0.05 && mx <= 2); /* measured 0.0000 and 0 on 2026-12-24 */
     /* the same pose in nerfstudio's normalised frame: x_ns = scale (T x) */
     double T[12], ns[12], pns[16];
     const double ey[3] = {0.0, 0.6, 0.8};
@@ -345,7 +346,7 @@ static void test_frame(void **state) {
     snprintf(got, sizeof got, "%s/ns/0000.png", g_dir);
     mean = image_diff(ref, got, &mx);
     printf("nerfstudio camera path vs dataset view: mean |diff| %.4f, max %.0f\n", mean, mx);
-    assert_true(mean < 0.05 && mx <= 2); /* today 0.0000 and 0 */
+    assert_true(mean < 0.05 && mx <= 2); /* measured 0.0000 and 0 on 2026-12-24 */
 }
 
 /* export points --data with a Blender dataset (the transforms.json case is test_frame's): the
@@ -367,8 +368,8 @@ static void test_points_blender(void **state) {
         inside += fabsf(pts[3 * i]) < 1.3f && fabsf(pts[3 * i + 1]) < 1.3f &&
                   fabsf(pts[3 * i + 2]) < 1.3f;
     printf("blender points: %d, %.3f inside the scene box\n", n, (double)inside / n);
-    assert_true(n > 100);           /* today 728 */
-    assert_true(inside >= 0.9 * n); /* today all of them */
+    assert_true(n > 100);           /* measured 847 on 2026-12-24 */
+    assert_true(inside >= 0.9 * n); /* measured all of them on 2026-12-24 */
     free(pts);
 }
 

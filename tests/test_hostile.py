@@ -484,7 +484,7 @@ def body(tmp):
     intact(model, mb, "train when the disk is full")
     ply = os.path.join(tmp, "exports", "mesh.ply")
     rc, out, err = run(["export", "mesh", "--model", model, "--out", ply, "--resolution", "16",
-                        "--threshold", "1e-6"])
+                        "--threshold", "1e-6", "--no-color"])
     report(rc == 0 and os.path.isfile(ply), "export mesh to a fresh folder", err[-300:])
     if rc == 0 and os.path.isfile(ply):
         with open(ply, "rb") as f:
@@ -492,7 +492,7 @@ def body(tmp):
         if len(ply_before) > 4096:
             refused("export mesh when the disk is full",
                     ["export", "mesh", "--model", model, "--out", ply, "--resolution", "16",
-                     "--threshold", "1e-6"], [ply], max_file_bytes=4096)
+                     "--threshold", "1e-6", "--no-color"], [ply], max_file_bytes=4096)
             intact(ply, ply_before, "export mesh when the disk is full")
     rdir = os.path.join(tmp, "renders_full")
     rc, out, err = run(["render", "--model", model, "--orbit", "1", "--width", "64", "--height",

@@ -15,6 +15,13 @@ chromium-driver and python3-selenium).
   resume lets it go on, and frames of the model in training arrive; a second page's share and
   pause show in the first, and closing the second page while it pauses lets training go on
   within a second.
+- the baked copy (`nerfc view --model M --baked DIR`, a tiny --bakeable model of a capture whose
+  scene frame turns, scales and moves it): a page whose WebGL2 runs on the CPU (SwiftShader)
+  leaves it to the server; with ?gl the page draws it with WebGL2 anyway; while the camera moves every picture on show is the page's own baked one and the page says "baked
+  (GPU)", that picture is the copy as `nerfc render --baked --camera-path` renders the same camera
+  (PSNR >= 30 dB), and when the camera stops the model's own frame replaces it ("neural"); with
+  ?nogl the server draws the copy: full-size frames (max_res on the long side) while moving,
+  "baked (server)", then "neural".
 Skipped (exit 77) without chromium, chromedriver or selenium.
 Usage: test_viewer.py PATH_TO_NERFC"""
 import base64
@@ -23,6 +30,7 @@ import http.server
 import json
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import threading
@@ -41,6 +49,8 @@ def browser(tmp):
     o = webdriver.ChromeOptions()
     for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=900,600",
               "--no-first-run", "--no-default-browser-check", "--hide-scrollbars",
+              # WebGL2 on the CPU, for the page's renderer of the baked copy
+              "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
               "--user-data-dir=" + os.path.join(tmp, "profile"),
               # names of another site that resolve to this machine (DNS rebinding)
               "--host-resolver-rules=MAP *.attacker.example 127.0.0.1"):
@@ -364,6 +374,117 @@ def train_tests(drv, tmp, data):
         report(os.path.exists(os.path.join(run, "model.nrf")), "the model is saved")
 
 
+ORBIT = """
+  // holds the camera as a drag does and orbits it for the given seconds, a step on every
+  // animation frame, recording what is on show after each step: {source, moving, label, w, h}
+  const secs = arguments[0], done = arguments[arguments.length - 1], N = window.nerfc, seen = [];
+  const t0 = performance.now();
+  let last = N.state().frames;
+  function step() {
+    const s = N.state();
+    if (s.frames !== last) {
+      last = s.frames;
+      // after the first half second (a frame of the still camera before may still arrive)
+      if (performance.now() - t0 > 500)
+        seen.push({source: s.shown.source, moving: s.moving, label: s.label, w: s.shown.w, h: s.shown.h});
+    }
+    if (performance.now() - t0 > 1000 * secs) {
+      N.drag(false);
+      return done(seen);
+    }
+    N.orbit(0.02);
+    requestAnimationFrame(step);
+  }
+  N.drag(true);
+  requestAnimationFrame(step);"""
+
+
+# a picture of 200x150 (SwiftShader draws a page-sized one in about a second on a busy machine)
+STAGE = ("const s = document.getElementById('stage'); s.style.flex = 'none';"
+         "s.style.width = '200px'; s.style.height = '150px';")
+
+
+def baked_tests(drv, tmp):
+    cap = os.path.join(tmp, "capture")
+    U.make_capture(cap)
+    model, folder = U.train_tiny_baked(NERFC, tmp, cap, extra=["--bounded"], name="capture_baked")
+    port = U.free_port()
+    p, url = U.start([NERFC, "view", "--model", model, "--baked", folder, "--port", str(port),
+                      "--threads", "2", "--max-res", "96"])
+    try:
+        # this browser's WebGL2 is SwiftShader, on the CPU: the page leaves the copy to nerfc
+        drv.get(url)
+        st = wait_for(drv, lambda s: s["glState"] not in ("off", "loading") and s["frames"] > 0,
+                      120, "the page hearing of the baked copy")
+        report(st["glState"] == "unavailable" and "CPU" in st["glError"],
+               "a page whose WebGL2 runs on the CPU leaves the baked copy to the server",
+               "%s: %s" % (st["glState"], st["glError"]))
+        # ?gl: the page draws it anyway
+        drv.get(url + "?gl")
+        drv.execute_script(STAGE)
+        st = wait_for(drv, lambda s: s["glState"] not in ("off", "loading") and s["frames"] > 0,
+                      120, "the page loading the baked copy")
+        report(st["glState"] == "ready", "with ?gl the page draws the baked copy with WebGL2",
+               "%s: %s" % (st["glState"], st["glError"]))
+        hello = drv.execute_script("return window.nerfc.hello()")
+        fr = hello["scene"]["frame"]
+        report(abs(fr[0] - 1) > 0.1 and abs(fr[3]) + abs(fr[7]) + abs(fr[11]) > 0.1,
+               "the capture's frame scales and moves it (so the test sees the page apply it)",
+               "%r" % fr)
+        seen = drv.execute_async_script(ORBIT, 4)
+        moving = [e for e in seen if e["moving"]]
+        report(len(moving) >= 3 and all(e["source"] == "gpu" and e["label"] == "baked (GPU)"
+                                        for e in moving),
+               "while the camera moves the page shows its own baked pictures, 'baked (GPU)'",
+               "%d pictures: %r" % (len(moving), [(e["source"], e["label"]) for e in seen][:12]))
+        shot = drv.execute_script("return window.nerfc.glRead()")
+        st = wait_for(drv, lambda s: not s["moving"] and s["source"] == "neural", 120,
+                      "the model's frame once the camera stops")
+        report(st["label"] == "neural" and st["lastFrame"]["full"] and
+               st["lastFrame"]["source"] == "neural",
+               "when it stops the model's own frame replaces it, 'neural'", "%r" % st["shown"])
+        if report(shot is not None, "the page's baked picture can be read"):
+            c = shot["cam"]
+            cp = os.path.join(tmp, "gl_camera.json")
+            write_path(cp, [(c["c2w"], c["fov"])], c["w"], c["h"])
+            out = os.path.join(tmp, "render_gl")
+            subprocess.run([NERFC, "render", "--baked", folder, "--camera-path", cp, "--out", out,
+                            "--threads", "2"], check=True, timeout=600, capture_output=True,
+                           env=U.PASSIVE)
+            ref = U.png_decode(open(os.path.join(out, sorted(os.listdir(out))[0]), "rb").read())
+            page = (c["w"], c["h"], 3, base64.b64decode(shot["rgb"]))
+            q = U.psnr(page, ref)
+            print("the page's baked picture vs nerfc render --baked: %.2f dB" % q)
+            report(q >= 30, "the page's baked picture is the copy nerfc renders of the same camera "
+                            "(>= 30 dB)", "%.2f dB" % q)
+
+        # ?nogl: the server draws the copy, at the page's size with max_res on the long side
+        drv.get(url + "?nogl")
+        drv.execute_script(STAGE)
+        st = wait_for(drv, lambda s: s["glState"] not in ("off", "loading") and s["frames"] > 0
+                      and s["w"] == 200, 120, "the ?nogl page")
+        report(st["glState"] == "unavailable" and st["glError"] == "?nogl",
+               "with ?nogl the page leaves the copy to the server", "%r" % st["glState"])
+        w, h = st["w"], st["h"]
+        sc = min(1.0, 96.0 / max(w, h))
+        want = (int(w * sc + 0.5), int(h * sc + 0.5))
+        seen = drv.execute_async_script(ORBIT, 4)
+        moving = [e for e in seen if e["moving"]]
+        report(len(moving) >= 2 and all(e["source"] == "server" and (e["w"], e["h"]) == want and
+                                        e["label"] == "baked (server)" for e in moving),
+               "while it moves the server's baked frames come at full size, 'baked (server)'",
+               "want %r: %r" % (want, [(e["source"], e["label"], e["w"], e["h"]) for e in seen][:12]))
+        st = wait_for(drv, lambda s: not s["moving"] and s["source"] == "neural", 120,
+                      "the model's frame once the camera stops (?nogl)")
+        report(st["label"] == "neural" and (st["shown"]["w"], st["shown"]["h"]) == want,
+               "then the model's own frame, 'neural'", "%r" % st["shown"])
+        errs = console_errors(drv)
+        report(not errs, "no console error with the baked copy", "%r" % errs)
+    finally:
+        rc = U.stop(p)
+        report(rc == 0, "nerfc view --baked stops on Ctrl-C", "rc %r" % rc)
+
+
 def main():
     try:
         import selenium  # noqa: F401
@@ -385,6 +506,10 @@ def main():
                     t(drv, tmp, data if t is train_tests else view_model)
                 except (TimeoutError, RuntimeError) as e:
                     report(False, t.__name__, str(e))
+            try:
+                baked_tests(drv, tmp)
+            except (TimeoutError, RuntimeError, subprocess.CalledProcessError) as e:
+                report(False, "baked_tests", str(e))
         finally:
             drv.quit()
     return 1 if summary() else 0

@@ -17,7 +17,21 @@
   the printed token, and each process has its own;
 - train --viewer: max_res is per page; share and pause reach every page; a pause ends when the
   page that paused drops its socket, and training goes on within a second;
-- a port in use is one line of error.
+- a port in use is one line of error;
+- the baked copy (view --model M --baked DIR): GET /baked.nrf is 403 without the page's token
+  (none, empty, guessed, half of it, in another cookie) and from another origin's page or a
+  rebound Host even with it, 405 for POST; with the token it is the asset's bytes (HEAD: none);
+  the hello names the copy and the frame the page draws it in; a moving camera gets baked frames
+  at full size (max_res on the long side) and a still one the model's own frame after one baked
+  frame; a page that draws the copy itself (renderer gpu) gets no frame while moving, only the
+  model's own one when the camera stops, but baked frames in depth mode; a renderer value that
+  is neither gpu nor server closes the connection;
+- view --model M bakes in the background: the hello says baking (or ready), a message says
+  ready, then GET /baked.nrf serves it and moving cameras get baked frames; a model that does
+  not bake (NDC) leaves one log line, a failed state with its reason, and neural frames;
+  view --baked DIR alone draws every frame, moving and still, from the asset;
+- nerfc view's --baked errors: a file that is no baked asset, a missing one, --no-bake beside
+  it, a baked --model beside it, a --bake-res that is no multiple of 8: one line each.
 Usage: test_viewer_protocol.py PATH_TO_NERFC (standard library only)."""
 import json
 import os
@@ -62,7 +76,9 @@ def main():
     with tempfile.TemporaryDirectory(prefix="nrf_viewer_proto_") as tmp:
         data, model = U.train_tiny(NERFC, tmp)
         port = U.free_port()
-        p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--threads", "2"])
+        # a small background bake, done before the hostile part (its memory is measured)
+        p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--threads", "2",
+                          "--bake-res", "64", "--bake-fit", "0"])
         token = None
         try:
             report(url == "http://127.0.0.1:%d/" % port, "prints the address", url)
@@ -70,6 +86,14 @@ def main():
             report(token is not None and len(token) == 32 and
                    all(c in "0123456789abcdef" for c in token),
                    "the page carries a 32-hex-digit session token", "%r" % token)
+            ws = U.WS(port, token=token, timeout=300)
+            try:
+                first, b = baked_state(ws, 300)
+                report(b.get("state") == "ready", "the background bake of the model ends",
+                       "%r, then %r" % (first, b))
+            except (EOFError, TimeoutError, OSError) as e:
+                report(False, "the background bake of the model ends", str(e))
+            ws.close()
             own_page_only(port, token or "")
             body(port, p, token or "")
         finally:
@@ -78,6 +102,7 @@ def main():
         token_tests(model, token)
         train_tests(data, tmp)
         port_in_use(model)
+        baked_tests(data, tmp, model)
     return 1 if summary() else 0
 
 
@@ -452,6 +477,248 @@ def port_in_use(model):
     lines = r.stderr.strip().splitlines()
     report(r.returncode == 1 and len(lines) == 1 and str(port) in lines[0],
            "a port in use is one line of error", "rc %d, %r" % (r.returncode, r.stderr[-400:]))
+
+
+
+def split_response(r):
+    head, _, body = r.partition(b"\r\n\r\n")
+    return U.status_of(head), head, body
+
+
+def frames_until(ws, cond, timeout=120):
+    """The frame headers received until (and with) the first for which cond holds."""
+    out = []
+    while True:
+        _, fr = ws.recv_until(lambda op, pl: op == 2, timeout)
+        out.append(U.frame_header(fr)[0])
+        if cond(out[-1]):
+            return out
+
+
+def baked_asset_requests(port, token, want):
+    """GET /baked.nrf needs the page's token, and its Origin when the browser names one."""
+    own = "http://127.0.0.1:%d" % port
+    for name, path, headers in (
+            ("without the token", "/baked.nrf", ""),
+            ("with an empty token", "/baked.nrf?token=", ""),
+            ("with a guessed token", "/baked.nrf?token=" + "0" * 32, ""),
+            ("with half of the token", "/baked.nrf?token=" + token[:16], ""),
+            ("with the token in another cookie", "/baked.nrf", "Cookie: other=%s\r\n" % token),
+            ("with the token from another port's page", "/baked.nrf?token=" + token,
+             "Origin: http://127.0.0.1:%d\r\n" % (port + 1)),
+            ("with the token from another site's page", "/baked.nrf?token=" + token,
+             "Origin: http://attacker.example\r\n")):
+        st, _, body = split_response(U.get(port, path, headers))
+        report(st == 403 and b"NRFC" not in body, "GET /baked.nrf %s is 403" % name,
+               "status %r, %d bytes" % (st, len(body)))
+    for host in ("127.0.0.1.attacker.example:%d" % port, "attacker.example:%d" % port):
+        st, _, _ = split_response(U.http(port, (
+            "GET /baked.nrf?token=%s HTTP/1.1\r\nHost: %s\r\nConnection: close\r\n\r\n"
+            % (token, host)).encode()))
+        report(st == 403, "GET /baked.nrf with the token and Host %s is 403" % host,
+               "status %r" % st)
+    st, _, _ = split_response(U.http(port, (
+        "POST /baked.nrf?token=%s HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nContent-Length: 0\r\n"
+        "Connection: close\r\n\r\n" % (token, port)).encode()))
+    report(st == 405, "POST /baked.nrf is 405", "status %r" % st)
+    st, head, body = split_response(U.get(port, "/baked.nrf?token=" + token))
+    report(st == 200 and body == want, "GET /baked.nrf with the token is the asset's bytes",
+           "status %r, %d bytes of %d" % (st, len(body), len(want)))
+    report(b"Cache-Control: no-store" in head and b"same-origin" in head,
+           "the asset is not cached and no other origin may embed it", "%r" % head[:400])
+    st, _, body = split_response(U.get(port, "/baked.nrf?token=" + token, "Origin: %s\r\n" % own))
+    report(st == 200 and body == want, "GET /baked.nrf with the token from the page's Origin",
+           "status %r" % st)
+    st, head, body = split_response(U.http(port, (
+        "HEAD /baked.nrf?token=%s HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nConnection: close\r\n\r\n"
+        % (token, port)).encode()))
+    report(st == 200 and not body and b"Content-Length: %d" % len(want) in head,
+           "HEAD /baked.nrf is its headers only", "status %r, %d bytes" % (st, len(body)))
+
+
+def baked_frames(port, token, want_n):
+    """The frames a page gets with a baked copy, drawn by the server and by the page."""
+    ws = U.WS(port, token=token)
+    try:
+        _, hello = ws.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl, 30)
+        hello = json.loads(hello)
+        b, fr = hello.get("baked", {}), hello["scene"].get("frame", [])
+        report(b.get("state") == "ready" and b.get("bytes") == want_n and b.get("res") == 64 and
+               b.get("url") == "/baked.nrf", "the hello names the ready baked copy", "%r" % b)
+        report(len(fr) == 12 and all(isinstance(x, (int, float)) for x in fr),
+               "the hello carries the frame the copy is drawn in", "%r" % fr)
+        # moving: the copy's frames at full size (--max-res 96 on the long side of 160x120)
+        hs = []
+        for i in range(3):
+            ws.send_json(dict(CAM, w=160, h=120, moving=True,
+                              c2w=U.orbit_pose([0, 0, 0], [0, 0, 1], 4, 0.5, 0.2 * i)))
+            hs += frames_until(ws, lambda h: True)
+        report(all(h["source"] == "baked" and not h["full"] and (h["w"], h["h"]) == (96, 72)
+                   for h in hs), "a moving camera gets the baked copy's frames at full size",
+               "%r" % [(h["source"], h["full"], h["w"], h["h"]) for h in hs])
+        # still: one baked frame at once, then the model's own
+        ws.send_json(dict(CAM, w=160, h=120, moving=False))
+        hs = frames_until(ws, lambda h: h["full"])
+        report(hs[-1]["source"] == "neural" and (hs[-1]["w"], hs[-1]["h"]) == (96, 72) and
+               all(h["source"] == "baked" for h in hs[:-1]) and len(hs) == 2,
+               "a still camera gets a baked frame, then the model's own at full size",
+               "%r" % [(h["source"], h["full"], h["w"], h["h"]) for h in hs])
+        # the page draws the copy itself: nothing while moving, the model's frame when still
+        ws.send_json({"type": "renderer", "value": "gpu"})
+        for i in range(3):
+            ws.send_json(dict(CAM, moving=True, c2w=U.orbit_pose([0, 0, 0], [0, 0, 1], 4, 0.5,
+                                                                  1 + 0.2 * i)))
+        time.sleep(1)
+        ws.send_json(dict(CAM, moving=False, c2w=U.orbit_pose([0, 0, 0], [0, 0, 1], 4, 0.5, 2)))
+        hs = frames_until(ws, lambda h: h["full"])
+        report(len(hs) == 1 and hs[0]["source"] == "neural" and hs[0]["seq"] == 8,
+               "a page that draws the copy gets only the model's frame of its still camera",
+               "%r" % [(h["source"], h["full"], h["seq"]) for h in hs])
+        ws.send_json(dict(CAM, moving=True, mode="depth"))
+        hs = frames_until(ws, lambda h: True)
+        report(hs[0]["source"] == "baked" and hs[0]["mode"] == 1,
+               "its depth map while moving comes from the server's copy", "%r" % hs[0])
+        ws.send_json({"type": "renderer", "value": "webgl"})
+        report(ws.closed_soon(15), "a renderer that is neither gpu nor server closes the "
+                                   "connection")
+    except (EOFError, TimeoutError, OSError) as e:
+        report(False, "frames with a baked copy", str(e))
+    finally:
+        ws.close()
+
+
+def baked_state(ws, timeout):
+    """The baked copy's final state: the hello's, or the baked message after it."""
+    _, hello = ws.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl, 30)
+    b = json.loads(hello).get("baked", {})
+    first = b.get("state")
+    if first == "baking":
+        _, pl = ws.recv_until(lambda op, pl: op == 1 and b'"type":"baked"' in pl, timeout)
+        b = json.loads(pl)
+    return first, b
+
+
+def background_bake(model, ndc_model):
+    """view --model M bakes it in the background; a model that does not bake stays neural."""
+    port = U.free_port()
+    p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--threads", "2",
+                      "--bake-res", "64", "--bake-fit", "0", "--max-res", "64"])
+    try:
+        token = U.page_token(port)
+        ws = U.WS(port, token=token, timeout=300)
+        first, b = baked_state(ws, 300)
+        report(first in ("baking", "ready") and b.get("state") == "ready" and b.get("res") == 64,
+               "view --model bakes in the background: the page hears baking, then ready",
+               "%r, then %r" % (first, b))
+        st, _, body = split_response(U.get(port, "/baked.nrf?token=" + token))
+        report(st == 200 and body[:8] == b"NRFC\r\n\x1a\n" and len(body) == b.get("bytes"),
+               "then GET /baked.nrf serves the copy", "status %r, %d bytes" % (st, len(body)))
+        ws.send_json(dict(CAM, moving=True))
+        hs = frames_until(ws, lambda h: True)
+        report(hs[0]["source"] == "baked" and (hs[0]["w"], hs[0]["h"]) == (64, 48),
+               "and a moving camera gets its frames", "%r" % hs[0])
+        ws.close()
+    except (EOFError, TimeoutError, OSError) as e:
+        report(False, "the background bake", str(e))
+    finally:
+        rc = U.stop(p)
+        err = p.stderr.read()
+    report(rc == 0 and "the baked copy is ready" in err, "nerfc view logs the copy and stops",
+           "rc %r: %r" % (rc, err[-600:]))
+
+    port = U.free_port()
+    p, url = U.start([NERFC, "view", "--model", ndc_model, "--port", str(port), "--threads", "2",
+                      "--bake-res", "64", "--max-res", "64"])
+    try:
+        token = U.page_token(port)
+        ws = U.WS(port, token=token, timeout=300)
+        first, b = baked_state(ws, 300)
+        report(b.get("state") == "failed" and "NDC" in b.get("reason", ""),
+               "a model that does not bake: the page hears why", "%r, then %r" % (first, b))
+        st = U.status_of(U.get(port, "/baked.nrf?token=" + token))
+        report(st == 404, "and GET /baked.nrf is 404", "status %r" % st)
+        ws.send_json(dict(CAM, moving=True))
+        hs = frames_until(ws, lambda h: True)
+        report(hs[0]["source"] == "neural", "and its frames stay the model's own", "%r" % hs[0])
+        ws.close()
+    except (EOFError, TimeoutError, OSError) as e:
+        report(False, "a model that does not bake", str(e))
+    finally:
+        rc = U.stop(p)
+        err = p.stderr.read()
+    lines = [ln for ln in err.splitlines() if "baked copy" in ln]
+    report(rc == 0 and len(lines) == 1 and "NDC" in lines[0],
+           "one log line says why there is no baked copy", "rc %r: %r" % (rc, lines))
+
+
+def view_errors(model, folder):
+    """nerfc view's --baked errors: one line each, nothing served."""
+    import subprocess
+    asset = os.path.join(folder, "baked.nrf")
+    for name, args, rc_want, needle in (
+            ("a --baked file that is no baked asset", ["--model", model, "--baked", model], 1,
+             "not a baked asset"),
+            ("a missing --baked folder", ["--model", model, "--baked", folder + ".missing"], 1,
+             ".missing"),
+            ("--baked with --no-bake", ["--model", model, "--baked", folder, "--no-bake"], 2,
+             "--no-bake"),
+            ("a baked --model with --baked", ["--model", asset, "--baked", folder], 2,
+             "baked asset already"),
+            ("--bake-res 100", ["--model", model, "--bake-res", "100"], 2, "--bake-res")):
+        r = subprocess.run([NERFC, "view", "--port", str(U.free_port())] + args,
+                           capture_output=True, text=True, timeout=120, env=U.PASSIVE)
+        lines = r.stderr.strip().splitlines()
+        report(r.returncode == rc_want and len(lines) == 1 and needle in lines[0] and
+               "http://" not in r.stdout, "nerfc view: %s is one line of error" % name,
+               "rc %d, %r" % (r.returncode, r.stderr[-400:]))
+
+
+def baked_tests(data, tmp, neural_model):
+    try:
+        model, folder = U.train_tiny_baked(NERFC, tmp, data)
+        llff = os.path.join(tmp, "llff")
+        U.make_llff(llff)
+        import subprocess
+        subprocess.run([NERFC, "train", "--data", llff, "--out", os.path.join(tmp, "run_ndc"),
+                        "--steps", "10"] + U.TINY, check=True, timeout=600, env=U.PASSIVE)
+    except Exception as e:  # noqa: BLE001 (a failed setup is a failed test, not a crash)
+        report(False, "the baked copy's models", str(e))
+        return
+    with open(os.path.join(folder, "baked.nrf"), "rb") as f:
+        want = f.read()
+    port = U.free_port()
+    p, url = U.start([NERFC, "view", "--model", model, "--baked", folder, "--port", str(port),
+                      "--threads", "2", "--max-res", "96"])
+    try:
+        token = U.page_token(port)
+        baked_asset_requests(port, token, want)
+        baked_frames(port, token, len(want))
+        viewer_works(port, "the baked copy's requests", token)
+    finally:
+        rc = U.stop(p)
+        report(rc == 0, "view --baked stops on Ctrl-C", "rc %r" % rc)
+    # the asset alone: every frame from it, moving and still
+    port = U.free_port()
+    p, url = U.start([NERFC, "view", "--baked", folder, "--port", str(port), "--threads", "2",
+                      "--max-res", "96"])
+    try:
+        ws = U.WS(port, token=U.page_token(port))
+        first, b = baked_state(ws, 30)
+        ws.send_json(dict(CAM, w=160, h=120, moving=True))
+        hs = frames_until(ws, lambda h: True)
+        ws.send_json(dict(CAM, w=160, h=120, moving=False))
+        hs += frames_until(ws, lambda h: h["full"])
+        report(first == "ready" and all(h["source"] == "baked" and (h["w"], h["h"]) == (96, 72)
+                                        for h in hs) and hs[-1]["full"],
+               "view --baked DIR alone: every frame from the asset, at full size",
+               "%r: %r" % (first, [(h["source"], h["full"], h["w"], h["h"]) for h in hs]))
+        ws.close()
+    except (EOFError, TimeoutError, OSError) as e:
+        report(False, "view --baked DIR alone", str(e))
+    finally:
+        U.stop(p)
+    background_bake(model, os.path.join(tmp, "run_ndc", "model.nrf"))
+    view_errors(neural_model, folder)
 
 
 if __name__ == "__main__":

@@ -80,6 +80,66 @@ def train_tiny(nerfc, tmp, steps=60):
     return data, os.path.join(run, "model.nrf")
 
 
+def make_capture(d, side=32, n=8):
+    """make_dataset's disk as a real capture (one instant-ngp transforms.json; every 8th view
+    held out), its rig turned (-y up) and moved off the origin, so that the scene frame nerfc
+    normalises it with rotates, scales and moves."""
+    make_dataset(d, side, n)
+    with open(os.path.join(d, "transforms_train.json")) as f:
+        t = json.load(f)
+    # x' = x + 1, y' = -z + 2, z' = y - 0.5: the disk's +z axis (its up) becomes -y
+    turn = [[1, 0, 0, 1], [0, 0, -1, 2], [0, 1, 0, -0.5], [0, 0, 0, 1]]
+    for fr in t["frames"]:
+        m = fr["transform_matrix"]
+        fr["transform_matrix"] = [[sum(turn[i][k] * m[k][j] for k in range(4)) for j in range(4)]
+                                  for i in range(4)]
+        fr["file_path"] += ".png"
+    t.update(w=side, h=side)
+    for name in ("transforms_train.json", "transforms_test.json"):
+        os.remove(os.path.join(d, name))
+    with open(os.path.join(d, "transforms.json"), "w") as f:
+        json.dump(t, f)
+
+
+def train_tiny_baked(nerfc, tmp, data, steps=80, res=64, extra=(), name="baked"):
+    """A tiny model with the bake-friendly head and its export baked folder (a small lattice,
+    no fit): (model, folder)."""
+    run, folder = os.path.join(tmp, "run_" + name), os.path.join(tmp, name)
+    subprocess.run([nerfc, "train", "--data", data, "--out", run, "--steps", str(steps),
+                    "--bakeable"] + list(extra) + TINY, check=True, timeout=1200, env=PASSIVE)
+    model = os.path.join(run, "model.nrf")
+    subprocess.run([nerfc, "export", "baked", "--model", model, "--out", folder, "--res",
+                    str(res), "--fit", "0", "--threads", "2"], check=True, timeout=600,
+                   capture_output=True, env=PASSIVE)
+    return model, folder
+
+
+def make_llff(d, side=32, n=8):
+    """A forward-facing capture in LLFF's layout (images/ and poses_bounds.npy: poses as
+    [down, right, back | centre | h w focal] columns, then the near and far bounds), which
+    nerfc trains with NDC rays: a disk before a row of cameras looking down -z."""
+    os.makedirs(os.path.join(d, "images"), exist_ok=True)
+    rows = []
+    for k in range(n):
+        img = []
+        for y in range(side):
+            row = []
+            for x in range(side):
+                r2 = (x - side / 2 + 0.5 - (k - n / 2)) ** 2 + (y - side / 2 + 0.5) ** 2
+                row.append((200, 80 + 4 * y, 60, 255) if r2 < (side / 4) ** 2 else
+                           (30, 30 + 3 * x, 90, 255))
+            img.append(row)
+        T.png_rgba(os.path.join(d, "images", "img_%03d.png" % k), side, side, img)
+        tx = 0.1 * (k - n / 2)
+        pose = [[0, 1, 0, tx, side], [-1, 0, 0, 0, side], [0, 0, 1, 0, 0.8 * side]]
+        rows.append([v for r in pose for v in r] + [1.0, 8.0])
+    head = "{'descr': '<f8', 'fortran_order': False, 'shape': (%d, 17), }" % n
+    head += " " * (63 - (10 + len(head)) % 64) + "\n"
+    with open(os.path.join(d, "poses_bounds.npy"), "wb") as f:
+        f.write(b"\x93NUMPY\x01\x00" + struct.pack("<H", len(head)) + head.encode())
+        f.write(b"".join(struct.pack("<d", float(v)) for r in rows for v in r))
+
+
 def free_port():
     s = socket.socket()
     s.bind(("127.0.0.1", 0))

@@ -3,7 +3,9 @@
 #include "core/fs.h"
 #include "core/log.h"
 #include "export/bake.h"
+#include "export/gltf.h"
 #include "export/mesh.h"
+#include "export/mesh_tsdf.h"
 #include "export/points.h"
 #include "model/arch_baked.h"
 #include "view/view.h"
@@ -18,24 +20,27 @@
 #include <strings.h>
 
 static const char *export_help =
-    "usage: nerfc export mesh --model FILE --out mesh.ply|mesh.obj [options]\n"
+    "usage: nerfc export mesh --model FILE --out mesh.glb|mesh.gltf|mesh.ply|mesh.obj [options]\n"
     "       nerfc export points --model FILE --out points.ply [options]\n"
     "       nerfc export cameras --model FILE --out cameras.json\n"
     "       nerfc export baked --model FILE --out DIR [options]\n"
     "\n"
-    "mesh: the surface at a density threshold (marching cubes), with normals and colours.\n"
+    "mesh: the surface, simplified and textured from the field (glTF, PLY or OBJ).\n"
     "points: a point cloud of the surfaces seen from a set of views.\n"
     "cameras: the training poses (refined by train --optimize-cameras) as transforms.json.\n"
-    "baked: a sparse 8-bit lattice for real-time rendering (a model trained with --bakeable).\n"
+    "baked: a sparse 8-bit lattice for real-time rendering.\n"
     "nerfc export mesh --help, export points --help, export cameras --help and export baked\n"
     "--help list their options.\n";
 
 static const char *baked_usage =
     "usage: nerfc export baked --model FILE --out DIR [options]\n"
     "\n"
-    "Bakes a model trained with --bakeable into DIR/baked.nrf (docs/baked.md): the occupied\n"
-    "blocks of a lattice over the scene box (contracted space for unbounded scenes), each\n"
-    "point holding density, diffuse colour and features in 8 bits, and the tiny view MLP.\n"
+    "Bakes a model into DIR/baked.nrf (docs/baked.md): the occupied blocks of a lattice over\n"
+    "the scene box (contracted space for unbounded scenes), each point holding density,\n"
+    "diffuse colour and features in 8 bits, and a tiny view MLP. The colours start from the\n"
+    "field (its diffuse head where it has one, train --bakeable; else its colour along the\n"
+    "directions the training views see each point from) and are then fitted, with the view\n"
+    "MLP, to the training views' pixels (--fit).\n"
     "nerfc render --baked DIR and nerfc eval --baked DIR render it on the CPU;\n"
     "DIR/index.html renders it in a browser (WebGL2) when the folder is served over HTTP,\n"
     "e.g. python3 -m http.server -d DIR (docs/baked.md). A forward-facing model trained with\n"
@@ -53,13 +58,18 @@ static const char *cameras_usage =
     "\n";
 
 static const char *mesh_usage =
-    "usage: nerfc export mesh --model FILE --out mesh.ply|mesh.obj [options]\n"
+    "usage: nerfc export mesh --model FILE --out mesh.glb|mesh.gltf|mesh.ply|mesh.obj [options]\n"
     "\n"
-    "Samples the density on a grid over the scene box and extracts the surface at a density\n"
-    "threshold (marching cubes); vertices carry normals (from the density gradient) and\n"
-    "colours (the field seen from just outside the surface). PLY (binary) or OBJ by extension.\n"
-    "Vertices are in the dataset's own coordinates (they line up with its poses and sparse\n"
-    "points); --frame model gives the model's normalised frame.\n"
+    "Extracts the surface (marching cubes of the density on bounded scenes; on real captures the\n"
+    "fused depth the model renders from its training cameras, inside the box of the capture's\n"
+    "sparse points), drops small disconnected pieces, simplifies it to --faces triangles and\n"
+    "textures it from the field: a UV atlas of --texture-size texels a side, each texel the\n"
+    "field's view-independent colour. The format follows from the extension: .glb (binary glTF\n"
+    "2.0, one file), .gltf (+ NAME.bin + NAME.png), .ply (binary, + NAME.png) or .obj (+ NAME.mtl "
+    "+\n"
+    "NAME.png); every format also carries normals, PLY and OBJ vertex colours. Coordinates are\n"
+    "the dataset's own (they line up with its poses and sparse points; glTF turns them to its\n"
+    "y-up axes, docs/mesh.md); --frame model gives the model's normalised frame.\n"
     "\n";
 
 static const char *points_usage =
@@ -103,69 +113,184 @@ static nrf_status probe_output(const char *path) {
     return NRF_OK;
 }
 
+/* The box of a real capture's sparse points (the middle 96% of their sightings on each axis,
+ * grown by 5%; model frame) from its training views ds. 0 when it has none. */
+static int sparse_box(const nrf_dataset *ds, float box[6]) {
+    float *pts = NULL;
+    size_t n = 0;
+    int ok = nrf_dataset_sparse_points(ds, &pts, &n) == NRF_OK && n > 0 &&
+             nrf_points_box(pts, n, 0.02f, 0.05f, box) == NRF_OK;
+    if (ok)
+        nrf_log("mesh: the box of %zu sparse-point sightings: [%.3g %.3g %.3g, %.3g %.3g %.3g] "
+                "(model frame)",
+                n, box[0], box[1], box[2], box[3], box[4], box[5]);
+    free(pts);
+    return ok;
+}
+
 static int export_mesh(int argc, char **argv) {
-    const char *cmd = "export mesh", *model = NULL, *out = NULL;
+    const char *cmd = "export mesh", *model = NULL, *out = NULL, *method = NULL, *data = NULL,
+               *tex_from = NULL;
     nrf_mesh_opts mo;
     nrf_mesh_opts_default(&mo);
     int threads = 0, no_color = 0;
     const char *frame = NULL;
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
-        {"--out", NRF_OPT_PATH, &out, .help = "output .ply or .obj (required)"},
+        {"--out", NRF_OPT_PATH, &out, .help = "output .glb, .gltf, .ply or .obj (required)"},
+        {"--faces", NRF_OPT_INT, &mo.faces, 0, 100000000,
+         .help = "simplify to at most N triangles (default 300000; 0: keep every\n"
+                 "triangle of marching cubes)"},
+        {"--texture-size", NRF_OPT_INT, &mo.texture_size, 0, 16384,
+         .help = "side of the square texture in texels (default 2048; 0: vertex\n"
+                 "colours only, no texture)"},
+        {"--keep-components", NRF_OPT_INT, &mo.keep_components, 0, 100000000,
+         .help = "keep only the N largest connected pieces (default 0: no limit)"},
+        {"--min-component", NRF_OPT_FLOAT, &mo.min_component, 0, 0.5, "F",
+         .help = "drop pieces with fewer than F of all triangles (default 0.01;\n"
+                 "the largest piece always stays; 0 keeps every piece)"},
+        {"--method", NRF_OPT_CHOICE, &method, .meta = "M", .choices = "auto|density|tsdf",
+         .help = "density (marching cubes at a density level), tsdf (fused depth maps\n"
+                 "of the training cameras) or auto (default: tsdf on real captures)"},
         {"--resolution", NRF_OPT_INT, &mo.resolution, 2, 1024,
-         .help = "grid samples per axis, 2..1024 (default 256)"},
+         .help = "grid samples along the box's longest side, 2..1024 (default 320;\n"
+                 "tsdf: 256)"},
         {"--threshold", NRF_OPT_FLOAT, &mo.threshold, 1e-30, 1e30, "T",
          .help = "density iso-level (default: the level whose silhouettes best match\n"
                  "the model's own renders in 8 small orbit views)"},
         {"--bbox", NRF_OPT_CUSTOM, mo.bbox, .meta = "x0,y0,z0,x1,y1,z1", .parse = parse_bbox,
          .help = "region to mesh, in the --frame's coordinates (default: the\n"
-                 "model's scene box)"},
+                 "model's scene box; on real captures the box of the sparse points)"},
+        {"--texture-from", NRF_OPT_CHOICE, &tex_from, .meta = "S", .choices = "auto|images|field",
+         .help = "field (the colour the model renders along the training views that\n"
+                 "see each point), images (those views' pixels) or auto (default: the\n"
+                 "field; a model trained with --bakeable: its diffuse colour)"},
+        {"--data", NRF_OPT_DATA, &data,
+         .help = "the training data: images for the texture, sparse points for a real\n"
+                 "capture's default box (default: the folder the model was trained on)"},
         {"--frame", NRF_OPT_CHOICE, &frame, .meta = "F", .choices = NRF_FRAMES,
          .help = "input (default: the dataset's coordinates) or model"},
-        {"--no-color", NRF_OPT_FLAG, &no_color, .help = "skip vertex colours"},
+        {"--no-color", NRF_OPT_FLAG, &no_color,
+         .help = "no colours: no texture, no vertex colours"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
     nrf_cmd c = NRF_CMD(cmd, mesh_usage, opts);
     int prc = nrf_opts_parse(&c, argc, argv);
     if (prc >= 0) return prc;
     if (nrf_opts_seen(&c, "--bbox")) mo.use_bbox = 1;
-    if (no_color) mo.colors = 0;
+    if (no_color) mo.colors = 0, mo.texture_size = 0;
     if (threads > 0) omp_set_num_threads(threads);
     if (!model || !out) {
-        fprintf(stderr, "nerfc export mesh: needs --model FILE and --out FILE.ply|FILE.obj\n");
+        fprintf(stderr, "nerfc export mesh: needs --model FILE and --out "
+                        "FILE.glb|FILE.gltf|FILE.ply|FILE.obj\n");
         return 2;
     }
-    if (!has_ext(out, ".ply") && !has_ext(out, ".obj")) {
-        fprintf(stderr, "nerfc export mesh: --out '%s': unknown mesh format (use .ply or .obj)\n",
+    nrf_mesh_format fmt = nrf_mesh_format_of(out);
+    if (fmt == NRF_MESH_FMT_NONE) {
+        fprintf(stderr,
+                "nerfc export mesh: --out '%s': unknown mesh format (use .glb, .gltf, .ply or "
+                ".obj)\n",
                 out);
         return 2;
     }
+    if (mo.texture_size > 0 && mo.texture_size < 16) {
+        fprintf(stderr, "nerfc export mesh: --texture-size %d: use 0 (no texture) or 16..16384\n",
+                mo.texture_size);
+        return 2;
+    }
+    if (method)
+        mo.method = !strcmp(method, "density") ? NRF_MESH_DENSITY
+                    : !strcmp(method, "tsdf")  ? NRF_MESH_TSDF
+                                               : NRF_MESH_AUTO;
     if (probe_output(out) != NRF_OK) return nrf_cli_error(cmd);
     nrf_model m;
     if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
     int model_frame = frame && !strcmp(frame, "model");
     if (mo.use_bbox && !model_frame) nrf_cli_box_to_model(&m, mo.bbox);
+    int tsdf = mo.method == NRF_MESH_TSDF || (mo.method == NRF_MESH_AUTO && m.cfg.contract);
+    int want_box = !mo.use_bbox && tsdf;
+    /* auto is the field: it scored above the images on lego (docs/mesh.md) */
+    int want_images = mo.colors && tex_from && !strcmp(tex_from, "images");
+    /* the training views: their pixels and their sparse points */
+    nrf_dataset ds = {0};
+    int have_ds = 0;
+    const char *dir = data ? data : m.data_dir[0] ? m.data_dir : NULL;
+    if ((want_box || want_images) && !m.cfg.ndc) {
+        nrf_load_opts lo;
+        /* full resolution for the pixels; the model's for the sparse points alone */
+        nrf_cli_model_load_opts(&m, model, "train", want_images ? 1 : 0, &lo);
+        if (dir && nrf_dataset_load(&ds, dir, &lo) == NRF_OK) {
+            have_ds = 1;
+        } else if (tex_from && !strcmp(tex_from, "images")) {
+            if (!dir)
+                nrf_fail(NRF_ERR_ARG, "%s: no training folder recorded: give --data DIR", model);
+            nrf_model_free(&m);
+            return nrf_cli_error(cmd);
+        } else {
+            nrf_log("warning: %s: %s; the texture comes from the field%s", dir ? dir : model,
+                    dir ? nrf_last_error() : "no training folder recorded (give --data DIR)",
+                    want_box ? " and the mesh covers the model's box (or give --bbox)" : "");
+        }
+    }
+    if (want_box && have_ds) {
+        if (sparse_box(&ds, mo.bbox))
+            mo.use_bbox = 1;
+        else
+            nrf_log("warning: %s has no sparse points: the mesh covers the model's box (or give "
+                    "--bbox)",
+                    dir);
+    }
+    if (want_images && have_ds) mo.images = &ds;
     double t0 = nrf_now();
     nrf_mesh mesh;
     nrf_mesh_info info;
-    if (nrf_export_mesh(&m, &mo, &mesh, &info) != NRF_OK) {
+    nrf_status es = nrf_export_mesh(&m, &mo, &mesh, &info);
+    nrf_dataset_free(&ds);
+    if (es != NRF_OK) {
         nrf_model_free(&m);
         nrf_fail_prefix(NRF_ERR_STATE, "%s", model);
         return nrf_cli_error(cmd);
     }
-    if (!model_frame) nrf_cli_mesh_to_input(&m, &mesh);
+    /* glTF: the up direction of the coordinates written (the model frame's +z) */
+    float up[3] = {0, 0, 1};
+    if (!model_frame) {
+        nrf_cli_mesh_to_input(&m, &mesh);
+        up[0] = m.frame[8], up[1] = m.frame[9], up[2] = m.frame[10];
+    }
     nrf_model_free(&m);
     int rc = 0;
-    if (nrf_mesh_write(&mesh, out) != NRF_OK)
+    nrf_status ws = fmt == NRF_MESH_FMT_GLB    ? nrf_mesh_write_gltf(&mesh, out, 1, up)
+                    : fmt == NRF_MESH_FMT_GLTF ? nrf_mesh_write_gltf(&mesh, out, 0, up)
+                                               : nrf_mesh_write(&mesh, out);
+    if (ws != NRF_OK) {
         rc = nrf_cli_error(cmd);
-    else if (info.calibrated)
-        nrf_log("wrote %s: %d vertices, %d triangles (%d^3 grid, density threshold %.3g fitted to "
-                "the model's silhouettes, IoU %.3f) in %.1fs",
-                out, mesh.n_verts, mesh.n_tris, mo.resolution, info.threshold, info.calib_iou,
+    } else {
+        char how[160] = "";
+        if (info.method == NRF_MESH_TSDF)
+            snprintf(how, sizeof how, "fused depth of the training views");
+        else if (info.calibrated)
+            snprintf(how, sizeof how,
+                     "density threshold %.3g fitted to the model's silhouettes, "
+                     "IoU %.3f",
+                     info.threshold, info.calib_iou);
+        else
+            snprintf(how, sizeof how, "density threshold %.3g", info.threshold);
+        nrf_log("mesh: %d triangles from marching cubes (%d^3 grid, %s); %d of %d pieces kept "
+                "(%d triangles dropped)%s",
+                info.mc_tris, info.resolution, how, info.components_kept, info.components,
+                info.tris_dropped, info.simplified_tris ? "; simplified" : "");
+        if (mesh.tex)
+            nrf_log("mesh: %dx%d texture, %d charts covering %.0f%% of it (%.0f texels per unit), "
+                    "colours %s (%.1f%% of texels seen by no view)",
+                    mesh.tex_w, mesh.tex_h, info.charts, 100.0 * info.atlas_fill,
+                    info.texels_per_unit,
+                    info.tex_diffuse  ? "of the view-independent head"
+                    : info.tex_images ? "averaged over the training images that see each point"
+                                      : "the field's, averaged over the views that see each point",
+                    100.0 * info.tex_unseen);
+        nrf_log("wrote %s: %d vertices, %d triangles in %.1fs", out, mesh.n_verts, mesh.n_tris,
                 nrf_now() - t0);
-    else
-        nrf_log("wrote %s: %d vertices, %d triangles (%d^3 grid, density threshold %.3g) in %.1fs",
-                out, mesh.n_verts, mesh.n_tris, mo.resolution, info.threshold, nrf_now() - t0);
+    }
     nrf_mesh_free(&mesh);
     return rc;
 }
@@ -283,22 +408,42 @@ static int export_cameras(int argc, char **argv) {
     return 0;
 }
 
-/* The page that renders DIR/baked.nrf in a browser (view/assets/baked.html). */
+/* The page that renders DIR/baked.nrf in a browser (view/assets/baked.html), self-contained:
+ * its <script src="baked_gl.js"> (the renderer the viewer serves at /baked_gl.js) inlined. */
 static nrf_status write_page(const char *dir) {
-    char path[4096];
-    NRF_TRY(nrf_path_join(path, sizeof path, dir, "index.html"));
-    for (int i = 0; i < nrf_view_n_assets; i++)
-        if (!strcmp(nrf_view_assets[i].path, "/baked.html"))
-            return nrf_write_file_atomic(path, nrf_view_assets[i].data, nrf_view_assets[i].size);
-    return nrf_fail(NRF_ERR_STATE, "the baked page is not built in");
+    static const char tag[] = "<script src=\"baked_gl.js\"></script>";
+    const nrf_view_asset *page = NULL, *gl = NULL;
+    for (int i = 0; i < nrf_view_n_assets; i++) {
+        if (!strcmp(nrf_view_assets[i].path, "/baked.html")) page = &nrf_view_assets[i];
+        if (!strcmp(nrf_view_assets[i].path, "/baked_gl.js")) gl = &nrf_view_assets[i];
+    }
+    if (!page || !gl) return nrf_fail(NRF_ERR_STATE, "the baked page is not built in");
+    /* the assets are NUL-terminated byte arrays (scripts/embed_assets.cmake) */
+    const char *html = (const char *)page->data, *js = (const char *)gl->data;
+    const char *at = strstr(html, tag);
+    if (!at || strlen(html) != page->size || strlen(js) != gl->size || strstr(js, "</script"))
+        return nrf_fail(NRF_ERR_STATE, "the built-in baked page cannot inline baked_gl.js");
+    size_t pre = (size_t)(at - html), post = page->size - pre - (sizeof tag - 1);
+    size_t n = pre + 8 + gl->size + 9 + post;
+    char *buf = malloc(n), path[4096];
+    if (!buf) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    memcpy(buf, html, pre);
+    memcpy(buf + pre, "<script>", 8);
+    memcpy(buf + pre + 8, js, gl->size);
+    memcpy(buf + pre + 8 + gl->size, "</script>", 9);
+    memcpy(buf + pre + 17 + gl->size, at + sizeof tag - 1, post);
+    nrf_status s = nrf_path_join(path, sizeof path, dir, "index.html");
+    if (s == NRF_OK) s = nrf_write_file_atomic(path, buf, n);
+    free(buf);
+    return s;
 }
 
 static int export_baked(int argc, char **argv) {
     const char *cmd = "export baked", *model = NULL, *out = NULL, *data = NULL;
-    nrf_bake_opts bo = {640, 1.25f, 0.01f, 0.1f, NULL, 0};
+    nrf_bake_opts bo = {640, 1.25f, 0.01f, 0.1f, NULL, 0, NULL, 180, {1, 1, 1}};
     int threads = 0;
     nrf_opt opts[] = {
-        {"--model", NRF_OPT_PATH, &model, .help = "model file trained with --bakeable (required)"},
+        {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
         {"--out", NRF_OPT_PATH, &out, .meta = "DIR",
          .help = "output folder, made if missing: DIR/baked.nrf and DIR/index.html\n(required)"},
         {"--res", NRF_OPT_INT, &bo.res, 8, NRF_BAKED_MAX_RES, .multiple = 8,
@@ -315,6 +460,9 @@ static int export_baked(int argc, char **argv) {
         {"--cull", NRF_OPT_FLOAT, &bo.cull, 0, 1, "W",
          .help = "drop the blocks that give no training pixel's ray W or more of its\n"
                  "colour (default 0.1; 0: keep every block, no data needed)"},
+        {"--fit", NRF_OPT_DOUBLE, &bo.fit_seconds, 0, 86400, "SEC",
+         .help = "fit the baked colours, features and view MLP to the training\n"
+                 "views for SEC seconds (default 180; 0: keep the field's values)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
     nrf_cmd c = NRF_CMD(cmd, baked_usage, opts);
@@ -334,7 +482,7 @@ static int export_baked(int argc, char **argv) {
     if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error(cmd);
     /* the training views for visibility culling, in the model's frame as eval loads them */
     nrf_dataset ds = {0};
-    if (bo.cull > 0) {
+    if (bo.cull > 0 || bo.fit_seconds > 0) {
         if (!data) data = m.data_dir[0] ? m.data_dir : NULL;
         nrf_load_opts lo;
         nrf_cli_model_load_opts(&m, model, "train", 0, &lo);
@@ -342,12 +490,12 @@ static int export_baked(int argc, char **argv) {
             if (!data)
                 nrf_fail(NRF_ERR_ARG,
                          "%s: no training folder recorded: give --data DIR (the "
-                         "training views for --cull) or --cull 0",
+                         "training views for --cull and --fit) or --cull 0 --fit 0",
                          model);
             nrf_model_free(&m);
             return nrf_cli_error(cmd);
         }
-        bo.cams = ds.cams, bo.ncams = ds.n;
+        bo.cams = ds.cams, bo.ncams = ds.n, bo.fit_ds = &ds;
     }
     double t0 = nrf_now();
     nrf_baked b;

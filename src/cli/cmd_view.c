@@ -2,6 +2,7 @@
 
 #include "core/fs.h"
 #include "core/log.h"
+#include "model/arch_baked.h"
 #include "scene/load.h"
 #include "view/view.h"
 
@@ -13,12 +14,22 @@
 #include <time.h>
 
 static const char *view_usage =
-    "usage: nerfc view (--model FILE | --baked DIR) [--port 7007] [--host 127.0.0.1] [options]\n"
+    "usage: nerfc view --model FILE [--baked DIR] [--port 7007] [--host 127.0.0.1] [options]\n"
+    "       nerfc view --baked DIR [options]\n"
     "\n"
     "Serves the interactive viewer: open the printed address in a browser (orbit, pan, zoom\n"
     "and fly through the model, RGB, depth and opacity, the training cameras, camera paths\n"
     "for nerfc render --camera-path). Ctrl-C stops it. On a remote machine, forward the port:\n"
     "ssh -L 7007:127.0.0.1:7007 HOST, then open http://127.0.0.1:7007/ here.\n"
+    "\n"
+    "While the camera moves the page shows a baked copy of the model at full size, drawn by\n"
+    "the browser (WebGL2) or, where it cannot, by nerfc's baked CPU renderer; when the camera\n"
+    "stops, the model's own (neural) frame replaces it. The page says which it shows: neural,\n"
+    "baked (GPU) or baked (server). The copy is baked in the background as nerfc export baked\n"
+    "would (the training views cull and fit it when their folder is readable); until it is\n"
+    "ready, or for a model that does not bake (one line says why), moving frames are neural\n"
+    "at the resolution the machine allows. --baked DIR uses an export baked folder instead;\n"
+    "alone, every frame comes from it.\n"
     "\n";
 
 static volatile sig_atomic_t g_view_stop;
@@ -38,7 +49,8 @@ void nrf_viewer_opt_entries(nrf_opt out[NRF_VIEWER_NOPTS], nrf_viewer_opts *vo) 
         {"--max-res", NRF_OPT_INT, &vo->max_res, 16, NRF_VIEWER_MAX_SIDE, "PX",
          .help = "viewer: long side of refined frames (default 512, up to 1920)"},
         {"--target-fps", NRF_OPT_DOUBLE, &vo->target_fps, 1, 120, "F",
-         .help = "viewer: frame rate aimed at while the camera moves (default 15)"},
+         .help = "viewer: frame rate aimed at while the camera moves, for the model's\n"
+                 "own frames (default 15)"},
     };
     memcpy(out, t, sizeof t);
 }
@@ -46,19 +58,30 @@ void nrf_viewer_opt_entries(nrf_opt out[NRF_VIEWER_NOPTS], nrf_viewer_opts *vo) 
 int nrf_cmd_view(int argc, char **argv) {
     const char *model = NULL, *data = NULL, *baked = NULL;
     char bpath[4096];
-    int threads = 0;
+    int threads = 0, no_bake = 0;
+    /* export baked's defaults (cmd_export.c) */
+    nrf_bake_opts bo = {640, 1.25f, 0.01f, 0.1f, NULL, 0, NULL, 60, {1, 1, 1}};
     nrf_viewer_opts vo;
     nrf_viewer_opts_default(&vo);
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file (required, unless --baked)"},
-        {"--baked", NRF_OPT_PATH, &baked,
-         .help = "a baked asset (nerfc export baked) instead of --model: frames from\n"
-                 "the baked CPU renderer (its WebGL page is the asset's index.html)"},
+        {"--baked", NRF_OPT_PATH, &baked, .meta = "DIR",
+         .help = "a baked asset (nerfc export baked: DIR or DIR/baked.nrf) that moving\n"
+                 "cameras are drawn from, instead of baking --model; alone, every\n"
+                 "frame comes from it"},
+        {"--no-bake", NRF_OPT_FLAG, &no_bake,
+         .help = "no baked copy: every frame is the model's own"},
+        {"--bake-res", NRF_OPT_INT, &bo.res, 8, NRF_BAKED_MAX_RES, .multiple = 8,
+         .help = "lattice cells per side of the background bake (default 640, as\n"
+                 "export baked; less bakes sooner and coarser)"},
+        {"--bake-fit", NRF_OPT_DOUBLE, &bo.fit_seconds, 0, 86400, "SEC",
+         .help = "seconds the background bake fits its colours to the training views\n"
+                 "(default 60, as export baked; 0: none)"},
         {"--data", NRF_OPT_DATA, &data,
-         .help = "dataset whose training cameras are drawn (default: the one the model\n"
-                 "was trained on, when it is still there)"},
+         .help = "dataset whose training cameras are drawn and that culls and fits the\n"
+                 "bake (default: the one the model was trained on, when it is still there)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024,
-         .help = "OpenMP threads for rendering (default: all cores)"},
+         .help = "OpenMP threads for rendering and baking (default: all cores)"},
     };
     nrf_cmd cmd = NRF_CMD("view", view_usage, opts);
     nrf_opt vopts[NRF_VIEWER_NOPTS];
@@ -68,7 +91,12 @@ int nrf_cmd_view(int argc, char **argv) {
     cmd.extra_heading = "viewer options:";
     int prc = nrf_opts_parse(&cmd, argc, argv);
     if (prc >= 0) return prc;
-    if (nrf_cli_model_or_baked("view", &model, baked, bpath, sizeof bpath)) return 2;
+    if (baked) nrf_cli_baked_path(baked, bpath, sizeof bpath);
+    if (baked && no_bake) {
+        fprintf(stderr, "nerfc view: --baked and --no-bake: give one of them\n");
+        return 2;
+    }
+    if (!model && baked) model = bpath; /* the asset alone: every frame from it */
     if (!model) {
         fprintf(stderr, "nerfc view: needs --model FILE (or --baked DIR; see nerfc view --help)\n");
         return 2;
@@ -77,6 +105,15 @@ int nrf_cmd_view(int argc, char **argv) {
     vo.threads = threads;
     nrf_model m;
     if (nrf_model_load(&m, model, 256, 0) != NRF_OK) return nrf_cli_error("view");
+    int is_baked = nrf_baked_of(&m) != NULL;
+    if (is_baked && baked && model != bpath) {
+        nrf_model_free(&m);
+        fprintf(stderr,
+                "nerfc view: --model %s is a baked asset already: give it as --baked "
+                "alone\n",
+                model);
+        return 2;
+    }
     /* the training cameras, for the frustums: from --data, else the model's own dataset */
     nrf_dataset ds;
     memset(&ds, 0, sizeof ds);
@@ -104,8 +141,16 @@ int nrf_cmd_view(int argc, char **argv) {
     sigaction(SIGINT, &sa, &old_int);
     sigaction(SIGTERM, &sa, &old_term);
     nrf_status st = nrf_viewer_start(&v, &vo, &m, 0, ds.cams, ds.n, NULL, url, sizeof url);
+    if (st == NRF_OK && (baked || is_baked)) { /* an asset given, or the model is one */
+        st = nrf_viewer_use_baked(v, baked ? bpath : model);
+        if (st != NRF_OK) nrf_viewer_stop(v);
+    } else if (st == NRF_OK && !no_bake && !is_baked) {
+        nrf_viewer_bake(v, model, &bo, &ds); /* the training views go with it */
+    }
     nrf_dataset_free(&ds);
     if (st != NRF_OK) {
+        sigaction(SIGINT, &old_int, NULL);
+        sigaction(SIGTERM, &old_term, NULL);
         nrf_model_free(&m);
         return nrf_cli_error("view");
     }

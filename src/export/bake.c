@@ -3,6 +3,8 @@
 
 #include "core/log.h"
 #include "core/mem.h"
+#include "core/status.h"
+#include "export/bake_fit.h"
 #include "render/occgrid.h"
 #include "scene/space.h"
 
@@ -99,12 +101,180 @@ static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o) {
     return s;
 }
 
+/* ---- the default colour head: colours from the training views ---- */
+
+#define SPLAT_RAYS 4000000 /* pixel rays marched for the viewing directions (at most) */
+
+/* Adds, at the 8 corners of the cell of every sample of the ray (o, d unit, the model's
+ * space), its weight T alpha times the trilinear weight, times [d, 1, rgb] (rgb: the pixel's
+ * colour, NULL: none), to acc [nb * 729][8]. */
+static void splat_ray(const nrf_baked *b, const float o[3], const float d[3], const float *rgb,
+                      nrf_bake_sample *smp, float *acc) {
+    float T, x[7] = {d[0], d[1], d[2], 1, 0, 0, 0};
+    if (rgb) memcpy(x + 4, rgb, sizeof(float) * 3);
+    int n = nrf_bake_march(b, o, d, smp, NRF_BAKE_MAX_SAMPLES, &T), nc = rgb ? 7 : 4;
+    for (int s = 0; s < n; s++)
+        for (int j = 0; j < 8; j++) {
+            float tw = smp[s].w * smp[s].tw[j], *a = acc + 8 * (size_t)smp[s].pt[j];
+            for (int k = 0; k < nc; k++) {
+#pragma omp atomic
+                a[k] += tw * x[k];
+            }
+        }
+}
+
+/* The default head has no view-independent colour. Every lattice point a lookup reads starts
+ * from what the training views see of it: their pixel rays (up to SPLAT_RAYS of them) are
+ * marched through the lattice and every sample's weight T alpha, times its trilinear weight,
+ * splatted on its cell's corners with the ray's direction and, where the views' pixels are at
+ * hand (ds), its pixel's colour (on bg), summed over every copy of a point. A point gets the
+ * weighted mean of those pixels; without pixels, or where no ray reaches it, the field's colour
+ * along the mean direction it is seen from (a point no ray reaches: from the nearest training
+ * camera). Features stay 0 and the view MLP 0 (the fit sets both). */
+static nrf_status colors_from_views(nrf_baked *b, const nrf_model *m, const nrf_camera *cams,
+                                    int ncams, const nrf_dataset *ds, const float bg[3]) {
+    NRF_TRY(nrf_baked_prepare(b));
+    enum { N = NRF_BAKED_PTS };
+    if (ds && ds->pixels)
+        cams = ds->cams, ncams = ds->n;
+    else
+        ds = NULL;
+    size_t npts = (size_t)(b->nb > 0 ? b->nb : 1) * N, pix = 0;
+    for (int k = 0; k < ncams; k++) pix += (size_t)cams[k].w * cams[k].h;
+    int stride = 1;
+    while (pix / ((size_t)stride * stride) > SPLAT_RAYS) stride++;
+    float *acc = nrf_alloc(sizeof(float) * 8 * npts);
+    if (!acc) return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu lattice points", npts);
+    memset(acc, 0, sizeof(float) * 8 * npts);
+    double t0 = nrf_now();
+    for (int k = 0; k < ncams; k++) {
+        const nrf_camera *c = &cams[k];
+        int W = (c->w + stride - 1) / stride, H = (c->h + stride - 1) / stride;
+#pragma omp parallel
+        {
+            nrf_bake_sample *smp = malloc(sizeof(nrf_bake_sample) * NRF_BAKE_MAX_SAMPLES);
+#pragma omp for schedule(dynamic, 4)
+            for (int y = 0; y < H; y++)
+                for (int x = 0; x < W && smp; x++) {
+                    float o[3], d[3], rgb[3];
+                    int px = x * stride, py = y * stride;
+                    if (ds && ds->mask && !ds->mask[ds->offset[k] / 4 + (size_t)py * c->w + px])
+                        continue;
+                    if (ds) nrf_dataset_pixel(ds, k, px, py, bg, rgb);
+                    nrf_camera_ray(c, (float)px + 0.5f, (float)py + 0.5f, o, d);
+                    splat_ray(b, o, d, ds ? rgb : NULL, smp, acc);
+                }
+            free(smp);
+        }
+    }
+    uint32_t *cell = NULL;
+    uint8_t *need = NULL;
+    float *sum = NULL;
+    nrf_status s = nrf_bake_block_cells(b, &cell);
+    if (s == NRF_OK) s = nrf_bake_needed(b, cell, &need);
+    if (s == NRF_OK && !(sum = nrf_alloc(sizeof(float) * 8 * npts)))
+        s = nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu lattice points", npts);
+    if (s != NRF_OK) {
+        free(cell), free(need), nrf_free(acc);
+        return s;
+    }
+    /* every copy of a point gets the sum over its copies */
+    int rb = b->res / NRF_BAKED_BLOCK;
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < b->nb; i++) {
+        int bc[3] = {(int)(cell[i] % rb), (int)(cell[i] / rb % rb), (int)(cell[i] / rb / rb)};
+        for (int p = 0; p < N; p++) {
+            const float *a = acc + 8 * ((size_t)i * N + p);
+            float *sm = sum + 8 * ((size_t)i * N + p);
+            memcpy(sm, a, sizeof(float) * 8);
+            if (cell[i] == NRF_BAKED_EMPTY) continue;
+            int l[3] = {p % NRF_BAKED_BP, p / NRF_BAKED_BP % NRF_BAKED_BP,
+                        p / (NRF_BAKED_BP * NRF_BAKED_BP)};
+            for (int j = 1; j < 8; j++) {
+                uint32_t ob;
+                int op;
+                if (!nrf_bake_other_copy(b, bc, l, j, &ob, &op)) continue;
+                const float *q = acc + 8 * ((size_t)ob * N + op);
+                for (int k = 0; k < 8; k++) sm[k] += q[k];
+            }
+        }
+    }
+    nrf_free(acc);
+    /* the mean pixel where rays reached a point; the field's colour elsewhere */
+    enum { Q = 65536 };
+    float *xyz = nrf_alloc(sizeof(float) * 3 * Q), *dir = nrf_alloc(sizeof(float) * 3 * Q),
+          *rgb = nrf_alloc(sizeof(float) * 3 * Q);
+    size_t *who = malloc(sizeof(size_t) * Q);
+    s = xyz && dir && rgb && who ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    size_t done = 0, seen = 0;
+    float R = (float)b->res;
+    for (size_t i0 = 0; s == NRF_OK && i0 < npts;) {
+        int n = 0;
+        for (; i0 < npts && n < Q; i0++) {
+            if (!need[i0] || cell[i0 / N] == NRF_BAKED_EMPTY) continue;
+            const float *sm = sum + 8 * i0;
+            done++;
+            if (ds && sm[3] > 1e-4f) { /* the views' mean pixel */
+                uint8_t *e = b->atlas + i0 * NRF_BAKED_CH;
+                for (int c = 0; c < 3; c++) {
+                    float v = sm[4 + c] / sm[3];
+                    v = v < 0 ? 0 : v > 1 ? 1 : v;
+                    e[1 + c] = (uint8_t)(v * 255.0f + 0.5f);
+                }
+                seen++;
+                continue;
+            }
+            size_t i = i0 / N;
+            int p = (int)(i0 % N);
+            uint32_t c = cell[i];
+            float u[3] = {
+                ((float)((c % rb) * NRF_BAKED_BLOCK + p % NRF_BAKED_BP)) / R,
+                ((float)((c / rb % rb) * NRF_BAKED_BLOCK + p / NRF_BAKED_BP % NRF_BAKED_BP)) / R,
+                ((float)((c / rb / rb) * NRF_BAKED_BLOCK + p / (NRF_BAKED_BP * NRF_BAKED_BP))) / R};
+            float *x = xyz + 3 * n, *dd = dir + 3 * n;
+            nrf_space_from_unit(b->aabb, b->contract, u, x);
+            float l = sqrtf(sm[0] * sm[0] + sm[1] * sm[1] + sm[2] * sm[2]);
+            if (sm[3] > 0 && l > 1e-6f * sm[3]) {
+                for (int k = 0; k < 3; k++) dd[k] = sm[k] / l;
+            } else { /* from the nearest training camera */
+                float best = 1e30f;
+                for (int k = 0; k < ncams; k++) {
+                    const float *cw = cams[k].c2w;
+                    float v[3] = {x[0] - cw[3], x[1] - cw[7], x[2] - cw[11]};
+                    float q = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+                    if (q < best && q > 0) {
+                        best = q;
+                        float r = 1.0f / sqrtf(q);
+                        for (int e = 0; e < 3; e++) dd[e] = v[e] * r;
+                    }
+                }
+                if (!(best < 1e30f)) dd[0] = dd[1] = 0, dd[2] = -1;
+            }
+            who[n++] = i0;
+        }
+        if (!n) continue;
+        s = nrf_model_color(m, n, xyz, dir, rgb, QUERY);
+        for (int j = 0; s == NRF_OK && j < n; j++) {
+            uint8_t *e = b->atlas + who[j] * NRF_BAKED_CH;
+            for (int c = 0; c < 3; c++) {
+                float v = rgb[3 * j + c];
+                v = v < 0 ? 0 : v > 1 ? 1 : v;
+                e[1 + c] = (uint8_t)(v * 255.0f + 0.5f);
+            }
+        }
+    }
+    nrf_free(xyz), nrf_free(dir), nrf_free(rgb), free(who), free(need), free(cell), nrf_free(sum);
+    if (s == NRF_OK)
+        nrf_log("bake: colours of %zu lattice points, %zu from the training views' pixels (1 in "
+                "%d^2 marched) and the rest from the field, in %.1fs",
+                done, seen, stride, nrf_now() - t0);
+    return s;
+}
+
 nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) {
     const float *P;
     nrf_field *f = nrf_model_geometry_field(m, &P);
-    if (!f->diffuse_feat)
-        return nrf_fail(NRF_ERR_ARG, "the model has no bake-friendly colour head: train it with "
-                                     "--bakeable");
+    int head = f->diffuse_feat != 0; /* the bake-friendly head; else colours from the views */
     if (m->cfg.ndc)
         return nrf_fail(
             NRF_ERR_ARG,
@@ -194,7 +364,13 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
             float u[3] = {(float)g[0] / R, (float)g[1] / R, (float)g[2] / R};
             nrf_space_from_unit(m->aabb, contract, u, fx + 3 * (size_t)i);
         }
-        s = nrf_model_diffuse(m, np, fx, fs, fd, ff, QUERY);
+        if (head) {
+            s = nrf_model_diffuse(m, np, fx, fs, fd, ff, QUERY);
+        } else {
+            s = nrf_model_density(m, np, fx, fs, QUERY);
+            memset(fd, 0, sizeof(float) * 3 * fp);
+            memset(ff, 0, sizeof(float) * NRF_BAKE_FEAT * fp);
+        }
         for (int j = 0; s == NRF_OK && j < cb; j++) {
             uint8_t *q = atlas + (size_t)nb * NRF_BAKED_BLOCK_BYTES;
             int any = 0;
@@ -218,7 +394,9 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     nrf_free(ff);
     free(keep);
     free(list);
-    if (s == NRF_OK) {
+    if (s == NRF_OK && !head) {
+        memset(&out->mlp, 0, sizeof out->mlp); /* no residual: the colour is the diffuse one */
+    } else if (s == NRF_OK) {
         const nrf_appearance *app = nrf_model_appearance(m);
         float code[NRF_APPEARANCE_MAX_DIM];
         if (app && f->cond_dim == app->dim) nrf_appearance_render_code(app, P, code);
@@ -239,7 +417,21 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
             return s;
         }
     }
-    s = nrf_baked_clear_unread(out);
+    if (!head) {
+        const nrf_camera *cams = o->ncams > 0 ? o->cams : m->train_cams;
+        int ncams = o->ncams > 0 ? o->ncams : m->train_cams ? m->n_images : 0;
+        s = ncams > 0 ? NRF_OK
+                      : nrf_fail(NRF_ERR_ARG, "a model without the bake-friendly head (train "
+                                              "--bakeable) bakes its colours from the training "
+                                              "views: give --data DIR");
+        if (s == NRF_OK) s = colors_from_views(out, m, cams, ncams, o->fit_ds, o->fit_bg);
+    }
+    if (s == NRF_OK && o->fit_ds && o->fit_seconds > 0) {
+        nrf_bake_fit_opts fo = {o->fit_ds, o->fit_seconds, 0, 0, {0}, 0, 0, !head, 20261224};
+        memcpy(fo.bg, o->fit_bg, sizeof fo.bg);
+        s = nrf_bake_fit(out, &fo);
+    }
+    if (s == NRF_OK) s = nrf_baked_clear_unread(out);
     if (s != NRF_OK) {
         nrf_baked_free(out);
         return s;

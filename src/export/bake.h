@@ -6,6 +6,7 @@
 #include "model/model.h"
 #include "render/baked.h"
 #include "scene/camera.h"
+#include "scene/dataset.h"
 
 typedef struct {
     int res;         /* lattice cells per side (a multiple of 8; 512) */
@@ -18,6 +19,12 @@ typedef struct {
     float cull;
     const nrf_camera *cams;
     int ncams;
+    /* the fit (export/bake_fit.h): with fit_ds (the training views with their pixels, in the
+     * model's frame) and fit_seconds > 0, the colour channels and the view MLP are fitted to
+     * those pixels composited on fit_bg after the rest of the bake */
+    const nrf_dataset *fit_ds;
+    double fit_seconds;
+    float fit_bg[3];
 } nrf_bake_opts;
 
 /* The density outside the model's occupancy grid (the cells its renderer never samples) counts

@@ -4,6 +4,12 @@
 #include "core/fs.h"
 #include "core/log.h"
 #include "core/mem.h"
+#include "export/gltf.h"
+#include "io/image.h"
+#include "export/mesh_clean.h"
+#include "export/mesh_texture.h"
+#include "export/mesh_tsdf.h"
+#include "export/mesh_uv.h"
 #include "model/view.h"
 
 #include <errno.h>
@@ -17,6 +23,8 @@ void nrf_mesh_free(nrf_mesh *m) {
     free(m->normal);
     free(m->rgb);
     free(m->tri);
+    free(m->uv);
+    free(m->tex);
     memset(m, 0, sizeof *m);
 }
 
@@ -517,20 +525,58 @@ static nrf_status write_fail(nrf_atomic_file *af, const char *path) {
     return nrf_fail(NRF_ERR_IO, "%s: write failed: %s", path, strerror(err ? err : EIO));
 }
 
+/* the path with its extension replaced by ext (".png") */
+static nrf_status sibling_path(const char *path, const char *ext, char *out, size_t cap) {
+    const char *slash = strrchr(path, '/'), *dot = strrchr(path, '.');
+    size_t stem = dot && (!slash || dot > slash) ? (size_t)(dot - path) : strlen(path);
+    if (stem + strlen(ext) + 1 > cap) return nrf_fail(NRF_ERR_ARG, "%s: path too long", path);
+    memcpy(out, path, stem);
+    strcpy(out + stem, ext);
+    return NRF_OK;
+}
+
+nrf_status nrf_mesh_texture_path(const char *path, char *out, size_t cap) {
+    return sibling_path(path, ".png", out, cap);
+}
+
+static const char *base_name(const char *path) {
+    const char *s = strrchr(path, '/');
+    return s ? s + 1 : path;
+}
+
+static int has_texture(const nrf_mesh *m) {
+    return m->uv && m->tex && m->tex_w > 0 && m->tex_h > 0;
+}
+
+/* the texture as NAME.png beside path (atomic); its file name goes to name */
+static nrf_status write_texture(const nrf_mesh *m, const char *path, char *name, size_t cap) {
+    char png[4200];
+    NRF_TRY(nrf_mesh_texture_path(path, png, sizeof png));
+    if (strlen(base_name(png)) + 1 > cap) return nrf_fail(NRF_ERR_ARG, "%s: name too long", png);
+    strcpy(name, base_name(png));
+    nrf_image img = {m->tex_w, m->tex_h, 3, m->tex};
+    return nrf_image_write_png(png, &img);
+}
+
 nrf_status nrf_mesh_write_ply(const nrf_mesh *m, const char *path) {
+    char tex[1024] = "";
+    int textured = has_texture(m);
+    if (textured) NRF_TRY(write_texture(m, path, tex, sizeof tex));
     nrf_atomic_file af;
     NRF_TRY(nrf_atomic_open(&af, path));
     errno = 0;
     fprintf(af.f, "ply\nformat binary_little_endian 1.0\ncomment written by nerfc\n");
+    if (textured) fprintf(af.f, "comment TextureFile %s\n", tex);
     fprintf(af.f, "element vertex %d\nproperty float x\nproperty float y\nproperty float z\n",
             m->n_verts);
     if (m->normal) fprintf(af.f, "property float nx\nproperty float ny\nproperty float nz\n");
+    if (textured) fprintf(af.f, "property float s\nproperty float t\n");
     if (m->rgb) fprintf(af.f, "property uchar red\nproperty uchar green\nproperty uchar blue\n");
     if (m->tri)
         fprintf(af.f, "element face %d\nproperty list uchar int vertex_indices\n", m->n_tris);
     fprintf(af.f, "end_header\n");
     if (ferror(af.f)) return write_fail(&af, path);
-    size_t rec = 12 + (m->normal ? 12 : 0) + (m->rgb ? 3 : 0);
+    size_t rec = 12 + (m->normal ? 12 : 0) + (textured ? 8 : 0) + (m->rgb ? 3 : 0);
     enum { CHUNK = 4096 };
     uint8_t *buf = malloc(CHUNK * (rec > 13 ? rec : 13));
     if (!buf) {
@@ -544,6 +590,11 @@ nrf_status nrf_mesh_write_ply(const nrf_mesh *m, const char *path) {
             for (int a = 0; a < 3; a++, p += 4) put_f32(p, m->pos[3 * (size_t)v + a]);
             if (m->normal)
                 for (int a = 0; a < 3; a++, p += 4) put_f32(p, m->normal[3 * (size_t)v + a]);
+            if (textured) {
+                put_f32(p, m->uv[2 * (size_t)v]);
+                put_f32(p + 4, 1.0f - m->uv[2 * (size_t)v + 1]);
+                p += 8;
+            }
             if (m->rgb)
                 for (int a = 0; a < 3; a++) *p++ = m->rgb[3 * (size_t)v + a];
         }
@@ -570,12 +621,25 @@ nrf_status nrf_mesh_write_ply(const nrf_mesh *m, const char *path) {
 }
 
 nrf_status nrf_mesh_write_obj(const nrf_mesh *m, const char *path) {
+    int textured = has_texture(m) && m->tri;
+    char tex[1024] = "", mtl[4200];
+    if (textured) {
+        NRF_TRY(write_texture(m, path, tex, sizeof tex));
+        NRF_TRY(sibling_path(path, ".mtl", mtl, sizeof mtl));
+        char body[1400];
+        int n = snprintf(body, sizeof body,
+                         "# written by nerfc\nnewmtl nerfc_texture\nKa 1 1 1\nKd 1 1 1\nKs 0 0 "
+                         "0\nd 1\nillum 1\nmap_Kd %s\n",
+                         tex);
+        NRF_TRY(nrf_write_file_atomic(mtl, body, (size_t)n));
+    }
     nrf_atomic_file af;
     NRF_TRY(nrf_atomic_open(&af, path));
     errno = 0;
     FILE *f = af.f;
     fprintf(f, "# written by nerfc: %d vertices, %d triangles\n", m->n_verts,
             m->tri ? m->n_tris : 0);
+    if (textured) fprintf(f, "mtllib %s\n", base_name(mtl));
     for (int v = 0; v < m->n_verts && !ferror(f); v++) {
         const float *p = m->pos + 3 * (size_t)v;
         if (m->rgb) {
@@ -591,10 +655,21 @@ nrf_status nrf_mesh_write_obj(const nrf_mesh *m, const char *path) {
             const float *n = m->normal + 3 * (size_t)v;
             fprintf(f, "vn %.5g %.5g %.5g\n", n[0], n[1], n[2]);
         }
+    if (textured) {
+        for (int v = 0; v < m->n_verts && !ferror(f); v++)
+            fprintf(f, "vt %.7g %.7g\n", m->uv[2 * (size_t)v], 1.0f - m->uv[2 * (size_t)v + 1]);
+        fprintf(f, "usemtl nerfc_texture\n");
+    }
     if (m->tri)
         for (int t = 0; t < m->n_tris && !ferror(f); t++) {
             const int32_t *q = m->tri + 3 * (size_t)t;
-            if (m->normal)
+            if (textured && m->normal)
+                fprintf(f, "f %d/%d/%d %d/%d/%d %d/%d/%d\n", q[0] + 1, q[0] + 1, q[0] + 1, q[1] + 1,
+                        q[1] + 1, q[1] + 1, q[2] + 1, q[2] + 1, q[2] + 1);
+            else if (textured)
+                fprintf(f, "f %d/%d %d/%d %d/%d\n", q[0] + 1, q[0] + 1, q[1] + 1, q[1] + 1,
+                        q[2] + 1, q[2] + 1);
+            else if (m->normal)
                 fprintf(f, "f %d//%d %d//%d %d//%d\n", q[0] + 1, q[0] + 1, q[1] + 1, q[1] + 1,
                         q[2] + 1, q[2] + 1);
             else
@@ -609,10 +684,28 @@ static int has_ext(const char *path, const char *ext) {
     return n > e && !strcasecmp(path + n - e, ext);
 }
 
+nrf_mesh_format nrf_mesh_format_of(const char *path) {
+    if (has_ext(path, ".ply")) return NRF_MESH_FMT_PLY;
+    if (has_ext(path, ".obj")) return NRF_MESH_FMT_OBJ;
+    if (has_ext(path, ".glb")) return NRF_MESH_FMT_GLB;
+    if (has_ext(path, ".gltf")) return NRF_MESH_FMT_GLTF;
+    return NRF_MESH_FMT_NONE;
+}
+
 nrf_status nrf_mesh_write(const nrf_mesh *m, const char *path) {
-    if (has_ext(path, ".ply")) return nrf_mesh_write_ply(m, path);
-    if (has_ext(path, ".obj")) return nrf_mesh_write_obj(m, path);
-    return nrf_fail(NRF_ERR_ARG, "%s: unknown mesh format (use .ply or .obj)", path);
+    switch (nrf_mesh_format_of(path)) {
+    case NRF_MESH_FMT_PLY:
+        return nrf_mesh_write_ply(m, path);
+    case NRF_MESH_FMT_OBJ:
+        return nrf_mesh_write_obj(m, path);
+    case NRF_MESH_FMT_GLB:
+        return nrf_mesh_write_gltf(m, path, 1, NULL);
+    case NRF_MESH_FMT_GLTF:
+        return nrf_mesh_write_gltf(m, path, 0, NULL);
+    default:
+        break;
+    }
+    return nrf_fail(NRF_ERR_ARG, "%s: unknown mesh format (use .ply, .obj, .glb or .gltf)", path);
 }
 
 float nrf_mesh_default_threshold(const nrf_model *m) {
@@ -624,9 +717,17 @@ float nrf_mesh_default_threshold(const nrf_model *m) {
 
 void nrf_mesh_opts_default(nrf_mesh_opts *o) {
     memset(o, 0, sizeof *o);
-    o->resolution = 256;
+    o->resolution = 0; /* 320 density, 256 TSDF (docs/mesh.md: 25.19 dB on lego at 320, 24.87 at
+                          256; the cup's TSDF measured at 256) */
     o->colors = 1;
     o->progress = 1;
+    o->method = NRF_MESH_AUTO;
+    o->faces = 300000;
+    o->min_component = 0.01f;
+    o->texture_size = 2048;
+    o->tsdf_trunc = 4.0f;
+    o->tsdf_downscale = 1;
+    o->drop_hidden = 1;
 }
 
 static uint8_t to_u8(float v) {
@@ -775,12 +876,10 @@ done:
     return ok;
 }
 
-nrf_status nrf_export_mesh(nrf_model *m, const nrf_mesh_opts *o, nrf_mesh *out,
-                           nrf_mesh_info *info) {
-    memset(out, 0, sizeof *out);
-    nrf_mesh_info dummy;
-    if (!info) info = &dummy;
-    memset(info, 0, sizeof *info);
+/* The density method: marching cubes of the density grid at the (calibrated) threshold. The
+ * smallest grid spacing goes to *cell. */
+static nrf_status density_mesh(nrf_model *m, const nrf_mesh_opts *o, nrf_mesh *out,
+                               nrf_mesh_info *info, float *cell) {
     int R = o->resolution;
     if (R < 2 || R > 1024) return nrf_fail(NRF_ERR_ARG, "resolution %d out of range [2, 1024]", R);
     const float *bb = o->use_bbox ? o->bbox : m->aabb;
@@ -879,29 +978,133 @@ nrf_status nrf_export_mesh(nrf_model *m, const nrf_mesh_opts *o, nrf_mesh *out,
                         "no surface at density threshold %g (density in the bbox ranges %g to %g)",
                         thr, smin, smax);
     }
-    if (!o->colors) return NRF_OK;
-    /* colours: half a cell outside the surface, looking inwards along -normal */
-    size_t nv = (size_t)out->n_verts;
-    float *pts = malloc(sizeof(float) * 3 * nv), *dirs = malloc(sizeof(float) * 3 * nv);
-    float *rgb = malloc(sizeof(float) * 3 * nv);
-    out->rgb = malloc(3 * nv);
-    if (!pts || !dirs || !rgb || !out->rgb) {
-        free(pts), free(dirs), free(rgb);
-        nrf_mesh_free(out);
-        return nrf_fail(NRF_ERR_NOMEM, "out of memory colouring %zu vertices", nv);
-    }
-    float eps = 0.5f * fminf(sp[0], fminf(sp[1], sp[2]));
-#pragma omp parallel for schedule(static)
-    for (size_t v = 0; v < nv; v++)
-        for (int a = 0; a < 3; a++) {
-            float n = out->normal[3 * v + a];
-            pts[3 * v + a] = out->pos[3 * v + a] + eps * n;
-            dirs[3 * v + a] = -n;
+    *cell = fminf(sp[0], fminf(sp[1], sp[2]));
+    return NRF_OK;
+}
+
+nrf_status nrf_export_mesh(nrf_model *m, const nrf_mesh_opts *o, nrf_mesh *out,
+                           nrf_mesh_info *info) {
+    memset(out, 0, sizeof *out);
+    nrf_mesh_info dummy;
+    if (!info) info = &dummy;
+    memset(info, 0, sizeof *info);
+    if (m->cfg.ndc)
+        return nrf_fail(NRF_ERR_ARG,
+                        "a model trained with NDC rays (forward-facing, LLFF's "
+                        "default) has no metric surface to mesh: train it with --no-ndc");
+    if (o->faces < 0) return nrf_fail(NRF_ERR_ARG, "--faces %d is negative", o->faces);
+    if (o->texture_size && (o->texture_size < 16 || o->texture_size > 16384))
+        return nrf_fail(NRF_ERR_ARG, "texture size %d out of range [16, 16384]", o->texture_size);
+    /* the views that see the surface: the given ones, else the training cameras */
+    const nrf_camera *cams = o->cams;
+    int n_cams = o->n_cams;
+    if (!cams || n_cams <= 0) cams = m->train_cams, n_cams = m->train_cams ? m->n_images : 0;
+    int method = o->method;
+    if (method == NRF_MESH_AUTO) method = m->cfg.contract ? NRF_MESH_TSDF : NRF_MESH_DENSITY;
+    info->method = method;
+    nrf_mesh_opts oo = *o;
+    if (oo.resolution <= 0) oo.resolution = method == NRF_MESH_TSDF ? 256 : 320;
+    o = &oo;
+    info->resolution = oo.resolution;
+    float cell = 0;
+    nrf_status s;
+    if (method == NRF_MESH_TSDF) {
+        if (!cams)
+            return nrf_fail(NRF_ERR_ARG, "the model records no training cameras for TSDF fusion "
+                                         "(use --method density)");
+        nrf_tsdf_opts to;
+        memset(&to, 0, sizeof to);
+        to.cams = cams, to.n_cams = n_cams;
+        to.resolution = o->resolution;
+        memcpy(to.bbox, o->use_bbox ? o->bbox : m->aabb, sizeof to.bbox);
+        to.trunc = o->tsdf_trunc;
+        to.downscale = o->tsdf_downscale;
+        to.progress = o->progress;
+        s = nrf_tsdf_mesh(m, &to, out);
+        if (s != NRF_OK) return s;
+        float ext = 0;
+        for (int a = 0; a < 3; a++) ext = fmaxf(ext, to.bbox[a + 3] - to.bbox[a]);
+        cell = ext / (float)(o->resolution - 1);
+        if (out->n_tris == 0) {
+            nrf_mesh_free(out);
+            return nrf_fail(NRF_ERR_STATE,
+                            "no surface in the fused depth of %d views inside the "
+                            "box [%g %g %g, %g %g %g]",
+                            n_cams, to.bbox[0], to.bbox[1], to.bbox[2], to.bbox[3], to.bbox[4],
+                            to.bbox[5]);
         }
-    s = nrf_model_color(m, (int)nv, pts, dirs, rgb, batch);
-    if (s == NRF_OK)
-        for (size_t i = 0; i < 3 * nv; i++) out->rgb[i] = to_u8(rgb[i]);
-    free(pts), free(dirs), free(rgb);
-    if (s != NRF_OK) nrf_mesh_free(out);
+    } else {
+        s = density_mesh(m, o, out, info, &cell);
+        if (s != NRF_OK) return s;
+    }
+    info->mc_tris = out->n_tris;
+    if (method == NRF_MESH_DENSITY && o->drop_hidden) {
+        s = nrf_mesh_drop_hidden(m, out, cams, n_cams, 64, 2.0f * cell, &info->tris_hidden);
+        if (s != NRF_OK) goto fail;
+        if (out->n_tris == 0) {
+            s = nrf_fail(NRF_ERR_STATE, "no view sees any of the surface's %d triangles",
+                         info->mc_tris);
+            goto fail;
+        }
+    }
+    if (o->keep_components > 0 || o->min_component > 0) {
+        s = nrf_mesh_keep_components(out, o->keep_components, o->min_component, &info->components,
+                                     &info->components_kept, &info->tris_dropped);
+        if (s != NRF_OK) goto fail;
+    }
+    if (o->faces > 0 && out->n_tris > o->faces) {
+        s = nrf_mesh_simplify(out, o->faces);
+        if (s != NRF_OK) goto fail;
+        info->simplified_tris = out->n_tris;
+    }
+    if (!o->colors) return NRF_OK;
+    nrf_color_opts co;
+    memset(&co, 0, sizeof co);
+    co.cams = cams, co.n_cams = n_cams;
+    co.images = o->images;
+    co.window = 2.0f * cell;
+    co.tolerance = 2.0f * cell;
+    co.batch = o->batch;
+    co.progress = o->progress;
+    nrf_color_info ci;
+    if (o->texture_size > 0) {
+        /* the texels' surface points need the mesh before the seams split it: occluders are the
+         * same triangles either way */
+        nrf_uv_info ui;
+        s = nrf_mesh_uv_atlas(out, o->texture_size, 2, &ui);
+        if (s != NRF_OK) goto fail;
+        info->charts = ui.charts;
+        info->atlas_fill = ui.fill;
+        info->texels_per_unit = ui.texels_per_unit;
+        nrf_texel_map tm;
+        s = nrf_texel_map_build(out, 2, &tm);
+        if (s != NRF_OK) goto fail;
+        s = nrf_mesh_bake_texture(m, out, &tm, &co, &ci);
+        size_t nk = tm.n_inside + tm.n_border;
+        nrf_texel_map_free(&tm);
+        if (s != NRF_OK) goto fail;
+        info->tex_unseen = nk ? (float)((double)ci.unseen / (double)nk) : 0;
+    } else {
+        size_t nv = (size_t)out->n_verts;
+        float *rgb = malloc(sizeof(float) * 3 * (nv ? nv : 1));
+        out->rgb = malloc(3 * (nv ? nv : 1));
+        if (!rgb || !out->rgb) {
+            free(rgb);
+            s = nrf_fail(NRF_ERR_NOMEM, "out of memory colouring %zu vertices", nv);
+            goto fail;
+        }
+        s = nrf_surface_colors(m, out, &co, out->n_verts, out->pos, out->normal, rgb, &ci);
+        if (s == NRF_OK)
+            for (size_t i = 0; i < 3 * nv; i++) out->rgb[i] = to_u8(rgb[i]);
+        free(rgb);
+        if (s != NRF_OK) goto fail;
+        info->tex_unseen = nv ? (float)((double)ci.unseen / (double)nv) : 0;
+    }
+    info->tex_views = ci.views;
+    info->tex_diffuse = ci.diffuse;
+    info->tex_images = ci.images;
+    return NRF_OK;
+fail:
+    nrf_mesh_free(out);
     return s;
 }

@@ -20,6 +20,7 @@
 #define NRF_BAKED_PTS (NRF_BAKED_BP * NRF_BAKED_BP * NRF_BAKED_BP) /* 729 */
 #define NRF_BAKED_BLOCK_BYTES ((size_t)NRF_BAKED_PTS * NRF_BAKED_CH)
 #define NRF_BAKED_EMPTY 0xffffffffu
+#define NRF_BAKED_FAR 0x80000000u /* nrf_baked.info: an empty block, its distance below */
 #define NRF_BAKED_MAX_RES 2048
 #define NRF_BAKED_DIST_MAX 16
 #define NRF_BAKED_T_FLOOR                                                                          \
@@ -44,6 +45,7 @@ typedef struct {
      * the box of the occupied blocks in cells */
     uint8_t *dist;
     uint64_t *occ;
+    uint32_t *info; /* per block of the index: its atlas block, or 0x80000000 | its distance */
     float occ_lo[3], occ_hi[3];
 } nrf_baked;
 
@@ -75,6 +77,17 @@ void nrf_baked_shade(const nrf_view_mlp *v, int n, const float *diffuse, const f
  * depth [n], opacity [n] (either may be NULL). Parallel over rays. */
 nrf_status nrf_baked_render(const nrf_baked *b, int n, const float *o, const float *d,
                             const float bg[3], float *rgb, float *depth, float *opacity);
+
+/* One ray of the renderers' march (o, d unit, in the field's space) without compositing:
+ * visit(ctx, t, dt, g) for its samples in order (t along the ray, dt the step its alpha takes,
+ * g [3] its lattice position in cells), until visit returns 0 or the ray ends. skip = 1: only the
+ * samples nrf_baked_render looks up (those in the empty boxes of nrf_baked_prepare's
+ * structures are passed over, and a bounded ray starts at the box of the occupied blocks);
+ * skip = 0: every sample (those skipped have no density). The sample positions
+ * (docs/baked.md, "Rendering") are the same either way. */
+typedef int (*nrf_baked_visit)(void *ctx, float t, float dt, const float g[3]);
+void nrf_baked_march(const nrf_baked *b, const float o[3], const float d[3], int skip,
+                     nrf_baked_visit visit, void *ctx);
 
 /* The visibility of the atlas blocks from n rays (o, d unit [n][3], the field's space): each
  * wmax [nb] is raised to the largest share of a ray's colour the block gives (the sum of the

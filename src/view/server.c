@@ -1,7 +1,10 @@
 #include "view/view.h"
 
+#include "core/fs.h"
 #include "core/log.h"
 #include "core/mem.h"
+#include "io/nrf.h"
+#include "model/arch_baked.h"
 #include "model/view.h"
 #include "scene/frame.h"
 
@@ -10,6 +13,7 @@
 #include <cjson/cJSON.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <malloc.h>
 #include <math.h>
 #include <omp.h>
 #include <pthread.h>
@@ -18,6 +22,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -48,7 +53,13 @@ typedef struct {
     long still_id;
     int max_res; /* long side of this page's refined frames */
     int pausing; /* this page asked for the pause that holds training */
+    int gl;      /* the page draws a moving camera's RGB frames from the baked copy itself */
 } session;
+
+/* The baked copy's states. */
+enum { BK_NONE, BK_BAKING, BK_READY, BK_FAILED };
+
+typedef struct bake_job bake_job;
 
 struct nrf_viewer {
     struct mg_context *ctx;
@@ -97,6 +108,18 @@ struct nrf_viewer {
     double gate_t0, gate_time, gate_last; /* accounting since the first frame */
     long steps_shared, steps_all, frames_sent;
     double band_time; /* seconds the renderer spent in bands while training */
+    /* The baked copy: frames of a moving camera come from it (drawn by the page, or by the
+     * worker). Set once (BK_READY) and never changed while the viewer runs, so the HTTP threads
+     * may serve bk_bytes and the worker render bk without a lock once they saw the state. */
+    int bk_state;
+    nrf_model *bk;           /* BK_READY: bk_own, or the viewed model when it is a baked one */
+    nrf_model *bk_own;       /* loaded or baked here (freed with the viewer) */
+    unsigned char *bk_bytes; /* its .nrf file: GET /baked.nrf */
+    size_t bk_n;
+    double bk_secs; /* how long the bake took (0: loaded) */
+    char bk_why[400];
+    int bk_due;    /* the state changed: every page hears it */
+    bake_job *job; /* the bake in progress (BK_BAKING) */
 };
 
 void nrf_viewer_opts_default(nrf_viewer_opts *o) {
@@ -199,6 +222,41 @@ static int stats_json(const nrf_viewer *v, char *buf, size_t cap) {
                     p->elapsed, p->eta, v->rps);
 }
 
+/* The baked copy's state as JSON members (mu held): "state" none, baking, ready or failed; when
+ * ready the asset's size, lattice and blocks and how long the bake took, when failed why. */
+static int baked_json(const nrf_viewer *v, char *buf, size_t cap) {
+    static const char *names[] = {"none", "baking", "ready", "failed"};
+    int n = snprintf(buf, cap, "\"state\":\"%s\"", names[v->bk_state]);
+    if (n < 0 || (size_t)n >= cap) return -1;
+    if (v->bk_state == BK_READY) {
+        const nrf_baked *b = nrf_baked_of(v->bk);
+        int k = snprintf(buf + n, cap - (size_t)n,
+                         ",\"url\":\"/baked.nrf\",\"bytes\":%zu,\"res\":%d,\"blocks\":%d,"
+                         "\"seconds\":%.2f",
+                         v->bk_n, b ? b->res : 0, b ? b->nb : 0, v->bk_secs);
+        return k < 0 || (size_t)k >= cap - (size_t)n ? -1 : n + k;
+    }
+    if (v->bk_state == BK_FAILED) { /* the reason, escaped as a JSON string */
+        size_t o = (size_t)n;
+        const char *key = ",\"reason\":\"";
+        if (o + strlen(key) + 2 >= cap) return -1;
+        memcpy(buf + o, key, strlen(key));
+        o += strlen(key);
+        for (const unsigned char *c = (const unsigned char *)v->bk_why; *c && o + 8 < cap; c++) {
+            if (*c == '"' || *c == '\\')
+                buf[o++] = '\\', buf[o++] = (char)*c;
+            else if (*c < 0x20)
+                o += (size_t)snprintf(buf + o, cap - o, "\\u%04x", *c);
+            else
+                buf[o++] = (char)*c;
+        }
+        buf[o++] = '"';
+        buf[o] = 0;
+        return (int)o;
+    }
+    return n;
+}
+
 /* ---- rendering (worker thread) ---- */
 
 typedef struct {
@@ -286,6 +344,8 @@ static int render_bands(nrf_viewer *v, nrf_model *m, const nrf_camera *cam, cons
      * takes the cores back), else 50 ms */
     int sharing = v->training && !v->done;
     double band_rays = v->rps * (sharing ? 0.005 : 0.05);
+    /* no throughput measured yet (a baked copy draws the moving camera): an eighth of the frame */
+    if (v->rps <= 0 && !sharing) band_rays = (double)w * h / 8;
     if (band_rays < (sharing ? 256 : 4096)) band_rays = sharing ? 256 : 4096;
     int rows = interruptible ? (int)(band_rays / w) : h;
     if (rows < 1) rows = 1;
@@ -349,6 +409,15 @@ static int pick_job(nrf_viewer *v, double now, job *j) {
         } else if (s->seq != s->done_seq) {
             j->kind = 0;
             j->r = s->cam;
+            if (s->gl && s->cam.mode == 0 && v->bk_state == BK_READY) {
+                /* the page draws this camera from the baked copy: only a still one needs a
+                 * frame, the model's own at full size */
+                if (s->cam.moving) {
+                    s->done_seq = s->seq, s->done_full = 0;
+                    continue;
+                }
+                j->kind = 1;
+            }
         } else if (!s->done_full && !s->cam.moving) {
             j->kind = 1;
             j->r = s->cam;
@@ -369,11 +438,15 @@ static int clampi(int x, int lo, int hi) {
     return x < lo ? lo : x > hi ? hi : x;
 }
 
-/* Runs one job (mu held on entry and exit; released while rendering). */
+/* Runs one job (mu held on entry and exit; released while rendering). The frame of a moving
+ * camera comes from the baked copy where there is one, at full size. */
 static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     int64_t step = 0;
-    nrf_model *m = acquire_model(v, &step);
+    int baked = j->kind == 0 && v->bk_state == BK_READY;
+    nrf_model *m = baked ? v->bk : acquire_model(v, &step);
     if (!m) return; /* no snapshot yet: the session keeps its request */
+    if (baked) step = m->step;
+    const char *source = nrf_baked_of(m) ? "baked" : "neural";
     int threads = v->o.threads > 0 ? v->o.threads : v->ncores;
     int shared = v->training && !v->done;
     if (shared) {
@@ -397,7 +470,8 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
         }
     }
     int full = j->kind != 0;
-    if (j->kind == 0) { /* the resolution the measured throughput allows at the target rate */
+    if (j->kind == 0 && !baked) { /* the resolution the measured throughput allows at the target
+                                     rate */
         double budget = rps / v->o.target_fps, sc = sqrt(budget / ((double)w * h));
         if (sc < 1.0 / 16) sc = 1.0 / 16;
         if (sc >= 1) {
@@ -420,9 +494,9 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     if (done == 1 && gate_enter(v)) {
         double te = nrf_now();
         nrf_view_to_rgb8(r->mode, w * h, b->rgb, b->depth, b->opacity, near, far, b->rgb8);
+        int q = full || baked ? JPEG_STILL : JPEG_MOVING; /* a baked frame is full size */
         nrf_status es = j->png ? nrf_view_encode_png(b->rgb8, w, h, &img, &img_n)
-                               : nrf_view_encode_jpeg(
-                                     b->rgb8, w, h, full ? JPEG_STILL : JPEG_MOVING, &img, &img_n);
+                               : nrf_view_encode_jpeg(b->rgb8, w, h, q, &img, &img_n);
         if (es != NRF_OK) done = -1;
         gate_exit(v, nrf_now() - te);
     } else if (done == 1) {
@@ -433,9 +507,10 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     if (done == 1)
         hn = snprintf(head, sizeof head,
                       "{\"type\":\"%s\",\"id\":%ld,\"seq\":%llu,\"w\":%d,\"h\":%d,\"full\":%d,"
-                      "\"format\":\"%s\",\"ms\":%.1f,\"step\":%lld,\"mode\":%d}",
+                      "\"format\":\"%s\",\"ms\":%.1f,\"step\":%lld,\"mode\":%d,"
+                      "\"source\":\"%s\"}",
                       j->kind == 2 ? "still" : "frame", j->id, (unsigned long long)j->seq, w, h,
-                      full, j->png ? "png" : "jpeg", secs * 1000, (long long)step, r->mode);
+                      full, j->png ? "png" : "jpeg", secs * 1000, (long long)step, r->mode, source);
     unsigned char *msg = NULL;
     size_t msg_n = 0;
     if (done == 1 && hn > 0 && (size_t)hn < sizeof head) {
@@ -451,8 +526,8 @@ static void run_job(nrf_viewer *v, const job *j, frame_buf *b) {
     free(img);
 
     pthread_mutex_lock(&v->mu);
-    release_model(v);
-    if (secs > 0 && done >= 0) {
+    if (!baked) release_model(v);
+    if (secs > 0 && done >= 0 && !baked) { /* the throughput of the model's own frames */
         double rays = (double)w * h;
         if (done == 0) rays *= 0.5; /* about half way, on average */
         double x = rays / secs;
@@ -486,6 +561,19 @@ static void *worker_main(void *arg) {
                 if (v->s[k].used)
                     send_locked(v, k, v->s[k].gen, MG_WEBSOCKET_OPCODE_TEXT, buf, (size_t)n);
             last_stats = now;
+            continue;
+        }
+        if (v->bk_due) { /* the baked copy is ready (or will not be): every page hears it */
+            v->bk_due = 0;
+            char buf[600];
+            int n = snprintf(buf, sizeof buf, "{\"type\":\"baked\",");
+            int k = baked_json(v, buf + n, sizeof buf - (size_t)n - 1);
+            if (k > 0) {
+                buf[n + k] = '}', buf[n + k + 1] = 0;
+                for (int i = 0; i < NRF_VIEWER_MAX_CLIENTS; i++)
+                    if (v->s[i].used)
+                        send_locked(v, i, v->s[i].gen, MG_WEBSOCKET_OPCODE_TEXT, buf, strlen(buf));
+            }
             continue;
         }
         job j;
@@ -695,6 +783,37 @@ static int log_message(const struct mg_connection *c, const char *msg) {
     return 1; /* a bad request is the client's problem: nothing on the terminal */
 }
 
+/* GET /baked.nrf: the baked copy's file, for the page's WebGL2 renderer. It is the model's
+ * picture, so like the socket it needs the page's token (in the query, or its cookie) and, when
+ * the browser names one, the page's Origin; and no other origin may embed it. */
+static int serve_baked(struct mg_connection *c, nrf_viewer *v, int head) {
+    if (!token_ok(c, v) || !origin_ok(c)) {
+        send_error(c, 403, "Forbidden: the baked copy is for the page nerfc serves (its token)");
+        return 403;
+    }
+    pthread_mutex_lock(&v->mu);
+    int state = v->bk_state;
+    const unsigned char *body = v->bk_bytes; /* set once, freed only after the server stopped */
+    size_t size = v->bk_n;
+    pthread_mutex_unlock(&v->mu);
+    if (state != BK_READY || !body) {
+        if (state == BK_BAKING) {
+            send_error(c, 503, "Service Unavailable: the baked copy is not ready yet");
+            return 503;
+        }
+        send_error(c, 404, "Not Found: this viewer has no baked copy");
+        return 404;
+    }
+    mg_printf(c,
+              "HTTP/1.1 200 OK\r\nContent-Type: application/octet-stream\r\n"
+              "Content-Length: %zu\r\nCache-Control: no-store\r\n"
+              "X-Content-Type-Options: nosniff\r\nCross-Origin-Resource-Policy: same-origin\r\n"
+              "Referrer-Policy: no-referrer\r\nConnection: close\r\n\r\n",
+              size);
+    if (!head) mg_write(c, body, size);
+    return 200;
+}
+
 static int http_handler(struct mg_connection *c, void *data) {
     nrf_viewer *v = data;
     const struct mg_request_info *ri = mg_get_request_info(c);
@@ -704,6 +823,7 @@ static int http_handler(struct mg_connection *c, void *data) {
         return 405;
     }
     const char *uri = ri->local_uri ? ri->local_uri : "";
+    if (!strcmp(uri, "/baked.nrf")) return serve_baked(c, v, head);
     if (!strcmp(uri, "/")) uri = "/index.html";
     const nrf_view_asset *a = NULL;
     for (int i = 0; i < nrf_view_n_assets; i++)
@@ -770,7 +890,7 @@ static int ws_connect(const struct mg_connection *cc, void *data) {
 static void ws_ready(struct mg_connection *c, void *data) {
     nrf_viewer *v = data;
     pthread_mutex_lock(&v->mu);
-    size_t cap = strlen(v->hello) + 2048 + (size_t)v->hn * 64;
+    size_t cap = strlen(v->hello) + 4096 + (size_t)v->hn * 64;
     char *buf = malloc(cap);
     if (buf) {
         size_t left = cap;
@@ -782,7 +902,11 @@ static void ws_ready(struct mg_connection *c, void *data) {
                          (double)v->hist[i][1], (double)v->hist[i][2], (double)v->hist[i][3]);
             p += n, left -= (size_t)n;
         }
-        n = snprintf(p, left, "],\"stats\":");
+        n = snprintf(p, left, "],\"baked\":{");
+        p += n, left -= (size_t)n;
+        n = left > 1000 ? baked_json(v, p, left - 600) : -1; /* the stats need < 600 */
+        if (n > 0) p += n, left -= (size_t)n;
+        n = snprintf(p, left, "},\"stats\":");
         p += n, left -= (size_t)n;
         n = stats_json(v, p, left - 2);
         p += n, left -= (size_t)n;
@@ -897,6 +1021,13 @@ static int handle_message(nrf_viewer *v, session *s, const char *text) {
     } else if (!strcmp(type, "share")) {
         ok = get_num(o, "value", 0.01, 1, &x);
         if (ok) v->share = x, v->stats_due = 1;
+    } else if (!strcmp(type, "renderer")) {
+        /* "gpu": the page draws a moving camera from the baked copy itself (WebGL2); "server":
+         * it cannot, and the frames come from here */
+        const cJSON *r = cJSON_GetObjectItemCaseSensitive(o, "value");
+        ok = cJSON_IsString(r) &&
+             (!strcmp(r->valuestring, "gpu") || !strcmp(r->valuestring, "server"));
+        if (ok) s->gl = !strcmp(r->valuestring, "gpu");
     } else if (!strcmp(type, "max_res")) { /* of this page's frames only */
         ok = get_num(o, "value", 16, NRF_VIEWER_MAX_SIDE, &x);
         if (ok) s->max_res = (int)x, s->done_full = 0;
@@ -981,6 +1112,10 @@ static char *make_hello(const nrf_viewer *v, const nrf_model *m, const nrf_camer
     n = snprintf(p, left, ",\"start\":");
     p += n, left -= (size_t)n;
     add_floats(&p, &left, start.c2w, 12);
+    /* the similarity from these coordinates to the model's, in which the baked copy is drawn */
+    n = snprintf(p, left, ",\"frame\":");
+    p += n, left -= (size_t)n;
+    add_floats(&p, &left, v->frame, 12);
     n = snprintf(p, left, "},\"cameras\":[");
     p += n, left -= (size_t)n;
     for (int k = 0; k < n_cams && left > 400; k++) {
@@ -1020,8 +1155,244 @@ static int make_page(nrf_viewer *v) {
     return 1;
 }
 
+/* ---- the baked copy ---- */
+
+/* A bake on a thread of its own (detached: nrf_bake cannot be interrupted, and Ctrl-C must not
+ * wait for it). g_bake_mu guards job->v, which the viewer clears when it stops first; the thread
+ * then drops what it made. */
+struct bake_job {
+    nrf_viewer *v;
+    char path[4096];
+    nrf_bake_opts o;
+    nrf_dataset views; /* the training views (culling, fit), or none */
+    int threads;
+};
+static pthread_mutex_t g_bake_mu = PTHREAD_MUTEX_INITIALIZER;
+
+static void free_model(nrf_model *m) {
+    if (m) nrf_model_free(m);
+    free(m);
+}
+
+/* A baked model's .nrf file in memory and the model loaded back from it: written to a temporary
+ * folder and read back (the file writer only writes files). The server then renders exactly
+ * what the page gets, and the copy holds only what its blocks need (a bake's buffers are sized
+ * for the blocks before culling). */
+static nrf_status baked_bytes(const nrf_model *bm, unsigned char **out, size_t *n,
+                              nrf_model **loaded) {
+    const char *tmp = getenv("TMPDIR");
+    char dir[4096], path[4200];
+    *out = NULL, *n = 0, *loaded = NULL;
+    snprintf(dir, sizeof dir, "%s/nerfc_view_XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
+    if (!mkdtemp(dir))
+        return nrf_fail(NRF_ERR_IO, "no temporary folder for the baked copy (%s): %s", dir,
+                        strerror(errno));
+    snprintf(path, sizeof path, "%s/baked.nrf", dir);
+    nrf_status st = nrf_model_save(bm, path);
+    char *buf = NULL;
+    nrf_model *m = NULL;
+    if (st == NRF_OK) st = nrf_read_file(path, NRF_MF_MAX_FILE, &buf, n);
+    if (st == NRF_OK && !(m = calloc(1, sizeof *m)))
+        st = nrf_fail(NRF_ERR_NOMEM, "out of memory for the baked copy");
+    if (st == NRF_OK && (st = nrf_model_load(m, path, 0, 0)) != NRF_OK) free(m), m = NULL;
+    unlink(path);
+    rmdir(dir);
+    if (st != NRF_OK) {
+        free(buf);
+        return st;
+    }
+    *out = (unsigned char *)buf, *loaded = m;
+    return NRF_OK;
+}
+
+/* Bakes m (nrf_bake with o) into a baked model, as export baked does, and its file's bytes. */
+static nrf_status bake_model(const nrf_model *m, const nrf_bake_opts *o, nrf_model **out,
+                             unsigned char **bytes, size_t *n) {
+    *out = NULL, *bytes = NULL, *n = 0;
+    nrf_baked b;
+    NRF_TRY(nrf_bake(m, o, &b));
+    nrf_config cfg = m->cfg;
+    snprintf(cfg.arch, sizeof cfg.arch, "baked");
+    cfg.appearance = 0, cfg.optimize_cameras = 0;
+    nrf_model *bm = calloc(1, sizeof *bm);
+    nrf_status st = bm ? nrf_model_create(bm, &cfg, NRF_GEOM(m->near, m->far, m->aabb, 0, 0), 0)
+                       : nrf_fail(NRF_ERR_NOMEM, "out of memory for the baked copy");
+    if (st != NRF_OK) {
+        free(bm);
+        nrf_baked_free(&b);
+        return st;
+    }
+    st = nrf_baked_model_adopt(bm, &b);
+    nrf_baked_free(&b);
+    bm->views = m->views;
+    memcpy(bm->frame, m->frame, sizeof bm->frame);
+    bm->has_frame = m->has_frame;
+    bm->step = m->step;
+    memcpy(bm->data_dir, m->data_dir, sizeof bm->data_dir);
+    if (st == NRF_OK) st = baked_bytes(bm, bytes, n, out);
+    free_model(bm);
+    return st;
+}
+
+/* Takes the baked copy over (mu held). */
+static void set_baked(nrf_viewer *v, nrf_model *own, unsigned char *bytes, size_t n, double secs) {
+    v->bk_own = own;
+    v->bk = own ? own : v->model;
+    v->bk_bytes = bytes, v->bk_n = n;
+    v->bk_secs = secs;
+    v->bk_state = BK_READY;
+    v->bk_due = 1;
+    pthread_cond_broadcast(&v->cv);
+}
+
+static void *bake_main(void *arg) {
+    bake_job *j = arg;
+    double t0 = nrf_now();
+    nrf_model m, *bm = NULL;
+    unsigned char *bytes = NULL;
+    size_t n = 0;
+    omp_set_num_threads(j->threads);
+    nrf_status st = nrf_model_load(&m, j->path, 256, 0); /* as export baked loads it */
+    if (st == NRF_OK) {
+        st = bake_model(&m, &j->o, &bm, &bytes, &n);
+        nrf_model_free(&m);
+    }
+    double secs = nrf_now() - t0;
+    /* the bake's working memory (hundreds of MB at 640^3) back to the system: a viewer runs for
+     * long, and freed heap is otherwise kept */
+    malloc_trim(0);
+    pthread_mutex_lock(&g_bake_mu);
+    nrf_viewer *v = j->v;
+    if (v) {
+        pthread_mutex_lock(&v->mu);
+        v->job = NULL;
+        if (st == NRF_OK && !v->quit) {
+            set_baked(v, bm, bytes, n, secs);
+            const nrf_baked *b = nrf_baked_of(bm);
+            nrf_log("viewer: the baked copy is ready after %.1f s (%d^3 lattice, %d blocks, "
+                    "%.1f MB): moving cameras are drawn from it",
+                    secs, b->res, b->nb, (double)n / 1e6);
+            bm = NULL, bytes = NULL;
+        } else if (st != NRF_OK) {
+            snprintf(v->bk_why, sizeof v->bk_why, "%s", nrf_last_error());
+            v->bk_state = BK_FAILED;
+            v->bk_due = 1;
+            nrf_log("viewer: no baked copy, frames stay the model's own: %s", v->bk_why);
+        }
+        pthread_cond_broadcast(&v->cv);
+        pthread_mutex_unlock(&v->mu);
+    }
+    pthread_mutex_unlock(&g_bake_mu);
+    free_model(bm);
+    free(bytes);
+    nrf_dataset_free(&j->views);
+    free(j);
+    return NULL;
+}
+
+void nrf_viewer_bake(nrf_viewer *v, const char *path, const nrf_bake_opts *o, nrf_dataset *views) {
+    bake_job *j = calloc(1, sizeof *j);
+    const char *why = NULL;
+    if (!j || strlen(path) >= sizeof j->path) why = "out of memory (or a path too long)";
+    if (!why) {
+        snprintf(j->path, sizeof j->path, "%s", path);
+        j->threads = v->o.threads > 0 ? v->o.threads : v->ncores;
+        j->o = *o;
+        if (views) j->views = *views, memset(views, 0, sizeof *views);
+        j->o.cams = j->views.cams, j->o.ncams = j->views.n;
+        j->o.fit_ds = j->views.n > 0 ? &j->views : NULL;
+        if (j->views.n <= 0) j->o.cull = 0, j->o.fit_seconds = 0; /* no views: all blocks stay */
+    } else if (views) {
+        nrf_dataset_free(views);
+    }
+    pthread_mutex_lock(&g_bake_mu);
+    pthread_mutex_lock(&v->mu);
+    if (!why && v->bk_state != BK_NONE) why = "the viewer has a baked copy already";
+    pthread_t th;
+    pthread_attr_t at;
+    if (!why) {
+        j->v = v;
+        v->job = j;
+        v->bk_state = BK_BAKING;
+        v->bk_due = 1;
+        pthread_attr_init(&at);
+        pthread_attr_setdetachstate(&at, PTHREAD_CREATE_DETACHED);
+        if (pthread_create(&th, &at, bake_main, j) != 0) {
+            why = "cannot start a thread";
+            v->job = NULL;
+            v->bk_state = BK_NONE;
+        }
+        pthread_attr_destroy(&at);
+    }
+    pthread_mutex_unlock(&v->mu);
+    pthread_mutex_unlock(&g_bake_mu);
+    if (why) {
+        nrf_log("viewer: no baked copy, frames stay the model's own: %s", why);
+        if (j) nrf_dataset_free(&j->views);
+        free(j);
+    }
+}
+
+nrf_status nrf_viewer_use_baked(nrf_viewer *v, const char *path) {
+    nrf_model *own = NULL;
+    const nrf_model *bm = v->model;
+    if (!nrf_baked_of(v->model)) { /* the model's own frames, with a baked copy beside */
+        if (!(own = calloc(1, sizeof *own)))
+            return nrf_fail(NRF_ERR_NOMEM, "out of memory for the baked copy");
+        nrf_status st = nrf_model_load(own, path, 0, 0);
+        if (st != NRF_OK) {
+            free(own);
+            return st;
+        }
+        bm = own;
+        float id[12];
+        nrf_frame_identity(id);
+        const float *f = own->has_frame ? own->frame : id;
+        double d = 0;
+        for (int i = 0; i < 12; i++) d = fmax(d, fabs((double)f[i] - v->frame[i]));
+        if (!nrf_baked_of(own))
+            st = nrf_fail(NRF_ERR_ARG,
+                          "%s is a model of the '%s' architecture, not a baked asset (nerfc "
+                          "export baked writes one)",
+                          path, own->ops->name);
+        else if (d > 1e-4 * (1 + nrf_frame_scale(v->frame)))
+            st = nrf_fail(NRF_ERR_ARG,
+                          "%s: its scene frame is not the model's (baked from a model of "
+                          "another capture?)",
+                          path);
+        if (st != NRF_OK) {
+            free_model(own);
+            return st;
+        }
+    }
+    char *bytes = NULL;
+    size_t n = 0;
+    nrf_status st = nrf_read_file(path, NRF_MF_MAX_FILE, &bytes, &n);
+    if (st != NRF_OK) {
+        free_model(own);
+        return st;
+    }
+    pthread_mutex_lock(&v->mu);
+    if (v->bk_state != BK_NONE) {
+        pthread_mutex_unlock(&v->mu);
+        free_model(own);
+        free(bytes);
+        return nrf_fail(NRF_ERR_STATE, "the viewer has a baked copy already");
+    }
+    set_baked(v, own, (unsigned char *)bytes, n, 0);
+    const nrf_baked *b = nrf_baked_of(bm);
+    nrf_log("viewer: moving cameras are drawn from the baked copy %s (%d^3 lattice, %d blocks)",
+            path, b->res, b->nb);
+    pthread_mutex_unlock(&v->mu);
+    return NRF_OK;
+}
+
 void nrf_viewer_stop(nrf_viewer *v) {
     if (!v) return;
+    pthread_mutex_lock(&g_bake_mu); /* a bake still running drops its result */
+    if (v->job) v->job->v = NULL;
+    v->job = NULL;
+    pthread_mutex_unlock(&g_bake_mu);
     pthread_mutex_lock(&v->mu);
     v->quit = 1;
     pthread_cond_broadcast(&v->cv);
@@ -1029,6 +1400,8 @@ void nrf_viewer_stop(nrf_viewer *v) {
     if (v->worker_on) pthread_join(v->worker, NULL);
     if (v->ctx) mg_stop(v->ctx);
     if (v->lib_on) mg_exit_library();
+    free_model(v->bk_own);
+    free(v->bk_bytes);
     for (int i = 0; i < v->n_snap; i++) nrf_model_free(&v->snap[i]);
     pthread_mutex_destroy(&v->mu);
     pthread_cond_destroy(&v->cv);

@@ -11,6 +11,11 @@
  * renderer only reads a buffer no copy is writing, and a copy only writes a buffer no frame is
  * reading, so there are no torn reads and training never waits for a frame).
  *
+ * A baked copy of the model (docs/baked.md; nrf_viewer_use_baked, nrf_viewer_bake) draws the
+ * frames of a moving camera at full size: the page renders it with WebGL2 from GET /baked.nrf
+ * (which needs the page's token), or, where the page cannot (no WebGL2, another mode than RGB),
+ * the server's baked CPU renderer does; when the camera stops the model's own frame replaces it.
+ *
  * Safety: binds to 127.0.0.1 by default. Every page served carries a per-process token that
  * its WebSocket must present, from the server's own Origin; the Host must name this server
  * (localhost, 127.0.0.1, [::1] or --host) with its port. A host that is not loopback also puts
@@ -20,6 +25,7 @@
 #ifndef NRF_VIEW_VIEW_H
 #define NRF_VIEW_VIEW_H
 
+#include "export/bake.h"
 #include "model/model.h"
 #include "scene/camera.h"
 #include "train/train.h"
@@ -57,6 +63,18 @@ nrf_status nrf_viewer_start(nrf_viewer **out, const nrf_viewer_opts *o, nrf_mode
 double nrf_viewer_train_hook(void *user, const nrf_model *m, const nrf_train_progress *p);
 /* Tells the pages that training ended (its last figures stay on show). */
 void nrf_viewer_training_done(nrf_viewer *v);
+/* The baked copy that frames of a moving camera come from (the file export baked writes:
+ * DIR/baked.nrf). Loaded now; its scene frame must be the model's. When the viewed model is that
+ * asset itself (nerfc view --baked DIR), it is not loaded twice. Call once, before any
+ * nrf_viewer_bake. */
+nrf_status nrf_viewer_use_baked(nrf_viewer *v, const char *path);
+/* Bakes the model file at path (loaded again, so that frames go on meanwhile) with o on a thread
+ * of its own and uses the result as nrf_viewer_use_baked does. views: the training views in the
+ * model's frame, taken over (zeroed here, freed after the bake): o's culling cameras and fit
+ * views are theirs; NULL or none: no culling and no fit. Returns at once; a model that does not
+ * bake leaves the viewer as it was, with one log line saying why. A bake still running when the
+ * viewer stops finishes on its own and is dropped (nrf_bake cannot be interrupted). */
+void nrf_viewer_bake(nrf_viewer *v, const char *path, const nrf_bake_opts *o, nrf_dataset *views);
 /* Stops serving, closes every connection and frees the viewer (NULL: nothing). */
 void nrf_viewer_stop(nrf_viewer *v);
 

@@ -2,6 +2,11 @@
 // it (JPEG; PNG for lossless stills), draws the training cameras, the stats of a training run
 // and a camera path, which it exports as nerfstudio's camera_path.json. Poses are camera-to-world
 // in the dataset's own coordinates, OpenGL convention (the camera looks down its -z, +y up).
+// Once nerfc has a baked copy of the model, the page fetches it (GET /baked.nrf, with the
+// session token) and draws a moving camera from it with WebGL2 (NrfBaked, baked_gl.js) at the
+// canvas's size, in the model's frame (hello.scene.frame takes the dataset's coordinates there); the
+// model's own frame replaces it when the camera stops. Without WebGL2, with a WebGL2 that runs
+// on the CPU (unless ?gl is in the address), or with ?nogl, nerfc sends the baked frames itself.
 'use strict';
 (function () {
   const $ = (id) => document.getElementById(id);
@@ -52,8 +57,13 @@
     target: [0, 0, 0], dist: 4, yaw: 0, pitch: 0.5, up: [0, 0, 1], e1: [1, 0, 0], e2: [0, 1, 0],
     moving: false, interactUntil: 0, dirty: true, keys: {}, stillId: 1, stills: {},
     keyframes: [], frameTimes: [], playing: false, errors: [],
+    // the baked copy: its state on the server, this page's renderer of it (NrfBaked) and what
+    // the picture on show is ('neural', 'gpu': drawn here, 'server': a baked frame from nerfc)
+    noGL: new URLSearchParams(location.search).has('nogl'), forceGL: new URLSearchParams(location.search).has('gl'), baked: { state: 'none' }, gl: null,
+    glState: 'off', glError: '', source: '', counts: { neural: 0, gpu: 0, server: 0 },
+    camSeq: 0, shown: null,
   };
-  const view = $('view'), overlay = $('overlay'), status = $('status');
+  const view = $('view'), glview = $('glview'), overlay = $('overlay'), status = $('status');
   const vctx = view.getContext('2d'), octx = overlay.getContext('2d');
 
   function setBasis(up) {
@@ -102,7 +112,11 @@
     };
     ws.onmessage = (ev) => (typeof ev.data === 'string' ? onText(JSON.parse(ev.data)) : onBinary(ev.data));
   }
-  function send(o) { if (S.ws && S.ws.readyState === 1) S.ws.send(JSON.stringify(o)); }
+  function send(o) {
+    if (!S.ws || S.ws.readyState !== 1) return false;
+    S.ws.send(JSON.stringify(o));
+    return true;
+  }
 
   function onText(m) {
     if (m.type === 'hello') {
@@ -122,7 +136,10 @@
         $('share-v').textContent = m.share;
       }
       onStats(m.stats);
+      onBaked(m.baked || { state: 'none' });
       S.dirty = true;
+    } else if (m.type === 'baked') {
+      onBaked(m);
     } else if (m.type === 'stats') {
       if (m.training && (!S.history.length || S.history[S.history.length - 1][0] !== m.step))
         S.history.push([m.step, m.loss, m.psnr, m.elapsed]);
@@ -151,6 +168,8 @@
     }
     drawChart();
   }
+  // The page draws this camera from the baked copy itself (RGB only: the copy has no depth map).
+  const glActive = () => !!S.gl && S.mode === 'rgb';
   function onBinary(buf) {
     const dv = new DataView(buf), hl = dv.getUint32(0, true);
     const head = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, hl)));
@@ -161,18 +180,117 @@
       if (p) p(blob, head);
       return;
     }
+    // while this page draws the baked copy, only the model's own frame of the camera on show
+    // replaces it (an older camera's frame would put the picture back in time)
+    const stale = () => glActive() && !(head.full && head.seq === S.camSeq);
+    if (stale()) return;
     createImageBitmap(blob).then((bmp) => {
+      if (stale()) { bmp.close(); return; }
       vctx.imageSmoothingEnabled = true;
       vctx.drawImage(bmp, 0, 0, view.width, view.height);
       bmp.close();
-      S.frames++;
+      glview.classList.add('hidden');
       S.lastFrame = head;
-      const now = performance.now();
-      S.frameTimes.push(now);
-      while (S.frameTimes.length && now - S.frameTimes[0] > 2000) S.frameTimes.shift();
+      shown(head.source === 'baked' ? 'server' : 'neural', head.w, head.h, head.seq);
       $('s-frame').textContent = head.w + '×' + head.h + (head.full ? '' : ' (moving)') + ', ' + head.ms.toFixed(0) + ' ms';
       if (S.stats && S.stats.training) $('s-frame').textContent += ', step ' + head.step;
     });
+  }
+  // A picture reached the screen: source 'neural', 'gpu' or 'server', of w x h.
+  const SOURCE = { neural: 'neural', gpu: 'baked (GPU)', server: 'baked (server)' };
+  function shown(source, w, h, seq) {
+    S.frames++;
+    S.counts[source]++;
+    S.source = source;
+    S.shown = { source: source, w: w, h: h, seq: seq, moving: S.moving };
+    const now = performance.now();
+    S.frameTimes.push(now);
+    while (S.frameTimes.length && now - S.frameTimes[0] > 2000) S.frameTimes.shift();
+    $('source').textContent = SOURCE[source];
+    $('s-source').textContent = SOURCE[source] + ' ' + w + '×' + h;
+  }
+
+  // ---- the baked copy ----
+  function onBaked(b) {
+    S.baked = b;
+    if (b.state === 'ready' && S.glState === 'off') loadGL();
+    showBaked();
+  }
+  function showBaked() {
+    const b = S.baked, mb = b.bytes ? ', ' + (b.bytes / 1e6).toFixed(1) + ' MB' : '';
+    const how = S.glState === 'ready' ? 'drawn here (GPU)' : S.glState === 'loading' ? 'loading…'
+      : 'drawn by nerfc (server)' + (S.glError ? ': ' + S.glError : '');
+    const text = b.state === 'ready' ? 'ready' + mb + ', ' + how
+      : b.state === 'baking' ? 'baking…' : b.state === 'failed' ? 'none: ' + b.reason : 'none';
+    $('s-baked').textContent = text;
+    $('s-baked').title = text;
+  }
+  // Fetches the copy and makes its WebGL2 renderer; where that cannot be, nerfc draws it.
+  async function loadGL() {
+    const server = (why) => {
+      S.gl = null;
+      S.glState = 'unavailable';
+      S.glError = why;
+      send({ type: 'renderer', value: 'server' });
+      showBaked();
+    };
+    if (S.noGL) return server('?nogl');
+    let probe = null;
+    try { probe = document.createElement('canvas').getContext('webgl2'); } catch (e) { probe = null; }
+    if (!probe) return server('this browser has no WebGL2');
+    if (!window.NrfBaked) return server('no baked_gl.js');
+    // a WebGL2 on the CPU (SwiftShader, llvmpipe) drew a 512x512 lego frame in seconds where
+    // nerfc takes about 0.1 s: there nerfc draws, unless ?gl asks for this page's renderer
+    const info = probe.getExtension('WEBGL_debug_renderer_info');
+    const name = String(probe.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : probe.RENDERER));
+    const lose = probe.getExtension('WEBGL_lose_context');
+    if (lose) lose.loseContext();
+    if (!S.forceGL && /swiftshader|llvmpipe|softpipe|software/i.test(name))
+      return server('this browser\'s WebGL2 runs on the CPU (?gl draws here anyway)');
+    S.glState = 'loading';
+    showBaked();
+    try {
+      const r = await fetch('baked.nrf?token=' + encodeURIComponent(token), { cache: 'no-store' });
+      if (!r.ok) throw new Error('baked.nrf: HTTP ' + r.status);
+      const asset = await window.NrfBaked.load(await r.arrayBuffer());
+      S.gl = window.NrfBaked.create(glview, asset);
+      S.glState = 'ready';
+      send({ type: 'renderer', value: 'gpu' });
+      showBaked();
+    } catch (e) {
+      server(String(e && e.message || e));
+    }
+  }
+  // The page's camera in the model's frame (the similarity hello.scene.frame = [s R | t] from the
+  // dataset's coordinates, as nerfc applies it: axes rotated, centre mapped).
+  function toModel(m) {
+    const F = S.hello.scene.frame || [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0], s = Math.hypot(F[0], F[4], F[8]) || 1, o = [];
+    for (let r = 0; r < 3; r++) {
+      for (let c = 0; c < 3; c++) o[4 * r + c] = (F[4 * r] * m[c] + F[4 * r + 1] * m[4 + c] + F[4 * r + 2] * m[8 + c]) / s;
+      o[4 * r + 3] = F[4 * r] * m[3] + F[4 * r + 1] * m[7] + F[4 * r + 2] * m[11] + F[4 * r + 3];
+    }
+    return o;
+  }
+  // The camera's pinhole as nerfc makes it (fx = fy = h / 2 / tan(fov / 2), centred).
+  function glCamera(m, fov, w, h) {
+    const f = 0.5 * h / Math.tan(fov * Math.PI / 360);
+    return { c2w: toModel(m), fx: f, fy: f, cx: 0.5 * w, cy: 0.5 * h, w: w, h: h, bg: S.bg };
+  }
+  function drawGL() {
+    const w = view.width, h = view.height;
+    S.glCam = { c2w: c2w(), fov: S.fov, w: w, h: h };
+    try {
+      S.gl.draw(glCamera(S.glCam.c2w, S.fov, w, h));
+    } catch (e) { // the renderer broke (a lost context): nerfc draws the copy from now on
+      S.gl = null;
+      S.glState = 'unavailable';
+      S.glError = String(e && e.message || e);
+      send({ type: 'renderer', value: 'server' });
+      showBaked();
+      return;
+    }
+    glview.classList.remove('hidden');
+    shown('gpu', w, h, S.camSeq);
   }
 
   // ---- drawing ----
@@ -273,7 +391,9 @@
     if (moving !== S.moving) { S.moving = moving; S.dirty = true; }
     if (S.dirty && S.hello) {
       S.dirty = false;
-      send(cameraMsg('camera'));
+      if (send(cameraMsg('camera'))) S.camSeq++; // the server numbers a page's cameras 1, 2, ...
+      if (glActive()) drawGL();
+      else glview.classList.add('hidden');
       drawOverlay();
     }
     $('s-fps').textContent = S.frameTimes.length > 1 ? ((S.frameTimes.length - 1) * 1000 / (S.frameTimes[S.frameTimes.length - 1] - S.frameTimes[0])).toFixed(1) : '–';
@@ -463,7 +583,21 @@
 
   // ---- for tests and scripts ----
   window.nerfc = {
-    state: () => ({ connected: S.connected, frames: S.frames, lastFrame: S.lastFrame, stats: S.stats, hello: !!S.hello, c2w: c2w(), fov: S.fov, w: view.width, h: view.height, keyframes: S.keyframes.length, history: S.history.length }),
+    state: () => ({ connected: S.connected, frames: S.frames, lastFrame: S.lastFrame, stats: S.stats, hello: !!S.hello, c2w: c2w(), fov: S.fov, w: view.width, h: view.height, keyframes: S.keyframes.length, history: S.history.length,
+      moving: S.moving, camSeq: S.camSeq, source: S.source, shown: S.shown, counts: Object.assign({}, S.counts), baked: S.baked, glState: S.glState, glError: S.glError,
+      label: $('source').textContent }),
+    // the baked copy as this page drew it last: its camera (the dataset's coordinates) and RGB, base64
+    glRead: () => {
+      if (!S.gl || !S.glCam) return null;
+      const px = S.gl.read();
+      let str = '';
+      for (let i = 0; i < px.length; i += 8192) str += String.fromCharCode.apply(null, px.subarray(i, i + 8192));
+      return { cam: S.glCam, rgb: btoa(str) };
+    },
+    // for tests and benchmarks: hold the camera as a drag does (on) or let it go, and turn it
+    // by da radians about the orbit's axis
+    drag: (on) => { S.dragging = !!on; S.dirty = true; },
+    orbit: (da) => { S.yaw += da; S.dirty = true; },
     hello: () => S.hello,
     setPose: (m, fov) => setPose(m, fov),
     still: (o) => still(o).then((blob) => new Promise((res) => { const r = new FileReader(); r.onload = () => res(r.result.split(',')[1]); r.readAsDataURL(blob); })),

@@ -1,0 +1,529 @@
+/* Lattice points of the bake and the fit of its colours to the training views
+ * (export/bake_fit.h). */
+#include "export/bake_fit.h"
+
+#include "core/log.h"
+#include "core/mem.h"
+#include "core/rng.h"
+#include "field/sh.h"
+#include "scene/camera.h"
+#include "scene/space.h"
+
+#include <math.h>
+#include <omp.h>
+#include <stdlib.h>
+#include <string.h>
+
+enum { N = NRF_BAKED_PTS, P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
+
+nrf_status nrf_bake_block_cells(const nrf_baked *b, uint32_t **cell) {
+    int rb = b->res / BL;
+    uint32_t *c = malloc(sizeof(uint32_t) * (size_t)(b->nb > 0 ? b->nb : 1));
+    if (!c) return nrf_fail(NRF_ERR_NOMEM, "out of memory for %d blocks", b->nb);
+    for (int i = 0; i < b->nb; i++) c[i] = NRF_BAKED_EMPTY;
+    for (size_t k = 0, nblk = (size_t)rb * rb * rb; k < nblk; k++)
+        if (b->index[k] < (uint32_t)b->nb) c[b->index[k]] = (uint32_t)k;
+    *cell = c;
+    return NRF_OK;
+}
+
+int nrf_bake_other_copy(const nrf_baked *b, const int bc[3], const int l[3], int j, uint32_t *o,
+                        int *p) {
+    int rb = b->res / BL, q[3], mm[3];
+    for (int k = 0; k < 3; k++) {
+        q[k] = bc[k], mm[k] = l[k];
+        if (!(j >> k & 1)) continue;
+        if (l[k] == 0 && bc[k] > 0)
+            q[k] = bc[k] - 1, mm[k] = BL;
+        else if (l[k] == BL && bc[k] + 1 < rb)
+            q[k] = bc[k] + 1, mm[k] = 0;
+        else
+            return 0;
+    }
+    *o = b->index[((size_t)q[2] * rb + q[1]) * rb + q[0]];
+    if (*o >= (uint32_t)b->nb) return 0;
+    *p = (mm[2] * P + mm[1]) * P + mm[0];
+    return 1;
+}
+
+static inline void block_cell(const uint32_t *cell, int rb, int i, int bc[3]) {
+    bc[0] = (int)(cell[i] % rb), bc[1] = (int)(cell[i] / rb % rb), bc[2] = (int)(cell[i] / rb / rb);
+}
+
+nrf_status nrf_bake_needed(const nrf_baked *b, const uint32_t *cell, uint8_t **need) {
+    size_t npts = (size_t)(b->nb > 0 ? b->nb : 1) * N;
+    uint8_t *own = calloc(npts, 1), *all = calloc(npts, 1);
+    if (!own || !all) {
+        free(own), free(all);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu lattice points", npts);
+    }
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < b->nb; i++) {
+        const uint8_t *blk = b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES;
+        uint8_t *nd = own + (size_t)i * N;
+        for (int z = 0; z < BL; z++)
+            for (int y = 0; y < BL; y++)
+                for (int x = 0; x < BL; x++) {
+                    int any = 0;
+                    for (int j = 0; j < 8; j++)
+                        any |= blk[(((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)) *
+                                   NRF_BAKED_CH];
+                    if (!any) continue;
+                    for (int j = 0; j < 8; j++)
+                        nd[((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)] = 1;
+                }
+    }
+    int rb = b->res / BL;
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < b->nb; i++) {
+        int bc[3] = {0, 0, 0};
+        if (cell[i] != NRF_BAKED_EMPTY) block_cell(cell, rb, i, bc);
+        for (int p = 0; p < N; p++) {
+            int r = own[(size_t)i * N + p];
+            int l[3] = {p % P, p / P % P, p / (P * P)};
+            for (int j = 1; j < 8 && !r && cell[i] != NRF_BAKED_EMPTY; j++) {
+                uint32_t ob;
+                int op;
+                if (nrf_bake_other_copy(b, bc, l, j, &ob, &op)) r = own[(size_t)ob * N + op];
+            }
+            all[(size_t)i * N + p] = (uint8_t)r;
+        }
+    }
+    free(own);
+    *need = all;
+    return NRF_OK;
+}
+
+/* ---- marching for the fit ---- */
+
+/* |y| (the max norm in inner-box units, uncontracted) of lattice position g. */
+static inline float ym_of(const float g[3], float R) {
+    float m = 0;
+    for (int k = 0; k < 3; k++) {
+        float a = fabsf(4.0f * g[k] / R - 2.0f);
+        if (a > m) m = a;
+    }
+    if (m <= 1.0f) return m;
+    return 1.0f / (2.0f - (m < NRF_CONTRACT_MAX ? m : NRF_CONTRACT_MAX));
+}
+
+#define MAX_SAMPLES NRF_BAKE_MAX_SAMPLES
+#define CHUNK 256 /* rays per task */
+typedef nrf_bake_sample fit_sample;
+
+int nrf_bake_march(const nrf_baked *b, const float o[3], const float d[3], fit_sample *smp, int max,
+                   float *T_out) {
+    float R = (float)b->res, T = 1, t, t1, dt0, hmin = 1e30f, g0[3] = {0}, gd[3] = {0};
+    int n = 0, rb = b->res / BL;
+    *T_out = 1;
+    for (int k = 0; k < 3; k++) {
+        float h = (b->aabb[k + 3] - b->aabb[k]) / R * (b->contract ? 2.0f : 1.0f);
+        if (h < hmin) hmin = h;
+    }
+    float v_y = 1;
+    if (b->contract) {
+        t = b->near, t1 = b->far, dt0 = b->step * hmin, v_y = 0;
+        for (int k = 0; k < 3; k++) {
+            float r = fabsf(d[k]) / (0.5f * (b->aabb[k + 3] - b->aabb[k]));
+            if (r > v_y) v_y = r;
+        }
+        if (!(v_y > 0)) v_y = 1;
+    } else {
+        float gl = 0, ta = b->near, tb = b->far;
+        for (int k = 0; k < 3; k++) {
+            float sc = R / (b->aabb[k + 3] - b->aabb[k]);
+            g0[k] = (o[k] - b->aabb[k]) * sc, gd[k] = d[k] * sc, gl += gd[k] * gd[k];
+            if (gd[k] == 0) {
+                if (g0[k] < 0 || g0[k] > R) return 0;
+                continue;
+            }
+            float u = (0 - g0[k]) / gd[k], v = (R - g0[k]) / gd[k];
+            if (u > v) {
+                float x = u;
+                u = v, v = x;
+            }
+            ta = u > ta ? u : ta, tb = v < tb ? v : tb;
+        }
+        if (!(ta < tb)) return 0;
+        dt0 = b->step / sqrtf(gl);
+        t = ta + 0.5f * dt0, t1 = tb;
+    }
+    while (t < t1) {
+        float g[3], dt = dt0;
+        if (b->contract) {
+            float x[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]}, u[3], m = 0;
+            nrf_space_to_unit(b->aabb, 1, x, u);
+            for (int k = 0; k < 3; k++) {
+                float a = fabsf(4.0f * u[k] - 2.0f);
+                if (a > m) m = a;
+                g[k] = u[k] * R;
+            }
+            float yw =
+                m > 1.0f ? 1.0f / (2.0f - (m < NRF_CONTRACT_MAX ? m : NRF_CONTRACT_MAX)) : 1.0f;
+            dt = dt0 * yw * yw;
+        } else {
+            for (int k = 0; k < 3; k++) g[k] = g0[k] + t * gd[k];
+        }
+        int c[3];
+        float f[3];
+        for (int k = 0; k < 3; k++) {
+            float gg = g[k] < 0 ? 0 : g[k] > R ? R : g[k];
+            c[k] = (int)gg;
+            if (c[k] >= b->res) c[k] = b->res - 1;
+            f[k] = gg - (float)c[k];
+        }
+        uint32_t blk =
+            b->index[((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3)];
+        if (blk == NRF_BAKED_EMPTY) {
+            if (!b->contract) { /* to the first step past this block's exit */
+                float te = t1;
+                for (int k = 0; k < 3; k++) {
+                    if (gd[k] == 0) continue;
+                    float lo = (float)(c[k] & ~7), e = ((gd[k] > 0 ? lo + BL : lo) - g0[k]) / gd[k];
+                    if (e < te) te = e;
+                }
+                float x = (te - t) / dt0;
+                int s = (int)x;
+                s += (float)s < x;
+                t += dt0 * (float)(s > 1 ? s : 1);
+                continue;
+            }
+            /* contracted: a world step that cannot leave the empty cube of 2 dd - 1 blocks
+             * around this one. With y the point in inner-box units, the contraction's
+             * Lipschitz constant in the max norm is at most 4 / max(3, |y|), |y| falls by at
+             * most v = max |d_k| / h_k per unit of t, and the cube's boundary is delta
+             * contracted units away. */
+            size_t bi = ((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3);
+            int dd = b->dist ? b->dist[bi] : 1;
+            float delta = 1e30f;
+            for (int k = 0; k < 3; k++) {
+                float lo = (float)(((c[k] >> 3) - (dd - 1)) * BL),
+                      hi = (float)(((c[k] >> 3) + dd) * BL);
+                float e = g[k] - lo < hi - g[k] ? g[k] - lo : hi - g[k];
+                if (e < delta) delta = e;
+            }
+            float dc = delta * 4.0f / R, ym = ym_of(g, R), w = 0.75f * dc;
+            float far_w = dc * ym / (4.0f + dc);
+            if (far_w > ym - 3.0f) far_w = ym - 3.0f;
+            if (far_w > w) w = far_w;
+            float s = w / v_y;
+            t += s > dt ? s : dt;
+            continue;
+        }
+        size_t base = (size_t)blk * N + (size_t)(((c[2] & 7) * P + (c[1] & 7)) * P + (c[0] & 7));
+        float s = 0, tw[8];
+        uint32_t pt[8];
+        for (int j = 0; j < 8; j++) {
+            pt[j] = (uint32_t)(base + (size_t)(((j >> 2) * P + (j >> 1 & 1)) * P + (j & 1)));
+            tw[j] = ((j & 1) ? f[0] : 1 - f[0]) * ((j >> 1 & 1) ? f[1] : 1 - f[1]) *
+                    ((j >> 2) ? f[2] : 1 - f[2]);
+            s += tw[j] * b->lut[b->atlas[(size_t)pt[j] * NRF_BAKED_CH]];
+        }
+        if (s > 0) {
+            float alpha = 1.0f - expf(-s * dt);
+            fit_sample *q = &smp[n++];
+            q->w = T * alpha;
+            memcpy(q->pt, pt, sizeof pt);
+            memcpy(q->tw, tw, sizeof tw);
+            T *= 1.0f - alpha;
+            if (T < NRF_BAKED_T_FLOOR) {
+                T = 0;
+                break;
+            }
+            if (n == max) break;
+        }
+        t += dt;
+    }
+    *T_out = T;
+    return n;
+}
+
+/* ---- the fit ---- */
+
+enum { IN = NRF_BAKE_IN, HB = NRF_BAKE_HIDDEN, NMLP = (int)(sizeof(nrf_view_mlp) / sizeof(float)) };
+
+static inline float sigm(float x) {
+    return 1.0f / (1.0f + expf(-x));
+}
+
+/* One ray's loss and gradients: v [nc][7] the channels, map the compact id of every flat
+ * point; adds to g [nc][7] and gm [NMLP]; returns the squared error summed over RGB. */
+static float ray_grad(const nrf_baked *b, const float *v, const uint32_t *map,
+                      const nrf_view_mlp *mlp, const float o[3], const float d[3],
+                      const float gt[3], const float bg[3], fit_sample *smp, float *g,
+                      uint8_t *touched, nrf_view_mlp *gm, long *n_samples) {
+    float T;
+    int n = nrf_bake_march(b, o, d, smp, MAX_SAMPLES, &T);
+    *n_samples += n;
+    float A = 1.0f - T, acc[7] = {0};
+    for (int s = 0; s < n; s++)
+        for (int j = 0; j < 8; j++) {
+            const float *vv = v + 7 * (size_t)map[smp[s].pt[j]];
+            float w = smp[s].w * smp[s].tw[j];
+            for (int c = 0; c < 7; c++) acc[c] += w * vv[c];
+        }
+    if (A < 1e-4f) {
+        float e = 0;
+        for (int c = 0; c < 3; c++) e += (bg[c] - gt[c]) * (bg[c] - gt[c]);
+        return e;
+    }
+    float inv = 1.0f / A, x[IN], a[3], h0[HB], h1[HB], rgb[3];
+    int clamped[3];
+    for (int c = 0; c < 3; c++) {
+        float D = acc[c] * inv;
+        clamped[c] = D < 1.0f / 512 || D > 511.0f / 512;
+        D = D < 1.0f / 512 ? 1.0f / 512 : D > 511.0f / 512 ? 511.0f / 512 : D;
+        x[c] = D;
+        a[c] = logf(D / (1.0f - D));
+    }
+    for (int k = 0; k < NRF_BAKE_FEAT; k++) x[3 + k] = acc[3 + k] * inv;
+    nrf_sh4_encode(x + 3 + NRF_BAKE_FEAT, 16, d, 1);
+    for (int j = 0; j < HB; j++) h0[j] = mlp->b0[j];
+    for (int k = 0; k < IN; k++)
+        for (int j = 0; j < HB; j++) h0[j] += x[k] * mlp->w0[k][j];
+    for (int j = 0; j < HB; j++) h1[j] = mlp->b1[j];
+    for (int k = 0; k < HB; k++) {
+        float h = h0[k] > 0 ? h0[k] : 0;
+        for (int j = 0; j < HB; j++) h1[j] += h * mlp->w1[k][j];
+    }
+    float dz[3], e = 0;
+    for (int c = 0; c < 3; c++) {
+        float r = mlp->b2[c];
+        for (int k = 0; k < HB; k++) r += (h1[k] > 0 ? h1[k] : 0) * mlp->w2[k][c];
+        rgb[c] = sigm(a[c] + r);
+        float px = A * rgb[c] + (1.0f - A) * bg[c], diff = px - gt[c];
+        e += diff * diff;
+        dz[c] = 2.0f * diff * A * rgb[c] * (1.0f - rgb[c]);
+    }
+    /* the view MLP's backward */
+    float dh1[HB], dh0[HB], dx[IN];
+    for (int k = 0; k < HB; k++) {
+        float h = h1[k] > 0 ? h1[k] : 0, s = 0;
+        for (int c = 0; c < 3; c++) {
+            gm->w2[k][c] += h * dz[c];
+            s += mlp->w2[k][c] * dz[c];
+        }
+        dh1[k] = h1[k] > 0 ? s : 0;
+    }
+    for (int c = 0; c < 3; c++) gm->b2[c] += dz[c];
+    for (int k = 0; k < HB; k++) {
+        float h = h0[k] > 0 ? h0[k] : 0, s = 0;
+        for (int j = 0; j < HB; j++) {
+            gm->w1[k][j] += h * dh1[j];
+            s += mlp->w1[k][j] * dh1[j];
+        }
+        dh0[k] = h0[k] > 0 ? s : 0;
+    }
+    for (int j = 0; j < HB; j++) gm->b1[j] += dh1[j], gm->b0[j] += dh0[j];
+    for (int k = 0; k < IN; k++) {
+        float s = 0;
+        for (int j = 0; j < HB; j++) {
+            gm->w0[k][j] += x[k] * dh0[j];
+            s += mlp->w0[k][j] * dh0[j];
+        }
+        dx[k] = s;
+    }
+    float dacc[7];
+    for (int c = 0; c < 3; c++)
+        dacc[c] = clamped[c] ? 0 : (dz[c] / (x[c] * (1.0f - x[c])) + dx[c]) * inv;
+    for (int k = 0; k < NRF_BAKE_FEAT; k++) dacc[3 + k] = dx[3 + k] * inv;
+    for (int s = 0; s < n; s++)
+        for (int j = 0; j < 8; j++) {
+            uint32_t id = map[smp[s].pt[j]];
+            float *gg = g + 7 * (size_t)id, w = smp[s].w * smp[s].tw[j];
+            for (int c = 0; c < 7; c++) gg[c] += w * dacc[c];
+            touched[id] = 1;
+        }
+    return e;
+}
+
+static inline void adam(float *p, float *m, float *v, float g, float lr, float bc1, float bc2) {
+    *m = 0.9f * *m + 0.1f * g;
+    *v = 0.99f * *v + 0.01f * g * g;
+    *p -= lr * (*m / bc1) / (sqrtf(*v / bc2) + 1e-8f);
+}
+
+nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
+    const nrf_dataset *ds = o->ds;
+    if (!ds || ds->n <= 0 || !ds->pixels || b->nb <= 0) return NRF_OK;
+    NRF_TRY(nrf_baked_prepare(b));
+    uint32_t *cell = NULL;
+    uint8_t *need = NULL;
+    NRF_TRY(nrf_bake_block_cells(b, &cell));
+    nrf_status st = nrf_bake_needed(b, cell, &need);
+    if (st != NRF_OK) {
+        free(cell);
+        return st;
+    }
+    size_t npts = (size_t)b->nb * N;
+    uint32_t *map = malloc(sizeof(uint32_t) * npts);
+    if (!map) {
+        free(cell), free(need);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu lattice points", npts);
+    }
+    /* the canonical copy of a point: the smallest flat index among its copies */
+    int rb = b->res / BL;
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < b->nb; i++) {
+        int bc[3] = {0, 0, 0};
+        if (cell[i] != NRF_BAKED_EMPTY) block_cell(cell, rb, i, bc);
+        for (int p = 0; p < N; p++) {
+            size_t f = (size_t)i * N + p, best = f;
+            int l[3] = {p % P, p / P % P, p / (P * P)};
+            for (int j = 1; j < 8 && cell[i] != NRF_BAKED_EMPTY; j++) {
+                uint32_t ob;
+                int op;
+                if (!nrf_bake_other_copy(b, bc, l, j, &ob, &op)) continue;
+                size_t q = (size_t)ob * N + op;
+                if (q < best) best = q;
+            }
+            map[f] = (uint32_t)best;
+        }
+    }
+    free(cell);
+    uint32_t nc = 0;
+    for (size_t f = 0; f < npts; f++) {
+        if (!need[f]) {
+            map[f] = NRF_BAKED_EMPTY;
+            continue;
+        }
+        map[f] = map[f] == f ? nc++ : map[map[f]];
+    }
+    int nt = omp_get_max_threads();
+    size_t nv = (size_t)nc * 7;
+    float *v = nrf_alloc(sizeof(float) * nv), *m1 = nrf_alloc(sizeof(float) * nv),
+          *m2 = nrf_alloc(sizeof(float) * nv), *g = nrf_alloc(sizeof(float) * nv * (size_t)nt);
+    fit_sample *smp = nrf_alloc(sizeof(fit_sample) * MAX_SAMPLES * (size_t)nt);
+    nrf_view_mlp *gm = calloc((size_t)nt, sizeof(nrf_view_mlp));
+    uint8_t *touched = calloc((size_t)nc * (size_t)nt + 1, 1);
+    if (!v || !m1 || !m2 || !g || !smp || !gm || !touched) {
+        nrf_free(v), nrf_free(m1), nrf_free(m2), nrf_free(g), nrf_free(smp), free(gm), free(map),
+            free(need), free(touched);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory fitting %u lattice points", nc);
+    }
+    memset(m1, 0, sizeof(float) * nv);
+    memset(m2, 0, sizeof(float) * nv);
+    memset(g, 0, sizeof(float) * nv * (size_t)nt);
+    for (size_t f = 0; f < npts; f++) {
+        if (map[f] == NRF_BAKED_EMPTY) continue;
+        const uint8_t *e = b->atlas + f * NRF_BAKED_CH;
+        float *vv = v + 7 * (size_t)map[f];
+        for (int c = 0; c < 7; c++)
+            vv[c] = o->init_mlp && c >= 3 ? 0.5f : (float)e[1 + c] * (1.0f / 255.0f);
+    }
+    nrf_view_mlp mlp = b->mlp, mm1, mm2;
+    memset(&mm1, 0, sizeof mm1);
+    memset(&mm2, 0, sizeof mm2);
+    nrf_rng rng;
+    nrf_rng_init(&rng, o->seed, 977);
+    if (o->init_mlp) {
+        memset(&mlp, 0, sizeof mlp);
+        float s0 = sqrtf(6.0f / (IN + HB)), s1 = sqrtf(6.0f / (HB + HB));
+        for (int k = 0; k < IN; k++)
+            for (int j = 0; j < HB; j++) mlp.w0[k][j] = s0 * (2 * nrf_rng_f32(&rng) - 1);
+        for (int k = 0; k < HB; k++)
+            for (int j = 0; j < HB; j++) mlp.w1[k][j] = s1 * (2 * nrf_rng_f32(&rng) - 1);
+        for (int j = 0; j < HB; j++) mlp.b0[j] = mlp.b1[j] = 0.01f;
+    }
+    /* pixels: image k holds [first[k], first[k + 1]) of the concatenated pixel index */
+    size_t *first = malloc(sizeof(size_t) * (size_t)(ds->n + 1));
+    if (!first) {
+        nrf_free(v), nrf_free(m1), nrf_free(m2), nrf_free(g), nrf_free(smp), free(gm), free(map),
+            free(need), free(touched);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    }
+    first[0] = 0;
+    for (int k = 0; k < ds->n; k++) first[k + 1] = first[k] + (size_t)ds->cams[k].w * ds->cams[k].h;
+    size_t total = first[ds->n];
+    int B = o->rays > 0 ? o->rays : 1 << 15, chunks = (B + CHUNK - 1) / CHUNK;
+    double t0 = nrf_now(), err0 = -1, err_last = 0;
+    int step = 0;
+    long samples = 0, rays_done = 0;
+    float *gm_f = (float *)gm;
+    double t_grad = 0, t_adam = 0;
+    while (nrf_now() - t0 < o->seconds && (o->steps <= 0 || step < o->steps)) {
+        double err = 0, t_step = nrf_now();
+        long ns = 0, nr = 0;
+#pragma omp parallel for schedule(static) reduction(+ : err, ns, nr)
+        for (int ch = 0; ch < chunks; ch++) {
+            /* random training pixels (tiles of neighbouring pixels run faster, for the cache,
+             * but fit worse in the same time: 27.78 dB on the fox with 4 x 4 tiles against
+             * 28.33 with single pixels, 60 s) */
+            int tid = omp_get_thread_num();
+            nrf_rng r;
+            nrf_rng_init(&r, o->seed + (uint64_t)step * 1000003u, (uint64_t)ch);
+            float *gt_ = g + nv * (size_t)tid;
+            for (int i = 0; i < CHUNK && ch * CHUNK + i < B; i++) {
+                size_t u = (size_t)(((uint64_t)nrf_rng_u32(&r) << 32 | nrf_rng_u32(&r)) % total);
+                int lo = 0, hi = ds->n - 1;
+                while (lo < hi) { /* the image of pixel u */
+                    int mid = (lo + hi + 1) / 2;
+                    if (first[mid] <= u)
+                        lo = mid;
+                    else
+                        hi = mid - 1;
+                }
+                int k = lo, w = ds->cams[k].w;
+                size_t q = u - first[k];
+                int x = (int)(q % (size_t)w), y = (int)(q / (size_t)w);
+                if (ds->mask && !ds->mask[ds->offset[k] / 4 + q]) continue;
+                float gtc[3], oo[3], dd[3];
+                nrf_dataset_pixel(ds, k, x, y, o->bg, gtc);
+                nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, oo, dd);
+                err += ray_grad(b, v, map, &mlp, oo, dd, gtc, o->bg, smp + MAX_SAMPLES * tid, gt_,
+                                touched + (size_t)nc * tid, &gm[tid], &ns);
+                nr++;
+            }
+        }
+        err /= 3.0 * (double)(nr > 0 ? nr : 1);
+        samples += ns, rays_done += nr;
+        double tg = nrf_now();
+        t_grad += tg - t_step;
+        if (err0 < 0) err0 = err;
+        err_last = err;
+        step++;
+        double frac = o->steps > 0 ? (double)step / o->steps : (nrf_now() - t0) / o->seconds;
+        float decay = (float)pow(0.1, frac > 1 ? 1 : frac);
+        float lr = (o->lr > 0 ? o->lr : 1e-2f) * decay,
+              lrm = (o->lr_mlp > 0 ? o->lr_mlp : 2e-3f) * decay;
+        float bc1 = 1.0f - powf(0.9f, (float)step), bc2 = 1.0f - powf(0.99f, (float)step);
+#pragma omp parallel for schedule(static)
+        for (size_t e = 0; e < nc; e++) { /* lazily: only the points this step touched */
+            int any = 0;
+            for (int t = 0; t < nt; t++) any |= touched[(size_t)nc * t + e];
+            if (!any) continue;
+            for (int c = 0; c < 7; c++) {
+                size_t q = 7 * e + c;
+                float gg = 0;
+                for (int t = 0; t < nt; t++) gg += g[nv * (size_t)t + q], g[nv * (size_t)t + q] = 0;
+                adam(&v[q], &m1[q], &m2[q], gg, lr, bc1, bc2);
+                v[q] = v[q] < 0 ? 0 : v[q] > 1 ? 1 : v[q];
+            }
+            for (int t = 0; t < nt; t++) touched[(size_t)nc * t + e] = 0;
+        }
+        float *mp = (float *)&mlp, *a1 = (float *)&mm1, *a2 = (float *)&mm2;
+        for (int e = 0; e < NMLP; e++) {
+            float gg = 0;
+            for (int t = 0; t < nt; t++)
+                gg += gm_f[(size_t)t * NMLP + e], gm_f[(size_t)t * NMLP + e] = 0;
+            adam(&mp[e], &a1[e], &a2[e], gg, lrm, bc1, bc2);
+        }
+        t_adam += nrf_now() - tg;
+    }
+    for (size_t f = 0; f < npts; f++) {
+        if (map[f] == NRF_BAKED_EMPTY) continue;
+        uint8_t *e = b->atlas + f * NRF_BAKED_CH;
+        const float *vv = v + 7 * (size_t)map[f];
+        for (int c = 0; c < 7; c++) e[1 + c] = (uint8_t)(vv[c] * 255.0f + 0.5f);
+    }
+    b->mlp = mlp;
+    nrf_log("bake: fitted the colours of %u lattice points and the view MLP to the training views "
+            "in %d steps of %d rays (%.1fs: %.1fs rays, %.1fs updates; %.1f samples per ray): "
+            "training PSNR %.2f -> %.2f dB",
+            nc, step, B, nrf_now() - t0, t_grad, t_adam,
+            rays_done ? (double)samples / (double)rays_done : 0.0,
+            err0 > 0 ? -10 * log10(err0) : 0.0, err_last > 0 ? -10 * log10(err_last) : 0.0);
+    nrf_free(v), nrf_free(m1), nrf_free(m2), nrf_free(g), nrf_free(smp), free(gm), free(map),
+        free(need), free(first), free(touched);
+    return NRF_OK;
+}

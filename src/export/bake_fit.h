@@ -1,0 +1,59 @@
+/* The parts of the bake that work on the lattice's points (export/bake.c): which points a
+ * lookup reads, the copies of a point in neighbouring blocks, and fitting the colour channels
+ * and the view MLP to the training views (SNeRG's fine-tuning, with the density fixed). */
+#ifndef NRF_EXPORT_BAKE_FIT_H
+#define NRF_EXPORT_BAKE_FIT_H
+
+#include "render/baked.h"
+#include "scene/dataset.h"
+
+#include <stdint.h>
+
+/* cell [nb]: the index position (block cell, x fastest) of every atlas block, or
+ * NRF_BAKED_EMPTY for a block no index entry names. Allocated here (free()). */
+nrf_status nrf_bake_block_cells(const nrf_baked *b, uint32_t **cell);
+
+/* The other copy j (1..7: bits for the axes on which it lies in the neighbour block) of local
+ * lattice point l of the block at cell bc: its atlas block *o and point *p; 0 if there is
+ * none. */
+int nrf_bake_other_copy(const nrf_baked *b, const int bc[3], const int l[3], int j, uint32_t *o,
+                        int *p);
+
+/* need [nb * 729]: 1 for the points some lookup reads (a corner of a cell with density at a
+ * corner), in any of the point's copies. Allocated here (free()). */
+nrf_status nrf_bake_needed(const nrf_baked *b, const uint32_t *cell, uint8_t **need);
+
+#define NRF_BAKE_MAX_SAMPLES 1024
+
+typedef struct {
+    float w;        /* T alpha */
+    uint32_t pt[8]; /* the flat atlas points of the cell's corners (block * 729 + point) */
+    float tw[8];    /* their trilinear weights */
+} nrf_bake_sample;
+
+/* The samples with density of one ray (o, d unit, the field's space) with the renderers' step
+ * rules (docs/baked.md), in order; stops where T < NRF_BAKED_T_FLOOR (*T = 0 then) or after
+ * max samples. Returns their count. */
+int nrf_bake_march(const nrf_baked *b, const float o[3], const float d[3], nrf_bake_sample *smp,
+                   int max, float *T);
+
+typedef struct {
+    const nrf_dataset *ds; /* the training views, in the model's frame, with their pixels */
+    double seconds;        /* how long to fit (> 0) */
+    int steps;             /* and at most this many steps (0: no limit) */
+    int rays;              /* rays per step */
+    float bg[3];           /* the background the pixels are composited on */
+    float lr, lr_mlp;      /* Adam's learning rates of the lattice and the MLP (0: 1e-2, 2e-3) */
+    int init_mlp;          /* 1: the view MLP starts from small random weights and a zero last
+                              layer and the features at 0.5 (a model without the head); 0: from
+                              the baked values */
+    uint64_t seed;
+} nrf_bake_fit_opts;
+
+/* Fits the colour channels (diffuse, features) of every needed point and the view MLP to the
+ * training pixels through the renderers' march and deferred shading (Adam, lazily on the
+ * points a step touched; the density stays as baked), then writes them back quantised, every
+ * copy of a point alike. Logs the training PSNR before and after. */
+nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o);
+
+#endif

@@ -1,0 +1,211 @@
+/* Baking a model with the default colour head (export/bake.c, export/bake_fit.c): the colours
+ * taken from the field along the views' directions render close to the neural model; the fit
+ * to the training views lowers their error and keeps the held-out views; every copy of a
+ * lattice point ends with the same bytes; the points nobody reads are exactly the ones the
+ * bake clears. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+
+#include "nrf_test.h"
+
+#include "core/fs.h"
+#include "core/log.h"
+#include "eval/metrics.h"
+#include "export/bake.h"
+#include "export/bake_fit.h"
+#include "scene/synth.h"
+#include "train/train.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static char g_dir[256];
+static nrf_model g_m; /* an ngp model with the default colour head, trained on the synthetic
+                         scene */
+static nrf_dataset g_train, g_test;
+
+static int setup(void **state) {
+    (void)state;
+    snprintf(g_dir, sizeof g_dir, "/tmp/nrf_test_bake_fit_XXXXXX");
+    if (!mkdtemp(g_dir)) return -1;
+    nrf_synth_opts so;
+    nrf_synth_opts_default(&so);
+    so.width = so.height = 48;
+    so.n_train = 24;
+    so.n_val = 1;
+    so.n_test = 3;
+    char data[512];
+    snprintf(data, sizeof data, "%s/data", g_dir);
+    if (nrf_mkdirs(data) != NRF_OK || nrf_synth_write(data, &so) != NRF_OK) return -1;
+    nrf_log_set_quiet(1);
+    nrf_load_opts lo;
+    nrf_load_opts_default(&lo);
+    lo.split = "train";
+    if (nrf_dataset_load_blender(&g_train, data, &lo) != NRF_OK) return -1;
+    lo.split = "test";
+    if (nrf_dataset_load_blender(&g_test, data, &lo) != NRF_OK) return -1;
+    nrf_config c;
+    nrf_config_default(&c, "ngp");
+    c.levels = 8, c.log2_table = 14, c.finest_res = 256, c.target_samples = 16384;
+    c.grid_res = 32;
+    c.steps = 300;
+    c.seed = 3;
+    c.background = NRF_BG_WHITE;
+    if (nrf_model_create(&g_m, &c, NRF_GEOM(g_train.near, g_train.far, g_train.aabb, 0, 0), 1) !=
+        NRF_OK)
+        return -1;
+    nrf_model_init_params(&g_m, c.seed);
+    nrf_train_job job;
+    memset(&job, 0, sizeof job);
+    job.t_start = nrf_now();
+    job.quiet = 1;
+    char run[600];
+    snprintf(run, sizeof run, "%s/run", g_dir);
+    job.out_dir = run;
+    return nrf_train_run(&g_m, &g_train, &job) == NRF_OK ? 0 : -1;
+}
+
+static int teardown(void **state) {
+    (void)state;
+    nrf_model_free(&g_m);
+    nrf_dataset_free(&g_train);
+    nrf_dataset_free(&g_test);
+    char cmd[600];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_dir);
+    return system(cmd) == 0 ? 0 : -1;
+}
+
+static void rays(const nrf_camera *cam, float *o, float *d) {
+    for (int y = 0; y < cam->h; y++)
+        for (int x = 0; x < cam->w; x++)
+            nrf_camera_ray(cam, x + 0.5f, y + 0.5f, o + 3 * (y * cam->w + x),
+                           d + 3 * (y * cam->w + x));
+}
+
+/* Image v of ds on white (premultiplied RGBA pixels). */
+static void truth(const nrf_dataset *ds, int v, float *rgb) {
+    const nrf_camera *c = &ds->cams[v];
+    const uint8_t *px = ds->pixels + ds->offset[v];
+    for (int i = 0; i < c->w * c->h; i++)
+        for (int k = 0; k < 3; k++)
+            rgb[3 * i + k] = px[4 * i + k] / 255.0f + 1.0f - px[4 * i + 3] / 255.0f;
+}
+
+/* Mean PSNR over the views of ds: the baked lattice b against the truth, and (neural != NULL)
+ * the neural model against the truth and against b. */
+static double score(const nrf_baked *b, const nrf_dataset *ds, double *neural, double *vs) {
+    const nrf_camera *cam = &ds->cams[0];
+    int n = cam->w * cam->h;
+    float *o = malloc(sizeof(float) * 3 * n), *d = malloc(sizeof(float) * 3 * n),
+          *a = malloc(sizeof(float) * 3 * n), *nn = malloc(sizeof(float) * 3 * n),
+          *gt = malloc(sizeof(float) * 3 * n), bg[3] = {1, 1, 1};
+    double p = 0;
+    if (neural) *neural = 0, *vs = 0;
+    for (int v = 0; v < ds->n; v++) {
+        rays(&ds->cams[v], o, d);
+        assert_int_equal(nrf_baked_render(b, n, o, d, bg, a, NULL, NULL), NRF_OK);
+        truth(ds, v, gt);
+        p += nrf_psnr(a, gt, cam->w, cam->h) / ds->n;
+        if (!neural) continue;
+        assert_int_equal(nrf_model_render(&g_m, n, o, d, bg, nn, NULL, NULL), NRF_OK);
+        *neural += nrf_psnr(nn, gt, cam->w, cam->h) / ds->n;
+        *vs += nrf_psnr(nn, a, cam->w, cam->h) / ds->n;
+    }
+    free(o), free(d), free(a), free(nn), free(gt);
+    return p;
+}
+
+/* Every copy of every lattice point holds the same 8 bytes. */
+static void assert_copies_agree(const nrf_baked *b) {
+    uint32_t *cell;
+    assert_int_equal(nrf_bake_block_cells(b, &cell), NRF_OK);
+    int rb = b->res / NRF_BAKED_BLOCK, P = NRF_BAKED_BP, checked = 0;
+    for (int i = 0; i < b->nb; i++) {
+        if (cell[i] == NRF_BAKED_EMPTY) continue;
+        int bc[3] = {(int)(cell[i] % rb), (int)(cell[i] / rb % rb), (int)(cell[i] / rb / rb)};
+        for (int p = 0; p < NRF_BAKED_PTS; p++) {
+            int l[3] = {p % P, p / P % P, p / (P * P)};
+            for (int j = 1; j < 8; j++) {
+                uint32_t ob;
+                int op;
+                if (!nrf_bake_other_copy(b, bc, l, j, &ob, &op)) continue;
+                assert_memory_equal(b->atlas + ((size_t)i * NRF_BAKED_PTS + p) * NRF_BAKED_CH,
+                                    b->atlas + ((size_t)ob * NRF_BAKED_PTS + op) * NRF_BAKED_CH,
+                                    NRF_BAKED_CH);
+                checked++;
+            }
+        }
+    }
+    assert_true(checked > 0);
+    free(cell);
+}
+
+/* Without the fit: the colours from the field along the views' directions give a lattice that
+ * renders the held-out views close to the neural model. With it: the training views' error
+ * falls, the held-out views do not get worse, and the copies of a point agree. */
+static void test_default_head_bakes(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}};
+    nrf_baked bf, b0, b1;
+    assert_int_equal(nrf_bake(&g_m, &bo, &bf), NRF_OK); /* the field's colours only */
+    bo.fit_ds = &g_train;                               /* the views' pixels, no fit */
+    assert_int_equal(nrf_bake(&g_m, &bo, &b0), NRF_OK);
+    assert_int_equal(nrf_bake(&g_m, &bo, &b1), NRF_OK);
+    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7};
+    assert_int_equal(nrf_bake_fit(&b1, &fo), NRF_OK);
+    double neural, vs, tr_neural, tr_vs;
+    double testf = score(&bf, &g_test, &neural, &vs), test0 = score(&b0, &g_test, NULL, NULL),
+           test1 = score(&b1, &g_test, NULL, NULL);
+    double train0 = score(&b0, &g_train, &tr_neural, &tr_vs),
+           train1 = score(&b1, &g_train, NULL, NULL);
+    fprintf(stderr,
+            "default head baked 128^3, test views: the field's colours %.2f dB (neural %.2f, "
+            "baked vs neural %.2f), the views' pixels %.2f, fitted %.2f; training views %.2f -> "
+            "%.2f dB (neural %.2f)\n",
+            testf, neural, vs, test0, test1, train0, train1, tr_neural);
+    assert_true(vs > 30.0);              /* measured 30.79 dB on 2026-12-24 */
+    assert_true(train1 > train0 + 1.35); /* measured +1.50 dB on 2026-12-24 */
+    assert_true(test1 > test0 + 0.95);   /* measured +1.05 dB on 2026-12-24 */
+    assert_copies_agree(&b1);
+    nrf_baked_free(&bf);
+    nrf_baked_free(&b0);
+    nrf_baked_free(&b1);
+}
+
+/* The points nrf_bake_needed leaves out are the ones whose colours the bake cleared, and the
+ * needed ones include every corner of every cell with density. */
+static void test_needed_points(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}};
+    nrf_baked b;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    uint32_t *cell;
+    uint8_t *need;
+    assert_int_equal(nrf_bake_block_cells(&b, &cell), NRF_OK);
+    assert_int_equal(nrf_bake_needed(&b, cell, &need), NRF_OK);
+    size_t n_need = 0;
+    for (size_t f = 0; f < (size_t)b.nb * NRF_BAKED_PTS; f++) {
+        const uint8_t *e = b.atlas + f * NRF_BAKED_CH;
+        int colour = 0;
+        for (int c = 1; c < NRF_BAKED_CH; c++) colour |= e[c];
+        if (!need[f]) assert_int_equal(colour, 0);
+        if (e[0]) assert_true(need[f]);
+        n_need += need[f];
+    }
+    assert_true(n_need > 0);
+    free(cell), free(need);
+    nrf_baked_free(&b);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_needed_points),
+        cmocka_unit_test(test_default_head_bakes),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
