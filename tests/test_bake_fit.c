@@ -123,7 +123,7 @@ static double score(const nrf_baked *b, const nrf_dataset *ds, double *neural, d
 /* Every copy of every lattice point holds the same 8 bytes. */
 static void assert_copies_agree(const nrf_baked *b) {
     uint32_t *cell;
-    assert_int_equal(nrf_bake_block_cells(b, &cell), NRF_OK);
+    assert_int_equal(nrf_baked_block_cells(b, &cell), NRF_OK);
     int rb = b->res / NRF_BAKED_BLOCK, P = NRF_BAKED_BP, checked = 0;
     for (int i = 0; i < b->nb; i++) {
         if (cell[i] == NRF_BAKED_EMPTY) continue;
@@ -133,7 +133,7 @@ static void assert_copies_agree(const nrf_baked *b) {
             for (int j = 1; j < 8; j++) {
                 uint32_t ob;
                 int op;
-                if (!nrf_bake_other_copy(b, bc, l, j, &ob, &op)) continue;
+                if (!nrf_baked_other_copy(b, bc, l, j, &ob, &op)) continue;
                 assert_memory_equal(b->atlas + ((size_t)i * NRF_BAKED_PTS + p) * NRF_BAKED_CH,
                                     b->atlas + ((size_t)ob * NRF_BAKED_PTS + op) * NRF_BAKED_CH,
                                     NRF_BAKED_CH);
@@ -177,7 +177,7 @@ static void test_default_head_bakes(void **state) {
     nrf_baked_free(&b1);
 }
 
-/* The points nrf_bake_needed leaves out are the ones whose colours the bake cleared, and the
+/* The points nrf_baked_read_points leaves out are the ones whose colours the bake cleared, and the
  * needed ones include every corner of every cell with density. */
 static void test_needed_points(void **state) {
     (void)state;
@@ -186,8 +186,8 @@ static void test_needed_points(void **state) {
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     uint32_t *cell;
     uint8_t *need;
-    assert_int_equal(nrf_bake_block_cells(&b, &cell), NRF_OK);
-    assert_int_equal(nrf_bake_needed(&b, cell, &need), NRF_OK);
+    assert_int_equal(nrf_baked_block_cells(&b, &cell), NRF_OK);
+    assert_int_equal(nrf_baked_read_points(&b, cell, &need), NRF_OK);
     size_t n_need = 0;
     for (size_t f = 0; f < (size_t)b.nb * NRF_BAKED_PTS; f++) {
         const uint8_t *e = b.atlas + f * NRF_BAKED_CH;

@@ -170,8 +170,8 @@ static nrf_status colors_from_views(nrf_baked *b, const nrf_model *m, const nrf_
     uint32_t *cell = NULL;
     uint8_t *need = NULL;
     float *sum = NULL;
-    nrf_status s = nrf_bake_block_cells(b, &cell);
-    if (s == NRF_OK) s = nrf_bake_needed(b, cell, &need);
+    nrf_status s = nrf_baked_block_cells(b, &cell);
+    if (s == NRF_OK) s = nrf_baked_read_points(b, cell, &need);
     if (s == NRF_OK && !(sum = nrf_alloc(sizeof(float) * 8 * npts)))
         s = nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu lattice points", npts);
     if (s != NRF_OK) {
@@ -193,7 +193,7 @@ static nrf_status colors_from_views(nrf_baked *b, const nrf_model *m, const nrf_
             for (int j = 1; j < 8; j++) {
                 uint32_t ob;
                 int op;
-                if (!nrf_bake_other_copy(b, bc, l, j, &ob, &op)) continue;
+                if (!nrf_baked_other_copy(b, bc, l, j, &ob, &op)) continue;
                 const float *q = acc + 8 * ((size_t)ob * N + op);
                 for (int k = 0; k < 8; k++) sm[k] += q[k];
             }

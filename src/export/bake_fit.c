@@ -16,82 +16,8 @@
 
 enum { N = NRF_BAKED_PTS, P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
 
-nrf_status nrf_bake_block_cells(const nrf_baked *b, uint32_t **cell) {
-    int rb = b->res / BL;
-    uint32_t *c = malloc(sizeof(uint32_t) * (size_t)(b->nb > 0 ? b->nb : 1));
-    if (!c) return nrf_fail(NRF_ERR_NOMEM, "out of memory for %d blocks", b->nb);
-    for (int i = 0; i < b->nb; i++) c[i] = NRF_BAKED_EMPTY;
-    for (size_t k = 0, nblk = (size_t)rb * rb * rb; k < nblk; k++)
-        if (b->index[k] < (uint32_t)b->nb) c[b->index[k]] = (uint32_t)k;
-    *cell = c;
-    return NRF_OK;
-}
-
-int nrf_bake_other_copy(const nrf_baked *b, const int bc[3], const int l[3], int j, uint32_t *o,
-                        int *p) {
-    int rb = b->res / BL, q[3], mm[3];
-    for (int k = 0; k < 3; k++) {
-        q[k] = bc[k], mm[k] = l[k];
-        if (!(j >> k & 1)) continue;
-        if (l[k] == 0 && bc[k] > 0)
-            q[k] = bc[k] - 1, mm[k] = BL;
-        else if (l[k] == BL && bc[k] + 1 < rb)
-            q[k] = bc[k] + 1, mm[k] = 0;
-        else
-            return 0;
-    }
-    *o = b->index[((size_t)q[2] * rb + q[1]) * rb + q[0]];
-    if (*o >= (uint32_t)b->nb) return 0;
-    *p = (mm[2] * P + mm[1]) * P + mm[0];
-    return 1;
-}
-
 static inline void block_cell(const uint32_t *cell, int rb, int i, int bc[3]) {
     bc[0] = (int)(cell[i] % rb), bc[1] = (int)(cell[i] / rb % rb), bc[2] = (int)(cell[i] / rb / rb);
-}
-
-nrf_status nrf_bake_needed(const nrf_baked *b, const uint32_t *cell, uint8_t **need) {
-    size_t npts = (size_t)(b->nb > 0 ? b->nb : 1) * N;
-    uint8_t *own = calloc(npts, 1), *all = calloc(npts, 1);
-    if (!own || !all) {
-        free(own), free(all);
-        return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu lattice points", npts);
-    }
-#pragma omp parallel for schedule(static)
-    for (int i = 0; i < b->nb; i++) {
-        const uint8_t *blk = b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES;
-        uint8_t *nd = own + (size_t)i * N;
-        for (int z = 0; z < BL; z++)
-            for (int y = 0; y < BL; y++)
-                for (int x = 0; x < BL; x++) {
-                    int any = 0;
-                    for (int j = 0; j < 8; j++)
-                        any |= blk[(((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)) *
-                                   NRF_BAKED_CH];
-                    if (!any) continue;
-                    for (int j = 0; j < 8; j++)
-                        nd[((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)] = 1;
-                }
-    }
-    int rb = b->res / BL;
-#pragma omp parallel for schedule(static)
-    for (int i = 0; i < b->nb; i++) {
-        int bc[3] = {0, 0, 0};
-        if (cell[i] != NRF_BAKED_EMPTY) block_cell(cell, rb, i, bc);
-        for (int p = 0; p < N; p++) {
-            int r = own[(size_t)i * N + p];
-            int l[3] = {p % P, p / P % P, p / (P * P)};
-            for (int j = 1; j < 8 && !r && cell[i] != NRF_BAKED_EMPTY; j++) {
-                uint32_t ob;
-                int op;
-                if (nrf_bake_other_copy(b, bc, l, j, &ob, &op)) r = own[(size_t)ob * N + op];
-            }
-            all[(size_t)i * N + p] = (uint8_t)r;
-        }
-    }
-    free(own);
-    *need = all;
-    return NRF_OK;
 }
 
 /* ---- marching for the fit ---- */
@@ -349,8 +275,8 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
     NRF_TRY(nrf_baked_prepare(b));
     uint32_t *cell = NULL;
     uint8_t *need = NULL;
-    NRF_TRY(nrf_bake_block_cells(b, &cell));
-    nrf_status st = nrf_bake_needed(b, cell, &need);
+    NRF_TRY(nrf_baked_block_cells(b, &cell));
+    nrf_status st = nrf_baked_read_points(b, cell, &need);
     if (st != NRF_OK) {
         free(cell);
         return st;
@@ -373,7 +299,7 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
             for (int j = 1; j < 8 && cell[i] != NRF_BAKED_EMPTY; j++) {
                 uint32_t ob;
                 int op;
-                if (!nrf_bake_other_copy(b, bc, l, j, &ob, &op)) continue;
+                if (!nrf_baked_other_copy(b, bc, l, j, &ob, &op)) continue;
                 size_t q = (size_t)ob * N + op;
                 if (q < best) best = q;
             }

@@ -9,20 +9,6 @@
 
 #include <stdint.h>
 
-/* cell [nb]: the index position (block cell, x fastest) of every atlas block, or
- * NRF_BAKED_EMPTY for a block no index entry names. Allocated here (free()). */
-nrf_status nrf_bake_block_cells(const nrf_baked *b, uint32_t **cell);
-
-/* The other copy j (1..7: bits for the axes on which it lies in the neighbour block) of local
- * lattice point l of the block at cell bc: its atlas block *o and point *p; 0 if there is
- * none. */
-int nrf_bake_other_copy(const nrf_baked *b, const int bc[3], const int l[3], int j, uint32_t *o,
-                        int *p);
-
-/* need [nb * 729]: 1 for the points some lookup reads (a corner of a cell with density at a
- * corner), in any of the point's copies. Allocated here (free()). */
-nrf_status nrf_bake_needed(const nrf_baked *b, const uint32_t *cell, uint8_t **need);
-
 #define NRF_BAKE_MAX_SAMPLES 1024
 
 typedef struct {

@@ -75,75 +75,99 @@ static uint64_t block_occupancy(const uint8_t *blk) {
     return m;
 }
 
-nrf_status nrf_baked_clear_unread(nrf_baked *b) {
-    enum { B = NRF_BAKED_BLOCK, P = NRF_BAKED_BP, N = NRF_BAKED_PTS };
-    uint8_t *read = calloc((size_t)(b->nb > 0 ? b->nb : 1), N);
-    if (!read) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+nrf_status nrf_baked_block_cells(const nrf_baked *b, uint32_t **cell) {
+    enum { BL = NRF_BAKED_BLOCK };
+    int rb = b->res / BL;
+    uint32_t *c = malloc(sizeof(uint32_t) * (size_t)(b->nb > 0 ? b->nb : 1));
+    if (!c) return nrf_fail(NRF_ERR_NOMEM, "out of memory for %d blocks", b->nb);
+    for (int i = 0; i < b->nb; i++) c[i] = NRF_BAKED_EMPTY;
+    for (size_t k = 0, nblk = (size_t)rb * rb * rb; k < nblk; k++)
+        if (b->index[k] < (uint32_t)b->nb) c[b->index[k]] = (uint32_t)k;
+    *cell = c;
+    return NRF_OK;
+}
+
+int nrf_baked_other_copy(const nrf_baked *b, const int bc[3], const int l[3], int j, uint32_t *o,
+                         int *p) {
+    enum { P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
+    int rb = b->res / BL, q[3], mm[3];
+    for (int k = 0; k < 3; k++) {
+        q[k] = bc[k], mm[k] = l[k];
+        if (!(j >> k & 1)) continue;
+        if (l[k] == 0 && bc[k] > 0)
+            q[k] = bc[k] - 1, mm[k] = BL;
+        else if (l[k] == BL && bc[k] + 1 < rb)
+            q[k] = bc[k] + 1, mm[k] = 0;
+        else
+            return 0;
+    }
+    *o = b->index[((size_t)q[2] * rb + q[1]) * rb + q[0]];
+    if (*o >= (uint32_t)b->nb) return 0;
+    *p = (mm[2] * P + mm[1]) * P + mm[0];
+    return 1;
+}
+
+static inline void block_cell(const uint32_t *cell, int rb, int i, int bc[3]) {
+    bc[0] = (int)(cell[i] % rb), bc[1] = (int)(cell[i] / rb % rb), bc[2] = (int)(cell[i] / rb / rb);
+}
+
+nrf_status nrf_baked_read_points(const nrf_baked *b, const uint32_t *cell, uint8_t **read) {
+    enum { N = NRF_BAKED_PTS, P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
+    size_t npts = (size_t)(b->nb > 0 ? b->nb : 1) * N;
+    uint8_t *own = calloc(npts, 1), *all = calloc(npts, 1);
+    if (!own || !all) {
+        free(own), free(all);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for %zu lattice points", npts);
+    }
 #pragma omp parallel for schedule(static)
     for (int i = 0; i < b->nb; i++) {
         const uint8_t *blk = b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES;
-        uint8_t *rd = read + (size_t)i * N;
-        for (int z = 0; z < B; z++)
-            for (int y = 0; y < B; y++)
-                for (int x = 0; x < B; x++) {
+        uint8_t *nd = own + (size_t)i * N;
+        for (int z = 0; z < BL; z++)
+            for (int y = 0; y < BL; y++)
+                for (int x = 0; x < BL; x++) {
                     int any = 0;
                     for (int j = 0; j < 8; j++)
                         any |= blk[(((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)) *
                                    NRF_BAKED_CH];
                     if (!any) continue;
                     for (int j = 0; j < 8; j++)
-                        rd[((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)] = 1;
+                        nd[((z + (j >> 2)) * P + y + (j >> 1 & 1)) * P + x + (j & 1)] = 1;
                 }
     }
-    /* a point on a face, edge or corner is one point of up to 8 blocks: it is read if any of
-     * them reads it (the stored form keeps one copy, docs/baked.md) */
-    int rb = b->res / B;
-    uint32_t *cell = malloc(sizeof(uint32_t) * (size_t)(b->nb > 0 ? b->nb : 1));
-    uint8_t *all = malloc((size_t)(b->nb > 0 ? b->nb : 1) * N);
-    if (!cell || !all) {
-        free(read), free(cell), free(all);
-        return nrf_fail(NRF_ERR_NOMEM, "out of memory");
-    }
-    for (int i = 0; i < b->nb; i++) cell[i] = NRF_BAKED_EMPTY;
-    for (size_t c = 0, nblk = (size_t)rb * rb * rb; c < nblk; c++)
-        if (b->index[c] < (uint32_t)b->nb) cell[b->index[c]] = (uint32_t)c;
+    int rb = b->res / BL;
 #pragma omp parallel for schedule(static)
     for (int i = 0; i < b->nb; i++) {
-        if (cell[i] == NRF_BAKED_EMPTY) { /* in no index entry: no neighbours */
-            memcpy(all + (size_t)i * N, read + (size_t)i * N, N);
-            continue;
-        }
-        int bc[3] = {(int)(cell[i] % rb), (int)(cell[i] / rb % rb), (int)(cell[i] / rb / rb)};
+        int bc[3] = {0, 0, 0};
+        if (cell[i] != NRF_BAKED_EMPTY) block_cell(cell, rb, i, bc);
         for (int p = 0; p < N; p++) {
-            int l[3] = {p % P, p / P % P, p / (P * P)}, r = read[(size_t)i * N + p];
-            /* the other blocks: per axis, the one below (local 0 -> 8) or above (8 -> 0) */
-            for (int j = 1; j < 8 && !r; j++) {
-                int q[3], m[3], ok = 1;
-                for (int k = 0; k < 3 && ok; k++) {
-                    q[k] = bc[k], m[k] = l[k];
-                    if (!(j >> k & 1)) continue;
-                    if (l[k] == 0 && bc[k] > 0)
-                        q[k] = bc[k] - 1, m[k] = B;
-                    else if (l[k] == B && bc[k] + 1 < rb)
-                        q[k] = bc[k] + 1, m[k] = 0;
-                    else
-                        ok = 0;
-                }
-                if (!ok) continue;
-                uint32_t o = b->index[((size_t)q[2] * rb + q[1]) * rb + q[0]];
-                if (o < (uint32_t)b->nb) r = read[(size_t)o * N + (m[2] * P + m[1]) * P + m[0]];
+            int r = own[(size_t)i * N + p];
+            int l[3] = {p % P, p / P % P, p / (P * P)};
+            for (int j = 1; j < 8 && !r && cell[i] != NRF_BAKED_EMPTY; j++) {
+                uint32_t ob;
+                int op;
+                if (nrf_baked_other_copy(b, bc, l, j, &ob, &op)) r = own[(size_t)ob * N + op];
             }
             all[(size_t)i * N + p] = (uint8_t)r;
         }
     }
+    free(own);
+    *read = all;
+    return NRF_OK;
+}
+
+nrf_status nrf_baked_clear_unread(nrf_baked *b) {
+    uint32_t *cell = NULL;
+    uint8_t *read = NULL;
+    NRF_TRY(nrf_baked_block_cells(b, &cell));
+    nrf_status s = nrf_baked_read_points(b, cell, &read);
     free(cell);
-    free(read);
-    read = all;
+    if (s != NRF_OK) return s;
 #pragma omp parallel for schedule(static)
     for (int i = 0; i < b->nb; i++) {
         uint8_t *blk = b->atlas + (size_t)i * NRF_BAKED_BLOCK_BYTES;
-        for (int p = 0; p < N; p++)
-            if (!read[(size_t)i * N + p])
+        for (int p = 0; p < NRF_BAKED_PTS; p++)
+            if (!read[(size_t)i * NRF_BAKED_PTS + p])
                 memset(blk + (size_t)p * NRF_BAKED_CH + 1, 0, NRF_BAKED_CH - 1);
     }
     free(read);

@@ -56,6 +56,20 @@ nrf_status nrf_baked_alloc(nrf_baked *b, int res, int nb);
 void nrf_baked_set_lut(nrf_baked *b);
 /* After index and log range are final: the code table and the acceleration structures. */
 nrf_status nrf_baked_prepare(nrf_baked *b);
+/* cell [nb]: the index position (block cell, x fastest) of every atlas block, or
+ * NRF_BAKED_EMPTY for a block no index entry names. Allocated here (free()). */
+nrf_status nrf_baked_block_cells(const nrf_baked *b, uint32_t **cell);
+
+/* The other copy j (1..7: bits for the axes on which it lies in the neighbour block) of local
+ * lattice point l of the block at cell bc: its atlas block *o and point *p; 0 if there is
+ * none. */
+int nrf_baked_other_copy(const nrf_baked *b, const int bc[3], const int l[3], int j, uint32_t *o,
+                         int *p);
+
+/* read [nb * 729]: 1 for the points some lookup reads (a corner of a cell with density at a
+ * corner), in any of the point's copies. Allocated here (free()). */
+nrf_status nrf_baked_read_points(const nrf_baked *b, const uint32_t *cell, uint8_t **read);
+
 /* Zeroes the colour channels of the lattice points no lookup reads (every cell around them,
  * in every block that holds the point, has no density at its corners): renders stay the same,
  * and the atlas deflates better. */
