@@ -1,8 +1,9 @@
 #!/bin/sh
 # The baked renderer's figures (docs/baked.md): a model trained with --bakeable for SECONDS
 # (reused when RUN/model.nrf exists), baked, both scored on the test split, the asset's size,
-# and the baked CPU frame time (median over the test views) at the data's size and at 2x.
-# Run it on a quiet machine (timings). Prints one JSON line.
+# and the baked CPU frame time (median over the test views; bench/bench_baked.c: wall and CPU
+# time of the render) at the data's size and at 2x. Run it on a quiet machine (timings), or
+# compare versions by the CPU times. Prints one JSON line.
 # usage: sh bench/baked.sh [BUILD] [RUN] [SECONDS] [DATA] [EXTRA TRAIN/EVAL OPTIONS...]
 #   lego: sh bench/baked.sh build /tmp/baked-lego 300 ../shared/data/lego_400
 #   fox:  sh bench/baked.sh build /tmp/baked-fox 120 ../shared/data/fox --downscale 2
@@ -16,10 +17,11 @@ t0=$(date +%s)
 "$B/nerfc" export baked --model "$R/model.nrf" --out "$R/baked" 2> "$R/bake.log"
 t1=$(date +%s)
 "$B/nerfc" eval --baked "$R/baked" --data "$D" --split test --json "$@" > "$R/eval_baked.json"
+# frame times on the test views: at the data's size and 2x (a real capture: its size only)
 if [ -f "$D/transforms_test.json" ]; then
   "$B/bench_baked" "$R/baked/baked.nrf" "$D" 1 2 > "$R/frame_times.json"
 else
-  echo '{}' > "$R/frame_times.json"
+  "$B/bench_baked" "$R/baked/baked.nrf" "$D" 1 > "$R/frame_times.json"
 fi
 python3 - "$R" "$((t1 - t0))" <<'PY'
 import json, os, sys

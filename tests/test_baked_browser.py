@@ -85,11 +85,12 @@ def make_capture(d):
 
 
 def bake(tmp, data, name, contract, steps):
-    """A tiny --bakeable model of data and its export baked folder (a 128^3 lattice)."""
+    """A tiny --bakeable model of data and its export baked folder (a 128^3 lattice, not fitted
+    to the views: the page is compared with the CPU, whatever the colours)."""
     run_dir = os.path.join(tmp, "run_" + name)
     run("train", "--data", data, "--out", run_dir, "--steps", str(steps), "--bakeable", *U.TINY)
     model, folder = os.path.join(run_dir, "model.nrf"), os.path.join(tmp, name + ".baked")
-    out = run("export", "baked", "--model", model, "--out", folder, "--res", "128")
+    out = run("export", "baked", "--model", model, "--out", folder, "--res", "128", "--fit", "0")
     assert os.path.exists(os.path.join(folder, "baked.nrf")), out.stderr
     assert os.path.exists(os.path.join(folder, "index.html")), out.stderr
     with open(os.path.join(folder, "baked.nrf"), "rb") as f:

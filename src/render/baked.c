@@ -1,8 +1,12 @@
-/* The baked renderer (render/baked.h). The lattice is marched in cell coordinates g = R u (u the
- * field's unit cube): bounded scenes step a fixed fraction of a cell and jump over empty
- * blocks to where the ray leaves them; contracted scenes grow the step with the contraction's
- * stretch. Lookups are trilinear over the 8 lattice points of a cell, which all lie in the
- * cell's block (blocks store 9^3 points: their shared faces are duplicated). */
+/* The baked renderer (render/baked.h; the march: docs/baked.md, "Rendering"). The lattice is
+ * marched in cell coordinates g = R u (u the field's unit cube): bounded scenes step a fixed
+ * fraction of a cell, contracted scenes grow the step with the contraction's stretch along the
+ * ray (in closed form, piece by piece); both jump over the empty boxes of the acceleration
+ * structures (block distances, group masks) to the first sample past them, exactly where the
+ * ray leaves them (for contracted space: planes and quadrics in t). Lookups are trilinear over
+ * the 8 lattice points of a cell, which all lie in the cell's block (blocks store 9^3 points:
+ * their shared faces are duplicated). The scalar march (eight rays interleaved per thread) is
+ * the reference of the AVX-512 one (sixteen rays per vector). */
 #include "render/baked.h"
 
 #include "core/cpu.h"
@@ -1540,20 +1544,11 @@ T512 static void march_contracted_avx512(const nrf_baked *b, int n, const float 
                 H[k] = _mm512_mask_mov_ps(_mm512_fmsub_ps(_mm512_cvtepi32_ps(z), sc, two),
                                           _mm512_cmpeq_epi32_mask(z, Ri), two);
             }
-            __m512 x = _mm512_set1_ps(INFINITY), tc = t;
-            __mmask16 w = km;
-            while (w) {
-                __m512 xe = cexit16_piece(&v, tc, L, H);
-                __mmask16 fin = MCMP(w, xe, v.te, _CMP_LE_OQ);
-                x = _mm512_mask_mov_ps(
-                    x, fin,
-                    _mm512_fmadd_ps(_mm512_sub_ps(xe, tc), _mm512_set1_ps(1.0f - 1e-4f), tc));
-                w &= ~fin;
-                w &= CMP(v.te, t1, _CMP_LT_OQ); /* the rest: INFINITY */
-                if (!w) break;
-                tc = _mm512_mask_mov_ps(tc, w, v.te);
-                cadvance16(&v, w, dt0);
-            }
+            /* an exit past the piece's end stops there: the lane goes on from the first sample
+             * of the next piece (the same samples as cexit's, one round later) */
+            __m512 xe = cexit16_piece(&v, t, L, H);
+            __m512 x = _mm512_fmadd_ps(_mm512_sub_ps(xe, t), _mm512_set1_ps(1.0f - 1e-4f), t);
+            x = _mm512_mask_mov_ps(x, CMP(xe, v.te, _CMP_GT_OQ), v.te);
             __mmask16 over = MCMP(km, x, t1, _CMP_NLT_UQ);
             done |= over;
             km &= ~over;

@@ -2,9 +2,9 @@
  * (scene/space.h: the aabb for bounded scenes, contracted space for unbounded ones) whose
  * points hold an 8-bit density code, the diffuse colour and NRF_BAKE_FEAT features, and the
  * view MLP of the bake-friendly head (field/field.h). Rendering marches the lattice with
- * trilinear lookups, skipping the empty blocks of the index and stopping a ray once its
- * transmittance is spent, composites diffuse colour and features, and runs the view MLP once
- * per pixel (SNeRG's deferred shading). */
+ * trilinear lookups, skipping empty space (block distances and group masks, in contracted space
+ * too) and stopping a ray once its transmittance is spent, composites diffuse colour and
+ * features, and runs the view MLP once per pixel (SNeRG's deferred shading). */
 #ifndef NRF_RENDER_BAKED_H
 #define NRF_RENDER_BAKED_H
 
