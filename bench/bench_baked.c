@@ -84,7 +84,8 @@ int main(int argc, char **argv) {
             double t0 = nrf_now();
             nrf_render_view(&m, &cam, bg, &vb); /* rays into vb, then the render */
             double t1 = nrf_now(), c1 = cpu_now();
-            nrf_baked_render(b, w * h, vb.o, vb.d, bg, vb.rgb, vb.depth, vb.opacity);
+            /* the rays in the order nrf_render_view gives them to the renderer */
+            nrf_baked_render(b, w * h, vb.to, vb.td, bg, vb.trgb, vb.tdepth, vb.topacity);
             double t2 = nrf_now(), c2 = cpu_now();
             if (k >= 0) tv[k] = t1 - t0, tr[k] = t2 - t1, tc[k] = c2 - c1;
         }

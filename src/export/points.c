@@ -56,8 +56,8 @@ nrf_status nrf_export_points(nrf_model *m, const nrf_camera *cams, int n_cams,
         s = nrf_render_view(m, &cam, black, &vb);
         if (s != NRF_OK) break;
         size_t np = (size_t)cam.w * cam.h;
-        for (size_t i = 0; i < np; i++) {
-            float a = vb.opacity[i];
+        for (size_t i = 0; i < np; i++) { /* the rays in the renderer's order */
+            float a = vb.topacity[i];
             if (!(a > o->min_opacity)) continue;
             size_t slot;
             if (seen < cap) {
@@ -72,11 +72,11 @@ nrf_status nrf_export_points(nrf_model *m, const nrf_camera *cams, int n_cams,
                 slot = (size_t)j;
             }
             seen++;
-            float t = vb.depth[i] / a;
+            float t = vb.tdepth[i] / a;
             for (int c = 0; c < 3; c++) {
-                pos[3 * slot + c] = vb.o[3 * i + c] + t * vb.d[3 * i + c];
-                dir[3 * slot + c] = vb.d[3 * i + c];
-                col[3 * slot + c] = vb.rgb[3 * i + c] / a;
+                pos[3 * slot + c] = vb.to[3 * i + c] + t * vb.td[3 * i + c];
+                dir[3 * slot + c] = vb.td[3 * i + c];
+                col[3 * slot + c] = vb.trgb[3 * i + c] / a;
             }
         }
         /* progress only once rendering takes a while (quick failures stay one line) */

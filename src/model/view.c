@@ -9,13 +9,34 @@
 #include <string.h>
 
 void nrf_view_buffers_free(nrf_view_buffers *vb) {
-    nrf_free(vb->o);
-    nrf_free(vb->d);
     nrf_free(vb->rgb);
     nrf_free(vb->depth);
     nrf_free(vb->opacity);
-    vb->o = vb->d = vb->rgb = vb->depth = vb->opacity = NULL;
-    vb->cap = 0;
+    nrf_free(vb->to);
+    nrf_free(vb->td);
+    nrf_free(vb->trgb);
+    nrf_free(vb->tdepth);
+    nrf_free(vb->topacity);
+    nrf_free(vb->pix);
+    vb->rgb = vb->depth = vb->opacity = NULL;
+    vb->to = vb->td = vb->trgb = vb->tdepth = vb->topacity = NULL;
+    vb->pix = NULL;
+    vb->cap = vb->tw = vb->th = 0;
+}
+
+/* Tiles of 32x16 pixels (a renderer's task of 512 rays) in row-major order, each in 4x4 blocks
+ * (a 16-ray vector), pixels past the image's edges left out: pix[i] is ray i's pixel. */
+#define TILE_W 32
+#define TILE_H 16
+static void tile_order(int w, int h, int32_t *pix) {
+    size_t i = 0;
+    for (int ty = 0; ty < h; ty += TILE_H)
+        for (int tx = 0; tx < w; tx += TILE_W)
+            for (int by = ty; by < ty + TILE_H && by < h; by += 4)
+                for (int bx = tx; bx < tx + TILE_W && bx < w; bx += 4)
+                    for (int y = by; y < by + 4 && y < h; y++)
+                        for (int x = bx; x < bx + 4 && x < w; x++)
+                            pix[i++] = (int32_t)((size_t)y * (size_t)w + (size_t)x);
 }
 
 nrf_status nrf_render_view(nrf_model *m, const nrf_camera *cam, const float bg[3],
@@ -23,24 +44,42 @@ nrf_status nrf_render_view(nrf_model *m, const nrf_camera *cam, const float bg[3
     size_t n = (size_t)cam->w * cam->h;
     if (n > (size_t)vb->cap) {
         nrf_view_buffers_free(vb);
-        vb->o = nrf_alloc(sizeof(float) * 3 * n);
-        vb->d = nrf_alloc(sizeof(float) * 3 * n);
         vb->rgb = nrf_alloc(sizeof(float) * 3 * n);
         vb->depth = nrf_alloc(sizeof(float) * n);
         vb->opacity = nrf_alloc(sizeof(float) * n);
-        if (!vb->o || !vb->d || !vb->rgb || !vb->depth || !vb->opacity) {
+        vb->to = nrf_alloc(sizeof(float) * 3 * n);
+        vb->td = nrf_alloc(sizeof(float) * 3 * n);
+        vb->trgb = nrf_alloc(sizeof(float) * 3 * n);
+        vb->tdepth = nrf_alloc(sizeof(float) * n);
+        vb->topacity = nrf_alloc(sizeof(float) * n);
+        vb->pix = nrf_alloc(sizeof(int32_t) * n);
+        if (!vb->rgb || !vb->depth || !vb->opacity || !vb->to || !vb->td || !vb->trgb ||
+            !vb->tdepth || !vb->topacity || !vb->pix) {
             nrf_view_buffers_free(vb);
             return nrf_fail(NRF_ERR_NOMEM, "out of memory rendering a %dx%d view", cam->w, cam->h);
         }
         vb->cap = (int)n;
+        vb->tw = vb->th = 0;
     }
+    if (vb->tw != cam->w || vb->th != cam->h) {
+        tile_order(cam->w, cam->h, vb->pix);
+        vb->tw = cam->w, vb->th = cam->h;
+    }
+    int w = cam->w;
 #pragma omp parallel for schedule(static)
-    for (int y = 0; y < cam->h; y++)
-        for (int x = 0; x < cam->w; x++) {
-            size_t i = (size_t)y * cam->w + x;
-            nrf_camera_ray(cam, (float)x + 0.5f, (float)y + 0.5f, vb->o + 3 * i, vb->d + 3 * i);
-        }
-    nrf_model_render(m, (int)n, vb->o, vb->d, bg, vb->rgb, vb->depth, vb->opacity);
+    for (size_t i = 0; i < n; i++) {
+        int32_t p = vb->pix[i];
+        nrf_camera_ray(cam, (float)(p % w) + 0.5f, (float)(p / w) + 0.5f, vb->to + 3 * i,
+                       vb->td + 3 * i);
+    }
+    nrf_model_render(m, (int)n, vb->to, vb->td, bg, vb->trgb, vb->tdepth, vb->topacity);
+#pragma omp parallel for schedule(static)
+    for (size_t i = 0; i < n; i++) {
+        size_t p = (size_t)vb->pix[i];
+        memcpy(vb->rgb + 3 * p, vb->trgb + 3 * i, sizeof(float) * 3);
+        vb->depth[p] = vb->tdepth[i];
+        vb->opacity[p] = vb->topacity[i];
+    }
     return NRF_OK;
 }
 

@@ -8,10 +8,16 @@
 #include <stdint.h>
 
 typedef struct {
-    int cap;      /* pixels */
-    float *o, *d; /* ray buffers [cap][3] */
-    float *rgb;   /* [cap][3] */
-    float *depth, *opacity;
+    int cap;                /* pixels */
+    float *rgb;             /* [cap][3], row-major, top row first */
+    float *depth, *opacity; /* [cap] */
+    /* The rays and their results in the order the renderer takes them: tiles of neighbouring
+     * pixels (a task's rays then share what their marches bring into the caches). pix [i] is
+     * ray i's pixel (y w + x); tw x th the view the order was made for. */
+    float *to, *td; /* ray origins and directions [cap][3] */
+    float *trgb, *tdepth, *topacity;
+    int32_t *pix;
+    int tw, th;
 } nrf_view_buffers;
 
 void nrf_view_buffers_free(nrf_view_buffers *vb);
