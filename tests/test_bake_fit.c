@@ -150,13 +150,13 @@ static void assert_copies_agree(const nrf_baked *b) {
  * falls, the held-out views do not get worse, and the copies of a point agree. */
 static void test_default_head_bakes(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}};
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0};
     nrf_baked bf, b0, b1;
     assert_int_equal(nrf_bake(&g_m, &bo, &bf), NRF_OK); /* the field's colours only */
     bo.fit_ds = &g_train;                               /* the views' pixels, no fit */
     assert_int_equal(nrf_bake(&g_m, &bo, &b0), NRF_OK);
     assert_int_equal(nrf_bake(&g_m, &bo, &b1), NRF_OK);
-    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7};
+    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0};
     assert_int_equal(nrf_bake_fit(&b1, &fo), NRF_OK);
     double neural, vs, tr_neural, tr_vs;
     double testf = score(&bf, &g_test, &neural, &vs), test0 = score(&b0, &g_test, NULL, NULL),
@@ -181,7 +181,7 @@ static void test_default_head_bakes(void **state) {
  * needed ones include every corner of every cell with density. */
 static void test_needed_points(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     uint32_t *cell;
@@ -202,10 +202,46 @@ static void test_needed_points(void **state) {
     nrf_baked_free(&b);
 }
 
+/* Teacher views: a fit whose every ray comes from the model's own renders of some cameras (the
+ * held-out ones here) brings the lattice's render of those cameras closer to the model's than
+ * the same fit to the training pixels does. */
+static void test_teacher_views(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0, {1, 1, 1}, 0};
+    nrf_baked bp, bt;
+    assert_int_equal(nrf_bake(&g_m, &bo, &bp), NRF_OK);
+    assert_int_equal(nrf_bake(&g_m, &bo, &bt), NRF_OK);
+    const nrf_camera *cam = &g_test.cams[0];
+    int n = cam->w * cam->h;
+    float *o = malloc(sizeof(float) * 3 * n), *d = malloc(sizeof(float) * 3 * n),
+          *rgb = malloc(sizeof(float) * 3 * (size_t)n * g_test.n), bg[3] = {1, 1, 1};
+    for (int v = 0; v < g_test.n; v++) {
+        rays(&g_test.cams[v], o, d);
+        assert_int_equal(nrf_model_render(&g_m, n, o, d, bg, rgb + 3 * (size_t)n * v, NULL, NULL),
+                         NRF_OK);
+    }
+    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0};
+    assert_int_equal(nrf_bake_fit(&bp, &fo), NRF_OK);
+    fo.tcams = g_test.cams, fo.ntcams = g_test.n, fo.trgb = rgb, fo.teacher_share = 1.0f;
+    assert_int_equal(nrf_bake_fit(&bt, &fo), NRF_OK);
+    double np, vp, nt, vt;
+    score(&bp, &g_test, &np, &vp);
+    score(&bt, &g_test, &nt, &vt);
+    fprintf(stderr,
+            "fitted to the training pixels: %.2f dB against the neural render of the "
+            "held-out views; to those renders: %.2f dB\n",
+            vp, vt);
+    assert_true(vt > vp + 4.0); /* measured +4.37 dB on 2026-12-24 */
+    free(o), free(d), free(rgb);
+    nrf_baked_free(&bp);
+    nrf_baked_free(&bt);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_needed_points),
         cmocka_unit_test(test_default_head_bakes),
+        cmocka_unit_test(test_teacher_views),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

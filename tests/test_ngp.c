@@ -455,6 +455,7 @@ static void test_march_contracted_matches_reference(void **state) {
             g.bits[c >> 3] |= (uint8_t)(1u << (c & 7));
         else
             g.bits[c >> 3] &= (uint8_t) ~(1u << (c & 7));
+    nrf_occgrid_build_mip(&g);
     static float t[4096], tr[4096];
     long steps = 0, differ = 0;
     float dt = 0.004f, cone = 1.0f / 64, dt_max = 1.0f;
@@ -492,6 +493,76 @@ static void test_march_contracted_matches_reference(void **state) {
     nrf_occgrid_free(&g);
 }
 
+/* The bounded march jumps over the coarse levels' empty cells: its samples are those of a march
+ * that tests every step of the dt lattice (up to the rounding of a sum of steps against t0 + j
+ * dt), on a grid of a few blobs in empty space, the coarse levels all used. */
+static void test_march_bounded_matches_reference(void **state) {
+    (void)state;
+    float aabb[6] = {-1, -0.5f, -2, 1, 1.5f, 2};
+    nrf_occgrid g;
+    assert_int_equal(nrf_occgrid_init(&g, 128, aabb, 0), NRF_OK);
+    assert_int_equal(g.mip_levels, 5);
+    nrf_rng rng;
+    nrf_rng_init(&rng, 7, 7);
+    int R = g.res;
+    float ctr[6][4];
+    for (int b = 0; b < 6; b++) {
+        for (int k = 0; k < 3; k++) ctr[b][k] = (float)R * nrf_rng_f32(&rng);
+        ctr[b][3] = 3.0f + 10.0f * nrf_rng_f32(&rng);
+    }
+    for (int z = 0; z < R; z++)
+        for (int y = 0; y < R; y++)
+            for (int x = 0; x < R; x++) {
+                int c = x + R * (y + R * z), on = 0;
+                for (int b = 0; b < 6; b++) {
+                    float dx = x - ctr[b][0], dy = y - ctr[b][1], dz = z - ctr[b][2];
+                    on |= dx * dx + dy * dy + dz * dz < ctr[b][3] * ctr[b][3] &&
+                          nrf_rng_f32(&rng) < 0.7f;
+                }
+                g.density[c] = on ? 10.0f : 0.0f;
+            }
+    nrf_occgrid_rebuild_bits(&g, 1.0f);
+    assert_true(g.occupied_frac > 0.001 && g.occupied_frac < 0.2);
+    static float t[8192];
+    long ref = 0, differ = 0;
+    float dt = 2.0f * 1.7320508f / 1024.0f;
+    for (int r = 0; r < 2000; r++) {
+        float o[3], d[3], n2 = 0, tn, t0, t1;
+        for (int k = 0; k < 3; k++) {
+            o[k] = 0.5f * (aabb[k] + aabb[k + 3]) + 6.0f * (nrf_rng_f32(&rng) - 0.5f);
+            /* towards a blob (half the rays) or anywhere in the box */
+            float aim = r % 2 ? aabb[k] + (aabb[k + 3] - aabb[k]) * ctr[r / 2 % 6][k] / (float)R
+                              : aabb[k] + (aabb[k + 3] - aabb[k]) * nrf_rng_f32(&rng);
+            d[k] = aim + 0.05f * (nrf_rng_f32(&rng) - 0.5f) - o[k];
+            n2 += d[k] * d[k];
+        }
+        for (int k = 0; k < 3; k++) d[k] /= sqrtf(n2);
+        if (!nrf_ray_aabb(aabb, o, d, &t0, &t1)) continue;
+        t0 += 0.5f * dt;
+        int n = nrf_occgrid_march(&g, o, d, t0, t1, dt, 0.0f, dt, 8192, t, NULL, &tn);
+        int i = 0;
+        for (int j = 0;; j++) {
+            float x = t0 + (float)j * dt;
+            if (x >= t1) break;
+            float p[3] = {o[0] + x * d[0], o[1] + x * d[1], o[2] + x * d[2]};
+            int cell = nrf_occgrid_cell_of(&g, p);
+            if (cell < 0) break;
+            if (!nrf_occgrid_test(&g, cell)) continue;
+            ref++;
+            while (i < n && t[i] < x - 0.25f * dt) i++, differ++; /* a sample the reference lacks */
+            if (i < n && fabsf(t[i] - x) <= 0.25f * dt)
+                i++;
+            else
+                differ++;
+        }
+        differ += n - i;
+    }
+    fprintf(stderr, "bounded march: %ld of %ld reference samples differ\n", differ, ref);
+    assert_true(ref > 10000);
+    assert_true(differ * 1000 <= ref);
+    nrf_occgrid_free(&g);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_sh_orthonormal),
@@ -506,6 +577,7 @@ int main(void) {
         cmocka_unit_test(test_space_contraction),
         cmocka_unit_test(test_march_cone_steps),
         cmocka_unit_test(test_march_contracted_matches_reference),
+        cmocka_unit_test(test_march_bounded_matches_reference),
     };
     return nrf_run_tests(tests, NULL, NULL);
 }

@@ -592,7 +592,8 @@ def baked_state(ws, timeout):
     _, hello = ws.recv_until(lambda op, pl: op == 1 and b'"hello"' in pl, 30)
     b = json.loads(hello).get("baked", {})
     first = b.get("state")
-    if first == "baking":
+    # a page may also hear the bake's start (state baking) after its hello
+    while b.get("state") == "baking":
         _, pl = ws.recv_until(lambda op, pl: op == 1 and b'"type":"baked"' in pl, timeout)
         b = json.loads(pl)
     return first, b

@@ -440,7 +440,8 @@ static nrf_status write_page(const char *dir) {
 
 static int export_baked(int argc, char **argv) {
     const char *cmd = "export baked", *model = NULL, *out = NULL, *data = NULL;
-    nrf_bake_opts bo = {640, 1.25f, 0.01f, 0.1f, NULL, 0, NULL, 180, {1, 1, 1}};
+    nrf_bake_opts bo;
+    nrf_bake_opts_default(&bo);
     int threads = 0;
     nrf_opt opts[] = {
         {"--model", NRF_OPT_PATH, &model, .help = "model file (required)"},
@@ -463,6 +464,10 @@ static int export_baked(int argc, char **argv) {
         {"--fit", NRF_OPT_DOUBLE, &bo.fit_seconds, 0, 86400, "SEC",
          .help = "fit the baked colours, features and view MLP to the training\n"
                  "views for SEC seconds (default 180; 0: keep the field's values)"},
+        {"--fit-teacher", NRF_OPT_FLOAT, &bo.fit_teacher, 0, 1, "F",
+         .help = "share of the fit's rays drawn from the model's own renders of views\n"
+                 "between the training cameras (default 0.5 for unbounded scenes, 0\n"
+                 "for bounded ones; 0: training pixels only)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
     nrf_cmd c = NRF_CMD(cmd, baked_usage, opts);

@@ -59,8 +59,10 @@ int nrf_cmd_view(int argc, char **argv) {
     const char *model = NULL, *data = NULL, *baked = NULL;
     char bpath[4096];
     int threads = 0, no_bake = 0;
-    /* export baked's defaults (cmd_export.c) */
-    nrf_bake_opts bo = {640, 1.25f, 0.01f, 0.1f, NULL, 0, NULL, 60, {1, 1, 1}};
+    /* export baked's defaults, with a shorter fit */
+    nrf_bake_opts bo;
+    nrf_bake_opts_default(&bo);
+    bo.fit_seconds = 60;
     nrf_viewer_opts vo;
     nrf_viewer_opts_default(&vo);
     nrf_opt opts[] = {

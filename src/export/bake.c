@@ -5,9 +5,12 @@
 #include "core/mem.h"
 #include "core/status.h"
 #include "export/bake_fit.h"
+#include "model/paths.h"
+#include "model/view.h"
 #include "render/occgrid.h"
 #include "scene/space.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -271,6 +274,121 @@ static nrf_status colors_from_views(nrf_baked *b, const nrf_model *m, const nrf_
     return s;
 }
 
+/* Rotation matrix (row-major, of c2w's 3x4) <-> unit quaternion (w, x, y, z). */
+static void quat_of(const float *m, double q[4]) {
+    double r00 = m[0], r01 = m[1], r02 = m[2], r10 = m[4], r11 = m[5], r12 = m[6], r20 = m[8],
+           r21 = m[9], r22 = m[10], tr = r00 + r11 + r22;
+    if (tr > 0) {
+        double s = 2 * sqrt(tr + 1);
+        q[0] = 0.25 * s, q[1] = (r21 - r12) / s, q[2] = (r02 - r20) / s, q[3] = (r10 - r01) / s;
+    } else if (r00 > r11 && r00 > r22) {
+        double s = 2 * sqrt(1 + r00 - r11 - r22);
+        q[0] = (r21 - r12) / s, q[1] = 0.25 * s, q[2] = (r01 + r10) / s, q[3] = (r02 + r20) / s;
+    } else if (r11 > r22) {
+        double s = 2 * sqrt(1 + r11 - r00 - r22);
+        q[0] = (r02 - r20) / s, q[1] = (r01 + r10) / s, q[2] = 0.25 * s, q[3] = (r12 + r21) / s;
+    } else {
+        double s = 2 * sqrt(1 + r22 - r00 - r11);
+        q[0] = (r10 - r01) / s, q[1] = (r02 + r20) / s, q[2] = (r12 + r21) / s, q[3] = 0.25 * s;
+    }
+}
+
+static void rot_of(const double q[4], float *m) {
+    double w = q[0], x = q[1], y = q[2], z = q[3];
+    m[0] = (float)(1 - 2 * (y * y + z * z)), m[1] = (float)(2 * (x * y - z * w)),
+    m[2] = (float)(2 * (x * z + y * w));
+    m[4] = (float)(2 * (x * y + z * w)), m[5] = (float)(1 - 2 * (x * x + z * z)),
+    m[6] = (float)(2 * (y * z - x * w));
+    m[8] = (float)(2 * (x * z - y * w)), m[9] = (float)(2 * (y * z + x * w)),
+    m[10] = (float)(1 - 2 * (x * x + y * y));
+}
+
+/* Teacher views for the fit: for every training camera k, a camera between it and one of its
+ * four nearest neighbours (centre and rotation interpolated at a random fraction in [0.25,
+ * 0.75], k's intrinsics scaled so that the views hold about as many pixels as the training
+ * ones, at most 2^21), rendered by the model on bg. *tcams [n] and *trgb are allocated here. */
+static nrf_status teacher_views(const nrf_model *m, const nrf_camera *cams, int n,
+                                const float bg[3], uint64_t seed, nrf_camera **tcams,
+                                float **trgb) {
+    *tcams = NULL, *trgb = NULL;
+    double pix = 0;
+    for (int k = 0; k < n; k++) pix += (double)cams[k].w * cams[k].h;
+    double sc = pix > (double)(1 << 21) ? sqrt((double)(1 << 21) / pix) : 1.0;
+    nrf_camera *tc = calloc((size_t)n, sizeof *tc);
+    if (!tc) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    nrf_rng rng;
+    nrf_rng_init(&rng, seed, 0x7eac4e);
+    size_t total = 0;
+    for (int k = 0; k < n; k++) {
+        int near[4], nn = 0;
+        float nd[4];
+        for (int j = 0; j < n; j++) {
+            if (j == k) continue;
+            float d2 = 0;
+            for (int c = 0; c < 3; c++) {
+                float e = cams[j].c2w[4 * c + 3] - cams[k].c2w[4 * c + 3];
+                d2 += e * e;
+            }
+            int at = nn < 4 ? nn++ : 4;
+            while (at > 0 && nd[at - 1] > d2) {
+                if (at < 4) nd[at] = nd[at - 1], near[at] = near[at - 1];
+                at--;
+            }
+            if (at < 4) nd[at] = d2, near[at] = j;
+        }
+        tc[k] = cams[k];
+        if (nn > 0) {
+            const nrf_camera *b = &cams[near[nrf_rng_u32(&rng) % (uint32_t)nn]];
+            double a = 0.25 + 0.5 * nrf_rng_f32(&rng), qa[4], qb[4], q[4], dot = 0;
+            quat_of(cams[k].c2w, qa), quat_of(b->c2w, qb);
+            for (int c = 0; c < 4; c++) dot += qa[c] * qb[c];
+            double sg = dot < 0 ? -1 : 1, nq = 0; /* normalised lerp along the shorter arc */
+            for (int c = 0; c < 4; c++) q[c] = (1 - a) * qa[c] + a * sg * qb[c], nq += q[c] * q[c];
+            for (int c = 0; c < 4; c++) q[c] /= sqrt(nq);
+            rot_of(q, tc[k].c2w);
+            for (int c = 0; c < 3; c++)
+                tc[k].c2w[4 * c + 3] =
+                    (float)((1 - a) * cams[k].c2w[4 * c + 3] + a * b->c2w[4 * c + 3]);
+        }
+        int w = (int)(cams[k].w * sc + 0.5), h = (int)(cams[k].h * sc + 0.5);
+        nrf_camera_resize(&tc[k], w < 1 ? 1 : w, h < 1 ? 1 : h);
+        total += (size_t)tc[k].w * tc[k].h;
+    }
+    float *rgb = nrf_alloc(sizeof(float) * 3 * total);
+    if (!rgb) {
+        free(tc);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for the fit's teacher views");
+    }
+    nrf_view_buffers vb = {0};
+    nrf_status s = NRF_OK;
+    double t0 = nrf_now();
+    size_t at = 0;
+    for (int k = 0; k < n && s == NRF_OK; k++) {
+        /* rendering only uses the model's scratch buffers */
+        s = nrf_render_view((nrf_model *)m, &tc[k], bg, &vb);
+        size_t np = (size_t)tc[k].w * tc[k].h;
+        if (s == NRF_OK) memcpy(rgb + 3 * at, vb.rgb, sizeof(float) * 3 * np);
+        at += np;
+    }
+    nrf_view_buffers_free(&vb);
+    if (s != NRF_OK) {
+        free(tc), nrf_free(rgb);
+        return s;
+    }
+    nrf_log("bake: rendered %d teacher views (%zu pixels) between the training cameras in %.1fs", n,
+            total, nrf_now() - t0);
+    *tcams = tc, *trgb = rgb;
+    return NRF_OK;
+}
+
+void nrf_bake_opts_default(nrf_bake_opts *o) {
+    memset(o, 0, sizeof *o);
+    o->res = 640, o->step = 1.25f, o->min_alpha = 0.01f, o->cull = 0.1f;
+    o->fit_seconds = 180;
+    o->fit_bg[0] = o->fit_bg[1] = o->fit_bg[2] = 1;
+    o->fit_teacher = -1; /* the scene's: see bake.h */
+}
+
 nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) {
     const float *P;
     nrf_field *f = nrf_model_geometry_field(m, &P);
@@ -427,9 +545,19 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
         if (s == NRF_OK) s = colors_from_views(out, m, cams, ncams, o->fit_ds, o->fit_bg);
     }
     if (s == NRF_OK && o->fit_ds && o->fit_seconds > 0) {
-        nrf_bake_fit_opts fo = {o->fit_ds, o->fit_seconds, 0, 0, {0}, 0, 0, !head, 20261224};
+        nrf_bake_fit_opts fo;
+        memset(&fo, 0, sizeof fo);
+        fo.ds = o->fit_ds, fo.seconds = o->fit_seconds, fo.init_mlp = !head, fo.seed = 20261224;
         memcpy(fo.bg, o->fit_bg, sizeof fo.bg);
-        s = nrf_bake_fit(out, &fo);
+        nrf_camera *tc = NULL;
+        float *trgb = NULL;
+        float share = o->fit_teacher >= 0 ? o->fit_teacher : m->cfg.contract ? 0.5f : 0.0f;
+        if (share > 0 && o->fit_ds->n > 0)
+            s = teacher_views(m, o->fit_ds->cams, o->fit_ds->n, o->fit_bg, 20261224, &tc, &trgb);
+        fo.tcams = tc, fo.ntcams = tc ? o->fit_ds->n : 0, fo.trgb = trgb;
+        fo.teacher_share = share;
+        if (s == NRF_OK) s = nrf_bake_fit(out, &fo);
+        free(tc), nrf_free(trgb);
     }
     if (s == NRF_OK) s = nrf_baked_clear_unread(out);
     if (s != NRF_OK) {

@@ -25,7 +25,18 @@ typedef struct {
     const nrf_dataset *fit_ds;
     double fit_seconds;
     float fit_bg[3];
+    /* and to the model's own renders of views between the training cameras (one per training
+     * view, about as many pixels as the training views hold, at most 2^21), drawn with this
+     * probability (0: the training pixels alone; < 0: 0.5 for unbounded scenes, whose training
+     * views leave much of the space seen from few directions, 0 for bounded ones, whose
+     * training pixels are better targets than the model's renders: cup +0.87 dB, fox +0.08,
+     * lego -0.24 at 0.5, BENCHMARKS.md) */
+    float fit_teacher;
 } nrf_bake_opts;
+
+/* export baked's defaults: res 640, step 1.25, min_alpha 0.01, cull 0.1, a fit of 180 s on
+ * white with the scene's share of teacher views (no cameras or views: the caller's) */
+void nrf_bake_opts_default(nrf_bake_opts *o);
 
 /* The density outside the model's occupancy grid (the cells its renderer never samples) counts
  * as empty. Occupied blocks from density queries on a lattice twice as coarse (dilated by one

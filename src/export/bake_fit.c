@@ -269,6 +269,19 @@ static inline void adam(float *p, float *m, float *v, float g, float lr, float b
     *p -= lr * (*m / bc1) / (sqrtf(*v / bc2) + 1e-8f);
 }
 
+/* The image of concatenated pixel u: first [k] <= u < first [k + 1] (n images). */
+static int find_image(const size_t *first, int n, size_t u) {
+    int lo = 0, hi = n - 1;
+    while (lo < hi) {
+        int mid = (lo + hi + 1) / 2;
+        if (first[mid] <= u)
+            lo = mid;
+        else
+            hi = mid - 1;
+    }
+    return lo;
+}
+
 nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
     const nrf_dataset *ds = o->ds;
     if (!ds || ds->n <= 0 || !ds->pixels || b->nb <= 0) return NRF_OK;
@@ -361,6 +374,16 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
     first[0] = 0;
     for (int k = 0; k < ds->n; k++) first[k + 1] = first[k] + (size_t)ds->cams[k].w * ds->cams[k].h;
     size_t total = first[ds->n];
+    size_t *tfirst = calloc((size_t)(o->ntcams > 0 ? o->ntcams : 0) + 1, sizeof(size_t));
+    if (!tfirst) {
+        nrf_free(v), nrf_free(m1), nrf_free(m2), nrf_free(g), nrf_free(smp), free(gm), free(map),
+            free(need), free(touched), free(first);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory");
+    }
+    for (int k = 0; k < o->ntcams; k++)
+        tfirst[k + 1] = tfirst[k] + (size_t)o->tcams[k].w * o->tcams[k].h;
+    size_t ttotal = o->ntcams > 0 && o->trgb ? tfirst[o->ntcams] : 0;
+    uint32_t tshare = ttotal > 0 ? (uint32_t)(o->teacher_share * 4294967295.0) : 0;
     int B = o->rays > 0 ? o->rays : 1 << 15, chunks = (B + CHUNK - 1) / CHUNK;
     double t0 = nrf_now(), err0 = -1, err_last = 0;
     int step = 0;
@@ -380,22 +403,25 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
             nrf_rng_init(&r, o->seed + (uint64_t)step * 1000003u, (uint64_t)ch);
             float *gt_ = g + nv * (size_t)tid;
             for (int i = 0; i < CHUNK && ch * CHUNK + i < B; i++) {
-                size_t u = (size_t)(((uint64_t)nrf_rng_u32(&r) << 32 | nrf_rng_u32(&r)) % total);
-                int lo = 0, hi = ds->n - 1;
-                while (lo < hi) { /* the image of pixel u */
-                    int mid = (lo + hi + 1) / 2;
-                    if (first[mid] <= u)
-                        lo = mid;
-                    else
-                        hi = mid - 1;
-                }
-                int k = lo, w = ds->cams[k].w;
-                size_t q = u - first[k];
-                int x = (int)(q % (size_t)w), y = (int)(q / (size_t)w);
-                if (ds->mask && !ds->mask[ds->offset[k] / 4 + q]) continue;
                 float gtc[3], oo[3], dd[3];
-                nrf_dataset_pixel(ds, k, x, y, o->bg, gtc);
-                nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, oo, dd);
+                if (tshare && nrf_rng_u32(&r) < tshare) { /* a teacher pixel */
+                    size_t u =
+                        (size_t)(((uint64_t)nrf_rng_u32(&r) << 32 | nrf_rng_u32(&r)) % ttotal);
+                    int k = find_image(tfirst, o->ntcams, u), w = o->tcams[k].w;
+                    size_t q = u - tfirst[k];
+                    memcpy(gtc, o->trgb + 3 * u, sizeof gtc);
+                    nrf_camera_ray(&o->tcams[k], (float)(q % (size_t)w) + 0.5f,
+                                   (float)(q / (size_t)w) + 0.5f, oo, dd);
+                } else {
+                    size_t u =
+                        (size_t)(((uint64_t)nrf_rng_u32(&r) << 32 | nrf_rng_u32(&r)) % total);
+                    int k = find_image(first, ds->n, u), w = ds->cams[k].w;
+                    size_t q = u - first[k];
+                    int x = (int)(q % (size_t)w), y = (int)(q / (size_t)w);
+                    if (ds->mask && !ds->mask[ds->offset[k] / 4 + q]) continue;
+                    nrf_dataset_pixel(ds, k, x, y, o->bg, gtc);
+                    nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, oo, dd);
+                }
                 err += ray_grad(b, v, map, &mlp, oo, dd, gtc, o->bg, smp + MAX_SAMPLES * tid, gt_,
                                 touched + (size_t)nc * tid, &gm[tid], &ns);
                 nr++;
@@ -450,6 +476,6 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
             rays_done ? (double)samples / (double)rays_done : 0.0,
             err0 > 0 ? -10 * log10(err0) : 0.0, err_last > 0 ? -10 * log10(err_last) : 0.0);
     nrf_free(v), nrf_free(m1), nrf_free(m2), nrf_free(g), nrf_free(smp), free(gm), free(map),
-        free(need), free(first), free(touched);
+        free(need), free(first), free(tfirst), free(touched);
     return NRF_OK;
 }

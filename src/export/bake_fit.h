@@ -34,6 +34,14 @@ typedef struct {
                               layer and the features at 0.5 (a model without the head); 0: from
                               the baked values */
     uint64_t seed;
+    /* teacher views (optional): cameras between the training ones rendered by the model being
+     * baked, rgb [sum of w h][3] composited on bg; a ray is drawn from them with probability
+     * teacher_share, so the lattice also learns what the model shows where the training views
+     * constrain it little */
+    const nrf_camera *tcams;
+    int ntcams;
+    const float *trgb;
+    float teacher_share;
 } nrf_bake_fit_opts;
 
 /* Fits the colour channels (diffuse, features) of every needed point and the view MLP to the

@@ -17,19 +17,49 @@ nrf_status nrf_occgrid_init(nrf_occgrid *g, int res, const float aabb[6], int co
     memcpy(g->aabb, aabb, sizeof g->aabb);
     g->density = nrf_alloc(sizeof(float) * n);
     g->bits = nrf_alloc(n / 8);
-    if (!g->density || !g->bits) {
+    size_t mn = 0;
+    for (int l = 1; l < 8 && (res >> l) >= 2 && ((res >> l) << l) == res && l <= 5; l++) {
+        g->mip_off[l] = mn;
+        mn += (size_t)(res >> l) * (res >> l) * (res >> l);
+        g->mip_levels = l;
+    }
+    g->mip = nrf_alloc(mn > 0 ? mn : 1);
+    if (!g->density || !g->bits || !g->mip) {
         nrf_occgrid_free(g);
         return nrf_fail(NRF_ERR_NOMEM, "occupancy grid: out of memory");
     }
     memset(g->density, 0, sizeof(float) * n);
     memset(g->bits, 0xff, n / 8); /* everything may hold matter until measured */
+    nrf_occgrid_build_mip(g);
     g->occupied_frac = 1.0;
     return NRF_OK;
+}
+
+void nrf_occgrid_build_mip(nrf_occgrid *g) {
+    for (int l = 1; l <= g->mip_levels; l++) {
+        int R = g->res >> l, F = g->res >> (l - 1);
+        uint8_t *dst = g->mip + g->mip_off[l];
+        const uint8_t *src = l > 1 ? g->mip + g->mip_off[l - 1] : NULL;
+#pragma omp parallel for schedule(static) if (R >= 32)
+        for (int z = 0; z < R; z++)
+            for (int y = 0; y < R; y++)
+                for (int x = 0; x < R; x++) {
+                    int any = 0;
+                    for (int c = 0; c < 8 && !any; c++) {
+                        size_t f = (size_t)(2 * x + (c & 1)) +
+                                   (size_t)F * ((size_t)(2 * y + ((c >> 1) & 1)) +
+                                                (size_t)F * (size_t)(2 * z + (c >> 2)));
+                        any = src ? src[f] : (g->bits[f >> 3] >> (f & 7)) & 1;
+                    }
+                    dst[(size_t)x + (size_t)R * ((size_t)y + (size_t)R * z)] = (uint8_t)any;
+                }
+    }
 }
 
 void nrf_occgrid_free(nrf_occgrid *g) {
     nrf_free(g->density);
     nrf_free(g->bits);
+    nrf_free(g->mip);
     nrf_free(g->pts);
     nrf_free(g->sig);
     nrf_free(g->cells);
@@ -47,6 +77,7 @@ void nrf_occgrid_rebuild_bits(nrf_occgrid *g, float threshold) {
             if (g->density[b * 8 + k] > threshold) v |= (uint8_t)(1u << k), occ++;
         g->bits[b] = v;
     }
+    nrf_occgrid_build_mip(g);
     g->occupied_frac = (double)occ / (double)n;
 }
 
@@ -139,6 +170,7 @@ double nrf_occgrid_mark_unseen(nrf_occgrid *g, const nrf_camera *cams, int n, fl
         if (g->density[i] < 0) g->bits[i >> 3] &= (uint8_t) ~(1u << (i & 7));
         occ += (size_t)nrf_occgrid_test(g, (int)i);
     }
+    nrf_occgrid_build_mip(g);
     g->occupied_frac = (double)occ / (double)n_cells;
     return (double)seen / (double)n_cells;
 }
@@ -254,32 +286,47 @@ int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], 
     int R = g->res, n = 0;
     float t = t_start;
     if (g->contract || cone > 0) {
-        /* contracted cells are not boxes in world space: test the occupancy at every step. The
-         * ray in units of the inner box, y = yo + t yd, costs one division a step (the
-         * contraction's, as nrf_space_to_unit) */
-        float yo[3], yd[3], q = 0.25f * (float)R;
-        for (int k = 0; k < 3 && g->contract; k++) {
-            float h = 0.5f * (g->aabb[k + 3] - g->aabb[k]);
-            yo[k] = (o[k] - (g->aabb[k] + h)) / h;
-            yd[k] = d[k] / h;
+        /* contracted cells are not boxes in world space, and the steps are not a lattice: the
+         * occupancy is tested step by step, but from an empty cell (the largest of the coarse
+         * levels around the sample) the steps that cannot leave it are taken without a test:
+         * the cell lies at least delta grid units away (max norm), and the ray moves at most
+         * `rate` grid units per unit of t (contracted: the contraction is 4/3-Lipschitz in the
+         * max norm). The ray in units of the inner box, y = yo + t yd, costs one division a
+         * test (the contraction's, as nrf_space_to_unit). */
+        float yo[3], yd[3], q = 0.25f * (float)R, rate = 0;
+        for (int k = 0; k < 3; k++) {
+            if (g->contract) {
+                float h = 0.5f * (g->aabb[k + 3] - g->aabb[k]);
+                yo[k] = (o[k] - (g->aabb[k] + h)) / h;
+                yd[k] = d[k] / h;
+                float r = q * (4.0f / 3.0f) * fabsf(yd[k]);
+                rate = r > rate ? r : rate;
+            } else {
+                float r = fabsf(d[k]) * (float)R / (g->aabb[k + 3] - g->aabb[k]);
+                rate = r > rate ? r : rate;
+            }
         }
         while (t < far) {
-            int cell;
+            float u[3]; /* grid units */
             if (g->contract) {
                 float y0 = yo[0] + t * yd[0], y1 = yo[1] + t * yd[1], y2 = yo[2] + t * yd[2];
                 float a0 = fabsf(y0), a1 = fabsf(y1), a2 = fabsf(y2);
                 float m = a0 > a1 ? a0 : a1;
                 m = m > a2 ? m : a2;
                 float s = m > 1.0f ? (2.0f - 1.0f / m) / m : 1.0f;
-                float u0 = (y0 * s + 2.0f) * q, u1 = (y1 * s + 2.0f) * q, u2 = (y2 * s + 2.0f) * q;
-                int i0 = (int)u0, i1 = (int)u1, i2 = (int)u2;
-                if (u0 < 0.0f || u1 < 0.0f || u2 < 0.0f || i0 >= R || i1 >= R || i2 >= R) break;
-                cell = i0 + R * (i1 + R * i2);
-            } else {
-                float p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
-                cell = nrf_occgrid_cell_of(g, p);
+                u[0] = (y0 * s + 2.0f) * q, u[1] = (y1 * s + 2.0f) * q, u[2] = (y2 * s + 2.0f) * q;
+                if (u[0] < 0.0f || u[1] < 0.0f || u[2] < 0.0f) break;
+            } else { /* nrf_occgrid_cell_of's */
+                for (int k = 0; k < 3; k++) {
+                    float p = o[k] + t * d[k];
+                    float v = (p - g->aabb[k]) / (g->aabb[k + 3] - g->aabb[k]);
+                    if (v < 0.0f) goto end_cone;
+                    u[k] = v * (float)R;
+                }
             }
-            if (cell < 0) break;
+            int c[3] = {(int)u[0], (int)u[1], (int)u[2]};
+            if (c[0] >= R || c[1] >= R || c[2] >= R) break;
+            int cell = c[0] + R * (c[1] + R * c[2]);
             float s = nrf_march_dt(t, dt, cone, dt_max);
             if (nrf_occgrid_test(g, cell)) {
                 if (n == max_out) {
@@ -288,9 +335,30 @@ int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], 
                 }
                 if (dt_out) dt_out[n] = s;
                 t_out[n++] = t;
+                t += s;
+                continue;
             }
+            int l = 0;
+            while (l < g->mip_levels) {
+                int Rl = R >> (l + 1);
+                size_t qi =
+                    (size_t)(c[0] >> (l + 1)) +
+                    (size_t)Rl * ((size_t)(c[1] >> (l + 1)) + (size_t)Rl * (c[2] >> (l + 1)));
+                if (g->mip[g->mip_off[l + 1] + qi]) break;
+                l++;
+            }
+            float delta = INFINITY;
+            for (int k = 0; k < 3; k++) {
+                float lo = (float)((c[k] >> l) << l), a = u[k] - lo,
+                      b = lo + (float)(1 << l) - u[k];
+                a = a < b ? a : b;
+                delta = a < delta ? a : delta;
+            }
+            float t_safe = t + 0.999f * delta / rate;
             t += s;
+            while (t < t_safe && t < far) t += nrf_march_dt(t, dt, cone, dt_max);
         }
+    end_cone:
         *t_next = INFINITY;
         return n;
     }
@@ -301,8 +369,13 @@ int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], 
     }
     while (t < far) {
         float p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
-        int cell = nrf_occgrid_cell_of(g, p);
-        if (cell < 0) break;
+        int c[3]; /* nrf_occgrid_cell_of's cell */
+        for (int k = 0; k < 3; k++) {
+            float u = (p[k] - g->aabb[k]) / (g->aabb[k + 3] - g->aabb[k]);
+            c[k] = (int)(u * (float)R);
+            if (u < 0.0f || c[k] >= R) goto out;
+        }
+        int cell = c[0] + R * (c[1] + R * c[2]);
         if (nrf_occgrid_test(g, cell)) {
             if (n == max_out) {
                 *t_next = t;
@@ -313,12 +386,21 @@ int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], 
             t += dt;
             continue;
         }
-        /* skip to the exit of this empty cell, then on to the next step of the dt lattice */
+        /* the largest empty cell around p among the coarse levels */
+        int l = 0;
+        while (l < g->mip_levels) {
+            int Rl = R >> (l + 1);
+            size_t q = (size_t)(c[0] >> (l + 1)) +
+                       (size_t)Rl * ((size_t)(c[1] >> (l + 1)) + (size_t)Rl * (c[2] >> (l + 1)));
+            if (g->mip[g->mip_off[l + 1] + q]) break;
+            l++;
+        }
+        /* skip to the exit of that empty cell, then on to the next step of the dt lattice */
         float t_exit = INFINITY;
         for (int k = 0; k < 3; k++) {
             if (d[k] == 0.0f) continue;
-            float lo = g->aabb[k] + cs[k] * floorf((p[k] - g->aabb[k]) / cs[k]);
-            float bound = d[k] > 0 ? lo + cs[k] : lo;
+            int lo = (c[k] >> l) << l;
+            float bound = g->aabb[k] + cs[k] * (float)(d[k] > 0 ? lo + (1 << l) : lo);
             float te = (bound - o[k]) * inv[k];
             if (te > t && te < t_exit) t_exit = te;
         }
@@ -326,6 +408,7 @@ int nrf_occgrid_march(const nrf_occgrid *g, const float o[3], const float d[3], 
         float steps = ceilf((t_exit - t) / dt);
         t += (steps < 1.0f ? 1.0f : steps) * dt;
     }
+out:
     *t_next = INFINITY;
     return n;
 }

@@ -13,10 +13,16 @@
 
 typedef struct nrf_occgrid {
     int res;
-    float aabb[6];   /* bounded: the grid's box; contracted: the inner box (scene/space.h) */
-    int contract;    /* 1: the grid covers all of space in contracted coordinates */
-    float *density;  /* [res^3], x fastest */
-    uint8_t *bits;   /* [res^3 / 8] */
+    float aabb[6];  /* bounded: the grid's box; contracted: the inner box (scene/space.h) */
+    int contract;   /* 1: the grid covers all of space in contracted coordinates */
+    float *density; /* [res^3], x fastest */
+    uint8_t *bits;  /* [res^3 / 8] */
+    /* coarse levels of the bitfield: level l = 1 .. mip_levels has (res >> l)^3 cells, one byte
+     * each (x fastest), set when any of the cells of the bitfield it covers is occupied; the
+     * bounded march jumps over the largest empty one (nrf_occgrid_build_mip keeps them) */
+    uint8_t *mip;
+    size_t mip_off[8]; /* level l starts at mip + mip_off[l] */
+    int mip_levels;
     float threshold; /* last threshold used */
     double occupied_frac;
     /* scratch for updates */
@@ -48,8 +54,10 @@ nrf_status nrf_occgrid_update(nrf_occgrid *g, nrf_density_fn fn, void *ctx, int 
  * the grid's space (world, not NDC). Returns the fraction of cells left seen. */
 double nrf_occgrid_mark_unseen(nrf_occgrid *g, const nrf_camera *cams, int n, float near);
 
-/* Rebuilds the bitfield from the densities with the given threshold. */
+/* Rebuilds the bitfield from the densities with the given threshold (and its coarse levels). */
 void nrf_occgrid_rebuild_bits(nrf_occgrid *g, float threshold);
+/* Rebuilds the coarse levels from the bitfield (after writing g->bits directly). */
+void nrf_occgrid_build_mip(nrf_occgrid *g);
 
 static inline int nrf_occgrid_cell_of(const nrf_occgrid *g, const float p[3]) {
     int c[3];
@@ -68,7 +76,9 @@ static inline int nrf_occgrid_test(const nrf_occgrid *g, int cell) {
     return (g->bits[cell >> 3] >> (cell & 7)) & 1;
 }
 
-/* Marches a ray (o, unit d) from t_start to far (inside the grid), skipping unoccupied cells;
+/* Marches a ray (o, unit d) from t_start to far (inside the grid), skipping unoccupied cells
+ * (bounded grids: to the exit of the largest empty cell of the coarse levels around it, then on
+ * to the next step of the dt lattice: the samples of a march that tests every step);
  * writes up to max_out sample positions t_out (and their step lengths dt_out, if not NULL) and
  * returns their count. *t_next receives where the march stopped (for resuming), or +inf at the
  * end. The step is dt, or with cone > 0, clamp(t * cone, dt, dt_max) (cone-proportional steps
