@@ -13,6 +13,7 @@
 #include "eval/metrics.h"
 #include "model/view.h"
 #include "scene/synth.h"
+#include "train/errmap.h"
 #include "train/train.h"
 
 #include <math.h>
@@ -305,8 +306,52 @@ static void test_nerfacto_demo_scene_psnr_floor(void **state) {
     nrf_dataset_free(&te);
 }
 
+/* The error map draws pixels in proportion to its cells' errors: cells no ray has reached
+ * weigh 1, a reached cell its moving average; every draw lies in its view and its cell. */
+static void test_error_map_draws(void **state) {
+    (void)state;
+    nrf_camera cams[2];
+    memset(cams, 0, sizeof cams);
+    cams[0].w = 40, cams[0].h = 24, cams[1].w = 20, cams[1].h = 33;
+    nrf_dataset ds;
+    memset(&ds, 0, sizeof ds);
+    ds.n = 2, ds.cams = cams;
+    nrf_errmap em;
+    assert_int_equal(nrf_errmap_init(&em, &ds), NRF_OK);
+    assert_int_equal((int)em.total, 3 * 2 + 2 * 3); /* 40x24: 3x2 cells, 20x33: 2x3 */
+    nrf_rng rng;
+    nrf_rng_init(&rng, 11, 3);
+    int hits[12] = {0}, n = 24000;
+    for (int i = 0; i < n; i++) { /* nothing reached yet: uniform over the cells */
+        int k, x, y;
+        nrf_errmap_draw(&em, &rng, &k, &x, &y);
+        assert_true(k >= 0 && k < 2 && x >= 0 && x < cams[k].w && y >= 0 && y < cams[k].h);
+        hits[em.off[k] + (size_t)(y / NRF_ERRMAP_CELL) * (size_t)em.gw[k] + x / NRF_ERRMAP_CELL]++;
+    }
+    for (int c = 0; c < 12; c++) assert_true(abs(hits[c] - n / 12) < n / 60);
+    /* every cell reached with a small error, one (view 1, cell (1, 2)) with a large one */
+    for (int k = 0; k < 2; k++)
+        for (int y = 0; y < cams[k].h; y += NRF_ERRMAP_CELL)
+            for (int x = 0; x < cams[k].w; x += NRF_ERRMAP_CELL)
+                nrf_errmap_add(&em, k, x, y, k == 1 && x == 16 && y == 32 ? 0.5f : 0.01f);
+    nrf_errmap_rebuild(&em);
+    int in = 0;
+    for (int i = 0; i < n; i++) {
+        int k, x, y;
+        nrf_errmap_draw(&em, &rng, &k, &x, &y);
+        assert_true(k >= 0 && k < 2 && x >= 0 && x < cams[k].w && y >= 0 && y < cams[k].h);
+        in += k == 1 && x >= 16 && y >= 32;
+    }
+    double want = 0.5 / (0.5 + 11 * 0.01); /* 0.82 */
+    fprintf(stderr, "error map: %.3f of the draws in the hard cell (expected %.3f)\n",
+            (double)in / n, want);
+    assert_true(fabs((double)in / n - want) < 0.02);
+    nrf_errmap_free(&em);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_error_map_draws),
         cmocka_unit_test(test_threads_agree),
         cmocka_unit_test(test_nonfinite_step_skipped),
         cmocka_unit_test(test_demo_scene_psnr_floor),

@@ -372,6 +372,7 @@ static const struct {
     {"--occlusion", F_DBL, offsetof(nrf_config, occlusion)},
     {"--occlusion-range", F_DBL, offsetof(nrf_config, occlusion_range)},
     {"--sparse-depth", F_DBL, offsetof(nrf_config, sparse_depth)},
+    {"--error-map", F_DBL, offsetof(nrf_config, error_map)},
     {"--march-steps", F_INT, offsetof(nrf_config, march_div)},
     {"--grid-decay", F_DBL, offsetof(nrf_config, grid_decay)},
 };
@@ -563,6 +564,10 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--depth-loss", NRF_OPT_DOUBLE, &ta.sup.depth_loss, 0, 1e4, "W",
          .help = "weight of a depth loss on the expected ray distance where the data\n"
                  "has depth (depth_file_path; default 0: off; ngp)"},
+        {"--error-map", NRF_OPT_DOUBLE, &c->error_map, 0, 1, "F",
+         .help = "share of each batch's pixels drawn in proportion to a map of the\n"
+                 "training images' error (instant-ngp's error map; default 0: uniform;\n"
+                 "one process, no masks or removal)"},
         {"--sparse-depth", NRF_OPT_DOUBLE, &c->sparse_depth, 0, 1e4, "W",
          .help = "weight of a depth loss on rays through the sparse points each view\n"
                  "sees (COLMAP's tracks; DS-NeRF), an eighth of every batch (ngp;\n"

@@ -63,6 +63,7 @@ void nrf_config_default(nrf_config *c, const char *arch) {
     c->march_div = 1024;
     c->grid_decay = 0.95;
     c->sparse_depth = 0;
+    c->error_map = 0;
     c->interlevel = 1.0;
     c->anneal_steps = 1000;
     c->contract = 0;
@@ -154,6 +155,7 @@ char *nrf_config_to_json(const nrf_config *c) {
     cJSON_AddNumberToObject(o, "grid_decay", c->grid_decay);
     cJSON_AddNumberToObject(o, "occlusion_range", c->occlusion_range);
     cJSON_AddNumberToObject(o, "sparse_depth", c->sparse_depth);
+    if (c->error_map > 0) cJSON_AddNumberToObject(o, "error_map", c->error_map);
     cJSON_AddNumberToObject(o, "interlevel", c->interlevel);
     cJSON_AddNumberToObject(o, "anneal_steps", c->anneal_steps);
     if (c->optimize_cameras) { /* absent: off (files written before camera refinement) */
@@ -265,6 +267,7 @@ nrf_status nrf_config_from_json(nrf_config *c, const char *json) {
     GETN("grid_decay", grid_decay, double);
     GETN("occlusion_range", occlusion_range, double);
     GETN("sparse_depth", sparse_depth, double);
+    GETN("error_map", error_map, double);
     GETN("interlevel", interlevel, double);
     GETN("anneal_steps", anneal_steps, int);
     GETN("optimize_cameras", optimize_cameras, int);

@@ -54,6 +54,8 @@ typedef struct {
     double sparse_depth;        /* weight of the depth loss on rays through the sparse points each
                                    training view sees (nrf_dataset.kp; 0: off): an eighth of every
                                    batch is such rays */
+    double error_map;           /* share of each batch's pixels drawn in proportion to an error
+                                   map of the training images (train/errmap.h; 0: uniform) */
     double interlevel;          /* interlevel loss weight (1) */
     int anneal_steps;           /* steps over which proposal weights anneal from flat (1000) */
     int appearance;             /* floats per per-image appearance code (0: none; at most 64) */

@@ -7,6 +7,7 @@
 #include "train/adam.h"
 #include "train/agree.h"
 #include "train/cameras.h"
+#include "train/errmap.h"
 #include "train/removal.h"
 
 #include <errno.h>
@@ -307,7 +308,19 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
         fclose(mf);
         return pst;
     }
+    /* the error map: one process, every pixel drawable (no masks, no removal) */
+    nrf_errmap em;
+    memset(&em, 0, sizeof em);
+    int emap = c->error_map > 0 && N == 1 && !supervised && !ds->mask && ds->n > 0;
+    if (emap && (pst = nrf_errmap_init(&em, ds)) != NRF_OK) {
+        nrf_pixel_sampler_free(&ps);
+        nrf_removal_free(&rm);
+        fclose(mf);
+        return pst;
+    }
+    uint32_t emap_share = emap ? (uint32_t)(c->error_map * 4294967295.0) : 0;
     float *o = nrf_alloc(sizeof(float) * 15 * (size_t)B);
+    int *pxy = emap ? nrf_alloc(sizeof(int) * 2 * (size_t)B) : NULL; /* a ray's pixel, -1: none */
     int *cam = nrf_alloc(sizeof(int) * (size_t)B);
     uint8_t *inp_ray = nrf_alloc((size_t)B);
     /* camera refinement: the corrected cameras, dL/d(origin, direction) of the rays, and the
@@ -315,8 +328,10 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     nrf_camera *cc = cams_on ? malloc(sizeof(nrf_camera) * (size_t)ds->n) : NULL;
     float *g_od = cams_on ? nrf_alloc(sizeof(float) * 6 * (size_t)B) : NULL;
     double *c_scr = cams_on ? malloc(sizeof(double) * NRF_CAM_PARAMS * (size_t)ds->n) : NULL;
-    if (!o || !cam || !inp_ray || (cams_on && (!cc || !g_od || !c_scr))) {
+    if (!o || !cam || !inp_ray || (cams_on && (!cc || !g_od || !c_scr)) || (emap && !pxy)) {
         nrf_free(o);
+        nrf_free(pxy);
+        nrf_errmap_free(&em);
         nrf_free(cam);
         nrf_free(inp_ray);
         nrf_removal_free(&rm);
@@ -386,9 +401,16 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                 const float *kp = ds->kp + 3 * e;
                 k = view_of(ds->kp_off, ds->n, e), px = kp[0], py = kp[1], kp_depth = kp[2];
                 x = (int)px, y = (int)py;
+            } else if (emap_share && nrf_rng_u32(&rng) < emap_share) {
+                nrf_errmap_draw(&em, &rng, &k, &x, &y);
+                px = (float)x + 0.5f, py = (float)y + 0.5f;
             } else {
                 nrf_pixel_sampler_draw(&ps, &rng, &k, &x, &y);
                 px = (float)x + 0.5f, py = (float)y + 0.5f;
+            }
+            if (pxy) {
+                int drawn = !(sparse && r0 + (size_t)i < (size_t)B / 8);
+                pxy[2 * i] = drawn ? x : -1, pxy[2 * i + 1] = y;
             }
             cam[i] = k;
             nrf_camera_ray(&cams[k], px, py, o + 3 * i, d + 3 * i);
@@ -417,6 +439,7 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
                             .ray0 = r0,
                             .n_all = N > 1 ? B : 0};
         if (sparse) rb.depth = r_depth, rb.w_depth = c->sparse_depth;
+        if (emap) rb.err = r_err;
         if (supervised) {
             rb.depth = sup->depth_loss > 0 && ds->depth ? r_depth : NULL;
             rb.w_depth = sup->depth_loss;
@@ -476,6 +499,12 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
             continue;
         }
         consec_bad = 0;
+        if (emap) { /* the batch's errors into the map, in ray order; the draws follow every 16 */
+            for (int i = 0; i < nb; i++)
+                if (pxy[2 * i] >= 0)
+                    nrf_errmap_add(&em, cam[i], pxy[2 * i], pxy[2 * i + 1], r_err[i]);
+            if ((m->step - step0) % 16 == 0) nrf_errmap_rebuild(&em);
+        }
         if (rm.inp) {
             nrf_removal_update(&rm, nb, cam, inp_ray, r_err);
             if (nrf_removal_filter(&rm, progress)) {
@@ -568,6 +597,8 @@ nrf_status nrf_train_run(nrf_model *m, const nrf_dataset *ds, nrf_train_job *job
     nrf_free(o);
     nrf_free(cam);
     nrf_free(inp_ray);
+    nrf_free(pxy);
+    nrf_errmap_free(&em);
     free(cc);
     nrf_free(g_od);
     free(c_scr);
