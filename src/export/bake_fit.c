@@ -16,10 +16,6 @@
 
 enum { N = NRF_BAKED_PTS, P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
 
-static inline void block_cell(const uint32_t *cell, int rb, int i, int bc[3]) {
-    bc[0] = (int)(cell[i] % rb), bc[1] = (int)(cell[i] / rb % rb), bc[2] = (int)(cell[i] / rb / rb);
-}
-
 /* ---- marching for the fit ---- */
 
 /* |y| (the max norm in inner-box units, uncontracted) of lattice position g. */
@@ -305,7 +301,7 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
 #pragma omp parallel for schedule(static)
     for (int i = 0; i < b->nb; i++) {
         int bc[3] = {0, 0, 0};
-        if (cell[i] != NRF_BAKED_EMPTY) block_cell(cell, rb, i, bc);
+        if (cell[i] != NRF_BAKED_EMPTY) nrf_baked_cell_of_block(cell, rb, i, bc);
         for (int p = 0; p < N; p++) {
             size_t f = (size_t)i * N + p, best = f;
             int l[3] = {p % P, p / P % P, p / (P * P)};

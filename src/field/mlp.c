@@ -27,6 +27,7 @@
 #include "field/mlp.h"
 
 #include "core/cpu.h"
+#include "core/exp512.h"
 #include "core/mem.h"
 #include "field/gemm.h"
 
@@ -214,28 +215,11 @@ INLINE T512 __mmask16 tail_mask(int w) {
     return w >= 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << (w > 0 ? w : 0)) - 1);
 }
 
-/* expf to ~1 ulp (Cephes polynomial, 2^n by scalef); NaN propagates. */
-INLINE T512 __m512 exp512(__m512 x) {
-    x = _mm512_max_ps(_mm512_set1_ps(-100.0f), _mm512_min_ps(_mm512_set1_ps(100.0f), x));
-    __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
-                                    _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-    __m512 r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693359375f), x);
-    r = _mm512_fnmadd_ps(n, _mm512_set1_ps(-2.12194440e-4f), r);
-    __m512 p = _mm512_set1_ps(1.9875691500e-4f);
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.3981999507e-3f));
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(8.3334519073e-3f));
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(4.1665795894e-2f));
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.6666665459e-1f));
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(5.0000001201e-1f));
-    p = _mm512_fmadd_ps(p, _mm512_mul_ps(r, r), _mm512_add_ps(r, _mm512_set1_ps(1.0f)));
-    return _mm512_scalef_ps(p, n);
-}
-
 INLINE T512 __m512 act512(__m512 v, nrf_act act) {
     if (act == NRF_ACT_RELU) return _mm512_max_ps(v, _mm512_setzero_ps());
     if (act == NRF_ACT_SIGMOID) {
         __m512 one = _mm512_set1_ps(1.0f);
-        __m512 e = exp512(_mm512_sub_ps(_mm512_setzero_ps(), v));
+        __m512 e = nrf_exp512(_mm512_sub_ps(_mm512_setzero_ps(), v));
         return _mm512_div_ps(one, _mm512_add_ps(one, e));
     }
     return v;

@@ -10,6 +10,7 @@
 #include "render/baked.h"
 
 #include "core/cpu.h"
+#include "core/exp512.h"
 #include "core/limits.h"
 #include "core/mem.h"
 #include "field/sh.h"
@@ -111,10 +112,6 @@ int nrf_baked_other_copy(const nrf_baked *b, const int bc[3], const int l[3], in
     return 1;
 }
 
-static inline void block_cell(const uint32_t *cell, int rb, int i, int bc[3]) {
-    bc[0] = (int)(cell[i] % rb), bc[1] = (int)(cell[i] / rb % rb), bc[2] = (int)(cell[i] / rb / rb);
-}
-
 nrf_status nrf_baked_read_points(const nrf_baked *b, const uint32_t *cell, uint8_t **read) {
     enum { N = NRF_BAKED_PTS, P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
     size_t npts = (size_t)(b->nb > 0 ? b->nb : 1) * N;
@@ -143,7 +140,7 @@ nrf_status nrf_baked_read_points(const nrf_baked *b, const uint32_t *cell, uint8
 #pragma omp parallel for schedule(static)
     for (int i = 0; i < b->nb; i++) {
         int bc[3] = {0, 0, 0};
-        if (cell[i] != NRF_BAKED_EMPTY) block_cell(cell, rb, i, bc);
+        if (cell[i] != NRF_BAKED_EMPTY) nrf_baked_cell_of_block(cell, rb, i, bc);
         for (int p = 0; p < N; p++) {
             int r = own[(size_t)i * N + p];
             int l[3] = {p % P, p / P % P, p / (P * P)};
@@ -929,23 +926,6 @@ T512 static inline float cell8_avx512(const nrf_baked *b, const uint8_t *p, cons
     return s;
 }
 
-/* exp(x) for x <= 0 (Cephes' expf: a degree-6 polynomial on [-ln2/2, ln2/2], within 2 ulp). */
-T512 static inline __m512 exp512(__m512 x) {
-    x = _mm512_max_ps(x, _mm512_set1_ps(-87.0f));
-    __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
-                                    _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-    __m512 r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693359375f), x);
-    r = _mm512_fnmadd_ps(n, _mm512_set1_ps(-2.12194440e-4f), r);
-    __m512 p = _mm512_set1_ps(1.9875691500e-4f);
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.3981999507e-3f));
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(8.3334519073e-3f));
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(4.1665795894e-2f));
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.6666665459e-1f));
-    p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(5.0000001201e-1f));
-    p = _mm512_fmadd_ps(p, _mm512_mul_ps(r, r), _mm512_add_ps(r, _mm512_set1_ps(1.0f)));
-    return _mm512_scalef_ps(p, n);
-}
-
 /* The cells of lattice positions g [3] (lanes m): c [3], fractions f [3], block index. */
 T512 static inline __m512i cells16(const nrf_baked *b, const __m512 g[3], __m512i c[3],
                                    __m512 f[3]) {
@@ -1048,7 +1028,7 @@ T512 static inline __mmask16 composite16(pack_acc *P, __mmask16 s, __m512 sg, __
     __mmask16 h = MCMP(s, sg, _mm512_setzero_ps(), _CMP_GT_OQ);
     if (!h) return 0;
     __m512 T = _mm512_loadu_ps(P->T), one = _mm512_set1_ps(1.0f);
-    __m512 e = exp512(_mm512_mul_ps(_mm512_sub_ps(_mm512_setzero_ps(), sg), dt));
+    __m512 e = nrf_exp512(_mm512_mul_ps(_mm512_sub_ps(_mm512_setzero_ps(), sg), dt));
     __m512 alpha = _mm512_sub_ps(one, e), w = _mm512_mul_ps(T, alpha);
     _mm512_storeu_ps(P->dep, _mm512_mask3_fmadd_ps(w, t, _mm512_loadu_ps(P->dep), h));
     T = _mm512_mask_mul_ps(T, h, T, _mm512_sub_ps(one, alpha));

@@ -59,6 +59,10 @@ nrf_status nrf_baked_prepare(nrf_baked *b);
 /* cell [nb]: the index position (block cell, x fastest) of every atlas block, or
  * NRF_BAKED_EMPTY for a block no index entry names. Allocated here (free()). */
 nrf_status nrf_baked_block_cells(const nrf_baked *b, uint32_t **cell);
+/* The block cell bc [3] of atlas block i from cell [] (rb blocks per side). */
+static inline void nrf_baked_cell_of_block(const uint32_t *cell, int rb, int i, int bc[3]) {
+    bc[0] = (int)(cell[i] % rb), bc[1] = (int)(cell[i] / rb % rb), bc[2] = (int)(cell[i] / rb / rb);
+}
 
 /* The other copy j (1..7: bits for the axes on which it lies in the neighbour block) of local
  * lattice point l of the block at cell bc: its atlas block *o and point *p; 0 if there is
