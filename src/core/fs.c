@@ -135,6 +135,15 @@ nrf_status nrf_path_join(char *out, size_t cap, const char *dir, const char *nam
     return NRF_OK;
 }
 
+nrf_status nrf_path_with_ext(const char *path, const char *ext, char *out, size_t cap) {
+    const char *slash = strrchr(path, '/'), *dot = strrchr(path, '.');
+    size_t stem = dot && (!slash || dot > slash) ? (size_t)(dot - path) : strlen(path);
+    if (stem + strlen(ext) + 1 > cap) return nrf_fail(NRF_ERR_ARG, "%s: path too long", path);
+    memcpy(out, path, stem);
+    strcpy(out + stem, ext);
+    return NRF_OK;
+}
+
 int nrf_find_program(const char *name, char *out, size_t cap) {
     const char *path = getenv("PATH");
     if (!path || !name || !*name || cap == 0) return 0;

@@ -38,6 +38,9 @@ nrf_status nrf_mkdirs_parent(const char *path);
 int nrf_file_exists(const char *path);
 /* out = dir + "/" + name (name used as is when absolute). */
 nrf_status nrf_path_join(char *out, size_t cap, const char *dir, const char *name);
+/* out = path with its extension (after the last '.' of its file name, if any) replaced by ext
+ * (".png"). */
+nrf_status nrf_path_with_ext(const char *path, const char *ext, char *out, size_t cap);
 /* The full path of the executable `name` on PATH (the first directory holding it), written to
  * out; returns 0 when there is none (or PATH is unset). */
 int nrf_find_program(const char *name, char *out, size_t cap);

@@ -143,15 +143,6 @@ static const char *base_name(const char *path) {
     return s ? s + 1 : path;
 }
 
-static nrf_status with_ext(const char *path, const char *ext, char *out, size_t cap) {
-    const char *slash = strrchr(path, '/'), *dot = strrchr(path, '.');
-    size_t stem = dot && (!slash || dot > slash) ? (size_t)(dot - path) : strlen(path);
-    if (stem + strlen(ext) + 1 > cap) return nrf_fail(NRF_ERR_ARG, "%s: path too long", path);
-    memcpy(out, path, stem);
-    strcpy(out + stem, ext);
-    return NRF_OK;
-}
-
 static cJSON *view_json(size_t off, size_t len, int target) {
     cJSON *v = cJSON_CreateObject();
     cJSON_AddNumberToObject(v, "buffer", 0);
@@ -237,8 +228,8 @@ nrf_status nrf_mesh_write_gltf(const nrf_mesh *m, const char *path, int binary, 
 
     char bin_path[4200], png_path[4200], uri[4200];
     if (!binary) {
-        if ((st = with_ext(path, ".bin", bin_path, sizeof bin_path)) != NRF_OK ||
-            (st = with_ext(path, ".png", png_path, sizeof png_path)) != NRF_OK)
+        if ((st = nrf_path_with_ext(path, ".bin", bin_path, sizeof bin_path)) != NRF_OK ||
+            (st = nrf_path_with_ext(path, ".png", png_path, sizeof png_path)) != NRF_OK)
             goto done;
     }
     root = cJSON_CreateObject();

@@ -525,18 +525,8 @@ static nrf_status write_fail(nrf_atomic_file *af, const char *path) {
     return nrf_fail(NRF_ERR_IO, "%s: write failed: %s", path, strerror(err ? err : EIO));
 }
 
-/* the path with its extension replaced by ext (".png") */
-static nrf_status sibling_path(const char *path, const char *ext, char *out, size_t cap) {
-    const char *slash = strrchr(path, '/'), *dot = strrchr(path, '.');
-    size_t stem = dot && (!slash || dot > slash) ? (size_t)(dot - path) : strlen(path);
-    if (stem + strlen(ext) + 1 > cap) return nrf_fail(NRF_ERR_ARG, "%s: path too long", path);
-    memcpy(out, path, stem);
-    strcpy(out + stem, ext);
-    return NRF_OK;
-}
-
 nrf_status nrf_mesh_texture_path(const char *path, char *out, size_t cap) {
-    return sibling_path(path, ".png", out, cap);
+    return nrf_path_with_ext(path, ".png", out, cap);
 }
 
 static const char *base_name(const char *path) {
@@ -625,7 +615,7 @@ nrf_status nrf_mesh_write_obj(const nrf_mesh *m, const char *path) {
     char tex[1024] = "", mtl[4200];
     if (textured) {
         NRF_TRY(write_texture(m, path, tex, sizeof tex));
-        NRF_TRY(sibling_path(path, ".mtl", mtl, sizeof mtl));
+        NRF_TRY(nrf_path_with_ext(path, ".mtl", mtl, sizeof mtl));
         char body[1400];
         int n = snprintf(body, sizeof body,
                          "# written by nerfc\nnewmtl nerfc_texture\nKa 1 1 1\nKd 1 1 1\nKs 0 0 "

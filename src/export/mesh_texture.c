@@ -92,6 +92,21 @@ static inline float zmax3(const zview *v, int x, int y) {
     return r;
 }
 
+/* Whether view v sees point p of normal nn: p projects into its image (pixel *x, *y), faces
+ * it (*cosv, the cosine to the camera, above 0.05) and is no deeper than tol past its z-buffer. */
+static inline int sees(const zview *v, const float p[3], const float nn[3], float tol, float *x,
+                       float *y, float *cosv) {
+    const nrf_camera *c = &v->cam;
+    float z;
+    if (!cam_project(c, p, x, y, &z)) return 0;
+    if (*x < 0 || *y < 0 || *x >= c->w || *y >= c->h) return 0;
+    float e[3] = {c->c2w[3] - p[0], c->c2w[7] - p[1], c->c2w[11] - p[2]};
+    float l = sqrtf(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+    *cosv = (e[0] * nn[0] + e[1] * nn[1] + e[2] * nn[2]) / l;
+    if (!(*cosv > 0.05f)) return 0;
+    return z <= zmax3(v, (int)*x, (int)*y) + tol;
+}
+
 enum { MAXV = 16 };
 
 /* Colours rendered along rays o + t d (t from the model's near), normalised by their opacity;
@@ -221,16 +236,9 @@ nrf_status nrf_surface_colors(nrf_model *m, const nrf_mesh *mesh, const nrf_colo
             float bw[MAXV], bp[MAXV][4];
             int nk = 0;
             for (int k = 0; k < nv; k++) {
-                const nrf_camera *c = &v[k].cam;
-                float x, y, z;
-                if (!cam_project(c, p, &x, &y, &z)) continue;
-                if (x < 0 || y < 0 || x >= c->w || y >= c->h) continue;
-                float e[3] = {c->c2w[3] - p[0], c->c2w[7] - p[1], c->c2w[11] - p[2]};
-                float l = sqrtf(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
-                float cosv = (e[0] * nn[0] + e[1] * nn[1] + e[2] * nn[2]) / l;
-                if (!(cosv > 0.05f)) continue;
+                float x, y, z, cosv;
+                if (!sees(&v[k], p, nn, tol, &x, &y, &cosv)) continue;
                 if (nk == KI && cosv <= bw[KI - 1]) continue;
-                if (z > zmax3(&v[k], (int)x, (int)y) + tol) continue;
                 /* the pixel in the image itself (its resolution, its distortion) */
                 const nrf_camera *ic = &ims->cams[k];
                 float ix, iy;
@@ -321,15 +329,8 @@ nrf_status nrf_surface_colors(nrf_model *m, const nrf_mesh *mesh, const nrf_colo
         int32_t *s = sel + (size_t)K * i;
         float *w = selw + (size_t)K * i;
         for (int k = 0; k < nv; k++) {
-            const nrf_camera *c = &v[k].cam;
-            float x, y, z;
-            if (!cam_project(c, p, &x, &y, &z)) continue;
-            if (x < 0 || y < 0 || x >= c->w || y >= c->h) continue;
-            float e[3] = {c->c2w[3] - p[0], c->c2w[7] - p[1], c->c2w[11] - p[2]};
-            float l = sqrtf(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
-            float cosv = (e[0] * nn[0] + e[1] * nn[1] + e[2] * nn[2]) / l;
-            if (!(cosv > 0.05f)) continue;
-            if (z > zmax3(&v[k], (int)x, (int)y) + tol) continue;
+            float x, y, cosv;
+            if (!sees(&v[k], p, nn, tol, &x, &y, &cosv)) continue;
             /* keep the K best by cosine: insertion into the sorted short list */
             if (cnt == K && cosv <= w[K - 1]) continue;
             int j = cnt < K ? cnt++ : K - 1;
