@@ -2,7 +2,7 @@
  * taken from the field along the views' directions render close to the neural model; the fit
  * to the training views lowers their error and keeps the held-out views; every copy of a
  * lattice point ends with the same bytes; the points nobody reads are exactly the ones the
- * bake clears. */
+ * bake clears; the fit's smoothness prior leaves neighbouring points closer. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -150,13 +150,13 @@ static void assert_copies_agree(const nrf_baked *b) {
  * falls, the held-out views do not get worse, and the copies of a point agree. */
 static void test_default_head_bakes(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0};
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0, 0};
     nrf_baked bf, b0, b1;
     assert_int_equal(nrf_bake(&g_m, &bo, &bf), NRF_OK); /* the field's colours only */
     bo.fit_ds = &g_train;                               /* the views' pixels, no fit */
     assert_int_equal(nrf_bake(&g_m, &bo, &b0), NRF_OK);
     assert_int_equal(nrf_bake(&g_m, &bo, &b1), NRF_OK);
-    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0};
+    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0};
     assert_int_equal(nrf_bake_fit(&b1, &fo), NRF_OK);
     double neural, vs, tr_neural, tr_vs;
     double testf = score(&bf, &g_test, &neural, &vs), test0 = score(&b0, &g_test, NULL, NULL),
@@ -181,7 +181,7 @@ static void test_default_head_bakes(void **state) {
  * needed ones include every corner of every cell with density. */
 static void test_needed_points(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     uint32_t *cell;
@@ -207,7 +207,7 @@ static void test_needed_points(void **state) {
  * the same fit to the training pixels does. */
 static void test_teacher_views(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0, {1, 1, 1}, 0};
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0, {1, 1, 1}, 0, 0};
     nrf_baked bp, bt;
     assert_int_equal(nrf_bake(&g_m, &bo, &bp), NRF_OK);
     assert_int_equal(nrf_bake(&g_m, &bo, &bt), NRF_OK);
@@ -220,7 +220,7 @@ static void test_teacher_views(void **state) {
         assert_int_equal(nrf_model_render(&g_m, n, o, d, bg, rgb + 3 * (size_t)n * v, NULL, NULL),
                          NRF_OK);
     }
-    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0};
+    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0};
     assert_int_equal(nrf_bake_fit(&bp, &fo), NRF_OK);
     fo.tcams = g_test.cams, fo.ntcams = g_test.n, fo.trgb = rgb, fo.teacher_share = 1.0f;
     assert_int_equal(nrf_bake_fit(&bt, &fo), NRF_OK);
@@ -237,11 +237,57 @@ static void test_teacher_views(void **state) {
     nrf_baked_free(&bt);
 }
 
+/* Mean squared difference of the colour bytes (diffuse and features) of x-neighbouring lattice
+ * points within a block where both are read by some lookup. */
+static double roughness(const nrf_baked *b) {
+    uint32_t *cell;
+    uint8_t *need;
+    assert_int_equal(nrf_baked_block_cells(b, &cell), NRF_OK);
+    assert_int_equal(nrf_baked_read_points(b, cell, &need), NRF_OK);
+    double sum = 0;
+    size_t n = 0;
+    for (size_t f = 0; f + 1 < (size_t)b->nb * NRF_BAKED_PTS; f++) {
+        if ((int)(f % NRF_BAKED_BP) == NRF_BAKED_BP - 1 || !need[f] || !need[f + 1]) continue;
+        const uint8_t *p = b->atlas + f * NRF_BAKED_CH, *q = p + NRF_BAKED_CH;
+        for (int c = 1; c < NRF_BAKED_CH; c++) sum += (double)(p[c] - q[c]) * (p[c] - q[c]);
+        n++;
+    }
+    free(cell), free(need);
+    assert_true(n > 0);
+    return sum / (double)n;
+}
+
+/* The smoothness prior of the fit: the same seeded fit with it leaves neighbouring lattice points
+ * closer to each other, and the held-out views no worse. */
+static void test_smoothness_prior(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0, {1, 1, 1}, 0, 0};
+    nrf_baked b0, b1;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b0), NRF_OK);
+    assert_int_equal(nrf_bake(&g_m, &bo, &b1), NRF_OK);
+    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0};
+    assert_int_equal(nrf_bake_fit(&b0, &fo), NRF_OK);
+    fo.smooth = 1e-3f;
+    assert_int_equal(nrf_bake_fit(&b1, &fo), NRF_OK);
+    double r0 = roughness(&b0), r1 = roughness(&b1);
+    double t0 = score(&b0, &g_test, NULL, NULL), t1 = score(&b1, &g_test, NULL, NULL);
+    fprintf(stderr,
+            "fit without the prior: neighbours differ by %.2f (mean square of 8-bit codes), "
+            "held-out %.2f dB; with it (1e-3): %.2f, %.2f dB\n",
+            r0, t0, r1, t1);
+    assert_true(r1 < 0.75 * r0); /* measured 0.61 on 2026-12-25 (3133 -> 1900) */
+    assert_true(t1 > t0 - 0.1);  /* measured -0.02 dB on 2026-12-25 */
+    assert_copies_agree(&b1);
+    nrf_baked_free(&b0);
+    nrf_baked_free(&b1);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_needed_points),
         cmocka_unit_test(test_default_head_bakes),
         cmocka_unit_test(test_teacher_views),
+        cmocka_unit_test(test_smoothness_prior),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -448,7 +448,8 @@ static int export_baked(int argc, char **argv) {
         {"--out", NRF_OPT_PATH, &out, .meta = "DIR",
          .help = "output folder, made if missing: DIR/baked.nrf and DIR/index.html\n(required)"},
         {"--res", NRF_OPT_INT, &bo.res, 8, NRF_BAKED_MAX_RES, .multiple = 8,
-         .help = "lattice cells per side, a multiple of 8 (default 640)"},
+         .help = "lattice cells per side, a multiple of 8 (default 640 for bounded\n"
+                 "scenes, 480 for unbounded ones)"},
         {"--step", NRF_OPT_FLOAT, &bo.step, 0.05, 8, "CELLS",
          .help = "ray-march step of the renderers in cells (default 1.25)"},
         {"--min-alpha", NRF_OPT_FLOAT, &bo.min_alpha, 1e-5, 0.5, "A",
@@ -468,6 +469,10 @@ static int export_baked(int argc, char **argv) {
          .help = "share of the fit's rays drawn from the model's own renders of views\n"
                  "between the training cameras (default 0.5 for unbounded scenes, 0\n"
                  "for bounded ones; 0: training pixels only)"},
+        {"--fit-smooth", NRF_OPT_FLOAT, &bo.fit_smooth, 0, 1, "W",
+         .help = "weight of the fit's smoothness prior: each point a ray touches is\n"
+                 "also pulled towards its lattice neighbours (default 0.001 for\n"
+                 "unbounded scenes, 0 for bounded ones)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
     nrf_cmd c = NRF_CMD(cmd, baked_usage, opts);

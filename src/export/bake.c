@@ -383,10 +383,11 @@ static nrf_status teacher_views(const nrf_model *m, const nrf_camera *cams, int 
 
 void nrf_bake_opts_default(nrf_bake_opts *o) {
     memset(o, 0, sizeof *o);
-    o->res = 640, o->step = 1.25f, o->min_alpha = 0.01f, o->cull = 0.1f;
+    o->res = 0, o->step = 1.25f, o->min_alpha = 0.01f, o->cull = 0.1f;
     o->fit_seconds = 180;
     o->fit_bg[0] = o->fit_bg[1] = o->fit_bg[2] = 1;
     o->fit_teacher = -1; /* the scene's: see bake.h */
+    o->fit_smooth = -1;
 }
 
 nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) {
@@ -397,7 +398,7 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
         return nrf_fail(
             NRF_ERR_ARG,
             "baking a forward-facing (NDC) model is not supported (train it with --no-ndc)");
-    int R = o->res, contract = m->cfg.contract != 0;
+    int contract = m->cfg.contract != 0, R = o->res > 0 ? o->res : nrf_bake_default_res(contract);
     memset(out, 0, sizeof *out);
     out->contract = contract;
     memcpy(out->aabb, m->aabb, sizeof out->aabb);
@@ -556,6 +557,7 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
             s = teacher_views(m, o->fit_ds->cams, o->fit_ds->n, o->fit_bg, 20261224, &tc, &trgb);
         fo.tcams = tc, fo.ntcams = tc ? o->fit_ds->n : 0, fo.trgb = trgb;
         fo.teacher_share = share;
+        fo.smooth = o->fit_smooth >= 0 ? o->fit_smooth : contract ? 1e-3f : 0.0f;
         if (s == NRF_OK) s = nrf_bake_fit(out, &fo);
         free(tc), nrf_free(trgb);
     }

@@ -9,7 +9,7 @@
 #include "scene/dataset.h"
 
 typedef struct {
-    int res;         /* lattice cells per side (a multiple of 8; 512) */
+    int res;         /* lattice cells per side (a multiple of 8; 0: nrf_bake_default_res) */
     float step;      /* march step in cells the asset is rendered with (1) */
     float min_alpha; /* density below this opacity over one step is empty space (0.01), or
                         below the model's occupancy-grid threshold where that is lower */
@@ -32,9 +32,21 @@ typedef struct {
      * training pixels are better targets than the model's renders: cup +0.87 dB, fox +0.08,
      * lego -0.24 at 0.5, BENCHMARKS.md) */
     float fit_teacher;
+    /* the fit's smoothness prior (nrf_bake_fit_opts.smooth; < 0: the scene's, 1e-3 for
+     * unbounded scenes, whose held-out views the free colours of points few rays constrain
+     * speckle, 0 for bounded ones) */
+    float fit_smooth;
 } nrf_bake_opts;
 
-/* export baked's defaults: res 640, step 1.25, min_alpha 0.01, cull 0.1, a fit of 180 s on
+/* The lattice's cells per side by default: 640 for a bounded scene, 480 for an unbounded one,
+ * whose held-out views the finer lattice loses to the free colours of points few training rays
+ * constrain (cup 26.09 / 26.45 / 26.76 dB at 640 / 480 / 320, fox 29.62 / 29.76 / 29.23;
+ * BENCHMARKS.md) */
+static inline int nrf_bake_default_res(int contract) {
+    return contract ? 480 : 640;
+}
+
+/* export baked's defaults: the scene's res, step 1.25, min_alpha 0.01, cull 0.1, a fit of 180 s on
  * white with the scene's share of teacher views (no cameras or views: the caller's) */
 void nrf_bake_opts_default(nrf_bake_opts *o);
 

@@ -42,6 +42,11 @@ typedef struct {
     int ntcams;
     const float *trgb;
     float teacher_share;
+    /* weight of a smoothness prior on the lattice: every point a ray touched is also pulled
+     * towards its lattice neighbours within its block, smooth * sum (v - v_neighbour) added to
+     * its gradient (on every second step, twice that; 0: none), so points few rays constrain
+     * follow their neighbours rather than the noise of those rays */
+    float smooth;
 } nrf_bake_fit_opts;
 
 /* Fits the colour channels (diffuse, features) of every needed point and the view MLP to the
