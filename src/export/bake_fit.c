@@ -7,7 +7,6 @@
 #include "core/rng.h"
 #include "field/sh.h"
 #include "scene/camera.h"
-#include "scene/space.h"
 
 #include <math.h>
 #include <omp.h>
@@ -18,146 +17,61 @@ enum { N = NRF_BAKED_PTS, P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
 
 /* ---- marching for the fit ---- */
 
-/* |y| (the max norm in inner-box units, uncontracted) of lattice position g. */
-static inline float ym_of(const float g[3], float R) {
-    float m = 0;
-    for (int k = 0; k < 3; k++) {
-        float a = fabsf(4.0f * g[k] / R - 2.0f);
-        if (a > m) m = a;
-    }
-    if (m <= 1.0f) return m;
-    return 1.0f / (2.0f - (m < NRF_CONTRACT_MAX ? m : NRF_CONTRACT_MAX));
-}
-
 #define MAX_SAMPLES NRF_BAKE_MAX_SAMPLES
 #define CHUNK 256 /* rays per task */
 typedef nrf_bake_sample fit_sample;
 
+/* The samples of one ray, as the renderers' march (nrf_baked_march) visits them. */
+typedef struct {
+    const nrf_baked *b;
+    fit_sample *smp;
+    int n, max;
+    float T;
+} fit_ray;
+
+static int fit_visit(void *ctx, float t, float dt, const float g[3]) {
+    (void)t;
+    fit_ray *r = ctx;
+    const nrf_baked *b = r->b;
+    float R = (float)b->res, f[3];
+    int c[3], rb = b->res / BL;
+    for (int k = 0; k < 3; k++) {
+        float gg = g[k] < 0 ? 0 : g[k] > R ? R : g[k];
+        c[k] = (int)gg;
+        if (c[k] >= b->res) c[k] = b->res - 1;
+        f[k] = gg - (float)c[k];
+    }
+    uint32_t blk = b->index[((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3)];
+    if (blk == NRF_BAKED_EMPTY) return 1;
+    size_t base = (size_t)blk * N + (size_t)(((c[2] & 7) * P + (c[1] & 7)) * P + (c[0] & 7));
+    float s = 0, tw[8];
+    uint32_t pt[8];
+    for (int j = 0; j < 8; j++) {
+        pt[j] = (uint32_t)(base + (size_t)(((j >> 2) * P + (j >> 1 & 1)) * P + (j & 1)));
+        tw[j] = ((j & 1) ? f[0] : 1 - f[0]) * ((j >> 1 & 1) ? f[1] : 1 - f[1]) *
+                ((j >> 2) ? f[2] : 1 - f[2]);
+        s += tw[j] * b->lut[b->atlas[(size_t)pt[j] * NRF_BAKED_CH]];
+    }
+    if (!(s > 0)) return 1;
+    float alpha = 1.0f - expf(-s * dt);
+    fit_sample *q = &r->smp[r->n++];
+    q->w = r->T * alpha;
+    memcpy(q->pt, pt, sizeof pt);
+    memcpy(q->tw, tw, sizeof tw);
+    r->T *= 1.0f - alpha;
+    if (r->T < NRF_BAKED_T_FLOOR) {
+        r->T = 0;
+        return 0;
+    }
+    return r->n < r->max;
+}
+
 int nrf_bake_march(const nrf_baked *b, const float o[3], const float d[3], fit_sample *smp, int max,
                    float *T_out) {
-    float R = (float)b->res, T = 1, t, t1, dt0, hmin = 1e30f, g0[3] = {0}, gd[3] = {0};
-    int n = 0, rb = b->res / BL;
-    *T_out = 1;
-    for (int k = 0; k < 3; k++) {
-        float h = (b->aabb[k + 3] - b->aabb[k]) / R * (b->contract ? 2.0f : 1.0f);
-        if (h < hmin) hmin = h;
-    }
-    float v_y = 1;
-    if (b->contract) {
-        t = b->near, t1 = b->far, dt0 = b->step * hmin, v_y = 0;
-        for (int k = 0; k < 3; k++) {
-            float r = fabsf(d[k]) / (0.5f * (b->aabb[k + 3] - b->aabb[k]));
-            if (r > v_y) v_y = r;
-        }
-        if (!(v_y > 0)) v_y = 1;
-    } else {
-        float gl = 0, ta = b->near, tb = b->far;
-        for (int k = 0; k < 3; k++) {
-            float sc = R / (b->aabb[k + 3] - b->aabb[k]);
-            g0[k] = (o[k] - b->aabb[k]) * sc, gd[k] = d[k] * sc, gl += gd[k] * gd[k];
-            if (gd[k] == 0) {
-                if (g0[k] < 0 || g0[k] > R) return 0;
-                continue;
-            }
-            float u = (0 - g0[k]) / gd[k], v = (R - g0[k]) / gd[k];
-            if (u > v) {
-                float x = u;
-                u = v, v = x;
-            }
-            ta = u > ta ? u : ta, tb = v < tb ? v : tb;
-        }
-        if (!(ta < tb)) return 0;
-        dt0 = b->step / sqrtf(gl);
-        t = ta + 0.5f * dt0, t1 = tb;
-    }
-    while (t < t1) {
-        float g[3], dt = dt0;
-        if (b->contract) {
-            float x[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]}, u[3], m = 0;
-            nrf_space_to_unit(b->aabb, 1, x, u);
-            for (int k = 0; k < 3; k++) {
-                float a = fabsf(4.0f * u[k] - 2.0f);
-                if (a > m) m = a;
-                g[k] = u[k] * R;
-            }
-            float yw =
-                m > 1.0f ? 1.0f / (2.0f - (m < NRF_CONTRACT_MAX ? m : NRF_CONTRACT_MAX)) : 1.0f;
-            dt = dt0 * yw * yw;
-        } else {
-            for (int k = 0; k < 3; k++) g[k] = g0[k] + t * gd[k];
-        }
-        int c[3];
-        float f[3];
-        for (int k = 0; k < 3; k++) {
-            float gg = g[k] < 0 ? 0 : g[k] > R ? R : g[k];
-            c[k] = (int)gg;
-            if (c[k] >= b->res) c[k] = b->res - 1;
-            f[k] = gg - (float)c[k];
-        }
-        uint32_t blk =
-            b->index[((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3)];
-        if (blk == NRF_BAKED_EMPTY) {
-            if (!b->contract) { /* to the first step past this block's exit */
-                float te = t1;
-                for (int k = 0; k < 3; k++) {
-                    if (gd[k] == 0) continue;
-                    float lo = (float)(c[k] & ~7), e = ((gd[k] > 0 ? lo + BL : lo) - g0[k]) / gd[k];
-                    if (e < te) te = e;
-                }
-                float x = (te - t) / dt0;
-                int s = (int)x;
-                s += (float)s < x;
-                t += dt0 * (float)(s > 1 ? s : 1);
-                continue;
-            }
-            /* contracted: a world step that cannot leave the empty cube of 2 dd - 1 blocks
-             * around this one. With y the point in inner-box units, the contraction's
-             * Lipschitz constant in the max norm is at most 4 / max(3, |y|), |y| falls by at
-             * most v = max |d_k| / h_k per unit of t, and the cube's boundary is delta
-             * contracted units away. */
-            size_t bi = ((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3);
-            int dd = b->dist ? b->dist[bi] : 1;
-            float delta = 1e30f;
-            for (int k = 0; k < 3; k++) {
-                float lo = (float)(((c[k] >> 3) - (dd - 1)) * BL),
-                      hi = (float)(((c[k] >> 3) + dd) * BL);
-                float e = g[k] - lo < hi - g[k] ? g[k] - lo : hi - g[k];
-                if (e < delta) delta = e;
-            }
-            float dc = delta * 4.0f / R, ym = ym_of(g, R), w = 0.75f * dc;
-            float far_w = dc * ym / (4.0f + dc);
-            if (far_w > ym - 3.0f) far_w = ym - 3.0f;
-            if (far_w > w) w = far_w;
-            float s = w / v_y;
-            t += s > dt ? s : dt;
-            continue;
-        }
-        size_t base = (size_t)blk * N + (size_t)(((c[2] & 7) * P + (c[1] & 7)) * P + (c[0] & 7));
-        float s = 0, tw[8];
-        uint32_t pt[8];
-        for (int j = 0; j < 8; j++) {
-            pt[j] = (uint32_t)(base + (size_t)(((j >> 2) * P + (j >> 1 & 1)) * P + (j & 1)));
-            tw[j] = ((j & 1) ? f[0] : 1 - f[0]) * ((j >> 1 & 1) ? f[1] : 1 - f[1]) *
-                    ((j >> 2) ? f[2] : 1 - f[2]);
-            s += tw[j] * b->lut[b->atlas[(size_t)pt[j] * NRF_BAKED_CH]];
-        }
-        if (s > 0) {
-            float alpha = 1.0f - expf(-s * dt);
-            fit_sample *q = &smp[n++];
-            q->w = T * alpha;
-            memcpy(q->pt, pt, sizeof pt);
-            memcpy(q->tw, tw, sizeof tw);
-            T *= 1.0f - alpha;
-            if (T < NRF_BAKED_T_FLOOR) {
-                T = 0;
-                break;
-            }
-            if (n == max) break;
-        }
-        t += dt;
-    }
-    *T_out = T;
-    return n;
+    fit_ray r = {b, smp, 0, max, 1.0f};
+    if (max > 0) nrf_baked_march(b, o, d, 1, fit_visit, &r);
+    *T_out = r.T;
+    return r.n;
 }
 
 /* ---- the fit ---- */

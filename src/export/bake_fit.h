@@ -17,9 +17,9 @@ typedef struct {
     float tw[8];    /* their trilinear weights */
 } nrf_bake_sample;
 
-/* The samples with density of one ray (o, d unit, the field's space) with the renderers' step
- * rules (docs/baked.md), in order; stops where T < NRF_BAKED_T_FLOOR (*T = 0 then) or after
- * max samples. Returns their count. */
+/* The samples with density of one ray (o, d unit, the field's space), in order, as the
+ * renderers' march visits them (nrf_baked_march, skipping empty space; b prepared); stops where
+ * T < NRF_BAKED_T_FLOOR (*T = 0 then) or after max samples. Returns their count. */
 int nrf_bake_march(const nrf_baked *b, const float o[3], const float d[3], nrf_bake_sample *smp,
                    int max, float *T);
 
