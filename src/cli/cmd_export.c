@@ -517,23 +517,13 @@ static int export_baked(int argc, char **argv) {
         return nrf_cli_error(cmd);
     }
     /* the baked model keeps the scene (frame, views, range, box) and the loading options */
-    nrf_config cfg = m.cfg;
-    snprintf(cfg.arch, sizeof cfg.arch, "baked");
-    cfg.appearance = 0, cfg.optimize_cameras = 0;
     nrf_model bm;
-    nrf_status s = nrf_model_create(&bm, &cfg, NRF_GEOM(m.near, m.far, m.aabb, 0, 0), 0);
+    nrf_status s = nrf_baked_model_from(&bm, &m, &b);
     if (s == NRF_OK) {
-        nrf_baked_model_adopt(&bm, &b);
-        bm.views = m.views;
-        memcpy(bm.frame, m.frame, sizeof bm.frame);
-        bm.has_frame = m.has_frame;
-        bm.step = m.step;
-        memcpy(bm.data_dir, m.data_dir, sizeof bm.data_dir);
         s = nrf_model_save(&bm, asset);
         if (s == NRF_OK) s = write_page(out);
         nrf_model_free(&bm);
     }
-    nrf_baked_free(&b);
     nrf_model_free(&m);
     if (s != NRF_OK) return nrf_cli_error(cmd);
     FILE *fp = fopen(asset, "rb");

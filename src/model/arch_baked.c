@@ -426,6 +426,25 @@ nrf_status nrf_baked_model_adopt(nrf_model *m, nrf_baked *b) {
     return NRF_OK;
 }
 
+nrf_status nrf_baked_model_from(nrf_model *bm, const nrf_model *m, nrf_baked *b) {
+    nrf_config cfg = m->cfg;
+    snprintf(cfg.arch, sizeof cfg.arch, "baked");
+    cfg.appearance = 0, cfg.optimize_cameras = 0;
+    nrf_status st = nrf_model_create(bm, &cfg, NRF_GEOM(m->near, m->far, m->aabb, 0, 0), 0);
+    if (st != NRF_OK) {
+        nrf_baked_free(b);
+        return st;
+    }
+    st = nrf_baked_model_adopt(bm, b);
+    bm->views = m->views;
+    memcpy(bm->frame, m->frame, sizeof bm->frame);
+    bm->has_frame = m->has_frame;
+    bm->step = m->step;
+    memcpy(bm->data_dir, m->data_dir, sizeof bm->data_dir);
+    if (st != NRF_OK) nrf_model_free(bm);
+    return st;
+}
+
 static void bk_copy_state(nrf_model *dst, const nrf_model *src) {
     (void)dst, (void)src;
 }

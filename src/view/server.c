@@ -1211,25 +1211,17 @@ static nrf_status bake_model(const nrf_model *m, const nrf_bake_opts *o, nrf_mod
     *out = NULL, *bytes = NULL, *n = 0;
     nrf_baked b;
     NRF_TRY(nrf_bake(m, o, &b));
-    nrf_config cfg = m->cfg;
-    snprintf(cfg.arch, sizeof cfg.arch, "baked");
-    cfg.appearance = 0, cfg.optimize_cameras = 0;
     nrf_model *bm = calloc(1, sizeof *bm);
-    nrf_status st = bm ? nrf_model_create(bm, &cfg, NRF_GEOM(m->near, m->far, m->aabb, 0, 0), 0)
-                       : nrf_fail(NRF_ERR_NOMEM, "out of memory for the baked copy");
+    if (!bm) {
+        nrf_baked_free(&b);
+        return nrf_fail(NRF_ERR_NOMEM, "out of memory for the baked copy");
+    }
+    nrf_status st = nrf_baked_model_from(bm, m, &b);
     if (st != NRF_OK) {
         free(bm);
-        nrf_baked_free(&b);
         return st;
     }
-    st = nrf_baked_model_adopt(bm, &b);
-    nrf_baked_free(&b);
-    bm->views = m->views;
-    memcpy(bm->frame, m->frame, sizeof bm->frame);
-    bm->has_frame = m->has_frame;
-    bm->step = m->step;
-    memcpy(bm->data_dir, m->data_dir, sizeof bm->data_dir);
-    if (st == NRF_OK) st = baked_bytes(bm, bytes, n, out);
+    st = baked_bytes(bm, bytes, n, out);
     free_model(bm);
     return st;
 }
