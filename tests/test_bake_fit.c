@@ -145,6 +145,19 @@ static void assert_copies_agree(const nrf_baked *b) {
     free(cell);
 }
 
+/* The fit the tests run: 40 seeded steps of 4096 training rays (no teacher views, no prior). */
+static nrf_bake_fit_opts fit40(void) {
+    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0};
+    return fo;
+}
+
+/* Two identical 128^3 bakes of the model, culled by and coloured from the training views. */
+static void bake_two(nrf_baked *a, nrf_baked *b) {
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0, {1, 1, 1}, 0, 0};
+    assert_int_equal(nrf_bake(&g_m, &bo, a), NRF_OK);
+    assert_int_equal(nrf_bake(&g_m, &bo, b), NRF_OK);
+}
+
 /* Without the fit: the colours from the field along the views' directions give a lattice that
  * renders the held-out views close to the neural model. With it: the training views' error
  * falls, the held-out views do not get worse, and the copies of a point agree. */
@@ -156,7 +169,7 @@ static void test_default_head_bakes(void **state) {
     bo.fit_ds = &g_train;                               /* the views' pixels, no fit */
     assert_int_equal(nrf_bake(&g_m, &bo, &b0), NRF_OK);
     assert_int_equal(nrf_bake(&g_m, &bo, &b1), NRF_OK);
-    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0};
+    nrf_bake_fit_opts fo = fit40();
     assert_int_equal(nrf_bake_fit(&b1, &fo), NRF_OK);
     double neural, vs, tr_neural, tr_vs;
     double testf = score(&bf, &g_test, &neural, &vs), test0 = score(&b0, &g_test, NULL, NULL),
@@ -207,10 +220,8 @@ static void test_needed_points(void **state) {
  * the same fit to the training pixels does. */
 static void test_teacher_views(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0, {1, 1, 1}, 0, 0};
     nrf_baked bp, bt;
-    assert_int_equal(nrf_bake(&g_m, &bo, &bp), NRF_OK);
-    assert_int_equal(nrf_bake(&g_m, &bo, &bt), NRF_OK);
+    bake_two(&bp, &bt);
     const nrf_camera *cam = &g_test.cams[0];
     int n = cam->w * cam->h;
     float *o = malloc(sizeof(float) * 3 * n), *d = malloc(sizeof(float) * 3 * n),
@@ -220,7 +231,7 @@ static void test_teacher_views(void **state) {
         assert_int_equal(nrf_model_render(&g_m, n, o, d, bg, rgb + 3 * (size_t)n * v, NULL, NULL),
                          NRF_OK);
     }
-    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0};
+    nrf_bake_fit_opts fo = fit40();
     assert_int_equal(nrf_bake_fit(&bp, &fo), NRF_OK);
     fo.tcams = g_test.cams, fo.ntcams = g_test.n, fo.trgb = rgb, fo.teacher_share = 1.0f;
     assert_int_equal(nrf_bake_fit(&bt, &fo), NRF_OK);
@@ -261,11 +272,9 @@ static double roughness(const nrf_baked *b) {
  * closer to each other, and the held-out views no worse. */
 static void test_smoothness_prior(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0, {1, 1, 1}, 0, 0};
     nrf_baked b0, b1;
-    assert_int_equal(nrf_bake(&g_m, &bo, &b0), NRF_OK);
-    assert_int_equal(nrf_bake(&g_m, &bo, &b1), NRF_OK);
-    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0};
+    bake_two(&b0, &b1);
+    nrf_bake_fit_opts fo = fit40();
     assert_int_equal(nrf_bake_fit(&b0, &fo), NRF_OK);
     fo.smooth = 1e-3f;
     assert_int_equal(nrf_bake_fit(&b1, &fo), NRF_OK);
