@@ -11,6 +11,7 @@
 #include "core/fs.h"
 #include "core/log.h"
 #include "eval/metrics.h"
+#include "model/paths.h"
 #include "model/view.h"
 #include "scene/synth.h"
 #include "train/errmap.h"
@@ -198,6 +199,48 @@ static double score_run(const char *run, const nrf_dataset *te, nrf_model *m2) {
     return sum / te->n;
 }
 
+/* A view through a distorted lens: nrf_render_view keeps the undistorted image-plane points
+ * for the intrinsics it last saw; every ray it hands the renderer is still the pixel's
+ * nrf_camera_ray when the pose changes (the points reused) and when the lens changes (made
+ * again), and the view is the one fresh buffers render. */
+static void test_view_rays_distorted(void **state) {
+    (void)state;
+    omp_set_num_threads(2);
+    nrf_dataset ds;
+    load_split(&ds, "train");
+    nrf_config c;
+    small_config(&c);
+    nrf_model m;
+    assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(ds.near, ds.far, NULL, c.chunk, 0), 0),
+                     NRF_OK);
+    nrf_model_init_params(&m, 3);
+    float bg[3] = {1, 1, 1};
+    nrf_view_buffers vb = {0};
+    for (int v = 0; v < 4; v++) {
+        nrf_camera cam = ds.cams[v % 2];
+        nrf_camera_resize(&cam, 24, 20);
+        cam.model = v < 3 ? 1 : 2;
+        cam.k[0] = v < 2 ? -0.12f : 0.08f, cam.k[1] = 0.03f, cam.p[0] = 1e-3f, cam.p[1] = -2e-3f;
+        assert_int_equal(nrf_render_view(&m, &cam, bg, &vb), NRF_OK);
+        for (int i = 0; i < 24 * 20; i++) {
+            int p = vb.pix[i];
+            float o[3], d[3];
+            nrf_camera_ray(&cam, (float)(p % 24) + 0.5f, (float)(p / 24) + 0.5f, o, d);
+            for (int k = 0; k < 3; k++) {
+                assert_float_equal(vb.to[3 * i + k], o[k], 1e-6);
+                assert_float_equal(vb.td[3 * i + k], d[k], 1e-6);
+            }
+        }
+        nrf_view_buffers fresh = {0};
+        assert_int_equal(nrf_render_view(&m, &cam, bg, &fresh), NRF_OK);
+        for (int i = 0; i < 3 * 24 * 20; i++) assert_float_equal(vb.rgb[i], fresh.rgb[i], 1e-6);
+        nrf_view_buffers_free(&fresh);
+    }
+    nrf_view_buffers_free(&vb);
+    nrf_model_free(&m);
+    nrf_dataset_free(&ds);
+}
+
 static void test_demo_scene_psnr_floor(void **state) {
     (void)state;
     omp_set_num_threads(2);
@@ -352,6 +395,7 @@ static void test_error_map_draws(void **state) {
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_error_map_draws),
+        cmocka_unit_test(test_view_rays_distorted),
         cmocka_unit_test(test_threads_agree),
         cmocka_unit_test(test_nonfinite_step_skipped),
         cmocka_unit_test(test_demo_scene_psnr_floor),

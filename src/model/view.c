@@ -18,10 +18,19 @@ void nrf_view_buffers_free(nrf_view_buffers *vb) {
     nrf_free(vb->tdepth);
     nrf_free(vb->topacity);
     nrf_free(vb->pix);
+    nrf_free(vb->xy);
+    vb->xy = NULL, vb->xy_ok = 0;
     vb->rgb = vb->depth = vb->opacity = NULL;
     vb->to = vb->td = vb->trgb = vb->tdepth = vb->topacity = NULL;
     vb->pix = NULL;
     vb->cap = vb->tw = vb->th = 0;
+}
+
+/* The same intrinsics and lens (the pose may differ). */
+static int same_intrinsics(const nrf_camera *a, const nrf_camera *b) {
+    return a->w == b->w && a->h == b->h && a->model == b->model && a->fx == b->fx &&
+           a->fy == b->fy && a->cx == b->cx && a->cy == b->cy && !memcmp(a->k, b->k, sizeof a->k) &&
+           !memcmp(a->p, b->p, sizeof a->p);
 }
 
 /* Tiles of 32x16 pixels (a renderer's task of 512 rays) in row-major order, each in 4x4 blocks
@@ -53,8 +62,9 @@ nrf_status nrf_render_view(nrf_model *m, const nrf_camera *cam, const float bg[3
         vb->tdepth = nrf_alloc(sizeof(float) * n);
         vb->topacity = nrf_alloc(sizeof(float) * n);
         vb->pix = nrf_alloc(sizeof(int32_t) * n);
+        vb->xy = nrf_alloc(sizeof(float) * 2 * n);
         if (!vb->rgb || !vb->depth || !vb->opacity || !vb->to || !vb->td || !vb->trgb ||
-            !vb->tdepth || !vb->topacity || !vb->pix) {
+            !vb->tdepth || !vb->topacity || !vb->pix || !vb->xy) {
             nrf_view_buffers_free(vb);
             return nrf_fail(NRF_ERR_NOMEM, "out of memory rendering a %dx%d view", cam->w, cam->h);
         }
@@ -64,13 +74,28 @@ nrf_status nrf_render_view(nrf_model *m, const nrf_camera *cam, const float bg[3
     if (vb->tw != cam->w || vb->th != cam->h) {
         tile_order(cam->w, cam->h, vb->pix);
         vb->tw = cam->w, vb->th = cam->h;
+        vb->xy_ok = 0;
     }
     int w = cam->w;
+    if (cam->model) { /* the undistorted image-plane points, once per set of intrinsics */
+        if (!vb->xy_ok || !same_intrinsics(&vb->xy_cam, cam)) {
 #pragma omp parallel for schedule(static)
-    for (size_t i = 0; i < n; i++) {
-        int32_t p = vb->pix[i];
-        nrf_camera_ray(cam, (float)(p % w) + 0.5f, (float)(p / w) + 0.5f, vb->to + 3 * i,
-                       vb->td + 3 * i);
+            for (size_t i = 0; i < n; i++) {
+                int32_t p = vb->pix[i];
+                nrf_camera_plane(cam, (float)(p % w) + 0.5f, (float)(p / w) + 0.5f, vb->xy + 2 * i);
+            }
+            vb->xy_cam = *cam, vb->xy_ok = 1;
+        }
+#pragma omp parallel for schedule(static)
+        for (size_t i = 0; i < n; i++)
+            nrf_camera_ray_plane(cam, vb->xy + 2 * i, vb->to + 3 * i, vb->td + 3 * i);
+    } else {
+#pragma omp parallel for schedule(static)
+        for (size_t i = 0; i < n; i++) {
+            int32_t p = vb->pix[i];
+            nrf_camera_ray(cam, (float)(p % w) + 0.5f, (float)(p / w) + 0.5f, vb->to + 3 * i,
+                           vb->td + 3 * i);
+        }
     }
     nrf_model_render(m, (int)n, vb->to, vb->td, bg, vb->trgb, vb->tdepth, vb->topacity);
 #pragma omp parallel for schedule(static)

@@ -18,6 +18,12 @@ typedef struct {
     float *trgb, *tdepth, *topacity;
     int32_t *pix;
     int tw, th;
+    /* For a camera with lens distortion: the undistorted image-plane point (x, y) of every ray
+     * in pix's order, kept for the intrinsics in xy_cam (xy_ok): a view's rays are then a
+     * rotation, not an iterative undistortion per pixel */
+    float *xy;
+    nrf_camera xy_cam;
+    int xy_ok;
 } nrf_view_buffers;
 
 void nrf_view_buffers_free(nrf_view_buffers *vb);

@@ -26,12 +26,18 @@ void nrf_camera_undistort(const nrf_camera *c, float *x, float *y);
  * behind the camera or off the image. */
 int nrf_camera_project(const nrf_camera *c, const float p[3], float *px, float *py);
 
-/* Origin and unit direction of the ray through pixel (px, py) given in continuous pixel
- * coordinates (the centre of pixel (i, j) is (i + 0.5, j + 0.5)). */
-static inline void nrf_camera_ray(const nrf_camera *c, float px, float py, float o[3], float d[3]) {
-    float x = (px - c->cx) / c->fx, y = (py - c->cy) / c->fy, z = -1.0f;
+/* The undistorted image-plane point xy [2] (x right, y down, at z = 1) of pixel (px, py) in
+ * continuous pixel coordinates. */
+static inline void nrf_camera_plane(const nrf_camera *c, float px, float py, float xy[2]) {
+    float x = (px - c->cx) / c->fx, y = (py - c->cy) / c->fy;
     if (c->model) nrf_camera_undistort(c, &x, &y);
-    y = -y;
+    xy[0] = x, xy[1] = y;
+}
+
+/* Origin and unit direction of the ray through the image-plane point xy (nrf_camera_plane). */
+static inline void nrf_camera_ray_plane(const nrf_camera *c, const float xy[2], float o[3],
+                                        float d[3]) {
+    float x = xy[0], y = -xy[1], z = -1.0f;
     const float *m = c->c2w;
     float dx = m[0] * x + m[1] * y + m[2] * z;
     float dy = m[4] * x + m[5] * y + m[6] * z;
@@ -39,6 +45,14 @@ static inline void nrf_camera_ray(const nrf_camera *c, float px, float py, float
     float inv = 1.0f / __builtin_sqrtf(dx * dx + dy * dy + dz * dz);
     d[0] = dx * inv, d[1] = dy * inv, d[2] = dz * inv;
     o[0] = m[3], o[1] = m[7], o[2] = m[11];
+}
+
+/* Origin and unit direction of the ray through pixel (px, py) given in continuous pixel
+ * coordinates (the centre of pixel (i, j) is (i + 0.5, j + 0.5)). */
+static inline void nrf_camera_ray(const nrf_camera *c, float px, float py, float o[3], float d[3]) {
+    float xy[2];
+    nrf_camera_plane(c, px, py, xy);
+    nrf_camera_ray_plane(c, xy, o, d);
 }
 
 /* Checks that a 4x4 (row-major) transform is finite, rigid (orthonormal rotation, det +1 within
