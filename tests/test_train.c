@@ -60,17 +60,23 @@ static void load_split(nrf_dataset *ds, const char *split) {
     assert_int_equal(nrf_dataset_load_blender(ds, data, &lo), NRF_OK);
 }
 
+/* The training split and a small vanilla model on it (training: 1 for the training buffers),
+ * its parameters from seed. */
+static void small_model(nrf_dataset *ds, nrf_model *m, int training, uint64_t seed) {
+    load_split(ds, "train");
+    nrf_config c;
+    small_config(&c);
+    assert_int_equal(
+        nrf_model_create(m, &c, NRF_GEOM(ds->near, ds->far, NULL, c.chunk, 0), training), NRF_OK);
+    nrf_model_init_params(m, seed);
+}
+
 /* Runs `steps` steps with `threads` threads and returns a copy of the parameters. */
 static float *run_steps(int threads, int steps, size_t *np) {
     omp_set_num_threads(threads);
     nrf_dataset ds;
-    load_split(&ds, "train");
-    nrf_config c;
-    small_config(&c);
     nrf_model m;
-    assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(ds.near, ds.far, NULL, c.chunk, 0), 1),
-                     NRF_OK);
-    nrf_model_init_params(&m, 5);
+    small_model(&ds, &m, 1, 5);
     enum { B = 300 };
     static float o[3 * B], d[3 * B], tg[3 * B], bg[3 * B];
     nrf_rng rng;
@@ -207,13 +213,8 @@ static void test_view_rays_distorted(void **state) {
     (void)state;
     omp_set_num_threads(2);
     nrf_dataset ds;
-    load_split(&ds, "train");
-    nrf_config c;
-    small_config(&c);
     nrf_model m;
-    assert_int_equal(nrf_model_create(&m, &c, NRF_GEOM(ds.near, ds.far, NULL, c.chunk, 0), 0),
-                     NRF_OK);
-    nrf_model_init_params(&m, 3);
+    small_model(&ds, &m, 0, 3);
     float bg[3] = {1, 1, 1};
     nrf_view_buffers vb = {0};
     for (int v = 0; v < 4; v++) {
