@@ -305,7 +305,11 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
         tfirst[k + 1] = tfirst[k] + (size_t)o->tcams[k].w * o->tcams[k].h;
     size_t ttotal = o->ntcams > 0 && o->trgb ? tfirst[o->ntcams] : 0;
     uint32_t tshare = ttotal > 0 ? (uint32_t)(o->teacher_share * 4294967295.0) : 0;
-    int B = o->rays > 0 ? o->rays : 1 << 15, chunks = (B + CHUNK - 1) / CHUNK;
+    /* 8192 rays a batch by default: the fit gains with the number of its updates more than
+     * with their rays (cup 26.48 / 26.80 / 26.91 / 27.00 / 27.05 dB at 64 / 32 / 16 / 8 / 4
+     * thousand in the same 180 s, fox 29.65 -> 29.68 and lego 32.64 -> 32.93 from 32 to 8
+     * thousand; BENCHMARKS.md) */
+    int B = o->rays > 0 ? o->rays : 1 << 13, chunks = (B + CHUNK - 1) / CHUNK;
     double t0 = nrf_now(), err0 = -1, err_last = 0;
     int step = 0;
     long samples = 0, rays_done = 0;

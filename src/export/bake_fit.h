@@ -27,7 +27,7 @@ typedef struct {
     const nrf_dataset *ds; /* the training views, in the model's frame, with their pixels */
     double seconds;        /* how long to fit (> 0) */
     int steps;             /* and at most this many steps (0: no limit) */
-    int rays;              /* rays per step */
+    int rays;              /* rays per step (0: 8192) */
     float bg[3];           /* the background the pixels are composited on */
     float lr, lr_mlp;      /* Adam's learning rates of the lattice and the MLP (0: 1e-2, 2e-3) */
     int init_mlp;          /* 1: the view MLP starts from small random weights and a zero last
