@@ -11,8 +11,10 @@
 
 #include "nrf_test.h"
 
+#include "core/cpu.h"
 #include "core/fs.h"
 #include "core/log.h"
+#include "core/rng.h"
 #include "eval/metrics.h"
 #include "export/bake.h"
 #include "export/bake_fit.h"
@@ -291,12 +293,59 @@ static void test_smoothness_prior(void **state) {
     nrf_baked_free(&b1);
 }
 
+/* The fit's per-point Adam step and smoothness prior: the AVX-512 paths give the scalar paths'
+ * bits (values clamped to [0, 1], gradients of both threads summed and zeroed) over random
+ * points and steps. */
+static void test_adam7_paths_agree(void **state) {
+    (void)state;
+    if (nrf_cpu_simd() < NRF_SIMD_AVX512)
+        NRF_SKIP("the AVX-512 Adam step was not tested: this CPU (or NRF_SIMD) stops at %s",
+                 nrf_simd_name(nrf_cpu_simd()));
+    enum { NP = 64, NV = 7 * NP, NT = 2 };
+    static float v[2][NV], m1[2][NV], m2[2][NV], g[2][NT * NV];
+    nrf_rng r;
+    nrf_rng_init(&r, 12, 34);
+    for (int i = 0; i < NV; i++) {
+        v[0][i] = 1.2f * nrf_rng_f32(&r) - 0.1f; /* some outside [0, 1]: the clamp */
+        m1[0][i] = 0.02f * (nrf_rng_f32(&r) - 0.5f), m2[0][i] = 1e-4f * nrf_rng_f32(&r);
+    }
+    memcpy(v[1], v[0], sizeof v[0]), memcpy(m1[1], m1[0], sizeof m1[0]);
+    memcpy(m2[1], m2[0], sizeof m2[0]);
+    for (int step = 1; step <= 20; step++) {
+        for (int i = 0; i < NT * NV; i++) g[0][i] = g[1][i] = 0.05f * (nrf_rng_f32(&r) - 0.5f);
+        float bc1 = 1.0f - powf(0.9f, (float)step), bc2 = 1.0f - powf(0.99f, (float)step);
+        for (int e = 0; e < NP; e += 1 + step % 3)
+            for (int s = 0; s < 2; s++)
+                nrf_bake_adam7(s, v[s], m1[s], m2[s], g[s], NV, NT, (size_t)e, 1e-2f / step, bc1,
+                               bc2);
+        assert_memory_equal(g[0], g[1], sizeof g[0]);
+    }
+    assert_memory_equal(v[0], v[1], sizeof v[0]);
+    assert_memory_equal(m1[0], m1[1], sizeof m1[0]);
+    assert_memory_equal(m2[0], m2[1], sizeof m2[0]);
+    int in = 1, moved = 0;
+    for (int i = 0; i < NV; i++) in &= v[0][i] >= 0 && v[0][i] <= 1, moved += m1[0][i] != 0;
+    assert_true(in && moved > NV / 2);
+    /* the prior's pull, in a block whose points map to the 64 values (some to none), at points
+     * inside it and on its faces */
+    static uint32_t map[NRF_BAKED_PTS];
+    for (int i = 0; i < NRF_BAKED_PTS; i++)
+        map[i] = nrf_rng_f32(&r) < 0.2f ? NRF_BAKED_EMPTY : (uint32_t)(i % NP);
+    for (int k = 0; k < 200; k++) {
+        size_t f = nrf_rng_below(&r, NRF_BAKED_PTS), e = (size_t)(k % NP);
+        for (int s = 0; s < 2; s++) nrf_bake_prior7(s, v[0], map, f, e, 1e-3f * (1 + k % 5), g[s]);
+    }
+    assert_memory_equal(g[0], g[1], sizeof g[0]);
+    float sum = 0;
+    for (int i = 0; i < NV; i++) sum += fabsf(g[0][i]);
+    assert_true(sum > 0);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_needed_points),
-        cmocka_unit_test(test_default_head_bakes),
-        cmocka_unit_test(test_teacher_views),
-        cmocka_unit_test(test_smoothness_prior),
+        cmocka_unit_test(test_needed_points),     cmocka_unit_test(test_default_head_bakes),
+        cmocka_unit_test(test_teacher_views),     cmocka_unit_test(test_smoothness_prior),
+        cmocka_unit_test(test_adam7_paths_agree),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -2,18 +2,22 @@
  * (export/bake_fit.h). */
 #include "export/bake_fit.h"
 
+#include "core/cpu.h"
 #include "core/log.h"
 #include "core/mem.h"
 #include "core/rng.h"
 #include "field/sh.h"
 #include "scene/camera.h"
 
+#include <immintrin.h>
 #include <math.h>
 #include <omp.h>
 #include <stdlib.h>
 #include <string.h>
 
 enum { N = NRF_BAKED_PTS, P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
+
+#define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq")))
 
 /* ---- marching for the fit ---- */
 
@@ -179,6 +183,115 @@ static inline void adam(float *p, float *m, float *v, float g, float lr, float b
     *p -= lr * (*m / bc1) / (sqrtf(*v / bc2) + 1e-8f);
 }
 
+/* Whether points e0 .. e0 + 7 were touched by any of the nt threads this step: byte i of the
+ * result for point e0 + i (the flags of each thread ncp apart). */
+static inline uint64_t touched8(const uint8_t *touched, size_t ncp, int nt, size_t e0) {
+    uint64_t any = 0;
+    for (int t = 0; t < nt; t++) {
+        uint64_t w;
+        memcpy(&w, touched + ncp * (size_t)t + e0, 8);
+        any |= w;
+    }
+    return any;
+}
+
+/* Adam on the 7 channels of point e (values v, moments m1 m2), its gradient the sum of the nt
+ * threads' (nv apart, zeroed here), the value clamped to [0, 1]. */
+static void adam7_ref(float *v, float *m1, float *m2, float *g, size_t nv, int nt, size_t e,
+                      float lr, float bc1, float bc2) {
+    for (int c = 0; c < 7; c++) {
+        size_t q = 7 * e + c;
+        float gg = 0;
+        for (int t = 0; t < nt; t++) gg += g[nv * (size_t)t + q], g[nv * (size_t)t + q] = 0;
+        adam(&v[q], &m1[q], &m2[q], gg, lr, bc1, bc2);
+        v[q] = v[q] < 0 ? 0 : v[q] > 1 ? 1 : v[q];
+    }
+}
+
+/* adam7_ref with the channels in one vector: the same operations in the same order (no fused
+ * multiply-adds), so the same bits. */
+T512 static void adam7_avx512(float *v, float *m1, float *m2, float *g, size_t nv, int nt, size_t e,
+                              float lr, float bc1, float bc2) {
+    const __mmask8 k = 0x7f;
+    const __m256 zero = _mm256_setzero_ps();
+    float *pv = v + 7 * e, *pm = m1 + 7 * e, *ps = m2 + 7 * e;
+    __m256 gg = zero;
+    for (int t = 0; t < nt; t++) {
+        float *pg = g + nv * (size_t)t + 7 * e;
+        gg = _mm256_add_ps(gg, _mm256_maskz_loadu_ps(k, pg));
+        _mm256_mask_storeu_ps(pg, k, zero);
+    }
+    __m256 m = _mm256_add_ps(_mm256_mul_ps(_mm256_set1_ps(0.9f), _mm256_maskz_loadu_ps(k, pm)),
+                             _mm256_mul_ps(_mm256_set1_ps(0.1f), gg));
+    __m256 s2 = _mm256_add_ps(_mm256_mul_ps(_mm256_set1_ps(0.99f), _mm256_maskz_loadu_ps(k, ps)),
+                              _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.01f), gg), gg));
+    __m256 num = _mm256_mul_ps(_mm256_set1_ps(lr), _mm256_div_ps(m, _mm256_set1_ps(bc1)));
+    __m256 den = _mm256_add_ps(_mm256_sqrt_ps(_mm256_div_ps(s2, _mm256_set1_ps(bc2))),
+                               _mm256_set1_ps(1e-8f));
+    __m256 p = _mm256_sub_ps(_mm256_maskz_loadu_ps(k, pv), _mm256_div_ps(num, den));
+    p = _mm256_mask_mov_ps(p, _mm256_cmp_ps_mask(p, zero, _CMP_LT_OQ), zero);
+    p = _mm256_mask_mov_ps(p, _mm256_cmp_ps_mask(p, _mm256_set1_ps(1.0f), _CMP_GT_OQ),
+                           _mm256_set1_ps(1.0f));
+    _mm256_mask_storeu_ps(pm, k, m);
+    _mm256_mask_storeu_ps(ps, k, s2);
+    _mm256_mask_storeu_ps(pv, k, p);
+}
+
+void nrf_bake_adam7(int simd, float *v, float *m1, float *m2, float *g, size_t nv, int nt, size_t e,
+                    float lr, float bc1, float bc2) {
+    if (simd)
+        adam7_avx512(v, m1, m2, g, nv, nt, e, lr, bc1, bc2);
+    else
+        adam7_ref(v, m1, m2, g, nv, nt, e, lr, bc1, bc2);
+}
+
+/* The smoothness prior's pull on point e (flat index f of its canonical copy): sm times the
+ * sum of its differences from its lattice neighbours within the block, added to g [e][7]. */
+static void prior7_ref(const float *v, const uint32_t *map, size_t f, size_t e, float sm,
+                       float *g) {
+    const int stride[3] = {1, P, P * P};
+    int p = (int)(f % N), l[3] = {p % P, p / P % P, p / (P * P)};
+    float lap[7] = {0, 0, 0, 0, 0, 0, 0};
+    const float *ve = v + 7 * e;
+    for (int k = 0; k < 3; k++)
+        for (int sd = -1; sd <= 1; sd += 2) {
+            if (sd < 0 ? l[k] == 0 : l[k] == P - 1) continue;
+            uint32_t q = map[(size_t)((ptrdiff_t)f + sd * stride[k])];
+            if (q == NRF_BAKED_EMPTY) continue;
+            const float *vq = v + 7 * (size_t)q;
+            for (int c = 0; c < 7; c++) lap[c] += ve[c] - vq[c];
+        }
+    for (int c = 0; c < 7; c++) g[7 * e + c] += sm * lap[c];
+}
+
+/* prior7_ref with the channels in one vector, the same operations in the same order. */
+T512 static void prior7_avx512(const float *v, const uint32_t *map, size_t f, size_t e, float sm,
+                               float *g) {
+    const int stride[3] = {1, P, P * P};
+    const __mmask8 m = 0x7f;
+    int p = (int)(f % N), l[3] = {p % P, p / P % P, p / (P * P)};
+    __m256 lap = _mm256_setzero_ps(), ve = _mm256_maskz_loadu_ps(m, v + 7 * e);
+    for (int k = 0; k < 3; k++)
+        for (int sd = -1; sd <= 1; sd += 2) {
+            if (sd < 0 ? l[k] == 0 : l[k] == P - 1) continue;
+            uint32_t q = map[(size_t)((ptrdiff_t)f + sd * stride[k])];
+            if (q == NRF_BAKED_EMPTY) continue;
+            lap =
+                _mm256_add_ps(lap, _mm256_sub_ps(ve, _mm256_maskz_loadu_ps(m, v + 7 * (size_t)q)));
+        }
+    float *pg = g + 7 * e;
+    _mm256_mask_storeu_ps(
+        pg, m, _mm256_add_ps(_mm256_maskz_loadu_ps(m, pg), _mm256_mul_ps(_mm256_set1_ps(sm), lap)));
+}
+
+void nrf_bake_prior7(int simd, const float *v, const uint32_t *map, size_t f, size_t e, float sm,
+                     float *g) {
+    if (simd)
+        prior7_avx512(v, map, f, e, sm, g);
+    else
+        prior7_ref(v, map, f, e, sm, g);
+}
+
 /* The image of concatenated pixel u: first [k] <= u < first [k + 1] (n images). */
 static int find_image(const size_t *first, int n, size_t u) {
     int lo = 0, hi = n - 1;
@@ -255,7 +368,10 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
           *m2 = nrf_alloc(sizeof(float) * nv), *g = nrf_alloc(sizeof(float) * nv * (size_t)nt);
     fit_sample *smp = nrf_alloc(sizeof(fit_sample) * MAX_SAMPLES * (size_t)nt);
     nrf_view_mlp *gm = calloc((size_t)nt, sizeof(nrf_view_mlp));
-    uint8_t *touched = calloc((size_t)nc * (size_t)nt + 1, 1);
+    /* each thread's flags of the points it touched this step, ncp apart (nc rounded up to 8:
+     * the update reads them 8 at a time) */
+    size_t ncp = ((size_t)nc + 7) & ~(size_t)7;
+    uint8_t *touched = calloc(ncp * (size_t)nt + 8, 1);
     if (!v || !m1 || !m2 || !g || !smp || !gm || !touched) {
         nrf_free(v), nrf_free(m1), nrf_free(m2), nrf_free(g), nrf_free(smp), free(gm), free(map),
             free(need), free(touched), free(flat);
@@ -348,7 +464,7 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
                     nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, oo, dd);
                 }
                 err += ray_grad(b, v, map, &mlp, oo, dd, gtc, o->bg, smp + MAX_SAMPLES * tid, gt_,
-                                touched + (size_t)nc * tid, &gm[tid], &ns);
+                                touched + ncp * tid, &gm[tid], &ns);
                 nr++;
             }
         }
@@ -364,45 +480,31 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
         float lr = (o->lr > 0 ? o->lr : 1e-2f) * decay,
               lrm = (o->lr_mlp > 0 ? o->lr_mlp : 2e-3f) * decay;
         float bc1 = 1.0f - powf(0.9f, (float)step), bc2 = 1.0f - powf(0.99f, (float)step);
+        const int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512;
         if (flat && step % 2 == 0) {
             /* the prior's pull of each touched point, into thread 0's gradients: on every
              * second batch at twice the weight, the same pull for half the passes (cup 26.80
              * dB against 26.73 on every batch, fox 29.62 against 29.60) */
             const float sm = 2.0f * o->smooth;
-            const int stride[3] = {1, P, P * P};
 #pragma omp parallel for schedule(static)
-            for (size_t e = 0; e < nc; e++) {
-                int any = 0;
-                for (int t = 0; t < nt; t++) any |= touched[(size_t)nc * t + e];
-                if (!any) continue;
-                size_t f = flat[e];
-                int p = (int)(f % N), l[3] = {p % P, p / P % P, p / (P * P)};
-                float lap[7] = {0, 0, 0, 0, 0, 0, 0};
-                const float *ve = v + 7 * e;
-                for (int k = 0; k < 3; k++)
-                    for (int sd = -1; sd <= 1; sd += 2) {
-                        if (sd < 0 ? l[k] == 0 : l[k] == P - 1) continue;
-                        uint32_t q = map[(size_t)((ptrdiff_t)f + sd * stride[k])];
-                        if (q == NRF_BAKED_EMPTY) continue;
-                        const float *vq = v + 7 * (size_t)q;
-                        for (int c = 0; c < 7; c++) lap[c] += ve[c] - vq[c];
-                    }
-                for (int c = 0; c < 7; c++) g[7 * e + c] += sm * lap[c];
+            for (size_t e0 = 0; e0 < ncp; e0 += 8) {
+                uint64_t any = touched8(touched, ncp, nt, e0);
+                for (size_t e = e0; any; any >>= 8, e++) {
+                    if (!(any & 0xff)) continue;
+                    nrf_bake_prior7(simd, v, map, flat[e], e, sm, g);
+                }
             }
         }
+        /* lazily: only the points this step touched */
 #pragma omp parallel for schedule(static)
-        for (size_t e = 0; e < nc; e++) { /* lazily: only the points this step touched */
-            int any = 0;
-            for (int t = 0; t < nt; t++) any |= touched[(size_t)nc * t + e];
+        for (size_t e0 = 0; e0 < ncp; e0 += 8) {
+            uint64_t any = touched8(touched, ncp, nt, e0);
             if (!any) continue;
-            for (int c = 0; c < 7; c++) {
-                size_t q = 7 * e + c;
-                float gg = 0;
-                for (int t = 0; t < nt; t++) gg += g[nv * (size_t)t + q], g[nv * (size_t)t + q] = 0;
-                adam(&v[q], &m1[q], &m2[q], gg, lr, bc1, bc2);
-                v[q] = v[q] < 0 ? 0 : v[q] > 1 ? 1 : v[q];
-            }
-            for (int t = 0; t < nt; t++) touched[(size_t)nc * t + e] = 0;
+            for (size_t e = e0; any; any >>= 8, e++)
+                if (any & 0xff) {
+                    nrf_bake_adam7(simd, v, m1, m2, g, nv, nt, e, lr, bc1, bc2);
+                }
+            for (int t = 0; t < nt; t++) memset(touched + ncp * t + e0, 0, 8);
         }
         float *mp = (float *)&mlp, *a1 = (float *)&mm1, *a2 = (float *)&mm2;
         for (int e = 0; e < NMLP; e++) {

@@ -55,4 +55,15 @@ typedef struct {
  * copy of a point alike. Logs the training PSNR before and after. */
 nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o);
 
+/* The fit's Adam step on the 7 channels of lattice point e: values v, moments m1 m2 [][7], the
+ * gradient the sum of nt threads' g (nv floats apart; zeroed), the value clamped to [0, 1];
+ * simd: the AVX-512 path (the CPU must have it), the same bits as the scalar one. */
+void nrf_bake_adam7(int simd, float *v, float *m1, float *m2, float *g, size_t nv, int nt, size_t e,
+                    float lr, float bc1, float bc2);
+
+/* The fit's smoothness prior on lattice point e (values v [][7], map: a flat atlas point's
+ * fitted point or NRF_BAKED_EMPTY, f: the flat index of e's canonical copy): sm times the sum
+ * of e's differences from its neighbours within the block, added to g [e][7]; simd as above. */
+void nrf_bake_prior7(int simd, const float *v, const uint32_t *map, size_t f, size_t e, float sm,
+                     float *g);
 #endif
