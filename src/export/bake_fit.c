@@ -37,17 +37,9 @@ static int fit_visit(void *ctx, float t, float dt, const float g[3]) {
     (void)t;
     fit_ray *r = ctx;
     const nrf_baked *b = r->b;
-    float R = (float)b->res, f[3];
-    int c[3], rb = b->res / BL;
-    for (int k = 0; k < 3; k++) {
-        float gg = g[k] < 0 ? 0 : g[k] > R ? R : g[k];
-        c[k] = (int)gg;
-        if (c[k] >= b->res) c[k] = b->res - 1;
-        f[k] = gg - (float)c[k];
-    }
-    uint32_t blk = b->index[((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3)];
-    if (blk == NRF_BAKED_EMPTY) return 1;
-    size_t base = (size_t)blk * N + (size_t)(((c[2] & 7) * P + (c[1] & 7)) * P + (c[0] & 7));
+    float f[3];
+    size_t base = nrf_baked_cell_point(b, g, f);
+    if (base == NRF_BAKED_NO_POINT) return 1;
     float s = 0, tw[8];
     uint32_t pt[8];
     for (int j = 0; j < 8; j++) {
@@ -431,6 +423,7 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
     long samples = 0, rays_done = 0;
     float *gm_f = (float *)gm;
     double t_grad = 0, t_adam = 0;
+    const int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512; /* the update's path */
     while (nrf_now() - t0 < o->seconds && (o->steps <= 0 || step < o->steps)) {
         double err = 0, t_step = nrf_now();
         long ns = 0, nr = 0;
@@ -480,7 +473,6 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
         float lr = (o->lr > 0 ? o->lr : 1e-2f) * decay,
               lrm = (o->lr_mlp > 0 ? o->lr_mlp : 2e-3f) * decay;
         float bc1 = 1.0f - powf(0.9f, (float)step), bc2 = 1.0f - powf(0.99f, (float)step);
-        const int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512;
         if (flat && step % 2 == 0) {
             /* the prior's pull of each touched point, into thread 0's gradients: on every
              * second batch at twice the weight, the same pull for half the passes (cup 26.80

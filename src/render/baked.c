@@ -253,20 +253,8 @@ nrf_status nrf_baked_alloc(nrf_baked *b, int res, int nb) {
 
 /* The cell of g, its fractions and the first byte of its corner (0,0,0); NULL when empty. */
 static inline const uint8_t *cell_of(const nrf_baked *b, const float g[3], float f[3]) {
-    int R = b->res, c[3];
-    for (int k = 0; k < 3; k++) {
-        float x = g[k] < 0 ? 0 : g[k] > (float)R ? (float)R : g[k];
-        int i = (int)x;
-        if (i >= R) i = R - 1;
-        c[k] = i;
-        f[k] = x - (float)i;
-    }
-    int rb = R / NRF_BAKED_BLOCK;
-    uint32_t blk = b->index[((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3)];
-    if (blk == NRF_BAKED_EMPTY) return NULL;
-    return b->atlas + (size_t)blk * NRF_BAKED_BLOCK_BYTES +
-           ((size_t)(((c[2] & 7) * NRF_BAKED_BP + (c[1] & 7)) * NRF_BAKED_BP + (c[0] & 7))) *
-               NRF_BAKED_CH;
+    size_t q = nrf_baked_cell_point(b, g, f);
+    return q == NRF_BAKED_NO_POINT ? NULL : b->atlas + q * NRF_BAKED_CH;
 }
 
 #define ROW (NRF_BAKED_BP * NRF_BAKED_CH)                  /* bytes from y to y + 1 */

@@ -49,6 +49,27 @@ typedef struct {
     float occ_lo[3], occ_hi[3];
 } nrf_baked;
 
+#define NRF_BAKED_NO_POINT SIZE_MAX
+
+/* The cell of lattice position g (clamped into the lattice), its fractions f [3] and the flat
+ * atlas point (block * NRF_BAKED_PTS + point) of its corner (0,0,0); NRF_BAKED_NO_POINT when
+ * its block is empty. */
+static inline size_t nrf_baked_cell_point(const nrf_baked *b, const float g[3], float f[3]) {
+    int R = b->res, c[3];
+    for (int k = 0; k < 3; k++) {
+        float x = g[k] < 0 ? 0 : g[k] > (float)R ? (float)R : g[k];
+        int i = (int)x;
+        if (i >= R) i = R - 1;
+        c[k] = i;
+        f[k] = x - (float)i;
+    }
+    int rb = R / NRF_BAKED_BLOCK;
+    uint32_t blk = b->index[((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3)];
+    if (blk == NRF_BAKED_EMPTY) return NRF_BAKED_NO_POINT;
+    return (size_t)blk * NRF_BAKED_PTS +
+           (size_t)(((c[2] & 7) * NRF_BAKED_BP + (c[1] & 7)) * NRF_BAKED_BP + (c[0] & 7));
+}
+
 void nrf_baked_free(nrf_baked *b);
 /* Allocates index and atlas for res and nb (limits checked first); sets the lut from the
  * range. */
