@@ -250,6 +250,32 @@ static void test_teacher_views(void **state) {
     nrf_baked_free(&bt);
 }
 
+/* Culling with teacher views: the fit's teacher cameras (between the training ones) count as
+ * cameras that see, so a bake that draws them keeps every block the training views alone keep
+ * and the blocks only the views between them see; culling still drops blocks. */
+static void test_teacher_views_cull(void **state) {
+    (void)state;
+    nrf_dataset few = g_train; /* four training views: the space between them is seen by few */
+    few.n = 4;
+    nrf_bake_opts bo = {96, 1.0f, 0.01f, 0.1f, few.cams, few.n, &few, 0.05, {1, 1, 1}, 0, 0};
+    nrf_baked a, b, all;
+    assert_int_equal(nrf_bake(&g_m, &bo, &a), NRF_OK); /* culled by the six views alone */
+    bo.fit_teacher = 1.0f;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK); /* and by their teacher cameras */
+    bo.cull = 0, bo.fit_seconds = 0;
+    assert_int_equal(nrf_bake(&g_m, &bo, &all), NRF_OK);
+    size_t rb = (size_t)(a.res / NRF_BAKED_BLOCK), nblk = rb * rb * rb;
+    for (size_t i = 0; i < nblk; i++)
+        if (a.index[i] != NRF_BAKED_EMPTY) assert_true(b.index[i] != NRF_BAKED_EMPTY);
+    fprintf(stderr, "blocks kept: %d by the training views, %d with the teacher views, of %d\n",
+            a.nb, b.nb, all.nb);
+    assert_true(b.nb > a.nb); /* measured 314 and 318 of 466 on 2026-12-25 */
+    assert_true(b.nb < all.nb);
+    nrf_baked_free(&a);
+    nrf_baked_free(&b);
+    nrf_baked_free(&all);
+}
+
 /* Mean squared difference of the colour bytes (diffuse and features) of x-neighbouring lattice
  * points within a block where both are read by some lookup. */
 static double roughness(const nrf_baked *b) {
@@ -343,9 +369,9 @@ static void test_adam7_paths_agree(void **state) {
 
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_needed_points),     cmocka_unit_test(test_default_head_bakes),
-        cmocka_unit_test(test_teacher_views),     cmocka_unit_test(test_smoothness_prior),
-        cmocka_unit_test(test_adam7_paths_agree),
+        cmocka_unit_test(test_needed_points),    cmocka_unit_test(test_default_head_bakes),
+        cmocka_unit_test(test_teacher_views),    cmocka_unit_test(test_teacher_views_cull),
+        cmocka_unit_test(test_smoothness_prior), cmocka_unit_test(test_adam7_paths_agree),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

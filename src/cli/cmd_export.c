@@ -461,7 +461,8 @@ static int export_baked(int argc, char **argv) {
                  "trained on)"},
         {"--cull", NRF_OPT_FLOAT, &bo.cull, 0, 1, "W",
          .help = "drop the blocks that give no training pixel's ray W or more of its\n"
-                 "colour (default 0.1; 0: keep every block, no data needed)"},
+                 "colour, nor one of the fit's teacher views (default 0.1; 0: keep\n"
+                 "every block, no data needed)"},
         {"--fit", NRF_OPT_DOUBLE, &bo.fit_seconds, 0, 86400, "SEC",
          .help = "fit the baked colours, features and view MLP to the training\n"
                  "views for SEC seconds (default 180; 0: keep the field's values)"},

@@ -52,21 +52,24 @@ static int occ_sampled(const nrf_occgrid *g, const float x[3], float tol) {
     return 0;
 }
 
-/* Visibility culling: every pixel ray of the cameras marched through the lattice; the blocks
- * that give no ray a share of at least o->cull of its colour (the sum of the weights of its
- * samples in the block) are dropped (the atlas compacted in order, the index renumbered). */
-static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o) {
+/* Visibility culling: every pixel ray of the cameras (o->cams, then the n cameras tc) marched
+ * through the lattice; the blocks that give no ray a share of at least o->cull of its colour
+ * (the sum of the weights of its samples in the block) are dropped (the atlas compacted in
+ * order, the index renumbered). */
+static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o, const nrf_camera *tc, int ntc) {
     NRF_TRY(nrf_baked_prepare(b));
     size_t maxpix = 0;
-    for (int k = 0; k < o->ncams; k++)
-        if ((size_t)o->cams[k].w * o->cams[k].h > maxpix)
-            maxpix = (size_t)o->cams[k].w * o->cams[k].h;
+    int nall = o->ncams + (tc ? ntc : 0);
+    for (int k = 0; k < nall; k++) {
+        const nrf_camera *c = k < o->ncams ? &o->cams[k] : &tc[k - o->ncams];
+        if ((size_t)c->w * c->h > maxpix) maxpix = (size_t)c->w * c->h;
+    }
     float *wmax = calloc((size_t)(b->nb > 0 ? b->nb : 1), sizeof(float));
     float *ro = nrf_alloc(sizeof(float) * 3 * (maxpix ? maxpix : 1)),
           *rd = nrf_alloc(sizeof(float) * 3 * (maxpix ? maxpix : 1));
     nrf_status s = wmax && ro && rd ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory culling");
-    for (int k = 0; s == NRF_OK && k < o->ncams; k++) {
-        const nrf_camera *c = &o->cams[k];
+    for (int k = 0; s == NRF_OK && k < nall; k++) {
+        const nrf_camera *c = k < o->ncams ? &o->cams[k] : &tc[k - o->ncams];
         int w = c->w;
 #pragma omp parallel for schedule(static)
         for (int y = 0; y < c->h; y++)
@@ -94,8 +97,8 @@ static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o) {
         for (size_t i = 0; map && i < nblk; i++)
             if (b->index[i] != NRF_BAKED_EMPTY) b->index[i] = map[b->index[i]];
         if (map) {
-            nrf_log("bake: %d of %d blocks seen by the %d cameras (weight >= %g)", nb, b->nb,
-                    o->ncams, (double)o->cull);
+            nrf_log("bake: %d of %d blocks seen by the %d cameras (weight >= %g)", nb, b->nb, nall,
+                    (double)o->cull);
             b->nb = nb;
         }
         free(map);
@@ -303,18 +306,17 @@ static void rot_of(const double q[4], float *m) {
     m[10] = (float)(1 - 2 * (x * x + y * y));
 }
 
-/* Teacher views for the fit: for every training camera k, a camera between it and one of its
- * four nearest neighbours (centre and rotation interpolated at a random fraction in [0.25,
- * 0.75], k's intrinsics scaled so that the views hold about as many pixels as the training
- * ones, at most 2^21), rendered by the model on bg. *tcams [n] and *trgb are allocated here. */
-static nrf_status teacher_views(const nrf_model *m, const nrf_camera *cams, int n,
-                                const float bg[3], uint64_t seed, nrf_camera **tcams,
-                                float **trgb) {
-    *tcams = NULL, *trgb = NULL;
+/* Teacher cameras for the fit: for every training camera k, a camera between it and one of
+ * its four nearest neighbours (centre and rotation interpolated at a random fraction in [0.25,
+ * 0.75]), with k's intrinsics scaled so that the views hold about as many pixels as the
+ * training ones, at most 2^21 in all. *tcams [n] is allocated here; *total is their pixels. */
+static nrf_status teacher_cameras(const nrf_camera *cams, int n, uint64_t seed, nrf_camera **tcams,
+                                  size_t *total_out) {
+    *tcams = NULL;
     double pix = 0;
     for (int k = 0; k < n; k++) pix += (double)cams[k].w * cams[k].h;
     double sc = pix > (double)(1 << 21) ? sqrt((double)(1 << 21) / pix) : 1.0;
-    nrf_camera *tc = calloc((size_t)n, sizeof *tc);
+    nrf_camera *tc = calloc((size_t)(n > 0 ? n : 1), sizeof *tc);
     if (!tc) return nrf_fail(NRF_ERR_NOMEM, "out of memory");
     nrf_rng rng;
     nrf_rng_init(&rng, seed, 0x7eac4e);
@@ -354,11 +356,17 @@ static nrf_status teacher_views(const nrf_model *m, const nrf_camera *cams, int 
         nrf_camera_resize(&tc[k], w < 1 ? 1 : w, h < 1 ? 1 : h);
         total += (size_t)tc[k].w * tc[k].h;
     }
-    float *rgb = nrf_alloc(sizeof(float) * 3 * total);
-    if (!rgb) {
-        free(tc);
-        return nrf_fail(NRF_ERR_NOMEM, "out of memory for the fit's teacher views");
-    }
+    *tcams = tc, *total_out = total;
+    return NRF_OK;
+}
+
+/* The model's renders of the n teacher cameras tc on bg, one after another: *trgb [total * 3]
+ * is allocated here. */
+static nrf_status teacher_render(const nrf_model *m, const nrf_camera *tc, int n, size_t total,
+                                 const float bg[3], float **trgb) {
+    *trgb = NULL;
+    float *rgb = nrf_alloc(sizeof(float) * 3 * (total ? total : 1));
+    if (!rgb) return nrf_fail(NRF_ERR_NOMEM, "out of memory for the fit's teacher views");
     nrf_view_buffers vb = {0};
     nrf_status s = NRF_OK;
     double t0 = nrf_now();
@@ -372,12 +380,12 @@ static nrf_status teacher_views(const nrf_model *m, const nrf_camera *cams, int 
     }
     nrf_view_buffers_free(&vb);
     if (s != NRF_OK) {
-        free(tc), nrf_free(rgb);
+        nrf_free(rgb);
         return s;
     }
     nrf_log("bake: rendered %d teacher views (%zu pixels) between the training cameras in %.1fs", n,
             total, nrf_now() - t0);
-    *tcams = tc, *trgb = rgb;
+    *trgb = rgb;
     return NRF_OK;
 }
 
@@ -529,14 +537,19 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     nrf_free(out->atlas);
     out->atlas = atlas;
     out->nb = nb;
-    if (o->cull > 0 && o->ncams > 0) {
-        s = cull_blocks(out, o);
-        if (s != NRF_OK) {
-            nrf_baked_free(out);
-            return s;
-        }
-    }
-    if (!head) {
+    /* The fit's teacher cameras are drawn before culling, which keeps the blocks only they see:
+     * views between the training cameras look through space no training ray weighs (fog near
+     * the cameras), and without those blocks they show the background there (cup: 27.02 ->
+     * 27.37 dB held out, 56.4 -> 59.4 MB; fox unchanged, 29.73 / 29.72; BENCHMARKS.md) */
+    float share = o->fit_teacher >= 0 ? o->fit_teacher : m->cfg.contract ? 0.5f : 0.0f;
+    int fit = o->fit_ds && o->fit_seconds > 0;
+    nrf_camera *tc = NULL;
+    size_t tpix = 0;
+    if (fit && share > 0 && o->fit_ds->n > 0)
+        s = teacher_cameras(o->fit_ds->cams, o->fit_ds->n, 20261224, &tc, &tpix);
+    int ntc = tc ? o->fit_ds->n : 0;
+    if (s == NRF_OK && o->cull > 0 && o->ncams > 0) s = cull_blocks(out, o, tc, ntc);
+    if (s == NRF_OK && !head) {
         const nrf_camera *cams = o->ncams > 0 ? o->cams : m->train_cams;
         int ncams = o->ncams > 0 ? o->ncams : m->train_cams ? m->n_images : 0;
         s = ncams > 0 ? NRF_OK
@@ -545,22 +558,20 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
                                               "views: give --data DIR");
         if (s == NRF_OK) s = colors_from_views(out, m, cams, ncams, o->fit_ds, o->fit_bg);
     }
-    if (s == NRF_OK && o->fit_ds && o->fit_seconds > 0) {
+    if (s == NRF_OK && fit) {
         nrf_bake_fit_opts fo;
         memset(&fo, 0, sizeof fo);
         fo.ds = o->fit_ds, fo.seconds = o->fit_seconds, fo.init_mlp = !head, fo.seed = 20261224;
         memcpy(fo.bg, o->fit_bg, sizeof fo.bg);
-        nrf_camera *tc = NULL;
         float *trgb = NULL;
-        float share = o->fit_teacher >= 0 ? o->fit_teacher : m->cfg.contract ? 0.5f : 0.0f;
-        if (share > 0 && o->fit_ds->n > 0)
-            s = teacher_views(m, o->fit_ds->cams, o->fit_ds->n, o->fit_bg, 20261224, &tc, &trgb);
-        fo.tcams = tc, fo.ntcams = tc ? o->fit_ds->n : 0, fo.trgb = trgb;
+        if (tc) s = teacher_render(m, tc, ntc, tpix, o->fit_bg, &trgb);
+        fo.tcams = tc, fo.ntcams = ntc, fo.trgb = trgb;
         fo.teacher_share = share;
         fo.smooth = o->fit_smooth >= 0 ? o->fit_smooth : contract ? 1e-3f : 0.0f;
         if (s == NRF_OK) s = nrf_bake_fit(out, &fo);
-        free(tc), nrf_free(trgb);
+        nrf_free(trgb);
     }
+    free(tc);
     if (s == NRF_OK) s = nrf_baked_clear_unread(out);
     if (s != NRF_OK) {
         nrf_baked_free(out);

@@ -15,7 +15,8 @@ typedef struct {
                         below the model's occupancy-grid threshold where that is lower */
     /* visibility culling: with ncams cameras (the training views, in the model's frame) and
      * cull > 0, blocks that give no pixel ray of those cameras a share of at least cull of its
-     * colour (the sum of the weights T alpha of its samples in the block) are dropped */
+     * colour (the sum of the weights T alpha of its samples in the block) are dropped; with the
+     * fit's teacher views (below), their cameras' rays count too */
     float cull;
     const nrf_camera *cams;
     int ncams;
