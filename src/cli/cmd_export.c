@@ -449,7 +449,7 @@ static int export_baked(int argc, char **argv) {
          .help = "output folder, made if missing: DIR/baked.nrf and DIR/index.html\n(required)"},
         {"--res", NRF_OPT_INT, &bo.res, 8, NRF_BAKED_MAX_RES, .multiple = 8,
          .help = "lattice cells per side, a multiple of 8 (default 640 for bounded\n"
-                 "scenes, 480 for unbounded ones)"},
+                 "scenes, 400 for unbounded ones)"},
         {"--step", NRF_OPT_FLOAT, &bo.step, 0.05, 8, "CELLS",
          .help = "ray-march step of the renderers in cells (default 1.25)"},
         {"--min-alpha", NRF_OPT_FLOAT, &bo.min_alpha, 1e-5, 0.5, "A",

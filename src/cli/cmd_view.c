@@ -75,7 +75,7 @@ int nrf_cmd_view(int argc, char **argv) {
          .help = "no baked copy: every frame is the model's own"},
         {"--bake-res", NRF_OPT_INT, &bo.res, 8, NRF_BAKED_MAX_RES, .multiple = 8,
          .help = "lattice cells per side of the background bake (default as export\n"
-                 "baked: 640 bounded, 480 unbounded; less bakes sooner and coarser)"},
+                 "baked: 640 bounded, 400 unbounded; less bakes sooner and coarser)"},
         {"--bake-fit", NRF_OPT_DOUBLE, &bo.fit_seconds, 0, 86400, "SEC",
          .help = "seconds the background bake fits its colours to the training views\n"
                  "(default 60, as export baked; 0: none)"},

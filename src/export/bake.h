@@ -39,12 +39,13 @@ typedef struct {
     float fit_smooth;
 } nrf_bake_opts;
 
-/* The lattice's cells per side by default: 640 for a bounded scene, 480 for an unbounded one,
+/* The lattice's cells per side by default: 640 for a bounded scene, 400 for an unbounded one,
  * whose held-out views the finer lattice loses to the free colours of points few training rays
- * constrain (cup 26.09 / 26.45 / 26.76 dB at 640 / 480 / 320, fox 29.62 / 29.76 / 29.23;
- * BENCHMARKS.md) */
+ * constrain. 400 gives the worst of the unbounded captures measured the smallest gap to its
+ * neural model (cup -0.95 dB, fox -0.60; at 480 -1.05 to -1.17 and -0.37 to -0.40, the same mean),
+ * with a smaller asset and a faster frame (BENCHMARKS.md) */
 static inline int nrf_bake_default_res(int contract) {
-    return contract ? 480 : 640;
+    return contract ? 400 : 640;
 }
 
 /* export baked's defaults: the scene's res, step 1.25, min_alpha 0.01, cull 0.1, a fit of 180 s on
