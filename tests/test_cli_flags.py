@@ -33,7 +33,8 @@ T.NERFC = NERFC
 VANILLA = ["--field", "vanilla", "--steps", "1", "--mlp-width", "16", "--mlp-depth", "2",
            "--samples", "4,4", "--rays", "16", "--quiet", "--threads", "1"]
 NGP = ["--field", "ngp", "--steps", "2", "--levels", "4", "--log2-table", "10",
-       "--batch-samples", "4096", "--grid-res", "16", "--quiet", "--threads", "2"]
+       "--finest-res", "256", "--batch-samples", "4096", "--grid-res", "16", "--quiet",
+       "--threads", "2"]
 
 
 def run(args, timeout=120):
@@ -151,7 +152,8 @@ def body(tmp):
     accepted("train --field ngp", ["train", "--data", data, "--out", ngp] + NGP)
     ngp_model = os.path.join(ngp, "model.nrf")
     cfg = config(ngp_model)
-    report(cfg.get("arch") == "ngp" and cfg.get("levels") == 4, "the ngp model records its field",
+    report(cfg.get("arch") == "ngp" and cfg.get("levels") == 4 and cfg.get("finest_res") == 256,
+           "the ngp model records its field",
            str(cfg)[:300])
     pts = os.path.join(tmp, "points.ply")
     # a one-step model has no opaque pixel to export: the option is taken (the refusal is about
@@ -234,6 +236,9 @@ def body(tmp):
             ["--mlp-width 32", "--mlp-width 16"])
     refused("--resume with another --levels (ngp)",
             ["train", "--resume", ngp, "--levels", "8"], ["--levels 8", "--levels 4"])
+    refused("--resume with another --finest-res (ngp)",
+            ["train", "--resume", ngp, "--finest-res", "512"],
+            ["--finest-res 512", "--finest-res 256"])
     err = refused("--resume names every contradiction in one line",
                   ["train", "--resume", ngp, "--log2-table", "12", "--samples", "8,8", "--seed",
                    "5", "--center", "points"],

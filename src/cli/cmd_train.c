@@ -4,6 +4,7 @@
 #include "core/dist.h"
 #include "core/fs.h"
 #include "core/log.h"
+#include "field/hashgrid.h"
 #include "scene/load.h"
 #include "train/train.h"
 
@@ -352,6 +353,7 @@ static const struct {
     {"--levels", F_INT, offsetof(nrf_config, levels)},
     {"--feat", F_INT, offsetof(nrf_config, feat)},
     {"--log2-table", F_INT, offsetof(nrf_config, log2_table)},
+    {"--finest-res", F_INT, offsetof(nrf_config, finest_res)},
     {"--grid-res", F_INT, offsetof(nrf_config, grid_res)},
     {"--lr", F_DBL, offsetof(nrf_config, lr)},
     {"--seed", F_U64, offsetof(nrf_config, seed)},
@@ -499,6 +501,9 @@ int nrf_cmd_train(int argc, char **argv) {
         {"--feat", NRF_OPT_INT, &c->feat, 1, 8, "F", .help = "ngp features per level (default 2)"},
         {"--log2-table", NRF_OPT_INT, &c->log2_table, 8, 24, "T",
          .help = "ngp hash table entries per level, log2 (default 19)"},
+        {"--finest-res", NRF_OPT_INT, &c->finest_res, 16, NRF_HASHGRID_MAX_RES, "N",
+         .help = "ngp, nerfacto: the hash grid's finest resolution, cells per side\n"
+                 "of the box (default 2048); its levels run from 16 to N in equal ratios"},
         {"--cone-angle", NRF_OPT_DOUBLE, &c->cone, 0, 0.25, "X",
          .help = "ngp: march steps grow as t*X (0: a fixed step; default 1/128 on\n"
                  "real captures, 0 on bounded scenes)"},
