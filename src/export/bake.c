@@ -309,7 +309,7 @@ static void rot_of(const double q[4], float *m) {
 /* Teacher cameras for the fit: for every training camera k, a camera between it and one of
  * its four nearest neighbours (centre and rotation interpolated at a random fraction in [0.25,
  * 0.75]), with k's intrinsics scaled so that the views hold about as many pixels as the
- * training ones, at most 2^21 in all. *tcams [n] is allocated here; *total is their pixels. */
+ * training ones, at most 2^21 in all. *tcams [n] is allocated here; *total_out is their pixels. */
 static nrf_status teacher_cameras(const nrf_camera *cams, int n, uint64_t seed, nrf_camera **tcams,
                                   size_t *total_out) {
     *tcams = NULL;
