@@ -426,20 +426,6 @@ static inline void acc_begin(ray_acc *a) {
     a->vis_blk = NRF_BAKED_EMPTY, a->vis_w = 0;
 }
 
-/* The cell of lattice position g (clamped into the lattice): c [3], fractions f [3]; returns
- * the index of its block. */
-INLINE size_t cell_at(int R, const float g[3], int c[3], float f[3]) {
-    for (int k = 0; k < 3; k++) {
-        float x = g[k] < 0 ? 0 : g[k] > (float)R ? (float)R : g[k];
-        int i = (int)x;
-        if (i >= R) i = R - 1;
-        c[k] = i;
-        f[k] = x - (float)i;
-    }
-    size_t rb = (size_t)(R / NRF_BAKED_BLOCK);
-    return ((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (size_t)(c[0] >> 3);
-}
-
 /* The largest empty box of cells around cell c of block bi that the acceleration structures
  * give: the cube of 2 dist - 1 blocks around an empty block, or in an occupied block an empty
  * block, quarter (4^3 cells) or group (2^3 cells) from its mask. Returns its side in cells
@@ -538,7 +524,7 @@ INLINE int bray_step(const nrf_baked *b, int simd, bray *r, float *wmax) {
     float t = r->ts + (float)r->j * r->dt, g[3], f[3];
     int c[3], lo[3];
     for (int k = 0; k < 3; k++) g[k] = r->g0[k] + t * r->gd[k];
-    size_t bi = cell_at(b->res, g, c, f);
+    size_t bi = nrf_baked_cell_at(b->res, g, c, f);
     uint32_t blk = 0;
     int size = empty_box(b, bi, c, &blk, lo);
     if (!size) {
@@ -739,7 +725,7 @@ INLINE int cray_step(const nrf_baked *b, int simd, cray *r, float *wmax) {
     int c[3], lo[3];
     for (int k = 0; k < 3; k++) y[k] = r->y0[k] + t * r->e[k];
     ctr_cells(R, y, g);
-    size_t bi = cell_at(b->res, g, c, f);
+    size_t bi = nrf_baked_cell_at(b->res, g, c, f);
     uint32_t blk = 0;
     int size = empty_box(b, bi, c, &blk, lo);
     if (!size) {
@@ -772,7 +758,7 @@ void nrf_baked_march(const nrf_baked *b, const float o[3], const float d[3], int
             float y[3];
             for (int k = 0; k < 3; k++) y[k] = r.y0[k] + r.t * r.e[k];
             ctr_cells(R, y, g);
-            size_t bi = cell_at(b->res, g, c, f);
+            size_t bi = nrf_baked_cell_at(b->res, g, c, f);
             int size = skip ? empty_box(b, bi, c, &blk, lo) : 0;
             if (!size) {
                 float rho = r.rp + r.al * (r.t - r.tp);
@@ -800,7 +786,7 @@ void nrf_baked_march(const nrf_baked *b, const float o[3], const float d[3], int
     while (r.j < r.j1) {
         float t = r.ts + (float)r.j * r.dt;
         for (int k = 0; k < 3; k++) g[k] = r.g0[k] + t * r.gd[k];
-        size_t bi = cell_at(b->res, g, c, f);
+        size_t bi = nrf_baked_cell_at(b->res, g, c, f);
         int size = skip ? empty_box(b, bi, c, &blk, lo) : 0;
         if (!size) {
             if (!visit(ctx, t, r.dt, g)) return;

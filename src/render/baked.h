@@ -51,11 +51,10 @@ typedef struct {
 
 #define NRF_BAKED_NO_POINT SIZE_MAX
 
-/* The cell of lattice position g (clamped into the lattice), its fractions f [3] and the flat
- * atlas point (block * NRF_BAKED_PTS + point) of its corner (0,0,0); NRF_BAKED_NO_POINT when
- * its block is empty. */
-static inline size_t nrf_baked_cell_point(const nrf_baked *b, const float g[3], float f[3]) {
-    int R = b->res, c[3];
+/* The cell of lattice position g (clamped into the lattice) of a lattice of R cells per side:
+ * c [3], fractions f [3]; returns the index of its block (the renderers' march inlines it). */
+static inline __attribute__((always_inline)) size_t nrf_baked_cell_at(int R, const float g[3],
+                                                                      int c[3], float f[3]) {
     for (int k = 0; k < 3; k++) {
         float x = g[k] < 0 ? 0 : g[k] > (float)R ? (float)R : g[k];
         int i = (int)x;
@@ -63,8 +62,16 @@ static inline size_t nrf_baked_cell_point(const nrf_baked *b, const float g[3], 
         c[k] = i;
         f[k] = x - (float)i;
     }
-    int rb = R / NRF_BAKED_BLOCK;
-    uint32_t blk = b->index[((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (c[0] >> 3)];
+    size_t rb = (size_t)(R / NRF_BAKED_BLOCK);
+    return ((size_t)(c[2] >> 3) * rb + (size_t)(c[1] >> 3)) * rb + (size_t)(c[0] >> 3);
+}
+
+/* The cell of lattice position g (clamped into the lattice), its fractions f [3] and the flat
+ * atlas point (block * NRF_BAKED_PTS + point) of its corner (0,0,0); NRF_BAKED_NO_POINT when
+ * its block is empty. */
+static inline size_t nrf_baked_cell_point(const nrf_baked *b, const float g[3], float f[3]) {
+    int c[3];
+    uint32_t blk = b->index[nrf_baked_cell_at(b->res, g, c, f)];
     if (blk == NRF_BAKED_EMPTY) return NRF_BAKED_NO_POINT;
     return (size_t)blk * NRF_BAKED_PTS +
            (size_t)(((c[2] & 7) * NRF_BAKED_BP + (c[1] & 7)) * NRF_BAKED_BP + (c[0] & 7));
