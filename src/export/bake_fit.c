@@ -23,6 +23,7 @@ enum { N = NRF_BAKED_PTS, P = NRF_BAKED_BP, BL = NRF_BAKED_BLOCK };
 
 #define MAX_SAMPLES NRF_BAKE_MAX_SAMPLES
 #define CHUNK 256 /* rays per task */
+#define RUN 512   /* points of the lazy passes' runs */
 typedef nrf_bake_sample fit_sample;
 
 /* The samples of one ray, as the renderers' march (nrf_baked_march) visits them. */
@@ -88,9 +89,23 @@ static float ray_grad(const nrf_baked *b, const float *v, const uint32_t *map,
     int n = nrf_bake_march(b, o, d, smp, MAX_SAMPLES, &T);
     *n_samples += n;
     float A = 1.0f - T, acc[7] = {0};
+    /* the corners' compact ids in place of their flat points, their values and gradients on
+     * their way from memory before the first is read (the pairs along x are neighbours) */
+    for (int s = 0; s < n; s++)
+        for (int j = 0; j < 8; j += 2) __builtin_prefetch(map + smp[s].pt[j]);
     for (int s = 0; s < n; s++)
         for (int j = 0; j < 8; j++) {
-            const float *vv = v + 7 * (size_t)map[smp[s].pt[j]];
+            uint32_t id = map[smp[s].pt[j]];
+            smp[s].pt[j] = id;
+            if (!(j & 1)) {
+                __builtin_prefetch(v + 7 * (size_t)id), __builtin_prefetch(v + 7 * (size_t)id + 13);
+                __builtin_prefetch(g + 7 * (size_t)id, 1),
+                    __builtin_prefetch(g + 7 * (size_t)id + 13, 1);
+            }
+        }
+    for (int s = 0; s < n; s++)
+        for (int j = 0; j < 8; j++) {
+            const float *vv = v + 7 * (size_t)smp[s].pt[j];
             float w = smp[s].w * smp[s].tw[j];
             for (int c = 0; c < 7; c++) acc[c] += w * vv[c];
         }
@@ -161,7 +176,7 @@ static float ray_grad(const nrf_baked *b, const float *v, const uint32_t *map,
     for (int k = 0; k < NRF_BAKE_FEAT; k++) dacc[3 + k] = dx[3 + k] * inv;
     for (int s = 0; s < n; s++)
         for (int j = 0; j < 8; j++) {
-            uint32_t id = map[smp[s].pt[j]];
+            uint32_t id = smp[s].pt[j];
             float *gg = g + 7 * (size_t)id, w = smp[s].w * smp[s].tw[j];
             for (int c = 0; c < 7; c++) gg[c] += w * dacc[c];
             touched[id] = 1;
@@ -173,6 +188,11 @@ static inline void adam(float *p, float *m, float *v, float g, float lr, float b
     *m = 0.9f * *m + 0.1f * g;
     *v = 0.99f * *v + 0.01f * g * g;
     *p -= lr * (*m / bc1) / (sqrtf(*v / bc2) + 1e-8f);
+}
+
+/* The two cache lines a point's 7 floats may span, on their way (for writing). */
+static inline void prefetch7(const float *p) {
+    __builtin_prefetch(p, 1), __builtin_prefetch(p + 6, 1);
 }
 
 /* Whether points e0 .. e0 + 7 were touched by any of the nt threads this step: byte i of the
@@ -282,6 +302,68 @@ void nrf_bake_prior7(int simd, const float *v, const uint32_t *map, size_t f, si
         prior7_avx512(v, map, f, e, sm, g);
     else
         prior7_ref(v, map, f, e, sm, g);
+}
+
+/* The lattice's side of a step: values v, moments m1 m2 [ncp][7], the nt threads' gradients g
+ * (nv floats apart) and touched flags (ncp apart), each compact point's flat index. */
+typedef struct {
+    float *v, *m1, *m2, *g;
+    size_t nv, ncp, npts;
+    int nt, simd;
+    uint8_t *touched;
+    const uint32_t *map;
+    const uint32_t *flat; /* NULL without the prior */
+} fit_state;
+
+enum { PASS_PRIOR, PASS_ADAM };
+
+/* The touched points, RUN at a time, in each thread's share of the runs: the smoothness prior
+ * at weight sm into thread 0's gradients (PASS_PRIOR), or Adam at lr (PASS_ADAM, clearing the
+ * flags). The points of the next run are found and what they read fetched while a run is
+ * processed (cup, 45 s fits: 20 % fewer seconds per step for the two passes). */
+static void fit_pass(const fit_state *fs, int pass, float sm, float lr, float bc1, float bc2) {
+    const size_t ncp = fs->ncp, nv = fs->nv;
+    const int nt = fs->nt;
+    float *v = fs->v, *g = fs->g;
+#pragma omp parallel
+    {
+        uint32_t ids[2][RUN];
+        int cnt[2] = {0, 0}, cur = 0, nth = omp_get_num_threads(), me = omp_get_thread_num();
+        size_t runs = (ncp + RUN - 1) / RUN, r0 = runs * (size_t)me / (size_t)nth,
+               r1 = runs * (size_t)(me + 1) / (size_t)nth;
+        for (size_t r = r0; r <= r1; r++) {
+            int nx = 0;
+            for (size_t e0 = r * RUN; r < r1 && e0 < (r + 1) * RUN && e0 < ncp; e0 += 8) {
+                uint64_t any = touched8(fs->touched, ncp, nt, e0);
+                for (size_t e = e0; any; any >>= 8, e++) {
+                    if (!(any & 0xff)) continue;
+                    ids[cur ^ 1][nx++] = (uint32_t)e;
+                    for (int t = 0; t < (pass == PASS_ADAM ? nt : 1); t++)
+                        prefetch7(g + nv * (size_t)t + 7 * e);
+                    prefetch7(v + 7 * e);
+                    if (pass == PASS_ADAM) {
+                        prefetch7(fs->m1 + 7 * e), prefetch7(fs->m2 + 7 * e);
+                    } else { /* the rows of the neighbours' ids */
+                        static const ptrdiff_t off[5] = {-P * P, -P, 0, P, P * P};
+                        for (int k = 0; k < 5; k++) {
+                            ptrdiff_t f = (ptrdiff_t)fs->flat[e] + off[k];
+                            if (f >= 0 && f < (ptrdiff_t)fs->npts) __builtin_prefetch(fs->map + f);
+                        }
+                    }
+                }
+                if (pass == PASS_ADAM)
+                    for (int t = 0; t < nt; t++) memset(fs->touched + ncp * t + e0, 0, 8);
+            }
+            for (int i = 0; i < cnt[cur]; i++) {
+                size_t e = ids[cur][i];
+                if (pass == PASS_ADAM)
+                    nrf_bake_adam7(fs->simd, v, fs->m1, fs->m2, g, nv, nt, e, lr, bc1, bc2);
+                else
+                    nrf_bake_prior7(fs->simd, v, fs->map, fs->flat[e], e, sm, g);
+            }
+            cur ^= 1, cnt[cur] = nx;
+        }
+    }
 }
 
 /* The image of concatenated pixel u: first [k] <= u < first [k + 1] (n images). */
@@ -424,6 +506,7 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
     float *gm_f = (float *)gm;
     double t_grad = 0, t_adam = 0;
     const int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512; /* the update's path */
+    const fit_state fs = {v, m1, m2, g, nv, ncp, npts, nt, simd, touched, map, flat};
     while (nrf_now() - t0 < o->seconds && (o->steps <= 0 || step < o->steps)) {
         double err = 0, t_step = nrf_now();
         long ns = 0, nr = 0;
@@ -477,27 +560,10 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
             /* the prior's pull of each touched point, into thread 0's gradients: on every
              * second batch at twice the weight, the same pull for half the passes (cup 26.80
              * dB against 26.73 on every batch, fox 29.62 against 29.60) */
-            const float sm = 2.0f * o->smooth;
-#pragma omp parallel for schedule(static)
-            for (size_t e0 = 0; e0 < ncp; e0 += 8) {
-                uint64_t any = touched8(touched, ncp, nt, e0);
-                for (size_t e = e0; any; any >>= 8, e++) {
-                    if (!(any & 0xff)) continue;
-                    nrf_bake_prior7(simd, v, map, flat[e], e, sm, g);
-                }
-            }
+            fit_pass(&fs, PASS_PRIOR, 2.0f * o->smooth, 0, 0, 0);
         }
         /* lazily: only the points this step touched */
-#pragma omp parallel for schedule(static)
-        for (size_t e0 = 0; e0 < ncp; e0 += 8) {
-            uint64_t any = touched8(touched, ncp, nt, e0);
-            if (!any) continue;
-            for (size_t e = e0; any; any >>= 8, e++)
-                if (any & 0xff) {
-                    nrf_bake_adam7(simd, v, m1, m2, g, nv, nt, e, lr, bc1, bc2);
-                }
-            for (int t = 0; t < nt; t++) memset(touched + ncp * t + e0, 0, 8);
-        }
+        fit_pass(&fs, PASS_ADAM, 0, lr, bc1, bc2);
         float *mp = (float *)&mlp, *a1 = (float *)&mm1, *a2 = (float *)&mm2;
         for (int e = 0; e < NMLP; e++) {
             float gg = 0;
