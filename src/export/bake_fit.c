@@ -335,6 +335,9 @@ static void fit_pass(const fit_state *fs, int pass, float sm, float lr, float bc
             int nx = 0;
             for (size_t e0 = r * RUN; r < r1 && e0 < (r + 1) * RUN && e0 < ncp; e0 += 8) {
                 uint64_t any = touched8(fs->touched, ncp, nt, e0);
+                if (!any) continue;
+                if (pass == PASS_ADAM)
+                    for (int t = 0; t < nt; t++) memset(fs->touched + ncp * t + e0, 0, 8);
                 for (size_t e = e0; any; any >>= 8, e++) {
                     if (!(any & 0xff)) continue;
                     ids[cur ^ 1][nx++] = (uint32_t)e;
@@ -351,8 +354,6 @@ static void fit_pass(const fit_state *fs, int pass, float sm, float lr, float bc
                         }
                     }
                 }
-                if (pass == PASS_ADAM)
-                    for (int t = 0; t < nt; t++) memset(fs->touched + ncp * t + e0, 0, 8);
             }
             for (int i = 0; i < cnt[cur]; i++) {
                 size_t e = ids[cur][i];
