@@ -29,6 +29,7 @@ typedef nrf_bake_sample fit_sample;
 /* The samples of one ray, as the renderers' march (nrf_baked_march) visits them. */
 typedef struct {
     const nrf_baked *b;
+    const uint8_t *sig; /* the density code of every flat point, or NULL: the atlas's */
     fit_sample *smp;
     int n, max;
     float T;
@@ -43,11 +44,13 @@ static int fit_visit(void *ctx, float t, float dt, const float g[3]) {
     if (base == NRF_BAKED_NO_POINT) return 1;
     float s = 0, tw[8];
     uint32_t pt[8];
+    const uint8_t *sig = r->sig ? r->sig : b->atlas;
+    const size_t stride = r->sig ? 1 : NRF_BAKED_CH;
     for (int j = 0; j < 8; j++) {
         pt[j] = (uint32_t)(base + (size_t)(((j >> 2) * P + (j >> 1 & 1)) * P + (j & 1)));
         tw[j] = ((j & 1) ? f[0] : 1 - f[0]) * ((j >> 1 & 1) ? f[1] : 1 - f[1]) *
                 ((j >> 2) ? f[2] : 1 - f[2]);
-        s += tw[j] * b->lut[b->atlas[(size_t)pt[j] * NRF_BAKED_CH]];
+        s += tw[j] * b->lut[sig[(size_t)pt[j] * stride]];
     }
     if (!(s > 0)) return 1;
     float alpha = 1.0f - expf(-s * dt);
@@ -63,12 +66,17 @@ static int fit_visit(void *ctx, float t, float dt, const float g[3]) {
     return r->n < r->max;
 }
 
-int nrf_bake_march(const nrf_baked *b, const float o[3], const float d[3], fit_sample *smp, int max,
-                   float *T_out) {
-    fit_ray r = {b, smp, 0, max, 1.0f};
+static int fit_march(const nrf_baked *b, const uint8_t *sig, const float o[3], const float d[3],
+                     fit_sample *smp, int max, float *T_out) {
+    fit_ray r = {b, sig, smp, 0, max, 1.0f};
     if (max > 0) nrf_baked_march(b, o, d, 1, fit_visit, &r);
     *T_out = r.T;
     return r.n;
+}
+
+int nrf_bake_march(const nrf_baked *b, const float o[3], const float d[3], fit_sample *smp, int max,
+                   float *T_out) {
+    return fit_march(b, NULL, o, d, smp, max, T_out);
 }
 
 /* ---- the fit ---- */
@@ -81,12 +89,12 @@ static inline float sigm(float x) {
 
 /* One ray's loss and gradients: v [nc][7] the channels, map the compact id of every flat
  * point; adds to g [nc][7] and gm [NMLP]; returns the squared error summed over RGB. */
-static float ray_grad(const nrf_baked *b, const float *v, const uint32_t *map,
+static float ray_grad(const nrf_baked *b, const uint8_t *sig, const float *v, const uint32_t *map,
                       const nrf_view_mlp *mlp, const float o[3], const float d[3],
                       const float gt[3], const float bg[3], fit_sample *smp, float *g,
                       uint8_t *touched, nrf_view_mlp *gm, long *n_samples) {
     float T;
-    int n = nrf_bake_march(b, o, d, smp, MAX_SAMPLES, &T);
+    int n = fit_march(b, sig, o, d, smp, MAX_SAMPLES, &T);
     *n_samples += n;
     float A = 1.0f - T, acc[7] = {0};
     /* the corners' compact ids in place of their flat points, their values and gradients on
@@ -426,6 +434,10 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
         }
         map[f] = map[f] == f ? nc++ : map[map[f]];
     }
+    /* need's bytes from here on: the density code of every flat point, which the fit's march
+     * reads in an eighth of the atlas's memory (cup: 11 MB against 88) */
+    uint8_t *sig = need;
+    for (size_t f = 0; f < npts; f++) sig[f] = b->atlas[f * NRF_BAKED_CH];
     /* the flat index of each fitted point's canonical copy (its neighbours, for the prior) */
     uint32_t *flat = o->smooth > 0 ? malloc(sizeof(uint32_t) * ((size_t)nc + 1)) : NULL;
     if (o->smooth > 0 && !flat) {
@@ -540,8 +552,8 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
                     nrf_dataset_pixel(ds, k, x, y, o->bg, gtc);
                     nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, oo, dd);
                 }
-                err += ray_grad(b, v, map, &mlp, oo, dd, gtc, o->bg, smp + MAX_SAMPLES * tid, gt_,
-                                touched + ncp * tid, &gm[tid], &ns);
+                err += ray_grad(b, sig, v, map, &mlp, oo, dd, gtc, o->bg, smp + MAX_SAMPLES * tid,
+                                gt_, touched + ncp * tid, &gm[tid], &ns);
                 nr++;
             }
         }
