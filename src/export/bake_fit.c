@@ -105,10 +105,12 @@ static float ray_grad(const nrf_baked *b, const uint8_t *sig, const float *v, co
         for (int j = 0; j < 8; j++) {
             uint32_t id = map[smp[s].pt[j]];
             smp[s].pt[j] = id;
-            if (!(j & 1)) {
-                __builtin_prefetch(v + 7 * (size_t)id), __builtin_prefetch(v + 7 * (size_t)id + 13);
-                __builtin_prefetch(g + 7 * (size_t)id, 1),
-                    __builtin_prefetch(g + 7 * (size_t)id + 13, 1);
+            if (!(j & 1)) { /* the pair's 14 floats (an address, not an access: may pass the end) */
+                uintptr_t pv = (uintptr_t)(v + 7 * (size_t)id),
+                          pg = (uintptr_t)(g + 7 * (size_t)id);
+                __builtin_prefetch((const void *)pv), __builtin_prefetch((const void *)(pv + 52));
+                __builtin_prefetch((const void *)pg, 1);
+                __builtin_prefetch((const void *)(pg + 52), 1);
             }
         }
     for (int s = 0; s < n; s++)
