@@ -314,8 +314,9 @@ void nrf_bake_prior7(int simd, const float *v, const uint32_t *map, size_t f, si
         prior7_ref(v, map, f, e, sm, g);
 }
 
-/* The lattice's side of a step: values v, moments m1 m2 [ncp][7], the nt threads' gradients g
- * (nv floats apart) and touched flags (ncp apart), each compact point's flat index. */
+/* The lattice's side of a step: values v, moments m1 m2 [nc][7] (nv floats), the nt threads'
+ * gradients g (nv floats apart) and touched flags (ncp apart: nc rounded up to 8), the map of
+ * flat points to fitted ones (npts) and each fitted point's flat index. */
 typedef struct {
     float *v, *m1, *m2, *g;
     size_t nv, ncp, npts;
