@@ -2,7 +2,8 @@
  * taken from the field along the views' directions render close to the neural model; the fit
  * to the training views lowers their error and keeps the held-out views; every copy of a
  * lattice point ends with the same bytes; the points nobody reads are exactly the ones the
- * bake clears; the fit's smoothness prior leaves neighbouring points closer. */
+ * bake clears; the fit's smoothness prior leaves neighbouring points closer; its gradients
+ * (channels and log density) match central differences of its loss. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -149,54 +150,67 @@ static void assert_copies_agree(const nrf_baked *b) {
 
 /* The fit the tests run: 40 seeded steps of 4096 training rays (no teacher views, no prior). */
 static nrf_bake_fit_opts fit40(void) {
-    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0};
+    nrf_bake_fit_opts fo = {&g_train, 1e9, 40, 4096, {1, 1, 1}, 0, 0, 1, 7, NULL, 0, NULL, 0, 0, 0};
     return fo;
 }
 
 /* Two identical 128^3 bakes of the model, culled by and coloured from the training views. */
 static void bake_two(nrf_baked *a, nrf_baked *b) {
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0, {1, 1, 1}, 0, 0};
+    nrf_bake_opts bo = {128,       1.0f, 0.01f, 0, g_train.cams, g_train.n, &g_train, 0,
+                        {1, 1, 1}, 0,    0,     0};
     assert_int_equal(nrf_bake(&g_m, &bo, a), NRF_OK);
     assert_int_equal(nrf_bake(&g_m, &bo, b), NRF_OK);
 }
 
 /* Without the fit: the colours from the field along the views' directions give a lattice that
  * renders the held-out views close to the neural model. With it: the training views' error
- * falls, the held-out views do not get worse, and the copies of a point agree. */
+ * falls, the held-out views do not get worse, and the copies of a point agree; fitting the
+ * density too gains on both. */
 static void test_default_head_bakes(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0, 0};
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0, 0, 0};
     nrf_baked bf, b0, b1;
     assert_int_equal(nrf_bake(&g_m, &bo, &bf), NRF_OK); /* the field's colours only */
     bo.fit_ds = &g_train;                               /* the views' pixels, no fit */
     assert_int_equal(nrf_bake(&g_m, &bo, &b0), NRF_OK);
     assert_int_equal(nrf_bake(&g_m, &bo, &b1), NRF_OK);
+    nrf_baked b2; /* the same fit with the density fitted too */
+    assert_int_equal(nrf_bake(&g_m, &bo, &b2), NRF_OK);
     nrf_bake_fit_opts fo = fit40();
     assert_int_equal(nrf_bake_fit(&b1, &fo), NRF_OK);
+    fo.density = 1;
+    assert_int_equal(nrf_bake_fit(&b2, &fo), NRF_OK);
+    assert_int_equal(nrf_baked_prepare(&b2), NRF_OK);
     double neural, vs, tr_neural, tr_vs;
     double testf = score(&bf, &g_test, &neural, &vs), test0 = score(&b0, &g_test, NULL, NULL),
-           test1 = score(&b1, &g_test, NULL, NULL);
+           test1 = score(&b1, &g_test, NULL, NULL), test2 = score(&b2, &g_test, NULL, NULL);
     double train0 = score(&b0, &g_train, &tr_neural, &tr_vs),
-           train1 = score(&b1, &g_train, NULL, NULL);
+           train1 = score(&b1, &g_train, NULL, NULL), train2 = score(&b2, &g_train, NULL, NULL);
     fprintf(stderr,
             "default head baked 128^3, test views: the field's colours %.2f dB (neural %.2f, "
-            "baked vs neural %.2f), the views' pixels %.2f, fitted %.2f; training views %.2f -> "
-            "%.2f dB (neural %.2f)\n",
-            testf, neural, vs, test0, test1, train0, train1, tr_neural);
+            "baked vs neural %.2f), the views' pixels %.2f, fitted %.2f (with the density "
+            "%.2f); training views %.2f -> %.2f dB (%.2f; neural %.2f)\n",
+            testf, neural, vs, test0, test1, test2, train0, train1, train2, tr_neural);
     assert_true(vs > 30.0);              /* measured 30.79 dB on 2026-12-24 */
     assert_true(train1 > train0 + 1.35); /* measured +1.50 dB on 2026-12-24 */
     assert_true(test1 > test0 + 0.95);   /* measured +1.05 dB on 2026-12-24 */
+    /* the density fitted too: measured +0.14 dB held out, +0.23 on the training views
+     * (2026-12-25) */
+    assert_true(test2 > test1 + 0.07);
+    assert_true(train2 > train1 + 0.15);
     assert_copies_agree(&b1);
+    assert_copies_agree(&b2);
     nrf_baked_free(&bf);
     nrf_baked_free(&b0);
     nrf_baked_free(&b1);
+    nrf_baked_free(&b2);
 }
 
 /* The points nrf_baked_read_points leaves out are the ones whose colours the bake cleared, and the
  * needed ones include every corner of every cell with density. */
 static void test_needed_points(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0, 0};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0, 0, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     uint32_t *cell;
@@ -257,7 +271,7 @@ static void test_teacher_views_cull(void **state) {
     (void)state;
     nrf_dataset few = g_train; /* four training views: the space between them is seen by few */
     few.n = 4;
-    nrf_bake_opts bo = {96, 1.0f, 0.01f, 0.1f, few.cams, few.n, &few, 0.05, {1, 1, 1}, 0, 0};
+    nrf_bake_opts bo = {96, 1.0f, 0.01f, 0.1f, few.cams, few.n, &few, 0.05, {1, 1, 1}, 0, 0, 0};
     nrf_baked a, b, all;
     assert_int_equal(nrf_bake(&g_m, &bo, &a), NRF_OK); /* culled by the six views alone */
     bo.fit_teacher = 1.0f;
@@ -319,6 +333,88 @@ static void test_smoothness_prior(void **state) {
     nrf_baked_free(&b1);
 }
 
+/* The fit's gradients against central differences of its loss: a ray's squared error as a
+ * function of the log density of the points it reads, and of their channels (every flat point
+ * its own parameter; a random view MLP). */
+static void test_ray_gradients(void **state) {
+    (void)state;
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, g_train.cams, g_train.n, NULL, 0, {1, 1, 1}, 0, 0, 0};
+    nrf_baked b;
+    assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
+    size_t np = (size_t)b.nb * NRF_BAKED_PTS;
+    uint32_t *map = malloc(sizeof(uint32_t) * np);
+    float *v = malloc(sizeof(float) * 7 * np), *sc = malloc(sizeof(float) * np);
+    float *g = calloc(7 * np, sizeof(float)), *gd = calloc(np, sizeof(float));
+    uint8_t *touched = calloc(np, 1);
+    assert_true(map && v && sc && g && gd && touched);
+    for (size_t f = 0; f < np; f++) {
+        map[f] = (uint32_t)f;
+        sc[f] = b.lut[b.atlas[f * NRF_BAKED_CH]];
+        for (int c = 0; c < 7; c++) v[7 * f + c] = b.atlas[f * NRF_BAKED_CH + 1 + c] / 255.0f;
+    }
+    nrf_view_mlp mlp;
+    nrf_rng rng;
+    nrf_rng_init(&rng, 5, 5);
+    float *mp = (float *)&mlp;
+    for (size_t e = 0; e < sizeof mlp / sizeof(float); e++)
+        mp[e] = 0.3f * (nrf_rng_f32(&rng) - 0.5f);
+    const nrf_camera *cam = &g_train.cams[0];
+    float o[3], d[3], gt[3] = {0.3f, 0.6f, 0.9f}, bg[3] = {1, 1, 1};
+    int checked = 0;
+    double worst_d = 0, worst_c = 0; /* the largest relative differences */
+    for (int y = cam->h / 4; y < 3 * cam->h / 4 && checked < 12; y += 3)
+        for (int x = cam->w / 4; x < 3 * cam->w / 4 && checked < 12; x += 3) {
+            nrf_camera_ray(cam, x + 0.5f, y + 0.5f, o, d);
+            memset(gd, 0, sizeof(float) * np);
+            memset(touched, 0, np);
+            float e0 = nrf_bake_ray_loss(&b, map, v, sc, &mlp, o, d, gt, bg, g, gd, touched);
+            size_t best = np;
+            for (size_t f = 0; f < np; f++)
+                if (touched[f] && sc[f] > 0 && (best == np || fabsf(gd[f]) > fabsf(gd[best])))
+                    best = f;
+            if (best == np || !(fabsf(gd[best]) > 1e-3f)) continue;
+            /* log density: sc e^(+-h) */
+            const float h = 1e-2f, s0 = sc[best];
+            sc[best] = s0 * expf(h);
+            float ep = nrf_bake_ray_loss(&b, map, v, sc, &mlp, o, d, gt, bg, g, gd, touched);
+            sc[best] = s0 * expf(-h);
+            float em = nrf_bake_ray_loss(&b, map, v, sc, &mlp, o, d, gt, bg, g, gd, touched);
+            sc[best] = s0;
+            /* the analytic gradient of the first call (gd now holds three calls' sums) */
+            memset(gd, 0, sizeof(float) * np);
+            nrf_bake_ray_loss(&b, map, v, sc, &mlp, o, d, gt, bg, g, gd, touched);
+            double fd = ((double)ep - em) / (2.0 * h);
+            assert_true(isfinite(e0));
+            worst_d = fmax(worst_d, fabs(fd - gd[best]) / fabs(gd[best]));
+            if (fabs(fd - gd[best]) > 0.03 * fabs(gd[best]) + 1e-5)
+                fail_msg("d error / d log density at point %zu: analytic %.6g, differences %.6g",
+                         best, gd[best], fd);
+            /* a channel of the same point: its diffuse red */
+            memset(g, 0, sizeof(float) * 7 * np);
+            nrf_bake_ray_loss(&b, map, v, sc, &mlp, o, d, gt, bg, g, gd, touched);
+            float ga = g[7 * best], v0 = v[7 * best], hv = 1e-3f;
+            v[7 * best] = v0 + hv;
+            ep = nrf_bake_ray_loss(&b, map, v, NULL, &mlp, o, d, gt, bg, g, gd, touched);
+            v[7 * best] = v0 - hv;
+            em = nrf_bake_ray_loss(&b, map, v, NULL, &mlp, o, d, gt, bg, g, gd, touched);
+            v[7 * best] = v0;
+            fd = ((double)ep - em) / (2.0 * hv);
+            if (fabs(ga) > 1e-3) worst_c = fmax(worst_c, fabs(fd - ga) / fabs(ga));
+            if (fabs(fd - ga) > 0.03 * fabs(ga) + 1e-4)
+                fail_msg("d error / d red at point %zu: analytic %.6g, differences %.6g", best, ga,
+                         fd);
+            checked++;
+        }
+    fprintf(stderr,
+            "ray gradients: %d rays checked against central differences, largest relative "
+            "difference %.2e (log density), %.2e (channel)\n",
+            checked, worst_d, worst_c);
+    /* measured 2026-12-25: 12 rays, largest relative differences 1.2e-3 and 3.8e-3 */
+    assert_true(checked >= 6);
+    free(map), free(v), free(sc), free(g), free(gd), free(touched);
+    nrf_baked_free(&b);
+}
+
 /* The fit's per-point Adam step and smoothness prior: the AVX-512 paths give the scalar paths'
  * bits (values clamped to [0, 1], gradients of both threads summed and zeroed) over random
  * points and steps. */
@@ -372,6 +468,7 @@ int main(void) {
         cmocka_unit_test(test_needed_points),    cmocka_unit_test(test_default_head_bakes),
         cmocka_unit_test(test_teacher_views),    cmocka_unit_test(test_teacher_views_cull),
         cmocka_unit_test(test_smoothness_prior), cmocka_unit_test(test_adam7_paths_agree),
+        cmocka_unit_test(test_ray_gradients),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

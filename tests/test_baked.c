@@ -94,7 +94,7 @@ static int teardown(void **state) {
  * neural renderer never samples there). */
 static void test_bake_matches_field_at_lattice_points(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     assert_true(b.nb > 0);
@@ -173,7 +173,7 @@ static void test_simd_matches_reference(void **state) {
     if (nrf_cpu_simd() < NRF_SIMD_AVX512)
         NRF_SKIP("the AVX-512 baked kernels were not tested: this CPU (or NRF_SIMD) stops at %s",
                  nrf_simd_name(nrf_cpu_simd()));
-    nrf_bake_opts bo = {32, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0};
+    nrf_bake_opts bo = {32, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     nrf_rng rng;
@@ -231,7 +231,7 @@ static void truth(int v, float *rgb) {
  * neural model it came from, and close to the ground truth. */
 static void test_baked_render_matches_neural(void **state) {
     (void)state;
-    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0};
+    nrf_bake_opts bo = {128, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     size_t bytes = (size_t)b.nb * NRF_BAKED_BLOCK_BYTES;
@@ -334,7 +334,7 @@ static void camera_rays(const nrf_camera *cam, float *o, float *d) {
  * blocks and leaves those views' renders nearly unchanged. */
 static void test_skipping_and_culling(void **state) {
     (void)state;
-    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0};
+    nrf_bake_opts bo = {64, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0, 0};
     nrf_baked b, c;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     bo.cull = 0.05f, bo.cams = g_test.cams, bo.ncams = g_test.n;
@@ -581,7 +581,7 @@ static void test_simd_march_matches_reference(void **state) {
 /* The asset of a 16^3 bake with its index changed by edit, saved to path and loaded: the
  * load's status. */
 static nrf_status save_edited(const char *path, void (*edit)(nrf_baked *b)) {
-    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0};
+    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     edit(&b);
@@ -622,7 +622,7 @@ static void test_broken_assets_refused(void **state) {
     assert_int_equal(save_edited(twice, name_twice), NRF_ERR_FORMAT);
     fprintf(stderr, "index naming a block twice: %s\n", nrf_last_error());
     assert_non_null(strstr(nrf_last_error(), "twice"));
-    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0};
+    nrf_bake_opts bo = {16, 1.0f, 0.01f, 0, NULL, 0, NULL, 0, {0}, 0, 0, 0};
     nrf_baked b;
     assert_int_equal(nrf_bake(&g_m, &bo, &b), NRF_OK);
     int first = -1;

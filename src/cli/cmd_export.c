@@ -474,6 +474,10 @@ static int export_baked(int argc, char **argv) {
          .help = "weight of the fit's smoothness prior: each point a ray touches is\n"
                  "also pulled towards its lattice neighbours (default 0.001 for\n"
                  "unbounded scenes, 0 for bounded ones)"},
+        {"--fit-density", NRF_OPT_INT, &bo.fit_density, 0, 1, "0|1",
+         .help = "1: the fit also fits the density of the points that hold some,\n"
+                 "sharpening what the lattice's interpolation blurs (default 1;\n"
+                 "0: the density stays as baked)"},
         {"--threads", NRF_OPT_INT, &threads, 1, 1024, .help = "OpenMP threads"},
     };
     nrf_cmd c = NRF_CMD(cmd, baked_usage, opts);

@@ -396,6 +396,7 @@ void nrf_bake_opts_default(nrf_bake_opts *o) {
     o->fit_bg[0] = o->fit_bg[1] = o->fit_bg[2] = 1;
     o->fit_teacher = -1; /* the scene's: see bake.h */
     o->fit_smooth = -1;
+    o->fit_density = 1;
 }
 
 nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) {
@@ -568,6 +569,7 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
         fo.tcams = tc, fo.ntcams = ntc, fo.trgb = trgb;
         fo.teacher_share = share;
         fo.smooth = o->fit_smooth >= 0 ? o->fit_smooth : contract ? 1e-3f : 0.0f;
+        fo.density = o->fit_density;
         if (s == NRF_OK) s = nrf_bake_fit(out, &fo);
         nrf_free(trgb);
     }

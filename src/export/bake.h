@@ -37,6 +37,10 @@ typedef struct {
      * unbounded scenes, whose held-out views the free colours of points few rays constrain
      * speckle, 0 for bounded ones) */
     float fit_smooth;
+    /* 1: the fit also fits the density of the points that hold some (nrf_bake_fit_opts.density:
+     * the lattice's trilinear density blurs the field's surfaces, and the colours alone cannot
+     * undo it); 0: the density stays as baked */
+    int fit_density;
 } nrf_bake_opts;
 
 /* The lattice's cells per side by default: 640 for a bounded scene, 400 for an unbounded one,

@@ -29,7 +29,9 @@ typedef nrf_bake_sample fit_sample;
 /* The samples of one ray, as the renderers' march (nrf_baked_march) visits them. */
 typedef struct {
     const nrf_baked *b;
-    const uint8_t *sig; /* the density code of every flat point, or NULL: the atlas's */
+    const uint8_t *sig;  /* the density code of every flat point, or NULL: the atlas's */
+    const uint32_t *map; /* with sc: a flat point's fitted point */
+    const float *sc;     /* the fitted points' densities (NULL: the codes') */
     fit_sample *smp;
     int n, max;
     float T;
@@ -50,12 +52,18 @@ static int fit_visit(void *ctx, float t, float dt, const float g[3]) {
         pt[j] = (uint32_t)(base + (size_t)(((j >> 2) * P + (j >> 1 & 1)) * P + (j & 1)));
         tw[j] = ((j & 1) ? f[0] : 1 - f[0]) * ((j >> 1 & 1) ? f[1] : 1 - f[1]) *
                 ((j >> 2) ? f[2] : 1 - f[2]);
-        s += tw[j] * b->lut[sig[(size_t)pt[j] * stride]];
+        if (r->sc) {
+            uint32_t id = r->map[pt[j]];
+            s += id == NRF_BAKED_EMPTY ? 0.0f : tw[j] * r->sc[id];
+        } else {
+            s += tw[j] * b->lut[sig[(size_t)pt[j] * stride]];
+        }
     }
     if (!(s > 0)) return 1;
     float alpha = 1.0f - expf(-s * dt);
     fit_sample *q = &r->smp[r->n++];
     q->w = r->T * alpha;
+    q->T = r->T, q->dt = dt, q->alpha = alpha;
     memcpy(q->pt, pt, sizeof pt);
     memcpy(q->tw, tw, sizeof tw);
     r->T *= 1.0f - alpha;
@@ -66,9 +74,9 @@ static int fit_visit(void *ctx, float t, float dt, const float g[3]) {
     return r->n < r->max;
 }
 
-static int fit_march(const nrf_baked *b, const uint8_t *sig, const float o[3], const float d[3],
-                     fit_sample *smp, int max, float *T_out) {
-    fit_ray r = {b, sig, smp, 0, max, 1.0f};
+static int fit_march(const nrf_baked *b, const uint8_t *sig, const uint32_t *map, const float *sc,
+                     const float o[3], const float d[3], fit_sample *smp, int max, float *T_out) {
+    fit_ray r = {b, sig, map, sc, smp, 0, max, 1.0f};
     if (max > 0) nrf_baked_march(b, o, d, 1, fit_visit, &r);
     *T_out = r.T;
     return r.n;
@@ -76,7 +84,7 @@ static int fit_march(const nrf_baked *b, const uint8_t *sig, const float o[3], c
 
 int nrf_bake_march(const nrf_baked *b, const float o[3], const float d[3], fit_sample *smp, int max,
                    float *T_out) {
-    return fit_march(b, NULL, o, d, smp, max, T_out);
+    return fit_march(b, NULL, NULL, NULL, o, d, smp, max, T_out);
 }
 
 /* ---- the fit ---- */
@@ -88,13 +96,15 @@ static inline float sigm(float x) {
 }
 
 /* One ray's loss and gradients: v [nc][7] the channels, map the compact id of every flat
- * point; adds to g [nc][7] and gm [NMLP]; returns the squared error summed over RGB. */
+ * point, sc [nc] the fitted densities (NULL: the codes', not fitted); adds to g [nc][7], gd
+ * [nc] (with sc: d loss / d log density) and gm [NMLP]; returns the squared error summed over
+ * RGB. */
 static float ray_grad(const nrf_baked *b, const uint8_t *sig, const float *v, const uint32_t *map,
-                      const nrf_view_mlp *mlp, const float o[3], const float d[3],
-                      const float gt[3], const float bg[3], fit_sample *smp, float *g,
+                      const float *sc, const nrf_view_mlp *mlp, const float o[3], const float d[3],
+                      const float gt[3], const float bg[3], fit_sample *smp, float *g, float *gd,
                       uint8_t *touched, nrf_view_mlp *gm, long *n_samples) {
     float T;
-    int n = fit_march(b, sig, o, d, smp, MAX_SAMPLES, &T);
+    int n = fit_march(b, sig, sc ? map : NULL, sc, o, d, smp, MAX_SAMPLES, &T);
     *n_samples += n;
     float A = 1.0f - T, acc[7] = {0};
     /* the corners' compact ids in place of their flat points, their values and gradients on
@@ -143,14 +153,15 @@ static float ray_grad(const nrf_baked *b, const uint8_t *sig, const float *v, co
         float h = h0[k] > 0 ? h0[k] : 0;
         for (int j = 0; j < HB; j++) h1[j] += h * mlp->w1[k][j];
     }
-    float dz[3], e = 0;
+    float dz[3], dpx[3], e = 0;
     for (int c = 0; c < 3; c++) {
         float r = mlp->b2[c];
         for (int k = 0; k < HB; k++) r += (h1[k] > 0 ? h1[k] : 0) * mlp->w2[k][c];
         rgb[c] = sigm(a[c] + r);
         float px = A * rgb[c] + (1.0f - A) * bg[c], diff = px - gt[c];
         e += diff * diff;
-        dz[c] = 2.0f * diff * A * rgb[c] * (1.0f - rgb[c]);
+        dpx[c] = 2.0f * diff;
+        dz[c] = dpx[c] * A * rgb[c] * (1.0f - rgb[c]);
     }
     /* the view MLP's backward */
     float dh1[HB], dh0[HB], dx[IN];
@@ -191,6 +202,45 @@ static float ray_grad(const nrf_baked *b, const uint8_t *sig, const float *v, co
             for (int c = 0; c < 7; c++) gg[c] += w * dacc[c];
             touched[id] = 1;
         }
+    if (sc) {
+        /* the pixel is A rgb(acc / A) + (1 - A) bg with acc = sum w_s c_s, A = sum w_s: dL/dw_s
+         * = dacc . c_s + dL/dA; w_s = T_s alpha_s, so dL/dsigma_s = dt_s (T_{s+1} G_s - sum over
+         * the later samples of w_k G_k), and each corner's log density gets its trilinear
+         * share times its density */
+        float dA = 0, tail = 0;
+        if (T > 0) { /* a ray stopped at the transmittance floor has A = 1 whatever its samples */
+            for (int c = 0; c < 3; c++) dA += dpx[c] * (rgb[c] - bg[c]);
+            for (int c = 0; c < 7; c++) dA -= dacc[c] * acc[c] * inv;
+        }
+        for (int s = n - 1; s >= 0; s--) {
+            float cs[7] = {0, 0, 0, 0, 0, 0, 0}, G = dA;
+            for (int j = 0; j < 8; j++) {
+                const float *vv = v + 7 * (size_t)smp[s].pt[j];
+                for (int c = 0; c < 7; c++) cs[c] += smp[s].tw[j] * vv[c];
+            }
+            for (int c = 0; c < 7; c++) G += dacc[c] * cs[c];
+            float ds = smp[s].dt * (smp[s].T * (1.0f - smp[s].alpha) * G - tail);
+            tail += smp[s].w * G;
+            for (int j = 0; j < 8; j++) {
+                uint32_t id = smp[s].pt[j];
+                gd[id] += ds * smp[s].tw[j] * sc[id];
+            }
+        }
+    }
+    return e;
+}
+
+float nrf_bake_ray_loss(const nrf_baked *b, const uint32_t *map, const float *v, const float *sc,
+                        const nrf_view_mlp *mlp, const float o[3], const float d[3],
+                        const float gt[3], const float bg[3], float *g, float *gd,
+                        uint8_t *touched) {
+    fit_sample *smp = malloc(sizeof(fit_sample) * MAX_SAMPLES);
+    if (!smp) return NAN;
+    nrf_view_mlp gm;
+    memset(&gm, 0, sizeof gm);
+    long ns = 0;
+    float e = ray_grad(b, NULL, v, map, sc, mlp, o, d, gt, bg, smp, g, gd, touched, &gm, &ns);
+    free(smp);
     return e;
 }
 
@@ -324,7 +374,23 @@ typedef struct {
     uint8_t *touched;
     const uint32_t *map;
     const uint32_t *flat; /* NULL without the prior */
+    /* the density's fit (sc NULL: none): log densities th, their moments d1 d2 and densities sc
+     * [nc] (a point without density: th -INFINITY, sc 0, left so), the threads' gradients gd
+     * (ncp apart), the log densities' range (the codes' with one code's room below) */
+    float *th, *d1, *d2, *sc, *gd;
+    float th_lo, th_hi;
 } fit_state;
+
+/* Adam on fitted point e's log density (the gradient the sum of the threads', zeroed). */
+static void adam_density(const fit_state *fs, size_t e, float lr, float bc1, float bc2) {
+    float gg = 0;
+    for (int t = 0; t < fs->nt; t++)
+        gg += fs->gd[fs->ncp * (size_t)t + e], fs->gd[fs->ncp * (size_t)t + e] = 0;
+    if (!(fs->sc[e] > 0)) return;
+    adam(&fs->th[e], &fs->d1[e], &fs->d2[e], gg, lr, bc1, bc2);
+    fs->th[e] = fs->th[e] < fs->th_lo ? fs->th_lo : fs->th[e] > fs->th_hi ? fs->th_hi : fs->th[e];
+    fs->sc[e] = expf(fs->th[e]);
+}
 
 enum { PASS_PRIOR, PASS_ADAM };
 
@@ -368,9 +434,10 @@ static void fit_pass(const fit_state *fs, int pass, float sm, float lr, float bc
             }
             for (int i = 0; i < cnt[cur]; i++) {
                 size_t e = ids[cur][i];
-                if (pass == PASS_ADAM)
+                if (pass == PASS_ADAM) {
                     nrf_bake_adam7(fs->simd, v, fs->m1, fs->m2, g, nv, nt, e, lr, bc1, bc2);
-                else
+                    if (fs->sc) adam_density(fs, e, lr, bc1, bc2);
+                } else
                     nrf_bake_prior7(fs->simd, v, fs->map, fs->flat[e], e, sm, g);
             }
             cur ^= 1, cnt[cur] = nx;
@@ -522,7 +589,32 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
     float *gm_f = (float *)gm;
     double t_grad = 0, t_adam = 0;
     const int simd = nrf_cpu_simd() >= NRF_SIMD_AVX512; /* the update's path */
-    const fit_state fs = {v, m1, m2, g, nv, ncp, npts, nt, simd, touched, map, flat};
+    /* the density's fit: each fitted point's log density from its code (the canonical copy's) */
+    float *th = NULL, *d1 = NULL, *d2 = NULL, *sc = NULL, *gd = NULL;
+    if (o->density) {
+        th = nrf_alloc(sizeof(float) * ncp), d1 = nrf_alloc(sizeof(float) * ncp);
+        d2 = nrf_alloc(sizeof(float) * ncp), sc = nrf_alloc(sizeof(float) * ncp);
+        gd = nrf_alloc(sizeof(float) * ncp * (size_t)nt);
+        if (!th || !d1 || !d2 || !sc || !gd) {
+            nrf_free(th), nrf_free(d1), nrf_free(d2), nrf_free(sc), nrf_free(gd);
+            nrf_free(v), nrf_free(m1), nrf_free(m2), nrf_free(g), nrf_free(smp), free(gm),
+                free(map), free(need), free(touched), free(first), free(tfirst), free(flat);
+            return nrf_fail(NRF_ERR_NOMEM, "out of memory fitting %u lattice points' density", nc);
+        }
+        memset(d1, 0, sizeof(float) * ncp), memset(d2, 0, sizeof(float) * ncp);
+        memset(gd, 0, sizeof(float) * ncp * (size_t)nt);
+        for (size_t e = 0; e < ncp; e++) th[e] = -INFINITY, sc[e] = 0;
+        for (size_t f = 0; f < npts; f++) {
+            uint32_t e = map[f];
+            if (e == NRF_BAKED_EMPTY || sc[e] > 0) continue;
+            float sg = b->lut[sig[f]];
+            if (sg > 0) sc[e] = sg, th[e] = logf(sg);
+        }
+    }
+    const float code_log = (b->log_hi - b->log_lo) / 254.0f;
+    const fit_state fs = {v,        m1,  m2,   g,  nv, ncp, npts, nt, simd,
+                          touched,  map, flat, th, d1, d2,  sc,   gd, b->log_lo - code_log,
+                          b->log_hi};
     while (nrf_now() - t0 < o->seconds && (o->steps <= 0 || step < o->steps)) {
         double err = 0, t_step = nrf_now();
         long ns = 0, nr = 0;
@@ -555,8 +647,9 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
                     nrf_dataset_pixel(ds, k, x, y, o->bg, gtc);
                     nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, oo, dd);
                 }
-                err += ray_grad(b, sig, v, map, &mlp, oo, dd, gtc, o->bg, smp + MAX_SAMPLES * tid,
-                                gt_, touched + ncp * tid, &gm[tid], &ns);
+                err +=
+                    ray_grad(b, sig, v, map, sc, &mlp, oo, dd, gtc, o->bg, smp + MAX_SAMPLES * tid,
+                             gt_, gd ? gd + ncp * tid : NULL, touched + ncp * tid, &gm[tid], &ns);
                 nr++;
             }
         }
@@ -594,12 +687,15 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
         uint8_t *e = b->atlas + f * NRF_BAKED_CH;
         const float *vv = v + 7 * (size_t)map[f];
         for (int c = 0; c < 7; c++) e[1 + c] = (uint8_t)(vv[c] * 255.0f + 0.5f);
+        if (sc && sc[map[f]] > 0) e[0] = nrf_baked_code(b, sc[map[f]]);
     }
+    const int fitted_density = sc != NULL;
+    nrf_free(th), nrf_free(d1), nrf_free(d2), nrf_free(sc), nrf_free(gd);
     b->mlp = mlp;
-    nrf_log("bake: fitted the colours of %u lattice points and the view MLP to the training views "
-            "in %d steps of %d rays (%.1fs: %.1fs rays, %.1fs updates; %.1f samples per ray): "
-            "training PSNR %.2f -> %.2f dB",
-            nc, step, B, nrf_now() - t0, t_grad, t_adam,
+    nrf_log("bake: fitted the colours%s of %u lattice points and the view MLP to the training "
+            "views in %d steps of %d rays (%.1fs: %.1fs rays, %.1fs updates; %.1f samples per "
+            "ray): training PSNR %.2f -> %.2f dB",
+            fitted_density ? " and density" : "", nc, step, B, nrf_now() - t0, t_grad, t_adam,
             rays_done ? (double)samples / (double)rays_done : 0.0,
             err0 > 0 ? -10 * log10(err0) : 0.0, err_last > 0 ? -10 * log10(err_last) : 0.0);
     nrf_free(v), nrf_free(m1), nrf_free(m2), nrf_free(g), nrf_free(smp), free(gm), free(map),

@@ -1,6 +1,7 @@
 /* The parts of the bake that work on the lattice's points (export/bake.c): which points a
  * lookup reads, the copies of a point in neighbouring blocks, and fitting the colour channels
- * and the view MLP to the training views (SNeRG's fine-tuning, with the density fixed). */
+ * and the view MLP to the training views (SNeRG's fine-tuning; with the density too by
+ * default). */
 #ifndef NRF_EXPORT_BAKE_FIT_H
 #define NRF_EXPORT_BAKE_FIT_H
 
@@ -12,7 +13,9 @@
 #define NRF_BAKE_MAX_SAMPLES 1024
 
 typedef struct {
-    float w;        /* T alpha */
+    float w;     /* T alpha */
+    float T, dt; /* the transmittance before the sample, and its step */
+    float alpha;
     uint32_t pt[8]; /* the flat atlas points of the cell's corners (block * 729 + point) */
     float tw[8];    /* their trilinear weights */
 } nrf_bake_sample;
@@ -47,13 +50,28 @@ typedef struct {
      * its gradient (on every second step, twice that; 0: none), so points few rays constrain
      * follow their neighbours rather than the noise of those rays */
     float smooth;
+    /* 1: the density of every fitted point with density is fitted too (its logarithm, the
+     * same Adam and rate), so that surfaces the lattice's trilinear density blurs sharpen
+     * again; points without density stay empty */
+    int density;
 } nrf_bake_fit_opts;
 
-/* Fits the colour channels (diffuse, features) of every needed point and the view MLP to the
- * training pixels through the renderers' march and deferred shading (Adam, lazily on the
- * points a step touched; the density stays as baked), then writes them back quantised, every
- * copy of a point alike. Logs the training PSNR before and after. */
+/* Fits the colour channels (diffuse, features) of every needed point and the view MLP (and
+ * with o->density the density of the points that hold some) to the training pixels through
+ * the renderers' march and deferred shading (Adam, lazily on the points a step touched), then
+ * writes them back quantised, every copy of a point alike; the caller rebuilds the blocks'
+ * masks (nrf_baked_prepare). Logs the training PSNR before and after. */
 nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o);
+
+/* One ray's squared error (summed over RGB) through the fit's march and deferred shading, the
+ * fitted points' channels v [][7] and densities sc [] (NULL: the atlas's codes) found through
+ * map (flat atlas point -> fitted point); adds d error / d channel to g [][7], with sc d error /
+ * d log density to gd [], and sets touched [] of the points it read. The fit's own step, for
+ * the tests. */
+float nrf_bake_ray_loss(const nrf_baked *b, const uint32_t *map, const float *v, const float *sc,
+                        const nrf_view_mlp *mlp, const float o[3], const float d[3],
+                        const float gt[3], const float bg[3], float *g, float *gd,
+                        uint8_t *touched);
 
 /* The fit's Adam step on the 7 channels of lattice point e: values v, moments m1 m2 [][7], the
  * gradient the sum of nt threads' g (nv floats apart; zeroed), the value clamped to [0, 1];
