@@ -30,7 +30,7 @@ typedef nrf_bake_sample fit_sample;
 typedef struct {
     const nrf_baked *b;
     const uint8_t *sig;  /* the density code of every flat point, or NULL: the atlas's */
-    const uint32_t *map; /* with sc: a flat point's fitted point */
+    const uint32_t *map; /* with sc: a flat point's fitted point (the samples hold those) */
     const float *sc;     /* the fitted points' densities (NULL: the codes') */
     fit_sample *smp;
     int n, max;
@@ -52,9 +52,10 @@ static int fit_visit(void *ctx, float t, float dt, const float g[3]) {
         pt[j] = (uint32_t)(base + (size_t)(((j >> 2) * P + (j >> 1 & 1)) * P + (j & 1)));
         tw[j] = ((j & 1) ? f[0] : 1 - f[0]) * ((j >> 1 & 1) ? f[1] : 1 - f[1]) *
                 ((j >> 2) ? f[2] : 1 - f[2]);
-        if (r->sc) {
+        if (r->sc) { /* the fitted point in place of the flat one: ray_grad needs no map */
             uint32_t id = r->map[pt[j]];
             s += id == NRF_BAKED_EMPTY ? 0.0f : tw[j] * r->sc[id];
+            pt[j] = id;
         } else {
             s += tw[j] * b->lut[sig[(size_t)pt[j] * stride]];
         }
@@ -109,11 +110,12 @@ static float ray_grad(const nrf_baked *b, const uint8_t *sig, const float *v, co
     float A = 1.0f - T, acc[7] = {0};
     /* the corners' compact ids in place of their flat points, their values and gradients on
      * their way from memory before the first is read (the pairs along x are neighbours) */
-    for (int s = 0; s < n; s++)
-        for (int j = 0; j < 8; j += 2) __builtin_prefetch(map + smp[s].pt[j]);
+    if (!sc)
+        for (int s = 0; s < n; s++)
+            for (int j = 0; j < 8; j += 2) __builtin_prefetch(map + smp[s].pt[j]);
     for (int s = 0; s < n; s++)
         for (int j = 0; j < 8; j++) {
-            uint32_t id = map[smp[s].pt[j]];
+            uint32_t id = sc ? smp[s].pt[j] : map[smp[s].pt[j]]; /* (the march's own, with sc) */
             smp[s].pt[j] = id;
             if (!(j & 1)) { /* the pair's 14 floats (an address, not an access: may pass the end) */
                 uintptr_t pv = (uintptr_t)(v + 7 * (size_t)id),
