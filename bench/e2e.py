@@ -21,9 +21,9 @@ Cases (the BENCHMARKS.md rows name them):
                               0.06 (bench/perturb_poses.py, test poses exact), nerfc train
                               --optimize-cameras --time 300, eval on all 200 test views, and the
                               pose error left (bench/pose_error.py on export cameras)
-  baked                       issue 26's bake bar: fox120, cup and lego300 (their models from
-                              this work folder's runs of those cases, trained first where
-                              missing), each baked with `nerfc export baked` (defaults) and
+  baked                       issue 26's bake bar: fox120, cup, horns (NDC) and lego300 (their
+                              models from this work folder's runs of those cases, trained first
+                              where missing), each baked with `nerfc export baked` (defaults) and
                               scored with `eval --baked` against its neural model: held-out PSNR
                               of both, the difference, the asset's size, the baked render time
   vanilla                     the 2020 field at --downscale 4 for 1000 steps, eval at --downscale 4
@@ -275,6 +275,7 @@ class Bench:
 
     def baked(self):
         for case, name, down, secs in (("fox120", "fox", "2", "120"), ("cup", "cup", "4", "300"),
+                                       ("horns", "horns", "8", "300"),
                                        ("lego300", "lego_400", None, "300")):
             data = self.data(name)
             model = os.path.join(self.opt["work"], case, "run", "model.nrf")

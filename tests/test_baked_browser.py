@@ -3,7 +3,8 @@
 `nerfc render --baked` and `nerfc eval --baked` of it, and its page (DIR/index.html: WebGL2)
 served over HTTP and opened in headless Chromium (SwiftShader), whose frame of a camera must
 match `nerfc render --baked --camera-path` of the same camera (PSNR >= 35 dB), for a bounded
-scene (Blender) and for an unbounded one (a real capture: the lattice in contracted space).
+scene (Blender), for an unbounded one (a real capture: the lattice in contracted space) and
+for a forward-facing one (LLFF, trained with NDC rays: the lattice over the NDC box).
 The browser part is skipped (exit 77) without chromium, chromedriver or python3-selenium.
 Usage: test_baked_browser.py PATH_TO_NERFC"""
 import base64
@@ -157,6 +158,19 @@ def main():
         make_capture(cap)
         # (80 steps leave its field below the bake's density floor: 0 blocks; 200 steps: 256)
         _, cfolder = bake(tmp, cap, "capture", True, 200)
+        # a forward-facing capture, trained with NDC rays: the lattice over its NDC box
+        llff = os.path.join(tmp, "llff")
+        U.make_llff(llff)
+        # (200 steps leave this tiny field faint and fuzzy, under its bake's density floor:
+        # neural 14.23 dB, baked 12.11; 600 steps: 14.85 and 14.43)
+        nmodel, nfolder = bake(tmp, llff, "ndc", False, 600)
+        with open(os.path.join(nfolder, "baked.nrf"), "rb") as f:
+            assert b'"ndc":1' in f.read(65536)
+        ev = json.loads(run("eval", "--baked", nfolder, "--data", llff, "--json").stdout)
+        neural = json.loads(run("eval", "--model", nmodel, "--data", llff, "--json").stdout)
+        print("NDC eval: baked %.2f dB, neural %.2f dB" % (ev["psnr"], neural["psnr"]))
+        # (2026-12-25: baked 14.43 dB, neural 14.85 dB)
+        assert ev["psnr"] > neural["psnr"] - 1.0, (ev, neural)
         try:
             import selenium  # noqa: F401
         except ImportError:
@@ -171,6 +185,10 @@ def main():
         p = compare(tmp, folder, U.orbit_pose((0, 0, 0), (0, 0, 1), 4.0, 0.5, 0.7), "bounded")
         assert p >= 35.0, p  # 2026-12-18: inf (every value the same)
         p = compare(tmp, cfolder, U.orbit_pose((0, 0, 0), (0, 0, 1), 2.7, 0.5, 0.7), "contracted")
+        assert p >= 35.0, p
+        # the NDC scene from the reference camera's place (the model frame: LLFF's recentred
+        # poses look down -z), a little to the side
+        p = compare(tmp, nfolder, [1, 0, 0, 0.05, 0, 1, 0, 0.02, 0, 0, 1, 0], "ndc")
         assert p >= 35.0, p
     print("passed")
     return 0

@@ -27,8 +27,9 @@
   model's own one when the camera stops, but baked frames in depth mode; a renderer value that
   is neither gpu nor server closes the connection;
 - view --model M bakes in the background: the hello says baking (or ready), a message says
-  ready, then GET /baked.nrf serves it and moving cameras get baked frames; a model that does
-  not bake (NDC) leaves one log line, a failed state with its reason, and neural frames;
+  ready, then GET /baked.nrf serves it and moving cameras get baked frames; a forward-facing
+  (NDC) model bakes too; a bake that fails (no TMPDIR for the copy) leaves one log line, a
+  failed state with its reason, and neural frames;
   view --baked DIR alone draws every frame, moving and still, from the asset;
 - nerfc view's --baked errors: a file that is no baked asset, a missing one, --no-bake beside
   it, a baked --model beside it, a --bake-res that is no multiple of 8: one line each.
@@ -600,7 +601,9 @@ def baked_state(ws, timeout):
 
 
 def background_bake(model, ndc_model):
-    """view --model M bakes it in the background; a model that does not bake stays neural."""
+    """view --model M bakes it in the background (a forward-facing NDC model too); where the
+    bake fails (here: TMPDIR, where the copy is written, does not exist) the frames stay
+    neural."""
     port = U.free_port()
     p, url = U.start([NERFC, "view", "--model", model, "--port", str(port), "--threads", "2",
                       "--bake-res", "64", "--bake-fit", "0", "--max-res", "64"])
@@ -629,13 +632,30 @@ def background_bake(model, ndc_model):
 
     port = U.free_port()
     p, url = U.start([NERFC, "view", "--model", ndc_model, "--port", str(port), "--threads", "2",
-                      "--bake-res", "64", "--max-res", "64"])
+                      "--bake-res", "64", "--bake-fit", "0", "--max-res", "64"])
+    try:
+        ws = U.WS(port, token=U.page_token(port), timeout=300)
+        first, b = baked_state(ws, 300)
+        report(b.get("state") == "ready" and b.get("res") == 64,
+               "a forward-facing (NDC) model bakes in the background too", "%r, then %r" % (first, b))
+        ws.close()
+    except (EOFError, TimeoutError, OSError) as e:
+        report(False, "the background bake of an NDC model", str(e))
+    finally:
+        U.stop(p)
+
+    # a bake that fails: the copy is written to TMPDIR and read back, and there is none
+    port = U.free_port()
+    nowhere = os.path.join(os.path.dirname(ndc_model), "no_such_tmpdir")
+    p, url = U.start([NERFC, "view", "--model", ndc_model, "--port", str(port), "--threads", "2",
+                      "--bake-res", "64", "--bake-fit", "0", "--max-res", "64"],
+                     env=dict(U.PASSIVE, TMPDIR=nowhere))
     try:
         token = U.page_token(port)
         ws = U.WS(port, token=token, timeout=300)
         first, b = baked_state(ws, 300)
-        report(b.get("state") == "failed" and "NDC" in b.get("reason", ""),
-               "a model that does not bake: the page hears why", "%r, then %r" % (first, b))
+        report(b.get("state") == "failed" and "no_such_tmpdir" in b.get("reason", ""),
+               "a bake that fails: the page hears why", "%r, then %r" % (first, b))
         st = U.status_of(U.get(port, "/baked.nrf?token=" + token))
         report(st == 404, "and GET /baked.nrf is 404", "status %r" % st)
         ws.send_json(dict(CAM, moving=True))
@@ -643,12 +663,12 @@ def background_bake(model, ndc_model):
         report(hs[0]["source"] == "neural", "and its frames stay the model's own", "%r" % hs[0])
         ws.close()
     except (EOFError, TimeoutError, OSError) as e:
-        report(False, "a model that does not bake", str(e))
+        report(False, "a bake that fails", str(e))
     finally:
         rc = U.stop(p)
         err = p.stderr.read()
     lines = [ln for ln in err.splitlines() if "baked copy" in ln]
-    report(rc == 0 and len(lines) == 1 and "NDC" in lines[0],
+    report(rc == 0 and len(lines) == 1 and "no_such_tmpdir" in lines[0],
            "one log line says why there is no baked copy", "rc %r: %r" % (rc, lines))
 
 

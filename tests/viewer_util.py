@@ -148,10 +148,11 @@ def free_port():
     return p
 
 
-def start(args, prefix="http://", timeout=60):
-    """Starts nerfc with args; returns (process, url) once it printed its address."""
+def start(args, prefix="http://", timeout=60, env=None):
+    """Starts nerfc with args (environment env, else PASSIVE); returns (process, url) once it
+    printed its address."""
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env=PASSIVE)
+                         env=env or PASSIVE)
     t0 = time.time()
     while time.time() - t0 < timeout:
         line = p.stdout.readline()

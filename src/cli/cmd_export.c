@@ -44,7 +44,7 @@ static const char *baked_usage =
     "nerfc render --baked DIR and nerfc eval --baked DIR render it on the CPU;\n"
     "DIR/index.html renders it in a browser (WebGL2) when the folder is served over HTTP,\n"
     "e.g. python3 -m http.server -d DIR (docs/baked.md). A forward-facing model trained with\n"
-    "NDC rays (LLFF's default) does not bake: train it with --no-ndc.\n"
+    "NDC rays (LLFF's default) bakes a lattice over its NDC box.\n"
     "\n";
 
 static const char *cameras_usage =

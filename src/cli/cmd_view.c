@@ -27,7 +27,7 @@ static const char *view_usage =
     "stops, the model's own (neural) frame replaces it. The page says which it shows: neural,\n"
     "baked (GPU) or baked (server). The copy is baked in the background as nerfc export baked\n"
     "would (the training views cull and fit it when their folder is readable); until it is\n"
-    "ready, or for a model that does not bake (one line says why), moving frames are neural\n"
+    "ready, or where the bake fails (one line says why), moving frames are neural\n"
     "at the resolution the machine allows. --baked DIR uses an export baked folder instead;\n"
     "alone, every frame comes from it.\n"
     "\n";

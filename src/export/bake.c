@@ -55,14 +55,23 @@ static int occ_sampled(const nrf_occgrid *g, const float x[3], float tol) {
 /* Visibility culling: every pixel ray of the cameras (o->cams, then the n cameras tc) marched
  * through the lattice; the blocks that give no ray a share of at least o->cull of its colour
  * (the sum of the weights of its samples in the block) are dropped (the atlas compacted in
- * order, the index renumbered). */
+ * order, the index renumbered). In NDC the training cameras' images are taken CULL_MARGIN_NDC
+ * of their size wider on each side: the field's density there is the neural renderer's to show
+ * (nothing limits its occupancy to the views in NDC), and a held-out camera beside the
+ * training ones looks there at its image's edge (horns: without the margin its view 0 showed
+ * the background in a strip along its right and bottom edges, 25.37 dB against the neural
+ * model's 27.31). */
+#define CULL_MARGIN_NDC 0.1f
 static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o, const nrf_camera *tc, int ntc) {
     NRF_TRY(nrf_baked_prepare(b));
     size_t maxpix = 0;
     int nall = o->ncams + (tc ? ntc : 0);
     for (int k = 0; k < nall; k++) {
         const nrf_camera *c = k < o->ncams ? &o->cams[k] : &tc[k - o->ncams];
-        if ((size_t)c->w * c->h > maxpix) maxpix = (size_t)c->w * c->h;
+        int ex = b->ndc && k < o->ncams ? (int)ceilf(CULL_MARGIN_NDC * (float)c->w) : 0,
+            ey = b->ndc && k < o->ncams ? (int)ceilf(CULL_MARGIN_NDC * (float)c->h) : 0;
+        size_t np = (size_t)(c->w + 2 * ex) * (size_t)(c->h + 2 * ey);
+        if (np > maxpix) maxpix = np;
     }
     float *wmax = calloc((size_t)(b->nb > 0 ? b->nb : 1), sizeof(float));
     float *ro = nrf_alloc(sizeof(float) * 3 * (maxpix ? maxpix : 1)),
@@ -70,14 +79,18 @@ static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o, const nrf_ca
     nrf_status s = wmax && ro && rd ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory culling");
     for (int k = 0; s == NRF_OK && k < nall; k++) {
         const nrf_camera *c = k < o->ncams ? &o->cams[k] : &tc[k - o->ncams];
-        int w = c->w;
+        int ex = b->ndc && k < o->ncams ? (int)ceilf(CULL_MARGIN_NDC * (float)c->w) : 0,
+            ey = b->ndc && k < o->ncams ? (int)ceilf(CULL_MARGIN_NDC * (float)c->h) : 0;
+        int w = c->w + 2 * ex, h = c->h + 2 * ey;
 #pragma omp parallel for schedule(static)
-        for (int y = 0; y < c->h; y++)
+        for (int y = 0; y < h; y++)
             for (int x = 0; x < w; x++) {
                 size_t i = (size_t)y * w + x;
-                nrf_camera_ray(c, (float)x + 0.5f, (float)y + 0.5f, ro + 3 * i, rd + 3 * i);
+                nrf_camera_ray(c, (float)(x - ex) + 0.5f, (float)(y - ey) + 0.5f, ro + 3 * i,
+                               rd + 3 * i);
+                nrf_baked_ray_in(b, ro + 3 * i, rd + 3 * i);
             }
-        s = nrf_baked_visibility(b, w * c->h, ro, rd, wmax);
+        s = nrf_baked_visibility(b, w * h, ro, rd, wmax);
     }
     nrf_free(ro);
     nrf_free(rd);
@@ -168,6 +181,7 @@ static nrf_status colors_from_views(nrf_baked *b, const nrf_model *m, const nrf_
                         continue;
                     if (ds) nrf_dataset_pixel(ds, k, px, py, bg, rgb);
                     nrf_camera_ray(c, (float)px + 0.5f, (float)py + 0.5f, o, d);
+                    nrf_baked_ray_in(b, o, d);
                     splat_ray(b, o, d, ds ? rgb : NULL, smp, acc);
                 }
             free(smp);
@@ -403,16 +417,17 @@ nrf_status nrf_bake(const nrf_model *m, const nrf_bake_opts *o, nrf_baked *out) 
     const float *P;
     nrf_field *f = nrf_model_geometry_field(m, &P);
     int head = f->diffuse_feat != 0; /* the bake-friendly head; else colours from the views */
-    if (m->cfg.ndc)
-        return nrf_fail(
-            NRF_ERR_ARG,
-            "baking a forward-facing (NDC) model is not supported (train it with --no-ndc)");
     int contract = m->cfg.contract != 0, R = o->res > 0 ? o->res : nrf_bake_default_res(contract);
     memset(out, 0, sizeof *out);
     out->contract = contract;
     memcpy(out->aabb, m->aabb, sizeof out->aabb);
     out->near = m->near;
     out->far = m->far;
+    /* NDC (forward-facing): the field's box is the NDC one and rays are straight in it, so the
+     * lattice is a bounded one over it; cameras' rays go in through nrf_ndc_ray */
+    out->ndc = m->cfg.ndc != 0 && !contract;
+    out->ndc_whf[0] = (float)m->cfg.ndc_w, out->ndc_whf[1] = (float)m->cfg.ndc_h;
+    out->ndc_whf[2] = (float)m->cfg.ndc_f;
     out->step = o->step > 0 ? o->step : 1.0f;
     float dt = out->step * cell_world(m, R, contract);
     float min_alpha = o->min_alpha > 0 ? o->min_alpha : 0.01f;

@@ -649,6 +649,7 @@ nrf_status nrf_bake_fit(nrf_baked *b, const nrf_bake_fit_opts *o) {
                     nrf_dataset_pixel(ds, k, x, y, o->bg, gtc);
                     nrf_camera_ray(&ds->cams[k], (float)x + 0.5f, (float)y + 0.5f, oo, dd);
                 }
+                nrf_baked_ray_in(b, oo, dd);
                 err +=
                     ray_grad(b, sig, v, map, sc, &mlp, oo, dd, gtc, o->bg, smp + MAX_SAMPLES * tid,
                              gt_, gd ? gd + ncp * tid : NULL, touched + ncp * tid, &gm[tid], &ns);

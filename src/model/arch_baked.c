@@ -89,9 +89,14 @@ static nrf_status bk_check_config(const nrf_config *c, int training) {
     if (training)
         return nrf_fail(NRF_ERR_ARG, "a baked model is not trainable (nerfc export baked makes "
                                      "one from a model trained with --bakeable)");
-    if (c->appearance || c->optimize_cameras || c->ndc)
-        return nrf_fail(NRF_ERR_FORMAT, "a baked model has no appearance codes, camera "
-                                        "corrections or NDC");
+    if (c->appearance || c->optimize_cameras)
+        return nrf_fail(NRF_ERR_FORMAT, "a baked model has no appearance codes or camera "
+                                        "corrections");
+    if (c->ndc && c->contract)
+        return nrf_fail(NRF_ERR_FORMAT, "a baked model is in NDC or contracted space, not both");
+    if (c->ndc && !(c->ndc_w >= 1 && c->ndc_h >= 1 && c->ndc_f > 0 && c->ndc_w <= 1e6 &&
+                    c->ndc_h <= 1e6 && c->ndc_f <= 1e9))
+        return nrf_fail(NRF_ERR_FORMAT, "a baked NDC model without its image size and focal");
     return NRF_OK;
 }
 
@@ -291,6 +296,10 @@ static nrf_status bk_create(nrf_model *m, const nrf_model_geom *g) {
     v->b.far = g->far;
     memcpy(v->b.aabb, g->aabb, sizeof v->b.aabb);
     v->b.contract = m->cfg.contract != 0;
+    /* NDC: nrf_model_render takes the cameras' rays into NDC before the lattice sees them */
+    v->b.ndc = m->cfg.ndc != 0;
+    v->b.ndc_whf[0] = (float)m->cfg.ndc_w, v->b.ndc_whf[1] = (float)m->cfg.ndc_h;
+    v->b.ndc_whf[2] = (float)m->cfg.ndc_f;
     v->b.step = 1;
     m->n_params = MLP_FLOATS;
     m->rays_next = 1;

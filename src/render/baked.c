@@ -24,6 +24,11 @@
 #define T512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq,fma")))
 #define RAYS_PER_TASK 512
 
+void nrf_baked_ray_in(const nrf_baked *b, float o[3], float d[3]) {
+    float tf;
+    if (b->ndc) nrf_ndc_ray(b->ndc_whf[0], b->ndc_whf[1], b->ndc_whf[2], 1.0f, o, d, &tf);
+}
+
 void nrf_baked_free(nrf_baked *b) {
     nrf_free(b->index);
     nrf_free(b->atlas);

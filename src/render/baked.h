@@ -34,6 +34,11 @@ typedef struct {
     float log_lo, log_hi; /* density code q in 1..255: sigma = exp(lo + (q - 1) (hi - lo) / 254) */
     float step;           /* march step in cells (bounded; the first step of contracted) */
     float near, far;
+    /* 1: the field's space is NDC (forward-facing captures, scene/space.h): the lattice is a
+     * bounded one over the NDC box, and a camera's rays go into it through nrf_ndc_ray with
+     * these image width, height and focal (the model's ndc_w, ndc_h, ndc_f) */
+    int ndc;
+    float ndc_whf[3];
     uint32_t *index; /* [(res/8)^3] block of each cell block (x fastest), or NRF_BAKED_EMPTY */
     uint8_t *atlas;  /* [nb][9][9][9][8] (x fastest) */
     nrf_view_mlp mlp;
@@ -76,6 +81,10 @@ static inline size_t nrf_baked_cell_point(const nrf_baked *b, const float g[3], 
     return (size_t)blk * NRF_BAKED_PTS +
            (size_t)(((c[2] & 7) * NRF_BAKED_BP + (c[1] & 7)) * NRF_BAKED_BP + (c[0] & 7));
 }
+
+/* A camera's ray o, d (the model's frame, d unit) into the lattice's space: through NDC where
+ * the lattice is in NDC (d stays unit), else as it is. */
+void nrf_baked_ray_in(const nrf_baked *b, float o[3], float d[3]);
 
 void nrf_baked_free(nrf_baked *b);
 /* Allocates index and atlas for res and nb (limits checked first); sets the lut from the

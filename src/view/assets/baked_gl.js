@@ -104,7 +104,7 @@
     return at;
   }
 
-  /* parse, inflate, unpack: {meta, tensors, cfg, res, nb, contract, index, atlas, mlp} */
+  /* parse, inflate, unpack: {meta, tensors, cfg, res, nb, contract, ndc, index, atlas, mlp} */
   async function load(arrayBuffer) {
     const { meta: m, tensors: t } = parseNrf(arrayBuffer);
     const need = (name) => {
@@ -125,7 +125,10 @@
       throw new Error("baked asset version " + m["bake.version"] + " (this page reads 1 and 2)");
     }
     const cfg = JSON.parse(m["config.json"] || "{}");
-    return { meta: m, tensors: t, cfg, res, nb, contract: cfg.contract ? 1 : 0, index, atlas,
+    const ndc = cfg.ndc && !cfg.contract ? 1 : 0;
+    if (ndc && !(cfg.ndc_w >= 1 && cfg.ndc_h >= 1 && cfg.ndc_f > 0))
+      throw new Error("an NDC asset without its image size and focal");
+    return { meta: m, tensors: t, cfg, res, nb, contract: cfg.contract ? 1 : 0, ndc, index, atlas,
              mlp: need("bake.mlp").data };
   }
 
@@ -135,7 +138,7 @@ void main() {
   gl_Position = vec4(p, 0.0, 1.0);
 }`;
 
-  function fragmentShader(contract) {
+  function fragmentShader(contract, ndc) {
     return `#version 300 es
 precision highp float;
 precision highp int;
@@ -148,6 +151,7 @@ uniform vec3 uMin, uMax, uOccLo, uOccHi;
 uniform float uNear, uFar, uStep, uLogLo, uLogHi;
 uniform mat3 uRot; uniform vec3 uEye; uniform vec4 uIntr; /* fx fy cx cy */
 uniform vec2 uSize; uniform vec3 uBg;
+uniform vec3 uNdc; /* NDC assets: the image width, height and focal of nrf_ndc_ray */
 uniform vec4 W[181];
 out vec4 outColor;
 const float T_FLOOR = 1e-2; /* NRF_BAKED_T_FLOOR (render/baked.h): a ray stops below it, its opacity then 1 */
@@ -438,12 +442,25 @@ vec3 shade(vec3 dif, vec4 ft, vec3 dir) {
   for (int k = 0; k < 16; k++) r += relu(h1[k >> 2][k & 3]) * W[156 + k].xyz;
   return 1.0 / (1.0 + exp(-(a + r)));
 }
+/* nrf_ndc_ray (scene/space.h) with the near plane at 1: the ray from the near plane on, in
+ * NDC, its direction unit */
+void toNdc(inout vec3 o, inout vec3 d) {
+  float dz = min(d.z, -1e-6);
+  float t = -(1.0 + o.z) / dz;
+  vec3 p = vec3(o.x + t * d.x, o.y + t * d.y, o.z + t * dz);
+  float ax = -2.0 * uNdc.z / uNdc.x, ay = -2.0 * uNdc.z / uNdc.y;
+  vec3 o2 = vec3(ax * p.x / p.z, ay * p.y / p.z, 1.0 + 2.0 / p.z);
+  vec3 d2 = vec3(ax * (d.x / dz - p.x / p.z), ay * (d.y / dz - p.y / p.z), -2.0 / p.z);
+  o = o2;
+  d = d2 / sqrt(dot(d2, d2));
+}
 void main() {
   vec2 px = vec2(gl_FragCoord.x, uSize.y - gl_FragCoord.y); /* image rows from the top */
   vec3 dc = vec3((px.x - uIntr.z) / uIntr.x, -(px.y - uIntr.w) / uIntr.y, -1.0);
-  vec3 d = normalize(uRot * dc);
+  vec3 d = normalize(uRot * dc), o = uEye;
+  ${ndc ? "toNdc(o, d);" : ""}
   float T; vec4 a0, a1;
-  ${contract ? "marchContracted" : "marchBounded"}(uEye, d, T, a0, a1);
+  ${contract ? "marchContracted" : "marchBounded"}(o, d, T, a0, a1);
   float op = 1.0 - T;
   vec3 col = uBg;
   if (op >= 1e-4) {
@@ -562,7 +579,7 @@ void main() {
     gl.texImage2D(gl.TEXTURE_2D, 0, gl.RG32UI, occW, occH, 0, gl.RG_INTEGER, gl.UNSIGNED_INT, occData);
     const prog = gl.createProgram();
     gl.attachShader(prog, compile(gl, gl.VERTEX_SHADER, VS));
-    gl.attachShader(prog, compile(gl, gl.FRAGMENT_SHADER, fragmentShader(asset.contract)));
+    gl.attachShader(prog, compile(gl, gl.FRAGMENT_SHADER, fragmentShader(asset.contract, asset.ndc)));
     gl.linkProgram(prog);
     if (!gl.getProgramParameter(prog, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(prog));
     gl.useProgram(prog);
@@ -575,6 +592,7 @@ void main() {
     gl.uniform3f(U("uMin"), box[0], box[1], box[2]); gl.uniform3f(U("uMax"), box[3], box[4], box[5]);
     gl.uniform1f(U("uNear"), m["scene.near"]); gl.uniform1f(U("uFar"), m["scene.far"]);
     gl.uniform1f(U("uStep"), m["bake.step"]);
+    if (asset.ndc) gl.uniform3f(U("uNdc"), asset.cfg.ndc_w, asset.cfg.ndc_h, asset.cfg.ndc_f);
     gl.uniform1f(U("uLogLo"), m["bake.log_range"][0]); gl.uniform1f(U("uLogHi"), m["bake.log_range"][1]);
     /* the view MLP (nrf_view_mlp: w0 [23][16], b0, w1 [16][16], b1, w2 [16][3], b2) as vec4s */
     const mlp = asset.mlp, Wv = new Float32Array(181 * 4);
