@@ -256,6 +256,8 @@ static nrf_status colors_from_views(nrf_baked *b, const nrf_model *m, const nrf_
             float l = sqrtf(sm[0] * sm[0] + sm[1] * sm[1] + sm[2] * sm[2]);
             if (sm[3] > 0 && l > 1e-6f * sm[3]) {
                 for (int k = 0; k < 3; k++) dd[k] = sm[k] / l;
+            } else if (b->ndc) { /* the reference camera's rays: +z in NDC (nrf_ndc_ray) */
+                dd[0] = dd[1] = 0, dd[2] = 1;
             } else { /* from the nearest training camera */
                 float best = 1e30f;
                 for (int k = 0; k < ncams; k++) {
