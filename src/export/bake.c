@@ -62,14 +62,23 @@ static int occ_sampled(const nrf_occgrid *g, const float x[3], float tol) {
  * the background in a strip along its right and bottom edges, 25.37 dB against the neural
  * model's 27.31). */
 #define CULL_MARGIN_NDC 0.1f
+
+/* The pixels culling adds on each side of camera c's image: CULL_MARGIN_NDC of it for a
+ * training camera in NDC, none otherwise. */
+static void cull_margin(const nrf_baked *b, const nrf_camera *c, int training, int *ex, int *ey) {
+    int on = b->ndc && training;
+    *ex = on ? (int)ceilf(CULL_MARGIN_NDC * (float)c->w) : 0;
+    *ey = on ? (int)ceilf(CULL_MARGIN_NDC * (float)c->h) : 0;
+}
+
 static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o, const nrf_camera *tc, int ntc) {
     NRF_TRY(nrf_baked_prepare(b));
     size_t maxpix = 0;
     int nall = o->ncams + (tc ? ntc : 0);
     for (int k = 0; k < nall; k++) {
         const nrf_camera *c = k < o->ncams ? &o->cams[k] : &tc[k - o->ncams];
-        int ex = b->ndc && k < o->ncams ? (int)ceilf(CULL_MARGIN_NDC * (float)c->w) : 0,
-            ey = b->ndc && k < o->ncams ? (int)ceilf(CULL_MARGIN_NDC * (float)c->h) : 0;
+        int ex, ey;
+        cull_margin(b, c, k < o->ncams, &ex, &ey);
         size_t np = (size_t)(c->w + 2 * ex) * (size_t)(c->h + 2 * ey);
         if (np > maxpix) maxpix = np;
     }
@@ -79,8 +88,8 @@ static nrf_status cull_blocks(nrf_baked *b, const nrf_bake_opts *o, const nrf_ca
     nrf_status s = wmax && ro && rd ? NRF_OK : nrf_fail(NRF_ERR_NOMEM, "out of memory culling");
     for (int k = 0; s == NRF_OK && k < nall; k++) {
         const nrf_camera *c = k < o->ncams ? &o->cams[k] : &tc[k - o->ncams];
-        int ex = b->ndc && k < o->ncams ? (int)ceilf(CULL_MARGIN_NDC * (float)c->w) : 0,
-            ey = b->ndc && k < o->ncams ? (int)ceilf(CULL_MARGIN_NDC * (float)c->h) : 0;
+        int ex, ey;
+        cull_margin(b, c, k < o->ncams, &ex, &ey);
         int w = c->w + 2 * ex, h = c->h + 2 * ey;
 #pragma omp parallel for schedule(static)
         for (int y = 0; y < h; y++)
